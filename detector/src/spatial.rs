@@ -15,14 +15,18 @@ impl PointIndex {
     /// Builds the index; `None` when the slice is empty, holds a non-finite point, or is too large for u32 items.
     pub(crate) fn new(positions: &[Vec3]) -> Option<Self> {
         let points = Self::checked_points(positions)?;
-        Some(Self { tree: ImmutableKdTree::new_from_slice(&points).ok()? })
+        Some(Self {
+            tree: ImmutableKdTree::new_from_slice(&points).ok()?,
+        })
     }
 
     /// Like [`Self::new`], with the tree built on the rayon pool. Only for callers whose results depend on
     /// neighbour *distances* alone (ties between equidistant neighbours may be broken differently).
     pub(crate) fn new_parallel(positions: &[Vec3]) -> Option<Self> {
         let points = Self::checked_points(positions)?;
-        Some(Self { tree: ImmutableKdTree::new_from_slice_parallel(&points).ok()? })
+        Some(Self {
+            tree: ImmutableKdTree::new_from_slice_parallel(&points).ok()?,
+        })
     }
 
     /// The positions as kiddo points; `None` when empty or not all finite.
@@ -46,7 +50,8 @@ impl PointIndex {
 
     /// Calls `f(distances)` with the distances (m, f64, ascending) from `positions[i]` to its `k` nearest points
     /// (itself included) for each `i` of `queries`, in `queries` order, on the calling thread; `distances`
-    /// is one buffer reused across queries, so a batch allocates only the tree's own result lists.
+    /// is one buffer reused across queries, so a batch allocates only the tree's own result lists. Queries in
+    /// spatial order (e.g. along [`morton_order`]) run faster: each one's search is bounded by its predecessor's.
     pub(crate) fn for_each_knn_distances(
         &self,
         positions: &[Vec3],
@@ -56,19 +61,42 @@ impl PointIndex {
     ) {
         let mut d: Vec<f64> = Vec::with_capacity(k.get());
         let mut scratch = self.tree.create_scratch::<SquaredEuclidean<f32>>();
+        // The previous query's k neighbours are k points of the cloud, so the farthest of them from this query
+        // bounds its k-th neighbour distance; searching within that radius (plus a margin for f32 rounding)
+        // prunes the walk and finds the same neighbours.
+        let mut prev: Vec<u32> = Vec::with_capacity(k.get());
         for &i in queries {
             let p = positions[i];
             let pd = p.as_dvec3();
-            d.clear();
-            d.extend(
+            let bounded = (prev.len() == k.get()).then(|| {
+                let b2 = prev
+                    .iter()
+                    .map(|&j| p.distance_squared(positions[j as usize]))
+                    .fold(0.0f32, f32::max);
                 self.tree
+                    .query(&p.to_array())
+                    .nearest_n::<SquaredEuclidean<f32>>(k)
+                    .within(b2 * (1.0 + 1e-4) + 1e-12)
+                    .unsorted()
+                    .with_scratch(&mut scratch)
+                    .execute()
+            });
+            let hits = match bounded {
+                Some(hits) if hits.len() == k.get() => hits,
+                _ => self
+                    .tree
                     .query(&p.to_array())
                     .nearest_n::<SquaredEuclidean<f32>>(k)
                     .unsorted()
                     .with_scratch(&mut scratch)
-                    .execute()
-                    .into_iter()
-                    .map(|r| pd.distance(positions[r.item as usize].as_dvec3())),
+                    .execute(),
+            };
+            prev.clear();
+            prev.extend(hits.iter().map(|h| h.item));
+            d.clear();
+            d.extend(
+                prev.iter()
+                    .map(|&j| pd.distance(positions[j as usize].as_dvec3())),
             );
             // The tree sorts by f32 distance; Open3D sums the f64 distances in ascending order.
             d.sort_unstable_by(f64::total_cmp);
@@ -120,12 +148,20 @@ impl PointIndex {
 /// The permutation that sorts `points` along a Morton (Z-order) curve over their bounding box (1024 cells a
 /// side): neighbouring queries in this order reuse the same kd-tree nodes and cache lines.
 pub(crate) fn morton_order(points: &[Vec3]) -> Vec<usize> {
+    // Indices are packed into 32 bits below; a larger cloud (beyond any kd-tree here) keeps its order.
+    if u32::try_from(points.len()).is_err() {
+        return (0..points.len()).collect();
+    }
     let (lo, hi) = points.iter().fold(
         (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
         |(lo, hi), &p| (lo.min(p), hi.max(p)),
     );
     let extent = (hi - lo).max_element();
-    let scale = if extent > 0.0 && extent.is_finite() { 1023.0 / extent } else { 0.0 };
+    let scale = if extent > 0.0 && extent.is_finite() {
+        1023.0 / extent
+    } else {
+        0.0
+    };
     // Spreads the low 10 bits of v to every third bit.
     let spread = |v: u32| {
         let mut x = v & 0x3ff;
@@ -134,17 +170,22 @@ pub(crate) fn morton_order(points: &[Vec3]) -> Vec<usize> {
         x = (x | (x << 4)) & 0x030c_30c3;
         (x | (x << 2)) & 0x0924_9249
     };
-    let mut keyed: Vec<(u32, usize)> = points
-        .iter()
+    // Key in the high half, index in the low half: one u64 sorts by key, ties by index.
+    let mut keyed: Vec<u64> = points
+        .par_iter()
         .enumerate()
         .map(|(i, &p)| {
             let q = ((p - lo) * scale).as_uvec3();
-            (spread(q.x) | (spread(q.y) << 1) | (spread(q.z) << 2), i)
+            let key = spread(q.x) | (spread(q.y) << 1) | (spread(q.z) << 2);
+            (u64::from(key) << 32) | i as u64
         })
         .collect();
-    // (key, index) pairs are unique, so the unstable (parallel) sort is deterministic.
+    // The keys are unique, so the unstable (parallel) sort is deterministic.
     keyed.par_sort_unstable();
-    keyed.into_iter().map(|(_, i)| i).collect()
+    keyed
+        .into_par_iter()
+        .map(|k| (k & 0xffff_ffff) as usize)
+        .collect()
 }
 
 #[cfg(test)]
