@@ -161,6 +161,14 @@ pub enum DetectorError {
         /// The underlying candle error.
         source: candle_core::Error,
     },
+    /// A weights or training-state file is unreadable, or does not fit the model (missing tensor, wrong shape).
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong, naming the tensor or field.
+        reason: String,
+    },
     /// Reading or writing detections as JSON failed.
     #[error("detections JSON: {source}")]
     Json {

@@ -12,11 +12,15 @@
 //! - [`optim`]: a minimal AdamW with global-norm clipping.
 //! - [`inference`]: scores, top-k, axis-aligned 3D NMS → [`crate::Detection`]s.
 //! - [`boxes`]: axis-aligned boxes and their IoU.
+//! - [`checkpoint`]: safetensors weights with the config beside them, optimiser state for resuming.
+//! - [`train`]: training samples, FCAF3D's augmentations and step schedule, one training step, and
+//!   [`Fcaf3dDetector`], the trained network as a detector.
 //! - [`scene`]: seeded synthetic stitched-cloud-like scenes for tests and benchmarks.
 
 pub mod assigner;
 pub mod backbone;
 pub mod boxes;
+pub mod checkpoint;
 pub mod config;
 pub mod inference;
 pub mod loss;
@@ -24,6 +28,7 @@ pub mod model;
 pub mod neck_head;
 pub mod optim;
 pub mod scene;
+pub mod train;
 
 pub use assigner::{assign, LevelTargets};
 pub use backbone::Backbone;
@@ -34,6 +39,7 @@ pub use loss::{fcaf3d_loss, LossParts};
 pub use model::{voxelize, Fcaf3d};
 pub use neck_head::{LevelOutput, NeckHead};
 pub use optim::AdamW;
+pub use train::{Augmentation, Fcaf3dDetector, StepStats, TrainConfig, TrainSample};
 
 use crate::error::DetectorError;
 

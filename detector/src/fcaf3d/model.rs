@@ -63,6 +63,13 @@ impl Fcaf3d {
         v
     }
 
+    /// Every batch norm with its name (their running statistics are saved with the weights), in a fixed order.
+    pub fn named_norms(&self) -> Vec<(String, &crate::sparse::SparseBatchNorm)> {
+        let mut v = self.backbone.named_norms();
+        v.extend(self.neck_head.named_norms());
+        v
+    }
+
     /// The trainable variables, in the order of [`Self::named_vars`] (for the optimiser).
     pub fn vars(&self) -> Vec<Var> {
         self.named_vars().into_iter().map(|(_, v)| v.clone()).collect()

@@ -38,6 +38,32 @@ impl AdamW {
         self.step
     }
 
+    /// Number of variables it updates.
+    pub fn num_vars(&self) -> usize {
+        self.vars.len()
+    }
+
+    /// The first and second moments, one per variable in order (empty before the first step).
+    pub fn moments(&self) -> (&[Tensor], &[Tensor]) {
+        (&self.m, &self.v)
+    }
+
+    /// Restores moments and the step count saved from an optimiser over the same variables (resume).
+    pub fn restore(&mut self, m: Vec<Tensor>, v: Vec<Tensor>, step: u64) -> Result<(), DetectorError> {
+        if step > 0 && (m.len() != self.vars.len() || v.len() != self.vars.len()) {
+            return Err(DetectorError::Sparse { operation: "AdamW::restore", reason: format!("{} moments for {} variables", m.len(), self.vars.len()) });
+        }
+        for (i, var) in self.vars.iter().enumerate().take(m.len()) {
+            if m[i].dims() != var.dims() || v[i].dims() != var.dims() {
+                return Err(DetectorError::Sparse { operation: "AdamW::restore", reason: format!("moment {i} has shape {:?}, the variable {:?}", m[i].dims(), var.dims()) });
+            }
+        }
+        self.m = m;
+        self.v = v;
+        self.step = step;
+        Ok(())
+    }
+
     /// `loss.backward()` then [`Self::step`]; returns the gradients' global norm before clipping.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<f64, DetectorError> {
         let grads = loss.backward().map_err(tensor_err("AdamW::backward_step"))?;

@@ -86,6 +86,18 @@ impl SparseBatchNorm {
             .map_err(t)
     }
 
+    /// Replaces the running `(mean, variance)` (each `(c,)`, e.g. from a checkpoint).
+    pub fn set_running_stats(&self, mean: Tensor, variance: Tensor) -> Result<(), DetectorError> {
+        const OP: &str = "SparseBatchNorm::set_running_stats";
+        let c = self.gamma.elem_count();
+        if mean.dims() != [c] || variance.dims() != [c] {
+            return Err(DetectorError::Sparse { operation: OP, reason: format!("statistics {:?} / {:?} for {c} channels", mean.dims(), variance.dims()) });
+        }
+        let mut r = self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+        *r = (mean, variance);
+        Ok(())
+    }
+
     /// The running `(mean, variance)`, each `(c,)`.
     pub fn running_stats(&self) -> Result<(Tensor, Tensor), DetectorError> {
         let r = self

@@ -1,0 +1,344 @@
+//! Training of the Fcaf3d-lychee network: samples, FCAF3D's augmentations, the step learning-rate schedule and
+//! one optimisation step; plus [`Fcaf3dDetector`], the trained network as a picking-point detector.
+//!
+//! FCAF3D's recipe (Rukhovich et al. 2022; `shared/reference/fcaf3d.md`): AdamW lr 1e-3, weight decay 1e-4,
+//! gradient clipping at L2 norm 10, 12 epochs with the learning rate ×0.1 after epochs 8 and 11; augmentation by
+//! flips in x and y, a rotation of ±5° about the vertical, scaling 0.9–1.1 and a translation of σ 0.1 m.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::assigner::assign;
+use super::boxes::Aabb;
+use super::config::InferenceConfig;
+use super::inference::detect;
+use super::loss::fcaf3d_loss;
+use super::model::{voxelize, Fcaf3d};
+use super::optim::AdamW;
+use crate::detection::Detection;
+use crate::error::DetectorError;
+use crate::point_cloud::PointCloud;
+use crate::sparse::CoordinateManager;
+
+/// One training scene: a stitched, voxelised cloud in the arm base frame and its picking-point boxes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainSample {
+    /// Point positions, metres, `base` frame (z up).
+    pub points: Vec<[f32; 3]>,
+    /// Point colours, sRGB, one per point.
+    pub colors: Vec<[u8; 3]>,
+    /// Ground-truth boxes, metres, centred on the visible targets' picking points.
+    pub boxes: Vec<Aabb>,
+}
+
+impl TrainSample {
+    /// A sample from a cloud and the picking points of its targets, each given a box of `box_size_m`.
+    #[must_use]
+    pub fn from_cloud(cloud: &PointCloud, picking_points_m: &[[f32; 3]], box_size_m: [f32; 3]) -> Self {
+        Self {
+            points: cloud.positions.iter().map(|p| p.to_array()).collect(),
+            colors: cloud.colors.clone(),
+            boxes: picking_points_m.iter().map(|&c| Aabb { center_m: c, size_m: box_size_m }).collect(),
+        }
+    }
+}
+
+/// FCAF3D's training augmentations, applied about the cloud's centroid (so coordinates stay in range).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Augmentation {
+    /// Mirror x with probability ½.
+    pub flip_x: bool,
+    /// Mirror y with probability ½.
+    pub flip_y: bool,
+    /// Rotation about the vertical (z) drawn uniformly in ±this, radians.
+    pub rotation_max_rad: f32,
+    /// Uniform scale range `[min, max]`.
+    pub scale_range: [f32; 2],
+    /// Per-axis Gaussian translation σ, metres.
+    pub translation_sigma_m: f32,
+}
+
+impl Augmentation {
+    /// The paper's (FCAF3D's) augmentations: flips in x/y, ±5°, 0.9–1.1, σ 0.1 m.
+    #[must_use]
+    pub fn paper() -> Self {
+        Self { flip_x: true, flip_y: true, rotation_max_rad: 5f32.to_radians(), scale_range: [0.9, 1.1], translation_sigma_m: 0.1 }
+    }
+
+    /// No augmentation.
+    #[must_use]
+    pub fn none() -> Self {
+        Self { flip_x: false, flip_y: false, rotation_max_rad: 0.0, scale_range: [1.0, 1.0], translation_sigma_m: 0.0 }
+    }
+
+    /// `sample` transformed by one draw of the augmentations from `seed`. Box centres move with the points;
+    /// box sizes stay (they are the picking-point label's fixed size, not an object's extent).
+    #[must_use]
+    pub fn apply(&self, sample: &TrainSample, seed: u64) -> TrainSample {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let fx = if self.flip_x && rng.random::<bool>() { -1.0 } else { 1.0 };
+        let fy = if self.flip_y && rng.random::<bool>() { -1.0 } else { 1.0 };
+        let angle = if self.rotation_max_rad > 0.0 { rng.random_range(-self.rotation_max_rad..=self.rotation_max_rad) } else { 0.0 };
+        let [lo, hi] = self.scale_range;
+        let scale = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+        let mut gauss = || {
+            // Box–Muller from two uniforms (deterministic for the seed).
+            let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+            let u2: f32 = rng.random();
+            (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+        };
+        let shift = [gauss() * self.translation_sigma_m, gauss() * self.translation_sigma_m, gauss() * self.translation_sigma_m];
+        let n = sample.points.len().max(1) as f64;
+        let mut c = [0f64; 3];
+        for p in &sample.points {
+            for a in 0..3 {
+                c[a] += f64::from(p[a]) / n;
+            }
+        }
+        let c = c.map(|v| v as f32);
+        let (s, co) = angle.sin_cos();
+        let map = |p: [f32; 3]| -> [f32; 3] {
+            let (x, y, z) = ((p[0] - c[0]) * fx, (p[1] - c[1]) * fy, p[2] - c[2]);
+            let (x, y) = (co * x - s * y, s * x + co * y);
+            [c[0] + scale * x + shift[0], c[1] + scale * y + shift[1], c[2] + scale * z + shift[2]]
+        };
+        TrainSample {
+            points: sample.points.iter().map(|&p| map(p)).collect(),
+            colors: sample.colors.clone(),
+            boxes: sample.boxes.iter().map(|b| Aabb { center_m: map(b.center_m), size_m: b.size_m }).collect(),
+        }
+    }
+}
+
+/// The training recipe. Defaults: FCAF3D's (see the module doc).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Passes over the training scenes.
+    pub epochs: usize,
+    /// Scenes per optimisation step.
+    pub batch_size: usize,
+    /// Initial learning rate.
+    pub lr: f64,
+    /// AdamW's decoupled weight decay.
+    pub weight_decay: f64,
+    /// Gradient clipping, global L2 norm.
+    pub max_grad_norm: f64,
+    /// Epochs (1-based counts completed) after which the learning rate is multiplied by `lr_gamma`.
+    pub lr_milestones: Vec<usize>,
+    /// The step schedule's factor.
+    pub lr_gamma: f64,
+    /// The augmentations.
+    pub augmentation: Augmentation,
+    /// Seed of the scene order and augmentation draws.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 12,
+            batch_size: 1,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            max_grad_norm: 10.0,
+            lr_milestones: vec![8, 11],
+            lr_gamma: 0.1,
+            augmentation: Augmentation::paper(),
+            seed: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate of (0-based) `epoch` under the step schedule.
+    #[must_use]
+    pub fn lr_at_epoch(&self, epoch: usize) -> f64 {
+        let passed = self.lr_milestones.iter().filter(|&&m| epoch >= m).count();
+        self.lr * self.lr_gamma.powi(passed as i32)
+    }
+
+    /// Checks the recipe, naming the first impossible field.
+    pub fn validate(&self) -> Result<(), DetectorError> {
+        let bad = |name: &'static str, value: String, reason: &'static str| Err(DetectorError::InvalidParameter { name, value, reason });
+        if self.epochs == 0 {
+            return bad("epochs", "0".into(), "must be at least 1");
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size", "0".into(), "must be at least 1");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("lr", self.lr.to_string(), "must be positive and finite");
+        }
+        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+            return bad("weight_decay", self.weight_decay.to_string(), "must be ≥ 0 and finite");
+        }
+        if !(self.max_grad_norm > 0.0) {
+            return bad("max_grad_norm", self.max_grad_norm.to_string(), "must be positive");
+        }
+        if !(self.lr_gamma > 0.0 && self.lr_gamma <= 1.0) {
+            return bad("lr_gamma", self.lr_gamma.to_string(), "must be in (0, 1]");
+        }
+        let a = &self.augmentation;
+        if !(a.scale_range[0] > 0.0 && a.scale_range[0] <= a.scale_range[1] && a.scale_range[1].is_finite()) {
+            return bad("augmentation.scale_range", format!("{:?}", a.scale_range), "must be 0 < min ≤ max");
+        }
+        if !(a.rotation_max_rad >= 0.0 && a.rotation_max_rad.is_finite() && a.translation_sigma_m >= 0.0 && a.translation_sigma_m.is_finite()) {
+            return bad("augmentation", format!("{a:?}"), "rotation and translation must be ≥ 0 and finite");
+        }
+        Ok(())
+    }
+}
+
+/// What one optimisation step measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepStats {
+    /// Total loss.
+    pub loss: f32,
+    /// Focal (classification) loss.
+    pub focal: f32,
+    /// Centerness BCE.
+    pub centerness: f32,
+    /// 1 − IoU box loss.
+    pub bbox: f32,
+    /// Positive locations in the batch.
+    pub n_pos: usize,
+    /// Ground-truth boxes in the batch.
+    pub n_boxes: usize,
+    /// Gradient global norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// The points of `samples` as `(batch index, point)` and their colours, for [`voxelize`].
+fn batch_points(samples: &[&TrainSample]) -> (Vec<(u32, [f32; 3])>, Vec<[u8; 3]>) {
+    let mut pts = Vec::new();
+    let mut cols = Vec::new();
+    for (b, s) in samples.iter().enumerate() {
+        pts.extend(s.points.iter().map(|&p| (b as u32, p)));
+        cols.extend_from_slice(&s.colors);
+    }
+    (pts, cols)
+}
+
+/// One optimisation step of `model` on `batch` (already augmented): forward in training mode, assignment,
+/// losses, backward, AdamW update at the optimiser's current learning rate.
+pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Result<StepStats, DetectorError> {
+    if batch.iter().any(|s| s.points.is_empty()) {
+        return Err(DetectorError::EmptyCloud { operation: "train_step", input: "sample" });
+    }
+    let (pts, cols) = batch_points(batch);
+    let xs = voxelize(&pts, &cols, model.config.voxel_m)?;
+    let levels = model.forward(&xs, &CoordinateManager::new(), true)?;
+    let boxes: Vec<Vec<Aabb>> = batch.iter().map(|s| s.boxes.clone()).collect();
+    let targets = assign(&levels, &boxes, model.config.voxel_m, model.config.assigner_min_locations, model.config.assigner_top_k)?;
+    let parts = fcaf3d_loss(&levels, &targets)?;
+    let loss = parts.total.to_scalar::<f32>().map_err(super::tensor_err("train_step"))?;
+    if !loss.is_finite() {
+        return Err(DetectorError::Sparse { operation: "train_step", reason: format!("the loss is {loss} (diverged)") });
+    }
+    let grad_norm = opt.backward_step(&parts.total)?;
+    Ok(StepStats {
+        loss,
+        focal: parts.focal,
+        centerness: parts.centerness,
+        bbox: parts.bbox,
+        n_pos: parts.n_pos,
+        n_boxes: boxes.iter().map(Vec::len).sum(),
+        grad_norm,
+    })
+}
+
+/// The trained network as a picking-point detector: voxelise, forward (eval mode), FCAF3D's inference with a
+/// 3-D NMS, then keep detections scoring at least `min_score`.
+#[derive(Debug)]
+pub struct Fcaf3dDetector {
+    /// The network.
+    pub model: Fcaf3d,
+    /// Candidate selection and NMS.
+    pub inference: InferenceConfig,
+    /// Final score threshold (chosen on validation scenes by `lychee-sim train`).
+    pub min_score: f32,
+}
+
+impl Fcaf3dDetector {
+    /// Detections in `cloud`'s frame (`base` for stitched clouds), best first. An empty cloud has none.
+    pub fn detect(&self, cloud: &PointCloud) -> Result<Vec<Detection>, DetectorError> {
+        cloud.validate()?;
+        if cloud.is_empty() {
+            return Ok(Vec::new());
+        }
+        let pts: Vec<(u32, [f32; 3])> = cloud.positions.iter().map(|p| (0, p.to_array())).collect();
+        let xs = voxelize(&pts, &cloud.colors, self.model.config.voxel_m)?;
+        let levels = self.model.forward(&xs, &CoordinateManager::new(), false)?;
+        let mut dets = detect(&levels, &self.inference, self.model.config.voxel_m, 1)?.pop().unwrap_or_default();
+        dets.retain(|d| d.score >= self.min_score);
+        Ok(dets)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
+    use crate::fcaf3d::Fcaf3dConfig;
+
+    #[test]
+    fn fcaf3d_step_schedule_and_validation() {
+        let c = TrainConfig::default();
+        assert_eq!(c.lr_at_epoch(0), 1e-3);
+        assert_eq!(c.lr_at_epoch(7), 1e-3);
+        assert!((c.lr_at_epoch(8) - 1e-4).abs() < 1e-12);
+        assert!((c.lr_at_epoch(11) - 1e-5).abs() < 1e-12);
+        c.validate().expect("default valid");
+        assert!(TrainConfig { epochs: 0, ..c.clone() }.validate().is_err());
+        assert!(TrainConfig { lr: f64::NAN, ..c.clone() }.validate().is_err());
+        let aug = Augmentation { scale_range: [1.2, 1.1], ..Augmentation::paper() };
+        assert!(TrainConfig { augmentation: aug, ..c }.validate().is_err());
+    }
+
+    #[test]
+    fn fcaf3d_augmentation_is_seeded_rigid_up_to_scale_and_moves_boxes_with_points() {
+        let s = synthetic_scene(&SceneConfig::default(), 5).expect("scene");
+        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone() };
+        let aug = Augmentation::paper();
+        let a = aug.apply(&sample, 9);
+        assert_eq!(a, aug.apply(&sample, 9));
+        assert_ne!(a, aug.apply(&sample, 10));
+        assert_eq!(Augmentation::none().apply(&sample, 9).points.len(), sample.points.len());
+        // Distances scale uniformly (rotation, flips and translation are isometries).
+        let d = |p: [f32; 3], q: [f32; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        let r0 = d(a.points[0], a.points[100]) / d(sample.points[0], sample.points[100]);
+        let r1 = d(a.points[5], a.boxes[0].center_m) / d(sample.points[5], sample.boxes[0].center_m);
+        assert!((0.9..=1.1).contains(&r0) && (r0 - r1).abs() < 1e-3, "{r0} {r1}");
+        // Vertical stays vertical: z differences only scale.
+        let dz = (a.points[0][2] - a.points[100][2]) / (sample.points[0][2] - sample.points[100][2]);
+        assert!((dz - r0).abs() < 1e-3, "{dz} {r0}");
+        assert_eq!(a.boxes[0].size_m, sample.boxes[0].size_m);
+    }
+
+    #[test]
+    fn fcaf3d_training_steps_lower_the_loss_and_the_detector_finds_boxes() {
+        let config = Fcaf3dConfig { channels: [8, 16, 16, 16], stem_channels: 8, head_channels: 16, blocks: [1, 1, 1, 1], ..Fcaf3dConfig::cpu() };
+        let model = Fcaf3d::new(config).expect("model");
+        let s = synthetic_scene(&SceneConfig::default(), 2).expect("scene");
+        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone() };
+        let mut opt = AdamW::new(model.vars(), 3e-3, 1e-4, 10.0);
+        let first = train_step(&model, &mut opt, &[&sample]).expect("step");
+        assert!(first.n_pos > 0 && first.n_boxes == s.boxes.len());
+        let mut last = first;
+        for _ in 0..40 {
+            last = train_step(&model, &mut opt, &[&sample]).expect("step");
+        }
+        assert!(last.loss < 0.8 * first.loss, "{} → {}", first.loss, last.loss);
+        let mut cloud = PointCloud::new();
+        for (p, c) in sample.points.iter().zip(&sample.colors) {
+            cloud.push(glam::Vec3::from_array(*p), *c);
+        }
+        let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+        let dets = det.detect(&cloud).expect("detect");
+        assert!(!dets.is_empty());
+        assert!(det.detect(&PointCloud::new()).expect("empty").is_empty());
+        let empty = TrainSample::default();
+        assert!(train_step(&det.model, &mut opt, &[&empty]).is_err());
+    }
+}
