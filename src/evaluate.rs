@@ -70,7 +70,7 @@ impl EvalContext {
         calibration.encoder = episode.encoder.clone();
         calibration.flange_from_depth_true = episode.flange_from_depth_true;
         calibration.validate()?;
-        let detector = crate::detectors::SceneDetector::from_name(&scenario.detector.name, scenario.detector.timeout())?;
+        let detector = crate::detectors::SceneDetector::from_name(&scenario.detector.name, scenario.detector.timeout(), scenario.detector.weights.as_deref())?;
         Ok(Self {
             scenario,
             arm: sim::arm::Arm::aubo_i5(),
@@ -204,6 +204,48 @@ pub fn calibrate(ctx: &EvalContext, run_seed: u64, progress: bool) -> Result<Vec
         .collect()
 }
 
+/// A scene built, captured from its three poses and run through the perception pipeline (no detector yet).
+pub struct CapturedScene {
+    /// The scene as built (occlusion measured from the capture views).
+    pub scene: Scene,
+    /// How the capture plan fared in the collision check.
+    pub arm_plan: ArmPlan,
+    /// The captures, the hand-eye estimate and the scene at the cut.
+    pub episode: sim::episode::Episode,
+    /// The stitched, filtered, voxelised cloud in `base`.
+    pub out: detector::PipelineOutput,
+    /// Stage times of the scene, capture and pipeline (the detector's is 0).
+    pub times: StageTimes,
+}
+
+/// Builds scene `seed` at `requested`, captures it with X̂ = `flange_from_depth_estimate` and runs the
+/// pipeline: everything of [`run_scene`] before the detector (training sets use it too).
+pub fn capture_scene(
+    ctx: &EvalContext,
+    seed: u64,
+    requested: OcclusionLevel,
+    flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
+) -> Result<CapturedScene> {
+    let t0 = Instant::now();
+    let (scene, poses, arm_plan) = build_scene(ctx, seed, Some(requested))?;
+    let t1 = Instant::now();
+    let episode = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, flange_from_depth_estimate, seed)
+        .with_context(|| format!("scene seed {seed}: capture"))?;
+    let t2 = Instant::now();
+    let frames: Vec<detector::CaptureFrame> =
+        episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
+    let out = detector::run_pipeline(&frames, &episode.flange_from_depth_estimate, &ctx.pipeline)
+        .with_context(|| format!("scene seed {seed}: pipeline"))?;
+    let t3 = Instant::now();
+    let times = StageTimes {
+        scene_s: (t1 - t0).as_secs_f64(),
+        capture_s: (t2 - t1).as_secs_f64(),
+        pipeline_s: (t3 - t2).as_secs_f64(),
+        detect_s: 0.0,
+    };
+    Ok(CapturedScene { scene, arm_plan, episode, out, times })
+}
+
 /// Runs one scene end to end with the hand-eye estimate `flange_from_depth_estimate` (X̂).
 pub fn run_scene(
     ctx: &EvalContext,
@@ -223,16 +265,7 @@ pub fn run_scene_with_preview(
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
     want_preview: bool,
 ) -> Result<SceneOutcome> {
-    let t0 = Instant::now();
-    let (scene, poses, arm_plan) = build_scene(ctx, seed, Some(requested))?;
-    let t1 = Instant::now();
-    let episode = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, flange_from_depth_estimate, seed)
-        .with_context(|| format!("scene seed {seed}: capture"))?;
-    let t2 = Instant::now();
-    let frames: Vec<detector::CaptureFrame> =
-        episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
-    let out = detector::run_pipeline(&frames, &episode.flange_from_depth_estimate, &ctx.pipeline)
-        .with_context(|| format!("scene seed {seed}: pipeline"))?;
+    let CapturedScene { scene, arm_plan, episode, out, times } = capture_scene(ctx, seed, requested, flange_from_depth_estimate)?;
     let t3 = Instant::now();
     let dets = ctx.detector.detect(&out.cloud_in_base, seed)?;
     let t4 = Instant::now();
@@ -288,12 +321,7 @@ pub fn run_scene_with_preview(
         stitch,
         arm_plan,
         hand_eye_error: episode.hand_eye_error(),
-        times: StageTimes {
-            scene_s: (t1 - t0).as_secs_f64(),
-            capture_s: (t2 - t1).as_secs_f64(),
-            pipeline_s: (t3 - t2).as_secs_f64(),
-            detect_s: (t4 - t3).as_secs_f64(),
-        },
+        times: StageTimes { detect_s: (t4 - t3).as_secs_f64(), ..times },
         preview,
     })
 }

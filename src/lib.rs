@@ -21,3 +21,4 @@ pub mod report_plots;
 pub mod scenario;
 pub mod scene_export;
 pub mod scene_stats;
+pub mod train;

@@ -30,9 +30,13 @@ enum Command {
         /// Run seed (default: the scenario's).
         #[arg(long)]
         seed: Option<u64>,
-        /// Detector: `geometric` or `cmd:"PROGRAM ARGS"` (an external program per scene; README "External detectors").
+        /// Detector: `geometric`, `fcaf3d-lychee` (learned; README "Learned detector") or `cmd:"PROGRAM ARGS"` (an
+        /// external program per scene; README "External detectors").
         #[arg(long)]
         detector: Option<String>,
+        /// Weights of `fcaf3d-lychee` (`.safetensors`, with its `.json` beside it; default: the shipped ones).
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Wind between the captures and the cut: calm, breeze, gusty (default: the scenario's).
         #[arg(long)]
         wind: Option<String>,
@@ -103,9 +107,12 @@ enum Command {
         /// handeye_report.json.
         #[arg(long)]
         hand_eye: Option<PathBuf>,
-        /// Detector (`geometric`).
+        /// Detector: `geometric` or `fcaf3d-lychee`.
         #[arg(long, default_value = "geometric")]
         detector: String,
+        /// Weights of `fcaf3d-lychee` (default: the shipped ones).
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Scenario whose [pipeline] parameters apply (`paper` or a TOML file).
         #[arg(long, default_value = "paper")]
         scenario: String,
@@ -133,6 +140,53 @@ enum Command {
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+    /// Train the learned Fcaf3d-lychee detector on scenes generated in-process (cached in OUT/samples), with
+    /// validation F1 per epoch; writes OUT/fcaf3d-lychee.safetensors (best epoch), checkpoints for --resume,
+    /// history.json and training_curve.svg.
+    Train {
+        /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
+        #[arg(long, default_value = "paper")]
+        scenario: String,
+        /// Model preset: `cpu` (documented light config), `paper` or `fcaf3d`.
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        /// Turn the squeeze-excitation blocks off (the paper's ablation).
+        #[arg(long)]
+        no_se: bool,
+        /// Training scenes.
+        #[arg(long, default_value_t = 120)]
+        scenes: usize,
+        /// Validation scenes (choose the best epoch and the score threshold).
+        #[arg(long, default_value_t = 30)]
+        val_scenes: usize,
+        /// Epochs (FCAF3D: 12, learning rate ×0.1 after 8 and 11; milestones scale with --epochs).
+        #[arg(long, default_value_t = 12)]
+        epochs: usize,
+        /// Scenes per optimisation step.
+        #[arg(long, default_value_t = 1)]
+        batch_size: usize,
+        /// Initial learning rate (AdamW).
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
+        /// Train without the augmentations (flips, ±5°, scale 0.9–1.1, σ 0.1 m translation).
+        #[arg(long)]
+        no_augment: bool,
+        /// Run seed: scene seeds, order, augmentations (default: the scenario's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output folder.
+        #[arg(long, default_value = "out/train")]
+        out: PathBuf,
+        /// Continue an interrupted run in OUT (same options).
+        #[arg(long)]
+        resume: bool,
+        /// Stop after this many epochs of this invocation (continue later with --resume).
+        #[arg(long)]
+        stop_after: Option<usize>,
+        /// No progress bars.
+        #[arg(long)]
+        no_progress: bool,
     },
     /// Write a synthetic training set: per scene the three captures (colour, DEPTH16, IR16, calibrations, arm
     /// poses), the labelled stitched cloud and ground truth, plus mmdetection3d, COCO-keypoint and YOLO-pose
@@ -189,7 +243,7 @@ enum Command {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Eval { scenario, scenes_per_level, seed, detector, wind, out, quick, no_progress } => {
+        Command::Eval { scenario, scenes_per_level, seed, detector, weights, wind, out, quick, no_progress } => {
             let mut scenario = Scenario::load(&scenario)?;
             if let Some(w) = wind {
                 if sim::wind::WindPreset::from_name(&w).is_none() {
@@ -198,9 +252,10 @@ fn run(cli: Cli) -> Result<()> {
                 scenario.physics.wind = w;
             }
             if let Some(d) = detector {
-                lychee_sim::detectors::SceneDetector::from_name(&d, scenario.detector.timeout())
-                    .context("--detector")?;
                 scenario.detector.name = d;
+            }
+            if weights.is_some() {
+                scenario.detector.weights = weights;
             }
             let n = match (scenes_per_level, quick) {
                 (Some(0), _) => bail!("--scenes-per-level must be at least 1"),
@@ -272,17 +327,41 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {}/depth.png, ir.png, color.png, calibration.json, intrinsic.json, points.ply", out.display());
             Ok(())
         }
-        Command::Detect { input, hand_eye, detector, scenario, out } => {
-            if detector != "geometric" {
-                bail!("unknown detector `{detector}` (this version has `geometric`)");
+        Command::Detect { input, hand_eye, detector, weights, scenario, out } => {
+            if detector != "geometric" && detector != lychee_sim::detectors::LEARNED_NAME {
+                bail!("unknown detector `{detector}` (`detect` runs `geometric` or `{}`)", lychee_sim::detectors::LEARNED_NAME);
             }
             let ctx = EvalContext::new(Scenario::load(&scenario)?)?;
-            let geometric = lychee_sim::detectors::SceneDetector::from_name(&detector, ctx.scenario.detector.timeout())?;
-            let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &geometric)?;
+            let chosen = lychee_sim::detectors::SceneDetector::from_name(&detector, ctx.scenario.detector.timeout(), weights.as_deref())?;
+            let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
             let mut bytes = Vec::new();
             detector::write_detections_json(&dets, &mut bytes)?;
             scenes::export::write_atomic(&out, &bytes)?;
             println!("{} detections ({:?} frame) → {}", dets.len(), frame, out.display());
+            Ok(())
+        }
+        Command::Train { scenario, preset, no_se, scenes, val_scenes, epochs, batch_size, lr, no_augment, seed, out, resume, stop_after, no_progress } => {
+            let scenario = Scenario::load(&scenario)?;
+            let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&preset).context("--preset")?;
+            model.se = !no_se;
+            let mut recipe = detector::fcaf3d::TrainConfig { epochs, batch_size, lr, seed: seed.unwrap_or(scenario.seed), ..Default::default() };
+            // FCAF3D's milestones (8 and 11 of 12 epochs), scaled to the requested length.
+            recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
+            if no_augment {
+                recipe.augmentation = detector::fcaf3d::Augmentation::none();
+            }
+            let ctx = EvalContext::new(scenario)?;
+            let opts = lychee_sim::train::TrainOptions { model, recipe, train_scenes: scenes, val_scenes, out: out.clone(), resume, progress: !no_progress, stop_after_epochs: stop_after };
+            let history = lychee_sim::train::train(&ctx, &opts)?;
+            if let Some(best) = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1)) {
+                println!(
+                    "best epoch {}: validation F1 {:.3} at score ≥ {:.2} → {}",
+                    best.epoch,
+                    best.val_f1,
+                    best.val_threshold,
+                    out.join("fcaf3d-lychee.safetensors").display()
+                );
+            }
             Ok(())
         }
         Command::Generate { scenario, count, seed, shard, jpeg, threads, out, no_progress } => {

@@ -90,7 +90,7 @@ pub fn level_color(name: &str) -> RGBColor {
     }
 }
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 const METRIC_COLORS: [RGBColor; 3] = [RGBColor(0x44, 0x77, 0xaa), RGBColor(0xee, 0x99, 0x33), RGBColor(0x66, 0xaa, 0x55)];
 
 /// An axis label in metres with two decimals, never `-0.00`.
@@ -102,7 +102,7 @@ fn metres(v: f64) -> String {
     }
 }
 
-fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+pub(crate) fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow::anyhow!("report plot: {e}")
 }
 

@@ -216,11 +216,15 @@ pub struct DetectorSection {
     pub name: String,
     /// Wall-clock limit of an external detector per scene, seconds.
     pub timeout_s: f64,
+    /// Weights of `fcaf3d-lychee` (a `.safetensors` file with its `.json` config beside it); absent: the
+    /// shipped ones. Relative paths are taken from the working directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<std::path::PathBuf>,
 }
 
 impl Default for DetectorSection {
     fn default() -> Self {
-        Self { name: "geometric".to_string(), timeout_s: 120.0 }
+        Self { name: "geometric".to_string(), timeout_s: 120.0, weights: None }
     }
 }
 
@@ -422,7 +426,7 @@ impl Scenario {
         if !(self.detector.timeout_s.is_finite() && self.detector.timeout_s > 0.0 && self.detector.timeout_s <= 86_400.0) {
             return Err(bad("detector.timeout_s", "must be within (0, 86400] s"));
         }
-        if let Err(e) = crate::detectors::SceneDetector::from_name(&self.detector.name, self.detector.timeout()) {
+        if let Err(e) = crate::detectors::SceneDetector::from_name(&self.detector.name, self.detector.timeout(), self.detector.weights.as_deref()) {
             return Err(bad("detector.name", &e.to_string()));
         }
         Ok(())

@@ -39,7 +39,7 @@ pub use loss::{fcaf3d_loss, LossParts};
 pub use model::{voxelize, Fcaf3d};
 pub use neck_head::{LevelOutput, NeckHead};
 pub use optim::AdamW;
-pub use train::{Augmentation, Fcaf3dDetector, StepStats, TrainConfig, TrainSample};
+pub use train::{Augmentation, DetectorSettings, Fcaf3dDetector, StepStats, TrainConfig, TrainSample};
 
 use crate::error::DetectorError;
 

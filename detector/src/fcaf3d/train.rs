@@ -260,7 +260,48 @@ pub struct Fcaf3dDetector {
     pub min_score: f32,
 }
 
+/// What [`Fcaf3dDetector`] needs beside the network, saved as `NAME.detector.json` next to `NAME.safetensors`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorSettings {
+    /// Candidate selection and NMS.
+    pub inference: InferenceConfig,
+    /// Final score threshold.
+    pub min_score: f32,
+}
+
+impl Default for DetectorSettings {
+    fn default() -> Self {
+        Self { inference: InferenceConfig::default(), min_score: 0.5 }
+    }
+}
+
+impl DetectorSettings {
+    /// The settings file beside `weights`.
+    #[must_use]
+    pub fn path(weights: &std::path::Path) -> std::path::PathBuf {
+        weights.with_extension("detector.json")
+    }
+}
+
 impl Fcaf3dDetector {
+    /// Loads `weights`, the model config beside it and its [`DetectorSettings`] (defaults when that file is
+    /// absent).
+    pub fn load(weights: &std::path::Path) -> Result<Self, DetectorError> {
+        let model = super::checkpoint::load_weights(weights)?;
+        let sp = DetectorSettings::path(weights);
+        let settings = match std::fs::read_to_string(&sp) {
+            Ok(text) => serde_json::from_str::<DetectorSettings>(&text)
+                .map_err(|e| DetectorError::Checkpoint { path: sp.display().to_string(), reason: e.to_string() })?,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => DetectorSettings::default(),
+            Err(source) => return Err(DetectorError::Io { path: sp.display().to_string(), source }),
+        };
+        if !(0.0..=1.0).contains(&settings.min_score) {
+            return Err(DetectorError::Checkpoint { path: sp.display().to_string(), reason: format!("min_score {} is outside [0, 1]", settings.min_score) });
+        }
+        Ok(Self { model, inference: settings.inference, min_score: settings.min_score })
+    }
+
     /// Detections in `cloud`'s frame (`base` for stitched clouds), best first. An empty cloud has none.
     pub fn detect(&self, cloud: &PointCloud) -> Result<Vec<Detection>, DetectorError> {
         cloud.validate()?;

@@ -1,0 +1,87 @@
+//! The training curve: mean training loss (and its parts) and validation F1 (overall and per level) per epoch,
+//! one SVG with two panels, drawn with the report's plotting style.
+
+use anyhow::Result;
+use plotters::prelude::*;
+use scenes::OcclusionLevel;
+
+use super::EpochRecord;
+use crate::report_plots::{level_color, plot_err, FONT};
+
+/// The SVG of `history`; the best epoch (1-based, 0: none) is marked on the F1 panel.
+pub fn training_curve_svg(history: &[EpochRecord], best_epoch: usize) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 380)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let (left, right) = root.split_horizontally(450);
+        let epochs = history.len().max(1) as f64;
+        let max_loss = history.iter().map(|h| f64::from(h.loss)).fold(0.0, f64::max).max(1e-3) * 1.1;
+
+        let mut chart = ChartBuilder::on(&left)
+            .caption("Training loss per epoch", (FONT, 17))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.5f64..epochs + 0.5, 0f64..max_loss)
+            .map_err(plot_err)?;
+        chart.configure_mesh().x_desc("epoch").y_desc("mean loss").label_style((FONT, 12)).draw().map_err(plot_err)?;
+        let parts: [(&str, RGBColor, fn(&EpochRecord) -> f32); 4] = [
+            ("total", RGBColor(0x22, 0x22, 0x22), |h| h.loss),
+            ("focal", RGBColor(0x44, 0x77, 0xaa), |h| h.focal),
+            ("centerness", RGBColor(0xee, 0x99, 0x33), |h| h.centerness),
+            ("box 1−IoU", RGBColor(0x66, 0xaa, 0x55), |h| h.bbox),
+        ];
+        for (name, color, get) in parts {
+            let pts: Vec<(f64, f64)> = history.iter().map(|h| (h.epoch as f64, f64::from(get(h)))).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+                .map_err(plot_err)?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(plot_err)?;
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.9)).border_style(BLACK.mix(0.4)).label_font((FONT, 12)).draw().map_err(plot_err)?;
+
+        let mut chart = ChartBuilder::on(&right)
+            .caption("Validation F1 per epoch (best threshold)", (FONT, 17))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.5f64..epochs + 0.5, 0f64..1.05)
+            .map_err(plot_err)?;
+        chart.configure_mesh().x_desc("epoch").y_desc("F1").label_style((FONT, 12)).draw().map_err(plot_err)?;
+        let mut series: Vec<(String, Vec<(f64, f64)>)> = vec![("overall".into(), history.iter().map(|h| (h.epoch as f64, h.val_f1)).collect())];
+        for l in OcclusionLevel::SCORED {
+            let pts = history.iter().filter_map(|h| h.val_f1_levels.get(l.name()).map(|&f| (h.epoch as f64, f))).collect();
+            series.push((l.name().to_string(), pts));
+        }
+        for (name, pts) in series {
+            let color = level_color(&name);
+            let width = if name == "overall" { 3 } else { 2 };
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(width)))
+                .map_err(plot_err)?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(width)));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(plot_err)?;
+        }
+        if let Some(best) = history.iter().find(|h| h.epoch == best_epoch) {
+            chart
+                .draw_series(std::iter::once(Circle::new((best.epoch as f64, best.val_f1), 7, BLACK.stroke_width(2))))
+                .map_err(plot_err)?
+                .label(format!("best: epoch {} (F1 {:.3})", best.epoch, best.val_f1))
+                .legend(|(x, y)| Circle::new((x + 9, y), 5, BLACK.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK.mix(0.4))
+            .label_font((FONT, 12))
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}

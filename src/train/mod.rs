@@ -1,0 +1,288 @@
+//! `lychee-sim train`: trains the Fcaf3d-lychee network ([`detector::fcaf3d`]) on scenes generated in-process
+//! ([`samples`]), validates it every epoch with eval's own matching and F1, and writes safetensors checkpoints.
+//!
+//! Output folder:
+//! - `samples/`: the cached training and validation scenes.
+//! - `last.safetensors` (+ `.json` model config, `.optimizer.safetensors`) and `train_state.json`: the state
+//!   after the last finished epoch, for `--resume`.
+//! - `fcaf3d-lychee.safetensors` (+ `.json`, `.detector.json` with the score threshold): the epoch with the
+//!   best validation F1, the file `eval --detector fcaf3d-lychee --weights` takes.
+//! - `history.json` and `training_curve.svg`: loss and validation F1 per epoch.
+//!
+//! Same seed, same options, same thread count: same weights. (The fused sparse convolution is bit-identical
+//! across thread counts, candle's reductions are not guaranteed to be.)
+
+pub mod curve;
+pub mod samples;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use detector::fcaf3d::checkpoint::{load_optimizer, load_weights, save_optimizer, save_weights};
+use detector::fcaf3d::train::train_step;
+use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
+use scenes::OcclusionLevel;
+
+use crate::evaluate::EvalContext;
+use crate::metrics::{match_scene, score, ScoredDetection};
+use samples::{load_or_generate, Sample, Split};
+
+/// The score thresholds the validation tries (the best by overall F1 is kept with the weights).
+pub const SCORE_THRESHOLDS: [f32; 19] = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
+
+/// What `lychee-sim train` is asked to do.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// The model configuration (a preset by default).
+    pub model: Fcaf3dConfig,
+    /// The recipe.
+    pub recipe: TrainConfig,
+    /// Training scenes.
+    pub train_scenes: usize,
+    /// Validation scenes.
+    pub val_scenes: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Continue from `out/last.safetensors` and `train_state.json`.
+    pub resume: bool,
+    /// Progress bars on stderr.
+    pub progress: bool,
+    /// Stop (resumably) after this many epochs of this invocation, e.g. to fit a cluster job's time limit.
+    pub stop_after_epochs: Option<usize>,
+}
+
+/// One epoch's figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Learning rate of the epoch.
+    pub lr: f64,
+    /// Mean training loss over the epoch's steps, and its parts.
+    pub loss: f32,
+    /// Mean focal loss.
+    pub focal: f32,
+    /// Mean centerness loss.
+    pub centerness: f32,
+    /// Mean box loss.
+    pub bbox: f32,
+    /// Positive locations per ground-truth box (mean over steps with boxes).
+    pub positives_per_box: f32,
+    /// Validation at the best threshold: the threshold, overall F1 and per-level F1.
+    pub val_threshold: f32,
+    /// Overall validation F1 at `val_threshold`.
+    pub val_f1: f64,
+    /// Per-level validation F1 at `val_threshold`, by level name.
+    pub val_f1_levels: std::collections::BTreeMap<String, f64>,
+    /// Training scenes per second over the epoch (steps only).
+    pub scenes_per_s: f64,
+    /// Wall time of validation, seconds.
+    pub val_s: f64,
+}
+
+/// `train_state.json`: where a resumed run continues.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Epochs finished.
+    pub epochs_done: usize,
+    /// The run's recipe (a resume must use the same).
+    pub recipe: TrainConfig,
+    /// Training and validation scene counts.
+    pub scenes: [usize; 2],
+    /// Per-epoch figures so far.
+    pub history: Vec<EpochRecord>,
+    /// Best epoch so far (1-based) by validation F1; 0: none.
+    pub best_epoch: usize,
+}
+
+/// The validation of one model: the best threshold of [`SCORE_THRESHOLDS`] by overall F1, that F1, and the
+/// per-level F1 there.
+pub fn validate(model: Fcaf3d, val: &[Sample], radius_m: f32) -> Result<(Fcaf3d, f32, f64, std::collections::BTreeMap<String, f64>)> {
+    let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+    let all: Vec<Vec<ScoredDetection>> = val
+        .iter()
+        .map(|s| {
+            Ok(det
+                .detect(&s.cloud)
+                .with_context(|| format!("validation scene seed {}", s.record.seed))?
+                .iter()
+                .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
+                .collect())
+        })
+        .collect::<Result<_>>()?;
+    let targets: Vec<_> = val.iter().map(Sample::scored_targets).collect();
+    let mut best = (SCORE_THRESHOLDS[0], -1.0, Default::default());
+    for &t in &SCORE_THRESHOLDS {
+        let matches: Vec<_> = targets
+            .iter()
+            .zip(&all)
+            .map(|(tg, d)| {
+                let kept: Vec<ScoredDetection> = d.iter().copied().filter(|x| x.score >= t).collect();
+                match_scene(tg, &kept, radius_m)
+            })
+            .collect();
+        let s = score(&matches);
+        if s.overall.f1 > best.1 {
+            best = (t, s.overall.f1, s.levels.iter().map(|(k, v)| (k.clone(), v.f1)).collect());
+        }
+    }
+    Ok((det.model, best.0, best.1.max(0.0), best.2))
+}
+
+/// Runs the training; returns the history.
+pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> {
+    opts.recipe.validate().context("training recipe")?;
+    opts.model.validate().context("model config")?;
+    if opts.train_scenes == 0 || opts.val_scenes == 0 {
+        anyhow::bail!("--scenes and --val-scenes must be at least 1");
+    }
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let seed = opts.recipe.seed;
+    let samples_dir = opts.out.join("samples");
+    let t0 = Instant::now();
+    let bar = scene_bar(opts.progress, opts.train_scenes + opts.val_scenes, "scenes");
+    let tick = || bar.inc(1);
+    let train_set = load_or_generate(ctx, seed, Split::Train, opts.train_scenes, &samples_dir, &tick)?;
+    let val_set = load_or_generate(ctx, seed, Split::Val, opts.val_scenes, &samples_dir, &tick)?;
+    bar.finish_and_clear();
+    let n_boxes: usize = train_set.iter().map(|s| s.train_sample().boxes.len()).sum();
+    eprintln!(
+        "train: {} training scenes ({n_boxes} boxes), {} validation scenes ready in {:.0} s",
+        train_set.len(),
+        val_set.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    let train_samples: Vec<_> = train_set.iter().map(Sample::train_sample).collect();
+
+    let last = opts.out.join("last.safetensors");
+    let last_opt = opts.out.join("last.optimizer.safetensors");
+    let state_path = opts.out.join("train_state.json");
+    let best_path = opts.out.join("fcaf3d-lychee.safetensors");
+    let (mut model, mut opt, mut state) = if opts.resume {
+        let text = std::fs::read_to_string(&state_path).with_context(|| format!("--resume: reading {}", state_path.display()))?;
+        let state: TrainState = serde_json::from_str(&text).with_context(|| format!("{}: not a training state", state_path.display()))?;
+        if state.recipe != opts.recipe || state.scenes != [opts.train_scenes, opts.val_scenes] {
+            anyhow::bail!("--resume: {} was trained with other options (recipe or scene counts differ)", state_path.display());
+        }
+        let model = load_weights(&last)?;
+        if model.config != opts.model {
+            anyhow::bail!("--resume: {} has another model configuration", last.display());
+        }
+        let mut opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
+        load_optimizer(&mut opt, &last_opt)?;
+        eprintln!("train: resuming after epoch {}", state.epochs_done);
+        (model, opt, state)
+    } else {
+        let model = Fcaf3d::new(opts.model.clone())?;
+        let opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
+        let state = TrainState { epochs_done: 0, recipe: opts.recipe.clone(), scenes: [opts.train_scenes, opts.val_scenes], history: Vec::new(), best_epoch: 0 };
+        (model, opt, state)
+    };
+    eprintln!("train: model {} parameters", model.num_parameters());
+
+    let batch = opts.recipe.batch_size;
+    let steps_per_epoch = train_samples.len().div_ceil(batch);
+    let last_epoch = opts.stop_after_epochs.map_or(opts.recipe.epochs, |n| (state.epochs_done + n).min(opts.recipe.epochs));
+    for epoch in state.epochs_done..last_epoch {
+        opt.lr = opts.recipe.lr_at_epoch(epoch);
+        let mut order: Vec<usize> = (0..train_samples.len()).collect();
+        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, epoch as u64, "train/order")));
+        let bar = scene_bar(opts.progress, steps_per_epoch, "steps");
+        bar.set_prefix(format!("epoch {}/{}", epoch + 1, opts.recipe.epochs));
+        let te = Instant::now();
+        let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 4], 0usize, 0f64, 0usize);
+        for (step, chunk) in order.chunks(batch).enumerate() {
+            let augmented: Vec<_> = chunk
+                .iter()
+                .map(|&i| {
+                    let aug_seed = scenes::rng::derive_seed(seed, (epoch * train_samples.len() + i) as u64, "train/augment");
+                    opts.recipe.augmentation.apply(&train_samples[i], aug_seed)
+                })
+                .collect();
+            let refs: Vec<_> = augmented.iter().collect();
+            let st = train_step(&model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
+            for (s, v) in sums.iter_mut().zip([st.loss, st.focal, st.centerness, st.bbox]) {
+                *s += f64::from(v);
+            }
+            n += 1;
+            if st.n_boxes > 0 {
+                pos_per_box += st.n_pos as f64 / st.n_boxes as f64;
+                n_pb += 1;
+            }
+            bar.set_message(format!("loss {:.3}", sums[0] / n as f64));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let steps_s = te.elapsed().as_secs_f64();
+        let tv = Instant::now();
+        let (m, threshold, f1, levels) = validate(model, &val_set, ctx.scenario.match_radius_m)?;
+        model = m;
+        let mean = |i: usize| (sums[i] / n.max(1) as f64) as f32;
+        let rec = EpochRecord {
+            epoch: epoch + 1,
+            lr: opt.lr,
+            loss: mean(0),
+            focal: mean(1),
+            centerness: mean(2),
+            bbox: mean(3),
+            positives_per_box: (pos_per_box / n_pb.max(1) as f64) as f32,
+            val_threshold: threshold,
+            val_f1: f1,
+            val_f1_levels: levels,
+            scenes_per_s: train_samples.len() as f64 / steps_s.max(1e-9),
+            val_s: tv.elapsed().as_secs_f64(),
+        };
+        eprintln!(
+            "epoch {}/{}: loss {:.3} (focal {:.3}, centerness {:.3}, box {:.3}), {:.1} positives/box, val F1 {:.3} at score ≥ {:.2} ({}), {:.2} scenes/s",
+            rec.epoch,
+            opts.recipe.epochs,
+            rec.loss,
+            rec.focal,
+            rec.centerness,
+            rec.bbox,
+            rec.positives_per_box,
+            rec.val_f1,
+            rec.val_threshold,
+            OcclusionLevel::SCORED.iter().map(|l| format!("{} {:.3}", l.name(), rec.val_f1_levels.get(l.name()).copied().unwrap_or(0.0))).collect::<Vec<_>>().join(", "),
+            rec.scenes_per_s
+        );
+        let is_best = state.history.iter().all(|h| rec.val_f1 > h.val_f1);
+        state.history.push(rec.clone());
+        state.epochs_done = epoch + 1;
+        if is_best {
+            state.best_epoch = epoch + 1;
+            save_weights(&model, &best_path, false)?;
+            let settings = DetectorSettings { inference: InferenceConfig::default(), min_score: rec.val_threshold };
+            scenes::export::write_atomic(&DetectorSettings::path(&best_path), (serde_json::to_string_pretty(&settings)? + "\n").as_bytes())?;
+        }
+        // Weights and optimiser first, the state last: a state on disk always has its files.
+        save_weights(&model, &last, false)?;
+        save_optimizer(&opt, &last_opt)?;
+        scenes::export::write_atomic(&state_path, (serde_json::to_string_pretty(&state)? + "\n").as_bytes())?;
+        write_history(&opts.out, &state)?;
+    }
+    Ok(state.history)
+}
+
+fn write_history(out: &Path, state: &TrainState) -> Result<()> {
+    scenes::export::write_atomic(&out.join("history.json"), (serde_json::to_string_pretty(&state.history)? + "\n").as_bytes())?;
+    let svg = curve::training_curve_svg(&state.history, state.best_epoch)?;
+    scenes::export::write_atomic(&out.join("training_curve.svg"), svg.as_bytes())?;
+    Ok(())
+}
+
+fn scene_bar(progress: bool, len: usize, unit: &str) -> indicatif::ProgressBar {
+    let bar = if progress { indicatif::ProgressBar::new(len as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{{prefix}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}} {{msg}}"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("train");
+    bar
+}

@@ -1,0 +1,168 @@
+//! Training and validation scenes for `lychee-sim train`: generated in-process exactly as `eval` generates its
+//! scenes (scene → three captures → the paper's pipeline), from seeds disjoint from eval's, and cached on disk
+//! (`OUT/samples/`) so that epochs, resumes and ablations reuse them.
+//!
+//! Per scene: `SPLIT_NNNNN.ply` (the stitched, filtered, voxelised cloud in `base`, binary PLY) and
+//! `SPLIT_NNNNN.json` (seed, requested level, every target's picking point and measured level; written
+//! second, so a scene whose JSON exists is complete).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use detector::fcaf3d::TrainSample;
+use detector::{PlyFormat, PointCloud, DEFAULT_BOX_SIZE_M};
+use scenes::OcclusionLevel;
+
+use crate::evaluate::{calibrate, capture_scene, EvalContext};
+use crate::metrics::ScoredTarget;
+
+/// Which set a scene belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Scenes the network is trained on.
+    Train,
+    /// Scenes the score threshold and the best epoch are chosen on.
+    Val,
+}
+
+impl Split {
+    /// `train` or `val`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Train => "train",
+            Self::Val => "val",
+        }
+    }
+
+    /// The seed of scene `index` of this split: disjoint from `eval`'s (`eval/scene`) for any run seed.
+    #[must_use]
+    pub fn scene_seed(self, run_seed: u64, index: u64) -> u64 {
+        scenes::rng::derive_seed(run_seed, index, if self == Self::Train { "train/scene" } else { "train/val" })
+    }
+}
+
+/// One target of a cached scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleTarget {
+    /// Ground-truth picking point, `base`, metres.
+    pub picking_point: [f32; 3],
+    /// Measured occlusion level; `None`: hidden (no box, not scored).
+    pub level: Option<String>,
+}
+
+/// The JSON record of a cached scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SampleRecord {
+    /// Scene seed.
+    pub seed: u64,
+    /// Requested level of the primary target.
+    pub requested: String,
+    /// Every target of the scene.
+    pub targets: Vec<SampleTarget>,
+}
+
+/// A cached scene: its cloud and record.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    /// The stitched, voxelised cloud in `base`.
+    pub cloud: PointCloud,
+    /// Its seed, level and targets.
+    pub record: SampleRecord,
+}
+
+impl Sample {
+    /// The training sample: the cloud and a [`DEFAULT_BOX_SIZE_M`] box on every scored (not hidden) target.
+    #[must_use]
+    pub fn train_sample(&self) -> TrainSample {
+        let picks: Vec<[f32; 3]> = self.record.targets.iter().filter(|t| t.level.is_some()).map(|t| t.picking_point).collect();
+        TrainSample::from_cloud(&self.cloud, &picks, DEFAULT_BOX_SIZE_M)
+    }
+
+    /// The targets as the scorer sees them (no cut test: `cut_success` false).
+    #[must_use]
+    pub fn scored_targets(&self) -> Vec<ScoredTarget> {
+        self.record
+            .targets
+            .iter()
+            .map(|t| ScoredTarget {
+                picking_point: Vec3::from_array(t.picking_point),
+                level: t.level.as_deref().and_then(OcclusionLevel::from_name),
+                cut_success: false,
+            })
+            .collect()
+    }
+}
+
+fn paths(dir: &Path, split: Split, index: usize) -> (PathBuf, PathBuf) {
+    let stem = format!("{}_{index:05}", split.name());
+    (dir.join(format!("{stem}.ply")), dir.join(format!("{stem}.json")))
+}
+
+/// Reads a cached scene; `None` when it is not (completely) there.
+fn read_cached(dir: &Path, split: Split, index: usize, seed: u64) -> Result<Option<Sample>> {
+    let (ply, json) = paths(dir, split, index);
+    let Ok(text) = std::fs::read_to_string(&json) else { return Ok(None) };
+    let record: SampleRecord = serde_json::from_str(&text).with_context(|| format!("{}: not a sample record", json.display()))?;
+    if record.seed != seed {
+        anyhow::bail!("{}: scene seed {} but this run needs {seed} (another --seed? use another --out)", json.display(), record.seed);
+    }
+    let cloud = detector::read_ply(&ply).with_context(|| format!("cached sample {}", ply.display()))?;
+    Ok(Some(Sample { cloud, record }))
+}
+
+/// The scenes `0..count` of `split`, from the cache in `dir` or generated (in parallel) and cached. The
+/// requested level cycles over the scenario's levels. `on_scene` is called once per scene (progress).
+pub fn load_or_generate(
+    ctx: &EvalContext,
+    run_seed: u64,
+    split: Split,
+    count: usize,
+    dir: &Path,
+    on_scene: &(dyn Fn() + Sync),
+) -> Result<Vec<Sample>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let levels = ctx.scenario.requested_levels();
+    if levels.is_empty() {
+        anyhow::bail!("the scenario requests no occlusion levels");
+    }
+    // The hand-eye estimates eval would use, cached between runs.
+    let estimates: Vec<nalgebra::Isometry3<f64>> =
+        calibrate(ctx, run_seed, false)?.iter().map(sim::calibration::CalibrationReport::flange_from_depth).collect();
+    let thresholds = &ctx.scenario.scene.occlusion;
+    (0..count)
+        .into_par_iter()
+        .map(|index| {
+            let seed = split.scene_seed(run_seed, index as u64);
+            if let Some(s) = read_cached(dir, split, index, seed)? {
+                on_scene();
+                return Ok(s);
+            }
+            let requested = levels[index % levels.len()];
+            let x_hat = &estimates[index % estimates.len()];
+            let captured = capture_scene(ctx, seed, requested, x_hat)?;
+            let targets = captured
+                .scene
+                .targets
+                .iter()
+                .map(|t| {
+                    let ratio = t.occlusion.as_ref().map_or(1.0, |o| o.ratio);
+                    let level = Some(thresholds.level(ratio)).filter(|&l| l != OcclusionLevel::Hidden);
+                    SampleTarget { picking_point: t.picking_point.to_array(), level: level.map(|l| l.name().to_string()) }
+                })
+                .collect();
+            let record = SampleRecord { seed, requested: requested.name().to_string(), targets };
+            let (ply, json) = paths(dir, split, index);
+            let mut bytes = Vec::new();
+            detector::write_ply_to(&captured.out.cloud_in_base, &mut bytes, PlyFormat::BinaryLittleEndian)?;
+            scenes::export::write_atomic(&ply, &bytes)?;
+            scenes::export::write_atomic(&json, (serde_json::to_string_pretty(&record)? + "\n").as_bytes())?;
+            on_scene();
+            Ok(Sample { cloud: captured.out.cloud_in_base, record })
+        })
+        .collect()
+}

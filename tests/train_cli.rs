@@ -1,0 +1,120 @@
+//! `lychee-sim train` end to end on a tiny set: the outputs are written, a run stopped after one epoch and
+//! resumed ends byte-identical to an uninterrupted one, the weights drive `eval --detector fcaf3d-lychee`
+//! and `detect`, and bad options or weight files fail with one line.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// A fast scenario: one or two clusters, one hand-eye calibration of 8 board views, no wind.
+const SCENARIO: &str = "name = \"train-test\"\nlevels = [\"unobstructed\", \"slight\", \"severe\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
+[scene]\nclusters_min = 1\nclusters_max = 2\n[hand_eye]\nposes = 8\ncalibrations = 1\n[physics]\nwind = \"calm\"\n";
+
+fn work_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("train_cli");
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("temp dir");
+        std::fs::write(d.join("scenario.toml"), SCENARIO).expect("scenario");
+        d
+    })
+}
+
+/// A private copy of the binary, so a rebuild between the runs cannot swap it.
+fn bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let copy = work_dir().join("lychee-sim");
+        std::fs::copy(env!("CARGO_BIN_EXE_lychee-sim"), &copy).expect("copy the binary");
+        copy
+    })
+}
+
+fn run(args: &[&str]) -> std::process::Output {
+    Command::new(bin()).args(args).env("RAYON_NUM_THREADS", "2").output().expect("run lychee-sim")
+}
+
+fn train(out: &Path, extra: &[&str]) -> std::process::Output {
+    let scenario = work_dir().join("scenario.toml");
+    let mut args = vec!["train", "--scenario", scenario.to_str().expect("utf-8"), "--scenes", "3", "--val-scenes", "2", "--epochs", "2", "--seed", "5", "--no-progress", "--out", out.to_str().expect("utf-8")];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+fn ok(o: &std::process::Output) {
+    assert!(o.status.success(), "failed:\n{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_detect() {
+    let full = work_dir().join("full");
+    ok(&train(&full, &[]));
+    for f in ["fcaf3d-lychee.safetensors", "fcaf3d-lychee.json", "fcaf3d-lychee.detector.json", "last.safetensors", "last.optimizer.safetensors", "train_state.json", "history.json", "training_curve.svg", "samples/train_00002.ply", "samples/val_00001.json"] {
+        assert!(full.join(f).is_file(), "missing {f}");
+    }
+    let history: serde_json::Value = serde_json::from_slice(&std::fs::read(full.join("history.json")).expect("history")).expect("json");
+    assert_eq!(history.as_array().map(Vec::len), Some(2));
+    assert!(history[0]["loss"].as_f64().is_some_and(f64::is_finite));
+
+    // Stopped after one epoch, then resumed: the same bytes as the uninterrupted run (samples reused).
+    let parts = work_dir().join("parts");
+    ok(&train(&parts, &["--stop-after", "1"]));
+    let state: serde_json::Value = serde_json::from_slice(&std::fs::read(parts.join("train_state.json")).expect("state")).expect("json");
+    assert_eq!(state["epochs_done"], 1);
+    ok(&train(&parts, &["--resume"]));
+    for f in ["last.safetensors", "last.optimizer.safetensors", "fcaf3d-lychee.safetensors", "history.json"] {
+        let a = std::fs::read(full.join(f)).expect("a");
+        let b = std::fs::read(parts.join(f)).expect("b");
+        if f == "history.json" {
+            // Wall-clock fields differ; the figures must not.
+            let strip = |bytes: &[u8]| -> serde_json::Value {
+                let mut v: serde_json::Value = serde_json::from_slice(bytes).expect("json");
+                for e in v.as_array_mut().expect("array") {
+                    e.as_object_mut().expect("object").remove("scenes_per_s");
+                    e.as_object_mut().expect("object").remove("val_s");
+                }
+                v
+            };
+            assert_eq!(strip(&a), strip(&b), "history differs after resume");
+        } else {
+            assert!(a == b, "{f} differs after resume");
+        }
+    }
+    // A resume with other options is refused.
+    let o = train(&parts, &["--resume", "--lr", "0.01"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other options"));
+
+    // The weights drive eval and detect.
+    let weights = full.join("fcaf3d-lychee.safetensors");
+    let eval_out = work_dir().join("eval");
+    let scenario = work_dir().join("scenario.toml");
+    let o = run(&["eval", "--scenario", scenario.to_str().expect("utf-8"), "--detector", "fcaf3d-lychee", "--weights", weights.to_str().expect("utf-8"), "--scenes-per-level", "1", "--no-progress", "--out", eval_out.to_str().expect("utf-8")]);
+    ok(&o);
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(eval_out.join("report.json")).expect("report")).expect("json");
+    assert_eq!(report["detector"], "fcaf3d-lychee");
+    let dets = work_dir().join("dets.json");
+    let o = run(&["detect", "--input", full.join("samples/val_00000.ply").to_str().expect("utf-8"), "--detector", "fcaf3d-lychee", "--weights", weights.to_str().expect("utf-8"), "--out", dets.to_str().expect("utf-8")]);
+    ok(&o);
+    assert!(dets.is_file());
+
+    // A weights file of another shape, a missing one, and weights for a detector that takes none.
+    let bad = work_dir().join("bad.safetensors");
+    std::fs::write(&bad, b"not a safetensors file").expect("write");
+    std::fs::copy(full.join("fcaf3d-lychee.json"), work_dir().join("bad.json")).expect("copy");
+    for (w, det, needle) in [
+        (bad.to_str().expect("utf-8"), "fcaf3d-lychee", "not a safetensors file"),
+        ("/nonexistent/w.safetensors", "fcaf3d-lychee", "w.json"),
+        (weights.to_str().expect("utf-8"), "geometric", "takes none"),
+    ] {
+        let o = run(&["eval", "--scenario", scenario.to_str().expect("utf-8"), "--detector", det, "--weights", w, "--scenes-per-level", "1", "--no-progress", "--out", work_dir().join("eval_bad").to_str().expect("utf-8")]);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let o = train(&work_dir().join("bad_opts"), &["--epochs", "0"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("epochs"));
+}
