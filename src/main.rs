@@ -145,48 +145,27 @@ enum Command {
     /// validation F1 per epoch; writes OUT/fcaf3d-lychee.safetensors (best epoch), checkpoints for --resume,
     /// history.json and training_curve.svg.
     Train {
-        /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
-        #[arg(long, default_value = "paper")]
-        scenario: String,
-        /// Model preset: `cpu` (documented light config), `paper` or `fcaf3d`.
-        #[arg(long, default_value = "cpu")]
-        preset: String,
-        /// Turn the squeeze-excitation blocks off (the paper's ablation).
-        #[arg(long)]
-        no_se: bool,
-        /// Training scenes.
-        #[arg(long, default_value_t = 120)]
-        scenes: usize,
-        /// Validation scenes (choose the best epoch and the score threshold).
-        #[arg(long, default_value_t = 30)]
-        val_scenes: usize,
-        /// Epochs (FCAF3D: 12, learning rate ×0.1 after 8 and 11; milestones scale with --epochs).
-        #[arg(long, default_value_t = 12)]
-        epochs: usize,
-        /// Scenes per optimisation step.
-        #[arg(long, default_value_t = 1)]
-        batch_size: usize,
-        /// Initial learning rate (AdamW).
-        #[arg(long, default_value_t = 1e-3)]
-        lr: f64,
-        /// Train without the augmentations (flips, ±5°, scale 0.9–1.1, σ 0.1 m translation).
-        #[arg(long)]
-        no_augment: bool,
-        /// Run seed: scene seeds, order, augmentations (default: the scenario's).
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Output folder.
-        #[arg(long, default_value = "out/train")]
-        out: PathBuf,
+        #[command(flatten)]
+        args: TrainArgs,
         /// Continue an interrupted run in OUT (same options).
         #[arg(long)]
         resume: bool,
         /// Stop after this many epochs of this invocation (continue later with --resume).
         #[arg(long)]
         stop_after: Option<usize>,
-        /// No progress bars.
-        #[arg(long)]
-        no_progress: bool,
+    },
+    /// The paper's Table 2 on our data (voxels none vs 1 cm, SE off/on, layer 4 at 2×) and the plain FCAF3D
+    /// row of Table 1, each trained with the same recipe on the same scenes, scored on held-out test scenes;
+    /// prints the table and writes OUT/ablation.json and OUT/ablation.md.
+    Ablate {
+        #[command(flatten)]
+        args: TrainArgs,
+        /// Held-out test scenes every row is scored on.
+        #[arg(long, default_value_t = 30)]
+        test_scenes: usize,
+        /// Only these rows (comma-separated: fcaf3d-lychee, no-voxel, no-se, layer4-2x, fcaf3d-plain).
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
     },
     /// Write a synthetic training set: per scene the three captures (colour, DEPTH16, IR16, calibrations, arm
     /// poses), the labelled stitched cloud and ground truth, plus mmdetection3d, COCO-keypoint and YOLO-pose
@@ -239,6 +218,75 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+}
+
+/// The options `train` and `ablate` share.
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Model preset: `cpu` (documented light config), `paper` or `fcaf3d`.
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Turn the squeeze-excitation blocks off (the paper's ablation).
+    #[arg(long)]
+    no_se: bool,
+    /// Training scenes.
+    #[arg(long, default_value_t = 120)]
+    scenes: usize,
+    /// Validation scenes (choose the best epoch and the score threshold).
+    #[arg(long, default_value_t = 30)]
+    val_scenes: usize,
+    /// Epochs (FCAF3D: 12, learning rate ×0.1 after 8 and 11; milestones scale with --epochs).
+    #[arg(long, default_value_t = 12)]
+    epochs: usize,
+    /// Scenes per optimisation step.
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// Initial learning rate (AdamW).
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Train without the augmentations (flips, ±5°, scale 0.9–1.1, σ 0.1 m translation).
+    #[arg(long)]
+    no_augment: bool,
+    /// Run seed: scene seeds, order, augmentations (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output folder.
+    #[arg(long, default_value = "out/train")]
+    out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+/// The evaluation context and training options of `args`.
+fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::TrainOptions)> {
+    let scenario = Scenario::load(&args.scenario)?;
+    let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
+    model.se = !args.no_se;
+    let epochs = args.epochs;
+    let mut recipe = detector::fcaf3d::TrainConfig { epochs, batch_size: args.batch_size, lr: args.lr, seed: args.seed.unwrap_or(scenario.seed), ..Default::default() };
+    // FCAF3D's milestones (after epochs 8 and 11 of 12), scaled to the requested length.
+    recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
+    if args.no_augment {
+        recipe.augmentation = detector::fcaf3d::Augmentation::none();
+    }
+    let ctx = EvalContext::new(scenario)?;
+    let opts = lychee_sim::train::TrainOptions {
+        model,
+        recipe,
+        train_scenes: args.scenes,
+        val_scenes: args.val_scenes,
+        out: args.out,
+        resume: false,
+        progress: !args.no_progress,
+        stop_after_epochs: None,
+        samples_dir: None,
+        input: lychee_sim::train::samples::CloudInput::Voxelised,
+    };
+    Ok((ctx, opts))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -340,18 +388,10 @@ fn run(cli: Cli) -> Result<()> {
             println!("{} detections ({:?} frame) → {}", dets.len(), frame, out.display());
             Ok(())
         }
-        Command::Train { scenario, preset, no_se, scenes, val_scenes, epochs, batch_size, lr, no_augment, seed, out, resume, stop_after, no_progress } => {
-            let scenario = Scenario::load(&scenario)?;
-            let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&preset).context("--preset")?;
-            model.se = !no_se;
-            let mut recipe = detector::fcaf3d::TrainConfig { epochs, batch_size, lr, seed: seed.unwrap_or(scenario.seed), ..Default::default() };
-            // FCAF3D's milestones (8 and 11 of 12 epochs), scaled to the requested length.
-            recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
-            if no_augment {
-                recipe.augmentation = detector::fcaf3d::Augmentation::none();
-            }
-            let ctx = EvalContext::new(scenario)?;
-            let opts = lychee_sim::train::TrainOptions { model, recipe, train_scenes: scenes, val_scenes, out: out.clone(), resume, progress: !no_progress, stop_after_epochs: stop_after };
+        Command::Train { args, resume, stop_after } => {
+            let (ctx, mut opts) = train_options(args)?;
+            opts.resume = resume;
+            opts.stop_after_epochs = stop_after;
             let history = lychee_sim::train::train(&ctx, &opts)?;
             if let Some(best) = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1)) {
                 println!(
@@ -359,9 +399,20 @@ fn run(cli: Cli) -> Result<()> {
                     best.epoch,
                     best.val_f1,
                     best.val_threshold,
-                    out.join("fcaf3d-lychee.safetensors").display()
+                    opts.out.join("fcaf3d-lychee.safetensors").display()
                 );
             }
+            Ok(())
+        }
+        Command::Ablate { args, test_scenes, only } => {
+            if test_scenes == 0 {
+                bail!("--test-scenes must be at least 1");
+            }
+            let (ctx, base) = train_options(args)?;
+            let opts = lychee_sim::train::ablate::AblateOptions { base, test_scenes, only };
+            let results = lychee_sim::train::ablate::ablate(&ctx, &opts)?;
+            print!("{}", lychee_sim::train::ablate::table(&results));
+            println!("→ {}", opts.base.out.join("ablation.json").display());
             Ok(())
         }
         Command::Generate { scenario, count, seed, shard, jpeg, threads, out, no_progress } => {

@@ -118,3 +118,22 @@ fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("epochs"));
 }
+
+#[test]
+fn ablate_trains_the_chosen_rows_and_writes_the_table() {
+    let out = work_dir().join("ablate");
+    let scenario = work_dir().join("scenario.toml");
+    let o = run(&["ablate", "--scenario", scenario.to_str().expect("utf-8"), "--scenes", "2", "--val-scenes", "1", "--test-scenes", "1", "--epochs", "1", "--seed", "7", "--only", "fcaf3d-lychee,fcaf3d-plain", "--no-progress", "--out", out.to_str().expect("utf-8")]);
+    ok(&o);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("| fcaf3d-lychee |") && stdout.contains("| fcaf3d-plain |") && !stdout.contains("| no-se |"), "{stdout}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("ablation.json")).expect("json")).expect("parse");
+    let rows = json["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2);
+    // The plain FCAF3D row has the wider layer 4.
+    assert!(rows[1]["parameters"].as_u64() > rows[0]["parameters"].as_u64());
+    assert!(out.join("ablation.md").is_file());
+    let o = run(&["ablate", "--scenario", scenario.to_str().expect("utf-8"), "--only", "tr3d", "--out", out.to_str().expect("utf-8")]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown ablation row"));
+}

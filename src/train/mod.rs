@@ -12,6 +12,7 @@
 //! Same seed, same options, same thread count: same weights. (The fused sparse convolution is bit-identical
 //! across thread counts, candle's reductions are not guaranteed to be.)
 
+pub mod ablate;
 pub mod curve;
 pub mod samples;
 
@@ -30,7 +31,7 @@ use scenes::OcclusionLevel;
 
 use crate::evaluate::EvalContext;
 use crate::metrics::{match_scene, score, ScoredDetection};
-use samples::{load_or_generate, Sample, Split};
+use samples::{load_or_generate, CloudInput, Sample, Split};
 
 /// The score thresholds the validation tries (the best by overall F1 is kept with the weights).
 pub const SCORE_THRESHOLDS: [f32; 19] = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
@@ -54,6 +55,10 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Stop (resumably) after this many epochs of this invocation, e.g. to fit a cluster job's time limit.
     pub stop_after_epochs: Option<usize>,
+    /// Where the scenes are cached (default `out/samples`; `ablate` shares one cache between its rows).
+    pub samples_dir: Option<PathBuf>,
+    /// Which pipeline cloud the network is given.
+    pub input: CloudInput,
 }
 
 /// One epoch's figures.
@@ -143,12 +148,12 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     }
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let seed = opts.recipe.seed;
-    let samples_dir = opts.out.join("samples");
+    let samples_dir = opts.samples_dir.clone().unwrap_or_else(|| opts.out.join("samples"));
     let t0 = Instant::now();
     let bar = scene_bar(opts.progress, opts.train_scenes + opts.val_scenes, "scenes");
     let tick = || bar.inc(1);
-    let train_set = load_or_generate(ctx, seed, Split::Train, opts.train_scenes, &samples_dir, &tick)?;
-    let val_set = load_or_generate(ctx, seed, Split::Val, opts.val_scenes, &samples_dir, &tick)?;
+    let train_set = load_or_generate(ctx, seed, Split::Train, opts.train_scenes, opts.input, &samples_dir, &tick)?;
+    let val_set = load_or_generate(ctx, seed, Split::Val, opts.val_scenes, opts.input, &samples_dir, &tick)?;
     bar.finish_and_clear();
     let n_boxes: usize = train_set.iter().map(|s| s.train_sample().boxes.len()).sum();
     eprintln!(

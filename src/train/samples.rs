@@ -4,7 +4,8 @@
 //!
 //! Per scene: `SPLIT_NNNNN.ply` (the stitched, filtered, voxelised cloud in `base`, binary PLY) and
 //! `SPLIT_NNNNN.json` (seed, requested level, every target's picking point and measured level; written
-//! second, so a scene whose JSON exists is complete).
+//! last, so a scene whose JSON exists is complete); with [`CloudInput::Stitched`] (the "no voxel
+//! downsampling" ablation) also `SPLIT_NNNNN.stitched.ply`, the cloud before the pipeline's voxel grid.
 
 use std::path::{Path, PathBuf};
 
@@ -27,6 +28,8 @@ pub enum Split {
     Train,
     /// Scenes the score threshold and the best epoch are chosen on.
     Val,
+    /// Held-out scenes `ablate` reports on (chosen on nothing).
+    Test,
 }
 
 impl Split {
@@ -36,14 +39,31 @@ impl Split {
         match self {
             Self::Train => "train",
             Self::Val => "val",
+            Self::Test => "test",
         }
     }
 
     /// The seed of scene `index` of this split: disjoint from `eval`'s (`eval/scene`) for any run seed.
     #[must_use]
     pub fn scene_seed(self, run_seed: u64, index: u64) -> u64 {
-        scenes::rng::derive_seed(run_seed, index, if self == Self::Train { "train/scene" } else { "train/val" })
+        let label = match self {
+            Self::Train => "train/scene",
+            Self::Val => "train/val",
+            Self::Test => "train/test",
+        };
+        scenes::rng::derive_seed(run_seed, index, label)
     }
+}
+
+/// Which cloud of the pipeline the network is given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CloudInput {
+    /// The paper's: stitched, filtered and voxel-downsampled at the scenario's voxel size (1 cm).
+    Voxelised,
+    /// Stitched and filtered, no voxel downsampling (the network's own 1 cm voxelisation keeps the first
+    /// point of each voxel instead of the centroid).
+    Stitched,
 }
 
 /// One target of a cached scene.
@@ -98,15 +118,22 @@ impl Sample {
     }
 }
 
-fn paths(dir: &Path, split: Split, index: usize) -> (PathBuf, PathBuf) {
+fn paths(dir: &Path, split: Split, index: usize, input: CloudInput) -> (PathBuf, PathBuf) {
     let stem = format!("{}_{index:05}", split.name());
-    (dir.join(format!("{stem}.ply")), dir.join(format!("{stem}.json")))
+    let ply = match input {
+        CloudInput::Voxelised => format!("{stem}.ply"),
+        CloudInput::Stitched => format!("{stem}.stitched.ply"),
+    };
+    (dir.join(ply), dir.join(format!("{stem}.json")))
 }
 
 /// Reads a cached scene; `None` when it is not (completely) there.
-fn read_cached(dir: &Path, split: Split, index: usize, seed: u64) -> Result<Option<Sample>> {
-    let (ply, json) = paths(dir, split, index);
+fn read_cached(dir: &Path, split: Split, index: usize, seed: u64, input: CloudInput) -> Result<Option<Sample>> {
+    let (ply, json) = paths(dir, split, index, input);
     let Ok(text) = std::fs::read_to_string(&json) else { return Ok(None) };
+    if !ply.is_file() {
+        return Ok(None);
+    }
     let record: SampleRecord = serde_json::from_str(&text).with_context(|| format!("{}: not a sample record", json.display()))?;
     if record.seed != seed {
         anyhow::bail!("{}: scene seed {} but this run needs {seed} (another --seed? use another --out)", json.display(), record.seed);
@@ -115,13 +142,15 @@ fn read_cached(dir: &Path, split: Split, index: usize, seed: u64) -> Result<Opti
     Ok(Some(Sample { cloud, record }))
 }
 
-/// The scenes `0..count` of `split`, from the cache in `dir` or generated (in parallel) and cached. The
-/// requested level cycles over the scenario's levels. `on_scene` is called once per scene (progress).
+/// The scenes `0..count` of `split` with the cloud `input`, from the cache in `dir` or generated (in
+/// parallel) and cached. The requested level cycles over the scenario's levels. `on_scene` is called once per
+/// scene (progress).
 pub fn load_or_generate(
     ctx: &EvalContext,
     run_seed: u64,
     split: Split,
     count: usize,
+    input: CloudInput,
     dir: &Path,
     on_scene: &(dyn Fn() + Sync),
 ) -> Result<Vec<Sample>> {
@@ -138,7 +167,7 @@ pub fn load_or_generate(
         .into_par_iter()
         .map(|index| {
             let seed = split.scene_seed(run_seed, index as u64);
-            if let Some(s) = read_cached(dir, split, index, seed)? {
+            if let Some(s) = read_cached(dir, split, index, seed, input)? {
                 on_scene();
                 return Ok(s);
             }
@@ -156,13 +185,23 @@ pub fn load_or_generate(
                 })
                 .collect();
             let record = SampleRecord { seed, requested: requested.name().to_string(), targets };
-            let (ply, json) = paths(dir, split, index);
-            let mut bytes = Vec::new();
-            detector::write_ply_to(&captured.out.cloud_in_base, &mut bytes, PlyFormat::BinaryLittleEndian)?;
-            scenes::export::write_atomic(&ply, &bytes)?;
+            let (ply, json) = paths(dir, split, index, CloudInput::Voxelised);
+            let write = |cloud: &PointCloud, path: &Path| -> Result<()> {
+                let mut bytes = Vec::new();
+                detector::write_ply_to(cloud, &mut bytes, PlyFormat::BinaryLittleEndian)?;
+                Ok(scenes::export::write_atomic(path, &bytes)?)
+            };
+            write(&captured.out.cloud_in_base, &ply)?;
+            if input == CloudInput::Stitched {
+                write(&captured.out.stitched_in_base, &paths(dir, split, index, input).0)?;
+            }
             scenes::export::write_atomic(&json, (serde_json::to_string_pretty(&record)? + "\n").as_bytes())?;
             on_scene();
-            Ok(Sample { cloud: captured.out.cloud_in_base, record })
+            let cloud = match input {
+                CloudInput::Voxelised => captured.out.cloud_in_base,
+                CloudInput::Stitched => captured.out.stitched_in_base,
+            };
+            Ok(Sample { cloud, record })
         })
         .collect()
 }
