@@ -83,8 +83,10 @@ impl AdamW {
         let gs: Vec<Tensor> = self
             .vars
             .iter()
+            // Detached: a gradient computed from variables carries their graph, and moments built on it would
+            // chain every step's graph to the next (unbounded memory).
             .map(|var| match grads.get(var.as_tensor()) {
-                Some(g) => Ok(g.clone()),
+                Some(g) => Ok(g.detach()),
                 None => var.as_tensor().zeros_like(),
             })
             .collect::<candle_core::Result<_>>()
@@ -110,8 +112,8 @@ impl AdamW {
                 .map_err(&t)?;
             let theta = var.as_tensor().affine(1.0 - self.lr * self.weight_decay, 0.0).and_then(|th| th - update.affine(self.lr, 0.0)?).map_err(&t)?;
             var.set(&theta).map_err(&t)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            self.m[i] = m.detach();
+            self.v[i] = v.detach();
         }
         Ok(norm)
     }
@@ -138,5 +140,20 @@ mod tests {
         let v = x.as_tensor().to_vec1::<f32>().expect("v");
         assert!(v.iter().all(|a| a.abs() < 0.05), "{v:?}");
         assert_eq!(opt.steps(), 200);
+    }
+
+    #[test]
+    fn fcaf3d_adamw_moments_hold_no_graph() {
+        // A gradient of `w · x` w.r.t. `x` is built from `w`, a variable: it tracks ops. Moments kept from it
+        // would chain every step's graph (the 24 GB training run this test stands for).
+        let x = Var::from_tensor(&Tensor::new(&[1f32, 2.0], &Device::Cpu).expect("t")).expect("v");
+        let w = Var::from_tensor(&Tensor::new(&[3f32, 4.0], &Device::Cpu).expect("t")).expect("v");
+        let mut opt = AdamW::new(vec![x.clone(), w.clone()], 0.01, 0.0, 10.0);
+        for _ in 0..3 {
+            let loss = x.as_tensor().mul(w.as_tensor()).and_then(|p| p.sqr()).and_then(|s| s.sum_all()).expect("loss");
+            opt.backward_step(&loss).expect("step");
+        }
+        let (m, v) = opt.moments();
+        assert!(m.iter().chain(v).all(|t| !t.track_op()));
     }
 }
