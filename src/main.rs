@@ -534,6 +534,21 @@ enum BenchWhat {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// The learned detector on one stitched cloud (default: the default eval's first scene).
+    Fcaf3d {
+        /// A stitched cloud in the base frame (PLY); default: captured from the default scenario.
+        #[arg(long)]
+        input: Option<PathBuf>,
+        /// Weights (default: the shipped ones).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
     SparseConv {
         /// Voxels of the seeded surface-like test tensor (1 cm voxels).
@@ -565,6 +580,10 @@ fn bench_command(what: BenchWhat) -> Result<()> {
         }
         BenchWhat::Voxel { input, runs, threads } => serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?,
         BenchWhat::Sor { input, runs, threads } => serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?,
+        BenchWhat::Fcaf3d { input, weights, runs, threads } => {
+            let ctx = EvalContext::new(Scenario::load("paper")?)?;
+            serde_json::to_string(&bench::bench_fcaf3d(&ctx, input.as_deref(), weights.as_deref(), runs, threads)?)?
+        }
         BenchWhat::SparseConv { voxels, channels, runs, threads } => {
             serde_json::to_string(&bench::bench_sparse_conv(voxels, channels, runs, threads)?)?
         }
