@@ -107,11 +107,17 @@ impl ExternalDetector {
         }
         let file = std::fs::File::open(&output)
             .with_context(|| format!("{}: exited 0 but wrote no {}{}", what(), output.display(), stderr_tail(&stderr_path)))?;
-        let dets = detector::read_detections_json(std::io::BufReader::new(file))
-            .with_context(|| format!("{}: malformed detections.json", what()))?;
-        validate(&dets).with_context(|| format!("{}: detections.json", what()))?;
-        Ok(dets)
+        read_detections(std::io::BufReader::new(file)).with_context(what)
     }
+}
+
+/// Reads and checks an external detector's `detections.json` (the schema of [`detector::write_detections_json`];
+/// finite values, positive box sizes, scores in (0, 1], unit stem axes). The entry point of the
+/// `detections_json` fuzz target.
+pub fn read_detections(r: impl std::io::Read) -> Result<Vec<Detection>> {
+    let dets = detector::read_detections_json(r).context("malformed detections.json")?;
+    validate(&dets).context("detections.json")?;
+    Ok(dets)
 }
 
 fn path_str(p: &Path) -> Result<&str> {

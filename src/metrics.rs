@@ -389,3 +389,125 @@ mod tests {
         assert!(s.levels.values().all(|l| l.precision == 0.0 && l.recall == 0.0));
     }
 }
+
+/// Property tests of the matching and scoring invariants (Reliability issue). Needs the root dev-dependency
+/// `proptest = { version = "1", default-features = false, features = ["std"] }`.
+#[cfg(test)]
+mod proptests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Level codes 0..=2 are the scored levels, 3 a hidden target.
+    fn level_of(code: u8) -> Option<OcclusionLevel> {
+        OcclusionLevel::SCORED.get(usize::from(code)).copied()
+    }
+
+    /// Up to 8 targets and 10 detections in a 0.1 m cube, so that match radii of 0.005–0.06 m give every
+    /// mix of contested, shared and out-of-reach targets.
+    fn scene() -> impl Strategy<Value = (Vec<ScoredTarget>, Vec<ScoredDetection>, f32)> {
+        let p = || (0.0f32..0.1, 0.0f32..0.1, 0.0f32..0.1).prop_map(|(x, y, z)| Vec3::new(x, y, z));
+        let target = (p(), 0u8..4, any::<bool>())
+            .prop_map(|(picking_point, code, cut_success)| ScoredTarget { picking_point, level: level_of(code), cut_success });
+        // Scores from a small set, so ties (kept in detector order) are common.
+        let detection = (p(), 1u8..6).prop_map(|(picking_point, s)| ScoredDetection { picking_point, score: f32::from(s) / 5.0 });
+        (prop::collection::vec(target, 0..8), prop::collection::vec(detection, 0..10), 0.005f32..0.06)
+    }
+
+    fn total<K>(m: &BTreeMap<K, usize>) -> usize {
+        m.values().sum()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// Per level TP + FN = scored targets; every detection is exactly one of TP, FP (attributed or not) or
+        /// matched-hidden, so TP + FP = detections when no target is hidden; the per-detection outcomes agree
+        /// with the counts; TPs lie within the radius; and no FP has an unmatched target within the radius
+        /// (greedy matching would have taken it), so FN is bounded by the targets no FP reaches.
+        #[test]
+        fn match_scene_counts_add_up((targets, dets, radius) in scene()) {
+            let m = match_scene(&targets, &dets, radius);
+            let tp_total: usize = m.tp.values().map(Vec::len).sum();
+            for l in OcclusionLevel::SCORED {
+                let scored = targets.iter().filter(|t| t.level == Some(l)).count();
+                let tp = m.tp.get(&l).map_or(0, Vec::len);
+                let fn_ = m.fn_.get(&l).copied().unwrap_or(0);
+                prop_assert_eq!(m.targets.get(&l).copied().unwrap_or(0), scored);
+                prop_assert_eq!(tp + fn_, scored, "level {:?}", l);
+                let cut = targets.iter().filter(|t| t.level == Some(l) && t.cut_success).count();
+                prop_assert_eq!(m.cut.get(&l).copied().unwrap_or(0), cut);
+                // Targets of this level that no FP detection reaches: only they can be missed.
+                let fp_points: Vec<Vec3> = dets
+                    .iter()
+                    .zip(&m.outcomes)
+                    .filter(|(_, o)| matches!(o, DetectionOutcome::Fp(_)))
+                    .map(|(d, _)| d.picking_point)
+                    .collect();
+                let unreached = targets
+                    .iter()
+                    .filter(|t| t.level == Some(l))
+                    .filter(|t| fp_points.iter().all(|p| t.picking_point.distance(*p) > radius))
+                    .count();
+                prop_assert!(fn_ <= unreached, "level {:?}: {} FN but only {} targets out of every FP's reach", l, fn_, unreached);
+                let fp_outcomes = m.outcomes.iter().filter(|o| **o == DetectionOutcome::Fp(Some(l))).count();
+                prop_assert_eq!(m.fp.get(&l).copied().unwrap_or(0), fp_outcomes);
+                let tp_outcomes = m.outcomes.iter().filter(|o| **o == DetectionOutcome::Tp(l)).count();
+                prop_assert_eq!(tp, tp_outcomes);
+            }
+            let fp_total = total(&m.fp) + m.fp_unattributed;
+            prop_assert_eq!(m.outcomes.len(), dets.len());
+            prop_assert_eq!(tp_total + fp_total + m.matched_hidden, dets.len());
+            prop_assert_eq!(m.outcomes.iter().filter(|o| **o == DetectionOutcome::Hidden).count(), m.matched_hidden);
+            prop_assert_eq!(m.outcomes.iter().filter(|o| **o == DetectionOutcome::Fp(None)).count(), m.fp_unattributed);
+            if targets.iter().all(|t| t.level.is_some()) {
+                prop_assert_eq!(m.matched_hidden, 0);
+                prop_assert_eq!(tp_total + fp_total, dets.len());
+            }
+            if targets.iter().any(|t| t.level.is_some()) {
+                prop_assert_eq!(m.fp_unattributed, 0);
+            }
+            prop_assert!(tp_total + m.matched_hidden <= targets.len().min(dets.len()));
+            for e in m.tp.values().flatten() {
+                prop_assert!(e.length() <= radius * (1.0 + 1e-6), "TP error {} beyond radius {}", e.length(), radius);
+            }
+        }
+
+        /// Scoring several scenes: each level and the overall figures keep TP + FN = targets, the overall TP + FP
+        /// equals the detections that did not take a hidden target, the levels add up to the overall, and the
+        /// PR curve of the outcomes ends at the overall precision and recall.
+        #[test]
+        fn score_adds_up_over_scenes(scenes in prop::collection::vec(scene(), 1..4)) {
+            let matches: Vec<SceneMatch> = scenes.iter().map(|(t, d, r)| match_scene(t, d, *r)).collect();
+            let s = score(&matches);
+            let (mut t_sum, mut tp_sum, mut fp_sum, mut fn_sum) = (0, 0, 0, 0);
+            for l in s.levels.values() {
+                prop_assert_eq!(l.tp + l.fn_, l.targets);
+                t_sum += l.targets;
+                tp_sum += l.tp;
+                fp_sum += l.fp;
+                fn_sum += l.fn_;
+            }
+            let o = &s.overall;
+            prop_assert_eq!(o.tp + o.fn_, o.targets);
+            prop_assert_eq!((o.targets, o.tp, o.fn_), (t_sum, tp_sum, fn_sum));
+            let unattributed: usize = matches.iter().map(|m| m.fp_unattributed).sum();
+            prop_assert_eq!(o.fp, fp_sum + unattributed);
+            let scored_dets: usize = scenes.iter().zip(&matches).map(|((_, d, _), m)| d.len() - m.matched_hidden).sum();
+            prop_assert_eq!(o.tp + o.fp, scored_dets);
+            let flags: Vec<(f32, bool)> = scenes
+                .iter()
+                .zip(&matches)
+                .flat_map(|((_, d, _), m)| d.iter().zip(&m.outcomes).filter(|(_, o)| **o != DetectionOutcome::Hidden).map(|(d, o)| (d.score, matches!(o, DetectionOutcome::Tp(_)))))
+                .collect();
+            let curve = pr_curve(&flags, o.targets);
+            if let Some(last) = curve.last() {
+                prop_assert!((last.precision - o.precision).abs() < 1e-12 && (last.recall - o.recall).abs() < 1e-12);
+            } else {
+                prop_assert_eq!(o.tp + o.fp, 0);
+            }
+            let ap = average_precision(&curve);
+            prop_assert!((0.0..=1.0 + 1e-12).contains(&ap), "AP {}", ap);
+            prop_assert!(ap <= o.recall + 1e-12 || o.targets == 0, "AP {} above the final recall {}", ap, o.recall);
+        }
+    }
+}

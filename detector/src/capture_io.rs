@@ -193,7 +193,12 @@ fn image_error(path: &Path, reason: impl Into<String>) -> DetectorError {
 /// Reads and parses a JSON file.
 fn read_json(path: &Path) -> Result<Value, DetectorError> {
     let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
-    serde_json::from_str(&text).map_err(|e| json_error(path, "(document)", e.to_string()))
+    parse_json(&text, path)
+}
+
+/// Parses JSON text; `path` names its source in errors.
+fn parse_json(text: &str, path: &Path) -> Result<Value, DetectorError> {
+    serde_json::from_str(text).map_err(|e| json_error(path, "(document)", e.to_string()))
 }
 
 /// A rigid transform from a row-major 4×4 matrix: the rotation block orthonormal within `tolerance`
@@ -276,7 +281,14 @@ fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, 
 ///
 /// Errors name the file and the field (`depth_camera.fx_px`, `color_from_depth_row_major_m[3]`, …).
 pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, DetectorError> {
-    let doc = read_json(path)?;
+    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
+    parse_calibration_json(&text, path)
+}
+
+/// [`read_calibration_json`] on the text of a `calibration.json`; `path` names its source in errors (it is not
+/// opened). The entry point of the `calibration_json` fuzz target.
+pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibration, DetectorError> {
+    let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
     root.deny_unknown(&[
         "format",
@@ -498,7 +510,14 @@ pub fn read_capture_dir(
 /// under `intrinsic`) as a distortion-free lens. `intrinsic_matrix` is column-major
 /// `[fx, 0, 0, 0, fy, 0, cx, cy, 1]`; a skewed or row-major matrix is refused. Other keys are ignored.
 pub fn read_open3d_intrinsic(path: &Path) -> Result<RationalLens, DetectorError> {
-    let doc = read_json(path)?;
+    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
+    parse_open3d_intrinsic(&text, path)
+}
+
+/// [`read_open3d_intrinsic`] on the text of an `intrinsic.json`; `path` names its source in errors (it is not
+/// opened). Used by the `calibration_json` fuzz target.
+pub fn parse_open3d_intrinsic(text: &str, path: &Path) -> Result<RationalLens, DetectorError> {
+    let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
     let intrinsic = if root.map.contains_key("intrinsic_matrix") {
         root

@@ -43,7 +43,8 @@ pub fn remove_statistical_outlier(
     }
     cloud.validate()?;
     if cloud.is_empty() {
-        return Ok((PointCloud::new(), Vec::new()));
+        // The same optional arrays as the input, as for a non-empty cloud.
+        return Ok((cloud.select(&[]), Vec::new()));
     }
     // The tree and the queries run over a Morton-ordered copy of the points: neighbouring queries follow
     // each other and their neighbours lie close in memory, so the kd-tree walk and the f64 distance
@@ -149,6 +150,14 @@ mod tests {
         let (empty, idx) =
             remove_statistical_outlier(&PointCloud::new(), 20, 2.0).expect("empty ok");
         assert!(empty.is_empty() && idx.is_empty());
+        // Found by the property tests: an empty labelled cloud kept no (empty) labels.
+        let labelled = PointCloud {
+            labels: Some(vec![]),
+            instances: Some(vec![]),
+            ..PointCloud::default()
+        };
+        let (empty, _) = remove_statistical_outlier(&labelled, 20, 2.0).expect("empty ok");
+        assert_eq!((empty.labels, empty.instances), (Some(vec![]), Some(vec![])));
         let mut nan = cloud.clone();
         nan.positions[3] = Vec3::NAN;
         assert!(matches!(

@@ -20,7 +20,7 @@ use crate::point_cloud::PointCloud;
 /// Means are accumulated in f64 in ascending point order; the output is sorted by voxel index
 /// `(ix, iy, iz)` lexicographically, so it is deterministic (Open3D's order is arbitrary: compare as sets).
 ///
-/// An empty cloud gives an empty cloud. Errors on a non-positive or non-finite voxel size, a non-finite point,
+/// An empty cloud gives an empty cloud with the same optional arrays (normals, labels, instances). Errors on a non-positive or non-finite voxel size, a non-finite point,
 /// or a cloud so large relative to the voxel that indices would overflow `i32` (as Open3D refuses it).
 pub fn voxel_down_sample(
     cloud: &PointCloud,
@@ -35,7 +35,8 @@ pub fn voxel_down_sample(
     }
     cloud.validate()?;
     if cloud.is_empty() {
-        return Ok(PointCloud::new());
+        // Keeps which optional arrays the input carries (an empty labelled cloud stays labelled).
+        return Ok(cloud.select(&[]));
     }
     let voxel = f64::from(voxel_size_m);
     let (min_bound, max_bound) = cloud.positions.iter().fold(
@@ -268,6 +269,24 @@ mod tests {
             ..PointCloud::default()
         };
         assert!(voxel_down_sample(&bad, 0.01).is_err());
+    }
+
+    /// Found by the property tests: an empty labelled cloud came back without its (empty) labels and
+    /// instances, unlike a non-empty one.
+    #[test]
+    fn empty_cloud_keeps_its_optional_arrays() {
+        let cloud = PointCloud {
+            labels: Some(vec![]),
+            instances: Some(vec![]),
+            normals: Some(vec![]),
+            ..PointCloud::default()
+        };
+        let down = voxel_down_sample(&cloud, 0.002).expect("empty");
+        assert!(down.is_empty());
+        assert_eq!(
+            (down.normals, down.labels, down.instances),
+            (Some(vec![]), Some(vec![]), Some(vec![]))
+        );
     }
 
     #[test]
