@@ -75,3 +75,19 @@ impl SceneDetector {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_weights_load_and_weights_are_refused_elsewhere() {
+        let d = SceneDetector::from_name(LEARNED_NAME, Duration::from_secs(1), None).expect("the shipped weights load");
+        let SceneDetector::Learned(d) = d else { panic!("not the learned detector") };
+        assert!((0.0..=1.0).contains(&d.min_score));
+        assert!(d.detect(&PointCloud::new()).expect("empty cloud").is_empty());
+        let err = SceneDetector::from_name("geometric", Duration::from_secs(1), Some(&shipped_weights())).expect_err("weights refused");
+        assert!(err.to_string().contains("takes none"));
+        assert!(SceneDetector::from_name("fcaf3d", Duration::from_secs(1), None).is_err());
+    }
+}
