@@ -74,7 +74,8 @@ pub struct AblationResult {
     pub test_recall: f64,
     /// Test F1 per level.
     pub test_f1_levels: BTreeMap<String, f64>,
-    /// Training wall time, seconds (scene generation excluded: the cache is shared).
+    /// Wall time of the row's `train` call, seconds: the epochs and validations, plus generating any scenes the
+    /// shared cache lacked (the `no-voxel` row makes its stitched clouds the first time).
     pub train_s: f64,
     /// Mean inference time per test scene, milliseconds.
     pub inference_ms: f64,
