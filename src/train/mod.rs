@@ -33,8 +33,9 @@ use crate::evaluate::EvalContext;
 use crate::metrics::{match_scene, score, ScoredDetection};
 use samples::{load_or_generate, CloudInput, Sample, Split};
 
-/// The score thresholds the validation tries (the best by overall F1 is kept with the weights).
-pub const SCORE_THRESHOLDS: [f32; 19] = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
+/// The score thresholds the validation tries (the best by overall F1 is kept with the weights). Down to 0.01,
+/// FCAF3D's own candidate threshold: small training budgets leave the network under-confident.
+pub const SCORE_THRESHOLDS: [f32; 22] = [0.01, 0.02, 0.03, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
 
 /// What `lychee-sim train` is asked to do.
 #[derive(Clone, Debug)]
