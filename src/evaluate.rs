@@ -363,17 +363,7 @@ pub fn evaluate_with_figures(
         .enumerate()
         .flat_map(|(li, &l)| (0..scenes_per_level).map(move |i| ((li * scenes_per_level + i) as u64, l)))
         .collect();
-    let bar = if progress {
-        indicatif::ProgressBar::new(jobs.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} scenes, {elapsed} elapsed, ETA {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("eval");
+    let bar = crate::progress::bar(progress, jobs.len(), "scenes", "eval");
     let mut outcomes: Vec<SceneOutcome> = jobs
         .par_iter()
         .map(|&(index, level)| {

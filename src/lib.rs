@@ -15,6 +15,7 @@ pub mod handeye_cache;
 pub mod metrics;
 pub mod render_cmd;
 pub mod preview;
+pub mod progress;
 pub mod report;
 pub mod report_html;
 pub mod report_plots;

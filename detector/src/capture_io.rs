@@ -379,16 +379,7 @@ pub fn write_flange_pose(
         });
     }
     let text = serde_json::to_string_pretty(&serde_json::json!({ "base_from_flange": rows }))?;
-    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let result = std::fs::write(&tmp, text.as_bytes())
-        .map_err(|e| io_error(&tmp, e))
-        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| io_error(path, e)));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    crate::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, text.as_bytes()).map_err(|e| io_error(tmp, e)))
 }
 
 /// Decodes an image file (format from its content).

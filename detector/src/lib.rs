@@ -6,6 +6,7 @@
 
 mod spatial;
 
+mod atomic_file;
 pub mod capture;
 pub mod capture_io;
 pub mod cluster;

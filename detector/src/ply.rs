@@ -12,7 +12,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Read, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::Vec3;
 
@@ -757,21 +757,13 @@ pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(
         source,
     };
     check_writable(cloud, &path.display().to_string())?;
-    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(".tmp");
-    let tmp: PathBuf = path.with_file_name(tmp_name);
-    let result = (|| {
-        let file = File::create(&tmp).map_err(|e| io(&tmp, e))?;
+    crate::atomic_file::write_atomic(path, |tmp| {
+        let file = File::create(tmp).map_err(|e| io(tmp, e))?;
         let mut w = BufWriter::new(file);
-        write_records(cloud, &mut w, format).map_err(|e| io(&tmp, e))?;
-        let file = w.into_inner().map_err(|e| io(&tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| io(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| io(path, e))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+        write_records(cloud, &mut w, format).map_err(|e| io(tmp, e))?;
+        let file = w.into_inner().map_err(|e| io(tmp, e.into_error()))?;
+        file.sync_all().map_err(|e| io(tmp, e))
+    })
 }
 
 /// Writes `cloud` as PLY to any writer (no atomicity: see [`write_ply`] for files).
@@ -865,6 +857,7 @@ fn write_records(cloud: &PointCloud, w: &mut impl Write, format: PlyFormat) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     fn full_cloud() -> PointCloud {
         let n = 50usize;

@@ -192,13 +192,7 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
         if estimates.is_empty() {
             bail!("the scenario runs no hand-eye calibration");
         }
-        let bar = if opts.progress { indicatif::ProgressBar::new(todo.len() as u64) } else { indicatif::ProgressBar::hidden() };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} scenes, {elapsed} elapsed, ETA {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        bar.set_prefix("generate");
+        let bar = crate::progress::bar(opts.progress, todo.len(), "scenes", "generate");
         // `threads` scenes in flight at a time: bounded memory, every core busy.
         for chunk in todo.chunks(threads.max(1)) {
             let done: Vec<Result<SceneRecord>> = chunk

@@ -16,9 +16,9 @@ use detector::fcaf3d::{Fcaf3dConfig, Fcaf3dDetector};
 use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};
-use super::{train, TrainOptions};
+use super::{scored_detections, train, TrainOptions};
 use crate::evaluate::EvalContext;
-use crate::metrics::{match_scene, score, ScoredDetection};
+use crate::metrics::{match_scene, score};
 
 /// One row of the ablation: a name, what it changes, the model and its input.
 #[derive(Clone, Debug)]
@@ -121,14 +121,7 @@ pub fn ablate(ctx: &EvalContext, opts: &AblateOptions) -> Result<Vec<AblationRes
         let ti = Instant::now();
         let matches: Vec<_> = test
             .iter()
-            .map(|s: &Sample| -> Result<_> {
-                let dets: Vec<ScoredDetection> = det
-                    .detect(&s.cloud)?
-                    .iter()
-                    .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
-                    .collect();
-                Ok(match_scene(&s.scored_targets(), &dets, ctx.scenario.match_radius_m))
-            })
+            .map(|s: &Sample| -> Result<_> { Ok(match_scene(&s.scored_targets(), &scored_detections(&det, s)?, ctx.scenario.match_radius_m)) })
             .collect::<Result<_>>()?;
         let inference_ms = ti.elapsed().as_secs_f64() * 1e3 / test.len().max(1) as f64;
         let sc = score(&matches);

@@ -106,21 +106,20 @@ pub struct TrainState {
     pub best_epoch: usize,
 }
 
-/// The validation of one model: the best threshold of [`SCORE_THRESHOLDS`] by overall F1, that F1, and the
-/// per-level F1 there.
-pub fn validate(model: Fcaf3d, val: &[Sample], radius_m: f32) -> Result<(Fcaf3d, f32, f64, std::collections::BTreeMap<String, f64>)> {
-    let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
-    let all: Vec<Vec<ScoredDetection>> = val
+/// `det`'s detections of `sample`'s cloud, as the scorer sees them.
+pub fn scored_detections(det: &Fcaf3dDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
+    Ok(det
+        .detect(&sample.cloud)
+        .with_context(|| format!("scene seed {}", sample.record.seed))?
         .iter()
-        .map(|s| {
-            Ok(det
-                .detect(&s.cloud)
-                .with_context(|| format!("validation scene seed {}", s.record.seed))?
-                .iter()
-                .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
-                .collect())
-        })
-        .collect::<Result<_>>()?;
+        .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
+        .collect())
+}
+
+/// The validation of `det`'s network: the best threshold of [`SCORE_THRESHOLDS`] by overall F1, that F1, and
+/// the per-level F1 there (`det.min_score` is not used: every threshold is tried).
+pub fn validate(det: &Fcaf3dDetector, val: &[Sample], radius_m: f32) -> Result<(f32, f64, std::collections::BTreeMap<String, f64>)> {
+    let all: Vec<Vec<ScoredDetection>> = val.iter().map(|s| scored_detections(det, s)).collect::<Result<_>>()?;
     let targets: Vec<_> = val.iter().map(Sample::scored_targets).collect();
     let mut best = (SCORE_THRESHOLDS[0], -1.0, Default::default());
     for &t in &SCORE_THRESHOLDS {
@@ -137,7 +136,7 @@ pub fn validate(model: Fcaf3d, val: &[Sample], radius_m: f32) -> Result<(Fcaf3d,
             best = (t, s.overall.f1, s.levels.iter().map(|(k, v)| (k.clone(), v.f1)).collect());
         }
     }
-    Ok((det.model, best.0, best.1.max(0.0), best.2))
+    Ok((best.0, best.1.max(0.0), best.2))
 }
 
 /// Runs the training; returns the history.
@@ -151,25 +150,25 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     let seed = opts.recipe.seed;
     let samples_dir = opts.samples_dir.clone().unwrap_or_else(|| opts.out.join("samples"));
     let t0 = Instant::now();
-    let bar = scene_bar(opts.progress, opts.train_scenes + opts.val_scenes, "scenes");
+    let bar = crate::progress::bar(opts.progress, opts.train_scenes + opts.val_scenes, "scenes", "train");
     let tick = || bar.inc(1);
     let train_set = load_or_generate(ctx, seed, Split::Train, opts.train_scenes, opts.input, &samples_dir, &tick)?;
     let val_set = load_or_generate(ctx, seed, Split::Val, opts.val_scenes, opts.input, &samples_dir, &tick)?;
     bar.finish_and_clear();
-    let n_boxes: usize = train_set.iter().map(|s| s.train_sample().boxes.len()).sum();
+    let train_samples: Vec<_> = train_set.iter().map(Sample::train_sample).collect();
+    let n_boxes: usize = train_samples.iter().map(|s| s.boxes.len()).sum();
     eprintln!(
         "train: {} training scenes ({n_boxes} boxes), {} validation scenes ready in {:.0} s",
         train_set.len(),
         val_set.len(),
         t0.elapsed().as_secs_f64()
     );
-    let train_samples: Vec<_> = train_set.iter().map(Sample::train_sample).collect();
 
     let last = opts.out.join("last.safetensors");
     let last_opt = opts.out.join("last.optimizer.safetensors");
     let state_path = opts.out.join("train_state.json");
     let best_path = opts.out.join("fcaf3d-lychee.safetensors");
-    let (mut model, mut opt, mut state) = if opts.resume {
+    let (model, mut opt, mut state) = if opts.resume {
         let text = std::fs::read_to_string(&state_path).with_context(|| format!("--resume: reading {}", state_path.display()))?;
         let state: TrainState = serde_json::from_str(&text).with_context(|| format!("{}: not a training state", state_path.display()))?;
         if state.recipe != opts.recipe || state.scenes != [opts.train_scenes, opts.val_scenes] {
@@ -189,6 +188,10 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         let state = TrainState { epochs_done: 0, recipe: opts.recipe.clone(), scenes: [opts.train_scenes, opts.val_scenes], history: Vec::new(), best_epoch: 0 };
         (model, opt, state)
     };
+    // The network lives in its detector (min_score 0: validation tries every threshold); training updates its
+    // variables in place.
+    let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+    let model = &det.model;
     eprintln!("train: model {} parameters", model.num_parameters());
 
     let batch = opts.recipe.batch_size;
@@ -198,8 +201,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         opt.lr = opts.recipe.lr_at_epoch(epoch);
         let mut order: Vec<usize> = (0..train_samples.len()).collect();
         order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, epoch as u64, "train/order")));
-        let bar = scene_bar(opts.progress, steps_per_epoch, "steps");
-        bar.set_prefix(format!("epoch {}/{}", epoch + 1, opts.recipe.epochs));
+        let bar = crate::progress::bar(opts.progress, steps_per_epoch, "steps", &format!("epoch {}/{}", epoch + 1, opts.recipe.epochs));
         let te = Instant::now();
         let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 4], 0usize, 0f64, 0usize);
         for (step, chunk) in order.chunks(batch).enumerate() {
@@ -211,7 +213,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
                 })
                 .collect();
             let refs: Vec<_> = augmented.iter().collect();
-            let st = train_step(&model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
+            let st = train_step(model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
             for (s, v) in sums.iter_mut().zip([st.loss, st.focal, st.centerness, st.bbox]) {
                 *s += f64::from(v);
             }
@@ -226,8 +228,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         bar.finish_and_clear();
         let steps_s = te.elapsed().as_secs_f64();
         let tv = Instant::now();
-        let (m, threshold, f1, levels) = validate(model, &val_set, ctx.scenario.match_radius_m)?;
-        model = m;
+        let (threshold, f1, levels) = validate(&det, &val_set, ctx.scenario.match_radius_m)?;
         let mean = |i: usize| (sums[i] / n.max(1) as f64) as f32;
         let rec = EpochRecord {
             epoch: epoch + 1,
@@ -262,12 +263,12 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         state.epochs_done = epoch + 1;
         if is_best {
             state.best_epoch = epoch + 1;
-            save_weights(&model, &best_path, false)?;
+            save_weights(model, &best_path, false)?;
             let settings = DetectorSettings { inference: InferenceConfig::default(), min_score: rec.val_threshold };
             scenes::export::write_atomic(&DetectorSettings::path(&best_path), (serde_json::to_string_pretty(&settings)? + "\n").as_bytes())?;
         }
         // Weights and optimiser first, the state last: a state on disk always has its files.
-        save_weights(&model, &last, false)?;
+        save_weights(model, &last, false)?;
         save_optimizer(&opt, &last_opt)?;
         scenes::export::write_atomic(&state_path, (serde_json::to_string_pretty(&state)? + "\n").as_bytes())?;
         write_history(&opts.out, &state)?;
@@ -282,13 +283,3 @@ fn write_history(out: &Path, state: &TrainState) -> Result<()> {
     Ok(())
 }
 
-fn scene_bar(progress: bool, len: usize, unit: &str) -> indicatif::ProgressBar {
-    let bar = if progress { indicatif::ProgressBar::new(len as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!("{{prefix}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}} {{msg}}"))
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("train");
-    bar
-}

@@ -14,6 +14,7 @@ use candle_core::{DType, Device, Tensor};
 use super::config::Fcaf3dConfig;
 use super::model::Fcaf3d;
 use super::optim::AdamW;
+use crate::atomic_file::write_atomic;
 use crate::error::DetectorError;
 
 /// The config file beside a weights file: same stem, `.json`.
@@ -24,15 +25,6 @@ pub fn config_path(weights: &Path) -> PathBuf {
 
 fn ckpt_err(path: &Path, reason: impl Into<String>) -> DetectorError {
     DetectorError::Checkpoint { path: path.display().to_string(), reason: reason.into() }
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
-fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<(), DetectorError>) -> Result<(), DetectorError> {
-    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")));
-    write(&tmp).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })?;
-    std::fs::rename(&tmp, path).map_err(|source| DetectorError::Io { path: path.display().to_string(), source })
 }
 
 /// The tensors a weights file holds for `model`: variables, then running statistics, by name.
