@@ -348,9 +348,11 @@ pub struct SparseConvBenchLine {
     pub min_s: f64,
     /// Median wall time of the same pass from composed candle ops (`sparse_conv_composed`), seconds.
     pub composed_median_s: f64,
+    /// Fastest composed run, seconds.
+    pub composed_min_s: f64,
     /// `composed_median_s / median_s`: the fused op's speed-up (issue 7 asks for ≥ 3).
     pub ratio: f64,
-    /// Runs timed per variant (after one warm-up each).
+    /// Runs timed per variant (after one warm-up each), the variants alternating.
     pub runs: usize,
     /// Voxels (rows) of the tensor.
     pub voxels: usize,
@@ -384,18 +386,34 @@ pub fn bench_sparse_conv(voxels: usize, channels: usize, runs: usize, threads: O
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let case = detector::sparse::synthetic::ConvBenchCase::new(voxels, channels, 7)?;
+    // The two variants alternate run by run (after one warm-up each), so that load from other processes on a
+    // shared machine falls on both alike.
     let (r, threads) = with_threads(threads, || -> Result<_> {
-        let fused = time_median(runs, || Ok(case.fused_step().map(|_| 0)?))?;
-        let composed = time_median(runs, || Ok(case.composed_step().map(|_| 0)?))?;
-        Ok((fused, composed))
+        case.fused_step()?;
+        case.composed_step()?;
+        let (mut fused, mut composed) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+        for _ in 0..runs.max(1) {
+            let t = Instant::now();
+            case.fused_step()?;
+            fused.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            case.composed_step()?;
+            composed.push(t.elapsed().as_secs_f64());
+        }
+        let median_min = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 2], v[0])
+        };
+        Ok((median_min(fused), median_min(composed)))
     })?;
-    let ((median_s, min_s, _), (composed_median_s, _, _)) = r?;
+    let ((median_s, min_s), (composed_median_s, composed_min_s)) = r?;
     let pairs = case.map.num_pairs();
     Ok(SparseConvBenchLine {
         name: "sparse_conv_k3_fwd_bwd".into(),
         median_s,
         min_s,
         composed_median_s,
+        composed_min_s,
         ratio: composed_median_s / median_s,
         runs,
         voxels: case.map.n_in,

@@ -2,7 +2,7 @@
 //! poses, run the perception pipeline and detector, and score the detections against the ground truth.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -57,7 +57,8 @@ impl EvalContext {
                 .with_context(|| {
                     format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES)
                 })?,
-        );
+        )
+        .with_calibration(scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?);
         let p = &scenario.pipeline;
         let pipeline = detector::PipelineConfig {
             color_filter: detector::ColorFilter { sigma1_red: p.color_sigma1_red, sigma2_green: p.color_sigma2_green },
@@ -69,6 +70,8 @@ impl EvalContext {
         let mut calibration = sim::calibration::CalibrationConfig::with_poses(scenario.hand_eye.poses);
         calibration.encoder = episode.encoder.clone();
         calibration.flange_from_depth_true = episode.flange_from_depth_true;
+        // The checkerboard is seen by the same device's colour camera as the captures.
+        calibration.calibration = episode.calibration.clone();
         calibration.validate()?;
         let detector = crate::detectors::SceneDetector::from_name(&scenario.detector.name, scenario.detector.timeout(), scenario.detector.weights.as_deref())?;
         Ok(Self {
@@ -104,6 +107,10 @@ impl StageTimes {
     }
 }
 
+/// A view whose valid depth pixels are fewer than this share of its image counts as blind
+/// ([`SceneOutcome::blind_views`]).
+pub const BLIND_VIEW_VALID_SHARE: f64 = 0.01;
+
 /// The result of one scene.
 pub struct SceneOutcome {
     /// The level requested for the primary target.
@@ -119,6 +126,9 @@ pub struct SceneOutcome {
     pub stitch: Vec<(OcclusionLevel, sim::stitch_error::StitchErrorStats)>,
     /// The collision check of the capture plan.
     pub arm_plan: ArmPlan,
+    /// Capture views that saw (almost) nothing: under [`BLIND_VIEW_VALID_SHARE`] of their depth pixels valid
+    /// (a camera inside or against a leaf, or facing empty space).
+    pub blind_views: usize,
     /// Hand-eye estimate error of the episode: (rotation rad, translation m).
     pub hand_eye_error: (f64, f64),
     /// Stage wall times.
@@ -154,7 +164,7 @@ pub fn build_scene(
     let poses = sim::episode::plan_views(&ctx.arm, target, &ctx.episode)
         .with_context(|| format!("scene seed {seed}: capture poses"))?;
     let generate = |poses: &[sim::capture_poses::CapturePose]| -> Result<Scene> {
-        let cameras = sim::episode::posed_cameras(poses);
+        let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, poses);
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
         scenes::generate(&ctx.scenario.scene, seed, level, &views).with_context(|| format!("scene seed {seed}"))
     };
@@ -227,7 +237,22 @@ pub fn capture_scene(
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
 ) -> Result<CapturedScene> {
     let t0 = Instant::now();
-    let (scene, poses, arm_plan) = build_scene(ctx, seed, Some(requested))?;
+    let built = build_scene(ctx, seed, Some(requested))?;
+    let scene_s = t0.elapsed().as_secs_f64();
+    let mut captured = capture_built_scene(ctx, seed, built, flange_from_depth_estimate)?;
+    captured.times.scene_s = scene_s;
+    Ok(captured)
+}
+
+/// [`capture_scene`] for a scene already built (with its capture poses and plan check): the captures and the
+/// pipeline. The scene may be any scene, e.g. one edited to be degenerate (no targets, everything hidden, a
+/// leaf over the lens); its `times.scene_s` is 0.
+pub fn capture_built_scene(
+    ctx: &EvalContext,
+    seed: u64,
+    (scene, poses, arm_plan): (Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan),
+    flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
+) -> Result<CapturedScene> {
     let t1 = Instant::now();
     let episode = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, flange_from_depth_estimate, seed)
         .with_context(|| format!("scene seed {seed}: capture"))?;
@@ -238,7 +263,7 @@ pub fn capture_scene(
         .with_context(|| format!("scene seed {seed}: pipeline"))?;
     let t3 = Instant::now();
     let times = StageTimes {
-        scene_s: (t1 - t0).as_secs_f64(),
+        scene_s: 0.0,
         capture_s: (t2 - t1).as_secs_f64(),
         pipeline_s: (t3 - t2).as_secs_f64(),
         detect_s: 0.0,
@@ -265,7 +290,24 @@ pub fn run_scene_with_preview(
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
     want_preview: bool,
 ) -> Result<SceneOutcome> {
-    let CapturedScene { scene, arm_plan, episode, out, times } = capture_scene(ctx, seed, requested, flange_from_depth_estimate)?;
+    let captured = capture_scene(ctx, seed, requested, flange_from_depth_estimate)?;
+    score_captured_scene(ctx, seed, requested, captured, want_preview)
+}
+
+/// The detector, the cut test and the scoring of a captured scene: the rest of [`run_scene_with_preview`].
+pub fn score_captured_scene(
+    ctx: &EvalContext,
+    seed: u64,
+    requested: OcclusionLevel,
+    captured: CapturedScene,
+    want_preview: bool,
+) -> Result<SceneOutcome> {
+    let CapturedScene { scene, arm_plan, episode, out, times } = captured;
+    let blind_views = episode
+        .captures
+        .iter()
+        .filter(|c| (c.capture.valid_depth_pixels() as f64) < BLIND_VIEW_VALID_SHARE * c.capture.depth_mm.len() as f64)
+        .count();
     let t3 = Instant::now();
     let dets = ctx.detector.detect(&out.cloud_in_base, seed)?;
     let t4 = Instant::now();
@@ -280,8 +322,13 @@ pub fn run_scene_with_preview(
             stem_axis_in_base: d.stem_axis_in_base.map(Vec3::from_array),
         })
         .collect();
-    let cuts = sim::cut::evaluate_cuts(&ctx.scenario.cut, &truth.mesh, &truth.targets, &requests)
-        .with_context(|| format!("scene seed {seed}: cut"))?;
+    // A scene without targets has nothing to cut (the cut test needs a target to judge a cut against).
+    let cuts = if truth.targets.is_empty() {
+        Vec::new()
+    } else {
+        sim::cut::evaluate_cuts(&ctx.scenario.cut, &truth.mesh, &truth.targets, &requests)
+            .with_context(|| format!("scene seed {seed}: cut"))?
+    };
     let harvested: std::collections::BTreeSet<u32> = cuts.iter().filter(|c| c.success).map(|c| c.target_id).collect();
     let thresholds = &ctx.scenario.scene.occlusion;
     let mut targets = Vec::with_capacity(truth.targets.len());
@@ -320,6 +367,7 @@ pub fn run_scene_with_preview(
         detections,
         stitch,
         arm_plan,
+        blind_views,
         hand_eye_error: episode.hand_eye_error(),
         times: StageTimes { detect_s: (t4 - t3).as_secs_f64(), ..times },
         preview,
@@ -392,6 +440,7 @@ pub fn evaluate_with_figures(
     for o in &outcomes {
         counts.total += o.targets.len();
         counts.scored += o.targets.iter().filter(|t| t.level.is_some()).count();
+        counts.scenes_without_scored_targets += usize::from(o.targets.iter().all(|t| t.level.is_none()));
     }
     counts.hidden = counts.total - counts.scored;
     counts.detections_on_hidden = headline.iter().map(|m| m.matched_hidden).sum();
@@ -426,6 +475,7 @@ pub fn evaluate_with_figures(
             scenes: outcomes.len(),
             replanned: outcomes.iter().filter(|o| o.arm_plan.replanned).count(),
             with_leaf_contacts: outcomes.iter().filter(|o| o.arm_plan.leaf_contacts > 0).count(),
+            blind_views: outcomes.iter().map(|o| o.blind_views).sum(),
         },
     };
     let mut stages = StageTimes::default();
@@ -487,7 +537,8 @@ pub fn prepare_output_dir(dir: &Path) -> Result<()> {
 }
 
 /// Writes `report.json`, `report.md`, `timing.json` and the hand-eye reports `handeye/calibration_K.json`
-/// into `dir` (created if missing); each file is written whole to a temporary name and renamed.
+/// into `dir` (created if missing), as one unit: every file is written whole under a temporary name and the
+/// set is renamed into place only when all are on disk, so a failure leaves none of them written or replaced.
 pub fn write_outputs(dir: &Path, report: &Report, timing: &Timing, calibrations: &[CalibrationReport]) -> Result<()> {
     write_outputs_with_figures(dir, report, timing, calibrations, None)
 }
@@ -502,29 +553,37 @@ pub fn write_outputs_with_figures(
     figures: Option<&ReportFigures>,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
-    let he_dir = dir.join("handeye");
-    std::fs::create_dir_all(&he_dir).with_context(|| format!("cannot create output folder {}", he_dir.display()))?;
+    // Everything is rendered to bytes first and written as one unit: a full disk or a read-only folder
+    // leaves no report half-written (and no new figure beside an old report).
+    let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     for (k, c) in calibrations.iter().enumerate() {
-        c.write_report_to(&he_dir.join(format!("calibration_{k}.json")))?;
+        let text = serde_json::to_string_pretty(c).context("hand-eye report")? + "\n";
+        files.push((dir.join("handeye").join(format!("calibration_{k}.json")), text.into_bytes()));
     }
     let timing_json = serde_json::to_vec_pretty(timing).context("timing.json")?;
     let mut markdown = report.to_markdown();
     if let Some(figures) = figures {
         let rendered = crate::report_html::render(report, figures)?;
-        let fig_dir = dir.join("figures");
-        std::fs::create_dir_all(&fig_dir).with_context(|| format!("cannot create output folder {}", fig_dir.display()))?;
-        for (name, bytes) in &rendered.files {
-            scenes::export::write_atomic(&dir.join(name), bytes)?;
-        }
-        scenes::export::write_atomic(&dir.join("report.html"), rendered.html.as_bytes())?;
+        files.extend(rendered.files.into_iter().map(|(name, bytes)| (dir.join(name), bytes)));
+        files.push((dir.join("report.html"), rendered.html.into_bytes()));
         markdown.push_str(&rendered.markdown);
     }
-    for (name, bytes) in [
-        ("report.json", report.to_json()),
-        ("report.md", markdown.into_bytes()),
-        ("timing.json", timing_json),
-    ] {
-        scenes::export::write_atomic(&dir.join(name), &bytes)?;
+    files.push((dir.join("report.json"), report.to_json()));
+    files.push((dir.join("report.md"), markdown.into_bytes()));
+    files.push((dir.join("timing.json"), timing_json));
+    let mut created = Vec::new();
+    for folder in [dir.join("handeye"), dir.join("figures")] {
+        if files.iter().any(|(p, _)| p.parent() == Some(folder.as_path())) && !folder.is_dir() {
+            std::fs::create_dir_all(&folder).with_context(|| format!("cannot create output folder {}", folder.display()))?;
+            created.push(folder);
+        }
+    }
+    let refs: Vec<(&Path, &[u8])> = files.iter().map(|(p, b)| (p.as_path(), b.as_slice())).collect();
+    if let Err(e) = scenes::export::write_all_atomic(&refs) {
+        for folder in &created {
+            let _ = std::fs::remove_dir(folder); // only if still empty
+        }
+        return Err(e.into());
     }
     Ok(())
 }

@@ -82,9 +82,17 @@ enum Command {
         /// JSON file with `base_from_depth` (4×4 row-major), for --mesh.
         #[arg(long)]
         pose: Option<PathBuf>,
-        /// Depth mode: nfov-unbinned, nfov-binned, wfov-binned, wfov-unbinned.
+        /// Depth mode: nfov-unbinned, nfov-binned, wfov-binned, wfov-unbinned, or passive-ir (no depth, IR from
+        /// ambient light only).
         #[arg(long, default_value = "nfov-unbinned")]
         mode: String,
+        /// Colour resolution: 720p, 1080p, 1440p, 1536p (4:3), 2160p or 3072p (4:3).
+        #[arg(long, default_value = "720p")]
+        color_resolution: String,
+        /// Draw the device's factory calibration from this seed (around the reference device); absent: the
+        /// reference device.
+        #[arg(long)]
+        device_seed: Option<u64>,
         /// Sensor noise: none (exact geometry), indoor or sunlight.
         #[arg(long, default_value = "indoor")]
         noise: String,
@@ -141,9 +149,9 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
-    /// Train the learned Fcaf3d-lychee detector on scenes generated in-process (cached in OUT/samples), with
-    /// validation F1 per epoch; writes OUT/fcaf3d-lychee.safetensors (best epoch), checkpoints for --resume,
-    /// history.json and training_curve.svg.
+    /// Train the learned Fcaf3d-lychee detector on scenes generated in-process (cached in OUT/samples) or read
+    /// from a generated set (--from-set), with validation F1 per epoch; writes OUT/fcaf3d-lychee.safetensors
+    /// (best epoch), checkpoints for --resume, history.json, training_curve.svg and training_curve.png.
     Train {
         #[command(flatten)]
         args: TrainArgs,
@@ -259,6 +267,13 @@ struct TrainArgs {
     /// No progress bars.
     #[arg(long)]
     no_progress: bool,
+    /// Train on the scenes of a set `lychee-sim generate` wrote to DIR (all its complete scenes) instead of
+    /// --scenes scenes generated in-process.
+    #[arg(long, value_name = "DIR", conflicts_with = "scenes")]
+    from_set: Option<PathBuf>,
+    /// Validate on the scenes of a generated set in DIR instead of --val-scenes scenes generated in-process.
+    #[arg(long, value_name = "DIR", conflicts_with = "val_scenes")]
+    val_from_set: Option<PathBuf>,
 }
 
 /// The evaluation context and training options of `args`.
@@ -285,6 +300,8 @@ fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::Tra
         stop_after_epochs: None,
         samples_dir: None,
         input: lychee_sim::train::samples::CloudInput::Voxelised,
+        train_from_set: args.from_set,
+        val_from_set: args.val_from_set,
     };
     Ok((ctx, opts))
 }
@@ -359,20 +376,19 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Render { scene, view, mesh, pose, mode, noise, seed, renderer, out } => {
-            use lychee_sim::render_cmd::{render, RenderInput, RendererKind};
+        Command::Render { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out } => {
+            use lychee_sim::render_cmd::{device_calibration, output_files, render, RenderInput, RendererKind};
             let kind = RendererKind::from_name(&renderer).with_context(|| format!("unknown --renderer `{renderer}` (raycast, wgpu)"))?;
             let input = match (scene, mesh, pose) {
                 (Some(dir), None, _) => RenderInput::SceneView { dir, view },
                 (None, Some(mesh), Some(pose)) => RenderInput::MeshPose { mesh, pose },
                 _ => bail!("give --scene DIR [--view K], or --mesh FILE.ply --pose FILE.json"),
             };
-            let mode = sensor_model::DepthMode::from_name(&mode)
-                .with_context(|| format!("unknown --mode `{mode}` (nfov-unbinned, nfov-binned, wfov-binned, wfov-unbinned)"))?;
+            let calibration = device_calibration(&mode, &color_resolution, device_seed)?;
             let noise = sensor_model::NoiseConfig::from_name(&noise)
                 .with_context(|| format!("unknown --noise `{noise}` (none, indoor, sunlight)"))?;
-            render(&input, mode, &noise, seed, kind, &out)?;
-            println!("wrote {}/depth.png, ir.png, color.png, calibration.json, intrinsic.json, points.ply", out.display());
+            render(&input, &calibration, &noise, seed, kind, &out)?;
+            println!("wrote {}/{}", out.display(), output_files(&calibration).join(", "));
             Ok(())
         }
         Command::Detect { input, hand_eye, detector, weights, scenario, out } => {

@@ -3,6 +3,10 @@
 //! `points.ply` (depth-camera frame, colour registered, invalid pixels dropped). A scene view also gets
 //! `flange_pose.json` (the flange pose of the simulated mount, X = `sim::hand_eye::nominal_flange_from_depth`),
 //! so the folders of a scene's three views stitch with `lychee-sim detect --hand-eye`.
+//!
+//! The device is the reference one or one drawn by `--device-seed`, in any depth mode (`--mode`, including
+//! `passive-ir`: IR from ambient light only, `depth.png` all 0 and no `points.ply`) and colour resolution
+//! (`--color-resolution`).
 
 use std::path::{Path, PathBuf};
 
@@ -11,7 +15,7 @@ use glam::Vec3;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use serde::Serialize;
 
-use sensor_model::{DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer};
+use sensor_model::{ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer};
 
 use crate::frames::capture_frame;
 
@@ -102,8 +106,40 @@ impl RendererKind {
     }
 }
 
-/// Renders one capture with `kind` and writes its files into `out`.
-pub fn render(input: &RenderInput, mode: DepthMode, noise: &NoiseConfig, seed: u64, kind: RendererKind, out: &Path) -> Result<()> {
+/// The device calibration of `render`'s command line: depth mode `mode` and colour resolution
+/// `color_resolution` by name, of the reference device (`device_seed` = `None`) or the one that seed draws.
+pub fn device_calibration(mode: &str, color_resolution: &str, device_seed: Option<u64>) -> Result<DeviceCalibration> {
+    let mode = DepthMode::from_name(mode).with_context(|| format!("unknown --mode `{mode}` ({})", DepthMode::NAMES))?;
+    let resolution = ColorResolution::from_name(color_resolution)
+        .with_context(|| format!("unknown --color-resolution `{color_resolution}` ({})", ColorResolution::NAMES))?;
+    Ok(match device_seed {
+        None => DeviceCalibration::reference_for_mode(mode).with_color_resolution(resolution),
+        Some(seed) => DeviceCalibration::sample(mode, resolution, seed),
+    })
+}
+
+/// The files [`render`] writes for `calibration`, in order (no `points.ply` in the passive-IR mode, which has
+/// no depth; `flange_pose.json` comes on top for a scene view).
+pub fn output_files(calibration: &DeviceCalibration) -> &'static [&'static str] {
+    if calibration.depth_mode.has_depth() {
+        &["depth.png", "ir.png", "color.png", "calibration.json", "intrinsic.json", "points.ply"]
+    } else {
+        &["depth.png", "ir.png", "color.png", "calibration.json", "intrinsic.json"]
+    }
+}
+
+/// Renders one capture of the device `calibration` with `kind` and writes its files into `out`.
+pub fn render(
+    input: &RenderInput,
+    calibration: &DeviceCalibration,
+    noise: &NoiseConfig,
+    seed: u64,
+    kind: RendererKind,
+    out: &Path,
+) -> Result<()> {
+    if !calibration.depth_mode.has_depth() && !noise.random_noise() {
+        bail!("--mode passive-ir images ambient light only, and --noise none has none: use indoor or sunlight");
+    }
     let (mesh, base_from_depth, sun, base_from_flange) = match input {
         RenderInput::SceneView { dir, view } => {
             let mesh = scenes::import::read_mesh_ply(&dir.join("scene.ply"))?;
@@ -124,23 +160,49 @@ pub fn render(input: &RenderInput, mode: DepthMode, noise: &NoiseConfig, seed: u
             (m, pose, Vec3::from_array(DEFAULT_SUN_DIRECTION).normalize(), None)
         }
     };
-    let calibration = DeviceCalibration::reference_for_mode(mode);
     let camera = PosedCamera::new(calibration.clone(), base_from_depth);
     let renderer: Box<dyn Renderer> = match kind {
         RendererKind::Raycast => Box::new(RaycastRenderer::new(&mesh)?),
         RendererKind::Wgpu => Box::new(sensor_model::WgpuRenderer::new(&mesh)?),
     };
     let capture = renderer.render(&mesh, &camera, noise, sun, seed, 0)?;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
-    capture.write_to_dir(out)?;
-    let intrinsic = Open3dIntrinsic::of_lens(&calibration.depth_lens);
-    scenes::export::write_atomic(&out.join("intrinsic.json"), &serde_json::to_vec_pretty(&intrinsic)?)?;
-    if let Some(pose) = base_from_flange {
-        detector::capture_io::write_flange_pose(&out.join(detector::capture_io::FLANGE_POSE_FILE), &pose)?;
-    }
     // Colour registration as the real-robot stack does it; the flange pose is irrelevant in the depth frame.
-    let frame = capture_frame(&capture, Isometry3::identity());
-    let cloud = detector::depth_to_point_cloud(&frame)?;
-    detector::ply::write_ply(&cloud, &out.join("points.ply"), detector::ply::PlyFormat::BinaryLittleEndian)?;
+    let cloud = if calibration.depth_mode.has_depth() {
+        let cloud = detector::depth_to_point_cloud(&capture_frame(&capture, Isometry3::identity()))?;
+        if cloud.is_empty() {
+            bail!(
+                "the capture has no valid depth pixel (every surface in view is nearer than {} m, beyond {} m, unlit or too dark; a camera inside a leaf sees this): nothing written",
+                calibration.min_range_m,
+                calibration.max_range_m
+            );
+        }
+        Some(cloud)
+    } else {
+        None
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
+    // Every file is written into a staging folder beside them and moved into place only when all are there:
+    // a full disk leaves no partial capture (and no new image beside an old points.ply).
+    let staging = out.join(".render.partial");
+    let _ = std::fs::remove_dir_all(&staging);
+    let result = (|| -> Result<()> {
+        capture.write_to_dir(&staging)?;
+        let intrinsic = Open3dIntrinsic::of_lens(&calibration.depth_lens);
+        scenes::export::write_atomic(&staging.join("intrinsic.json"), &serde_json::to_vec_pretty(&intrinsic)?)?;
+        if let Some(pose) = base_from_flange {
+            detector::capture_io::write_flange_pose(&staging.join(detector::capture_io::FLANGE_POSE_FILE), &pose)?;
+        }
+        if let Some(cloud) = &cloud {
+            detector::ply::write_ply(cloud, &staging.join("points.ply"), detector::ply::PlyFormat::BinaryLittleEndian)?;
+        }
+        for entry in std::fs::read_dir(&staging).with_context(|| format!("cannot list {}", staging.display()))? {
+            let from = entry.with_context(|| format!("cannot list {}", staging.display()))?.path();
+            let to = out.join(from.file_name().unwrap_or_default());
+            std::fs::rename(&from, &to).with_context(|| format!("cannot move {} to {}", from.display(), to.display()))?;
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&staging);
+    result?;
     Ok(())
 }

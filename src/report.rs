@@ -31,6 +31,8 @@ pub struct TargetCounts {
     pub hidden: usize,
     /// Detections that matched a hidden target (neither TP nor FP).
     pub detections_on_hidden: usize,
+    /// Scenes with no scored target (none at all, or all hidden): their detections can only be FPs.
+    pub scenes_without_scored_targets: usize,
 }
 
 /// `report.json`. Keys are stable (DESIGN.md): add, never rename.
@@ -80,6 +82,9 @@ pub struct ArmPlanSummary {
     pub replanned: usize,
     /// Plans where the arm or camera brushes leaves (soft contact, allowed).
     pub with_leaf_contacts: usize,
+    /// Capture views with under 1 % of their depth pixels valid (a camera inside or against a leaf, or facing
+    /// empty space); the pipeline stitches the other views.
+    pub blind_views: usize,
 }
 
 /// Stitching error of a set of targets.
@@ -219,8 +224,8 @@ impl Report {
         let a = &self.arm_plans;
         let _ = writeln!(
             s,
-            "\nCapture plans: {} scenes, {} replanned to avoid an arm or camera collision with the canopy, {} brushing leaves.",
-            a.scenes, a.replanned, a.with_leaf_contacts
+            "\nCapture plans: {} scenes, {} replanned to avoid an arm or camera collision with the canopy, {} brushing leaves; {} capture views blind (under 1 % valid depth); {} scenes without a scored target.",
+            a.scenes, a.replanned, a.with_leaf_contacts, a.blind_views, self.targets.scenes_without_scored_targets
         );
         let h = &self.hand_eye_error;
         let _ = writeln!(

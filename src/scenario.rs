@@ -112,7 +112,10 @@ impl Default for CaptureSection {
     }
 }
 
-/// `[sensor]`: the depth camera's conditions.
+/// `[sensor]`: the depth camera's conditions and which device it is.
+///
+/// The device keys are left out of the scenario's canonical JSON while they hold their defaults, so a scenario
+/// that does not set them keeps the identity (`scenario_id`) it had before they existed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSection {
@@ -122,11 +125,65 @@ pub struct SensorSection {
     /// needs Debian's `libembree3-3`). The two agree on hits up to float rounding, so a report's bytes can
     /// differ between them: compare runs made with the same backend.
     pub raycaster: String,
+    /// Depth mode of the captures: `nfov-unbinned` (default), `nfov-binned`, `wfov-binned` or `wfov-unbinned`
+    /// (`passive-ir` has no depth, so an evaluation cannot use it).
+    #[serde(skip_serializing_if = "is_default_depth_mode")]
+    pub depth_mode: String,
+    /// Colour resolution of the captures: `720p` (default), `1080p`, `1440p`, `1536p`, `2160p` or `3072p`.
+    #[serde(skip_serializing_if = "is_default_color_resolution")]
+    pub color_resolution: String,
+    /// Seed of the device's factory calibration, drawn around the reference device
+    /// (`sensor_model::FactoryCalibration::sample`); absent: the reference device.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_seed: Option<u64>,
 }
 
 impl Default for SensorSection {
     fn default() -> Self {
-        Self { ambient: "indoor".to_string(), raycaster: "parry".to_string() }
+        Self {
+            ambient: "indoor".to_string(),
+            raycaster: "parry".to_string(),
+            depth_mode: sensor_model::DepthMode::NfovUnbinned.name().to_string(),
+            color_resolution: sensor_model::ColorResolution::default().name().to_string(),
+            device_seed: None,
+        }
+    }
+}
+
+fn is_default_depth_mode(name: &str) -> bool {
+    name == sensor_model::DepthMode::NfovUnbinned.name()
+}
+
+fn is_default_color_resolution(name: &str) -> bool {
+    name == sensor_model::ColorResolution::default().name()
+}
+
+impl SensorSection {
+    /// The depth mode, or why the name is not one an evaluation can capture with.
+    pub fn depth_mode(&self) -> Result<sensor_model::DepthMode, String> {
+        let mode = sensor_model::DepthMode::from_name(&self.depth_mode)
+            .ok_or_else(|| format!("unknown depth mode `{}` ({})", self.depth_mode, sensor_model::DepthMode::NAMES))?;
+        if !mode.has_depth() {
+            return Err(format!("`{}` measures no depth; the captures need a depth mode", self.depth_mode));
+        }
+        Ok(mode)
+    }
+
+    /// The colour resolution, or why the name is unknown.
+    pub fn color_resolution(&self) -> Result<sensor_model::ColorResolution, String> {
+        sensor_model::ColorResolution::from_name(&self.color_resolution).ok_or_else(|| {
+            format!("unknown colour resolution `{}` ({})", self.color_resolution, sensor_model::ColorResolution::NAMES)
+        })
+    }
+
+    /// The calibration of the device the captures use: the reference device, or the one `device_seed` draws,
+    /// in the section's depth mode and colour resolution.
+    pub fn device_calibration(&self) -> Result<sensor_model::DeviceCalibration, String> {
+        let (mode, resolution) = (self.depth_mode()?, self.color_resolution()?);
+        Ok(match self.device_seed {
+            None => sensor_model::DeviceCalibration::reference_for_mode(mode).with_color_resolution(resolution),
+            Some(seed) => sensor_model::DeviceCalibration::sample(mode, resolution, seed),
+        })
     }
 }
 
@@ -266,7 +323,8 @@ pub enum ScenarioError {
     },
 }
 
-/// Range of the NFOV-unbinned depth mode (Azure Kinect spec), metres: a stand-off must lie inside it.
+/// Range of the NFOV-unbinned depth mode (Azure Kinect spec), metres: the default mode's, inside which a
+/// stand-off must lie (another `[sensor] depth_mode` uses its own range).
 pub const DEPTH_RANGE_M: (f64, f64) = (0.5, 3.86);
 
 impl Scenario {
@@ -371,12 +429,15 @@ impl Scenario {
         if !(self.match_radius_m.is_finite() && self.match_radius_m > 0.0 && self.match_radius_m < 0.2) {
             return Err(bad("match_radius_m", "must be within (0, 0.2) m"));
         }
+        let mode = self.sensor.depth_mode().map_err(|reason| bad("sensor.depth_mode", &reason))?;
+        self.sensor.color_resolution().map_err(|reason| bad("sensor.color_resolution", &reason))?;
         let c = &self.capture;
         // The closest the capture may be: the sensor's minimum range plus the target's own extent.
-        if !(c.standoff_m.is_finite() && c.standoff_m >= DEPTH_RANGE_M.0 && c.standoff_m <= DEPTH_RANGE_M.1) {
+        let [min_m, max_m] = mode.operating_range_m().unwrap_or([DEPTH_RANGE_M.0, DEPTH_RANGE_M.1]);
+        if !(c.standoff_m.is_finite() && c.standoff_m >= min_m && c.standoff_m <= max_m) {
             return Err(bad(
                 "capture.standoff_m",
-                &format!("{} m is outside the depth camera's range {}–{} m", c.standoff_m, DEPTH_RANGE_M.0, DEPTH_RANGE_M.1),
+                &format!("{} m is outside the depth camera's range {min_m}–{max_m} m ({})", c.standoff_m, mode.name()),
             ));
         }
         if !(c.side_angle_deg.is_finite() && c.side_angle_deg > 0.0 && c.side_angle_deg < 90.0) {
@@ -458,6 +519,59 @@ mod tests {
         let s = Scenario::load("paper").expect("paper.toml");
         assert_eq!(s.name, "paper");
         assert_eq!(s.requested_levels().len(), 3);
+    }
+
+    #[test]
+    fn sensor_device_keys_default_to_the_reference_device_and_keep_the_canonical_json() {
+        let d = Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default");
+        assert_eq!(d.sensor.device_calibration().expect("device"), sensor_model::DeviceCalibration::reference());
+        let json = serde_json::to_string(&d.sensor).expect("json");
+        assert_eq!(json, r#"{"ambient":"indoor","raycaster":"parry"}"#, "defaults must not change scenario ids");
+        let explicit = "name = \"x\"\n[sensor]\ndepth_mode = \"nfov-unbinned\"\ncolor_resolution = \"720p\"\n";
+        assert_eq!(Scenario::from_toml_str(explicit, "t.toml").expect("explicit defaults"), d);
+
+        let s = Scenario::from_toml_str(
+            "name = \"x\"\n[sensor]\ndepth_mode = \"wfov-binned\"\ncolor_resolution = \"1080p\"\ndevice_seed = 7\n",
+            "t.toml",
+        )
+        .expect("device");
+        let cal = s.sensor.device_calibration().expect("device");
+        let (mode, resolution) = (sensor_model::DepthMode::WfovBinned, sensor_model::ColorResolution::R1080p);
+        assert_eq!(cal, sensor_model::DeviceCalibration::sample(mode, resolution, 7));
+        assert_eq!((cal.color_lens.width, cal.color_lens.height), (1920, 1080));
+        assert!(serde_json::to_string(&s.sensor).expect("json").contains("\"device_seed\":7"));
+    }
+
+    #[test]
+    fn the_sensor_section_reaches_the_episode_and_the_hand_eye_calibration() {
+        let text = "name = \"x\"\n[sensor]\ncolor_resolution = \"1080p\"\ndevice_seed = 3\n";
+        let s = Scenario::from_toml_str(text, "t.toml").expect("scenario");
+        let expected = s.sensor.device_calibration().expect("device");
+        let ctx = crate::evaluate::EvalContext::new(s).expect("context");
+        assert_eq!(ctx.episode.calibration, expected);
+        assert_eq!(ctx.calibration.calibration, expected, "the checkerboard is seen by the same device");
+        assert_eq!(ctx.episode.calibration.color_lens.width, 1920);
+        let d = crate::evaluate::EvalContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
+            .expect("context");
+        assert_eq!(d.episode.calibration, sensor_model::DeviceCalibration::reference());
+    }
+
+    #[test]
+    fn bad_sensor_modes_are_named_with_the_known_ones() {
+        for (toml, field, listed) in [
+            ("depth_mode = \"nfov\"", "sensor.depth_mode", "wfov-unbinned"),
+            ("depth_mode = \"passive-ir\"", "sensor.depth_mode", "no depth"),
+            ("color_resolution = \"4k\"", "sensor.color_resolution", "2160p"),
+            ("device_seed = -1", "device_seed", ""),
+        ] {
+            let text = format!("name = \"x\"\n[sensor]\n{toml}\n");
+            let e = Scenario::from_toml_str(&text, "t.toml").expect_err(toml).to_string();
+            assert!(e.contains(field) && e.contains(listed), "{toml}: {e}");
+        }
+        // The stand-off is checked against the chosen mode's range: 2.5 m is beyond WFOV unbinned's 2.21 m.
+        let far = "name = \"x\"\n[capture]\nstandoff_m = 2.5\n[sensor]\ndepth_mode = \"wfov-unbinned\"\n";
+        let e = Scenario::from_toml_str(far, "t.toml").expect_err("too far").to_string();
+        assert!(e.contains("capture.standoff_m") && e.contains("2.21"), "{e}");
     }
 
     #[test]

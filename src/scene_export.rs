@@ -68,7 +68,7 @@ pub fn row_major(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
 pub fn write_scene(ctx: &EvalContext, seed: u64, level: Option<OcclusionLevel>, preview: bool, dir: &Path) -> Result<()> {
     let (scene, poses, _) = build_scene(ctx, seed, level)?;
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
-    let cameras = sim::episode::posed_cameras(&poses);
+    let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
     let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
     let boxes: Vec<Vec<scenes::occlusion::ViewBoxes>> = scene
         .targets
@@ -79,7 +79,7 @@ pub fn write_scene(ctx: &EvalContext, seed: u64, level: Option<OcclusionLevel>, 
         })
         .collect();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
-    let cal = sensor_model::DeviceCalibration::reference();
+    let cal = &ctx.episode.calibration;
     let l = &cal.depth_lens;
     let views: Vec<ViewRecord> = poses
         .iter()

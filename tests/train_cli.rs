@@ -1,6 +1,7 @@
-//! `lychee-sim train` end to end on a tiny set: the outputs are written, a run stopped after one epoch and
-//! resumed ends byte-identical to an uninterrupted one, the weights drive `eval --detector fcaf3d-lychee`
-//! and `detect`, and bad options or weight files fail with one line.
+//! `lychee-sim train` end to end on a tiny set: the outputs are written (the training curve also as a PNG),
+//! a run stopped after one epoch and resumed ends byte-identical to an uninterrupted one, the weights drive
+//! `eval --detector fcaf3d-lychee` and `detect`, training reads its scenes from a `generate` set, and bad
+//! options, sets or weight files fail with one line.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -37,30 +38,66 @@ fn run(args: &[&str]) -> std::process::Output {
 
 fn train(out: &Path, extra: &[&str]) -> std::process::Output {
     let scenario = work_dir().join("scenario.toml");
-    let mut args = vec!["train", "--scenario", scenario.to_str().expect("utf-8"), "--scenes", "3", "--val-scenes", "2", "--epochs", "2", "--seed", "5", "--no-progress", "--out", out.to_str().expect("utf-8")];
+    let mut args = vec![
+        "train",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--scenes",
+        "3",
+        "--val-scenes",
+        "2",
+        "--epochs",
+        "2",
+        "--seed",
+        "5",
+        "--no-progress",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ];
     args.extend_from_slice(extra);
     run(&args)
 }
 
 fn ok(o: &std::process::Output) {
-    assert!(o.status.success(), "failed:\n{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "failed:\n{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
 fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_detect() {
     let full = work_dir().join("full");
     ok(&train(&full, &[]));
-    for f in ["fcaf3d-lychee.safetensors", "fcaf3d-lychee.json", "fcaf3d-lychee.detector.json", "last.safetensors", "last.optimizer.safetensors", "train_state.json", "history.json", "training_curve.svg", "samples/train_00002.ply", "samples/val_00001.json"] {
+    for f in [
+        "fcaf3d-lychee.safetensors",
+        "fcaf3d-lychee.json",
+        "fcaf3d-lychee.detector.json",
+        "last.safetensors",
+        "last.optimizer.safetensors",
+        "train_state.json",
+        "history.json",
+        "training_curve.svg",
+        "training_curve.png",
+        "samples/train_00002.ply",
+        "samples/val_00001.json",
+    ] {
         assert!(full.join(f).is_file(), "missing {f}");
     }
-    let history: serde_json::Value = serde_json::from_slice(&std::fs::read(full.join("history.json")).expect("history")).expect("json");
+    let png = image::open(full.join("training_curve.png")).expect("training_curve.png decodes");
+    assert_eq!((png.width(), png.height()), lychee_sim::train::curve::CURVE_SIZE_PX);
+    let history: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(full.join("history.json")).expect("history")).expect("json");
     assert_eq!(history.as_array().map(Vec::len), Some(2));
     assert!(history[0]["loss"].as_f64().is_some_and(f64::is_finite));
 
     // Stopped after one epoch, then resumed: the same bytes as the uninterrupted run (samples reused).
     let parts = work_dir().join("parts");
     ok(&train(&parts, &["--stop-after", "1"]));
-    let state: serde_json::Value = serde_json::from_slice(&std::fs::read(parts.join("train_state.json")).expect("state")).expect("json");
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(parts.join("train_state.json")).expect("state")).expect("json");
     assert_eq!(state["epochs_done"], 1);
     ok(&train(&parts, &["--resume"]));
     for f in ["last.safetensors", "last.optimizer.safetensors", "fcaf3d-lychee.safetensors", "history.json"] {
@@ -90,12 +127,36 @@ fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_
     let weights = full.join("fcaf3d-lychee.safetensors");
     let eval_out = work_dir().join("eval");
     let scenario = work_dir().join("scenario.toml");
-    let o = run(&["eval", "--scenario", scenario.to_str().expect("utf-8"), "--detector", "fcaf3d-lychee", "--weights", weights.to_str().expect("utf-8"), "--scenes-per-level", "1", "--no-progress", "--out", eval_out.to_str().expect("utf-8")]);
+    let o = run(&[
+        "eval",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--detector",
+        "fcaf3d-lychee",
+        "--weights",
+        weights.to_str().expect("utf-8"),
+        "--scenes-per-level",
+        "1",
+        "--no-progress",
+        "--out",
+        eval_out.to_str().expect("utf-8"),
+    ]);
     ok(&o);
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(eval_out.join("report.json")).expect("report")).expect("json");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(eval_out.join("report.json")).expect("report")).expect("json");
     assert_eq!(report["detector"], "fcaf3d-lychee");
     let dets = work_dir().join("dets.json");
-    let o = run(&["detect", "--input", full.join("samples/val_00000.ply").to_str().expect("utf-8"), "--detector", "fcaf3d-lychee", "--weights", weights.to_str().expect("utf-8"), "--out", dets.to_str().expect("utf-8")]);
+    let o = run(&[
+        "detect",
+        "--input",
+        full.join("samples/val_00000.ply").to_str().expect("utf-8"),
+        "--detector",
+        "fcaf3d-lychee",
+        "--weights",
+        weights.to_str().expect("utf-8"),
+        "--out",
+        dets.to_str().expect("utf-8"),
+    ]);
     ok(&o);
     assert!(dets.is_file());
 
@@ -108,7 +169,20 @@ fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_
         ("/nonexistent/w.safetensors", "fcaf3d-lychee", "w.json"),
         (weights.to_str().expect("utf-8"), "geometric", "takes none"),
     ] {
-        let o = run(&["eval", "--scenario", scenario.to_str().expect("utf-8"), "--detector", det, "--weights", w, "--scenes-per-level", "1", "--no-progress", "--out", work_dir().join("eval_bad").to_str().expect("utf-8")]);
+        let o = run(&[
+            "eval",
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--detector",
+            det,
+            "--weights",
+            w,
+            "--scenes-per-level",
+            "1",
+            "--no-progress",
+            "--out",
+            work_dir().join("eval_bad").to_str().expect("utf-8"),
+        ]);
         assert!(!o.status.success());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{err}");
@@ -123,17 +197,116 @@ fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_
 fn ablate_trains_the_chosen_rows_and_writes_the_table() {
     let out = work_dir().join("ablate");
     let scenario = work_dir().join("scenario.toml");
-    let o = run(&["ablate", "--scenario", scenario.to_str().expect("utf-8"), "--scenes", "2", "--val-scenes", "1", "--test-scenes", "1", "--epochs", "1", "--seed", "7", "--only", "fcaf3d-lychee,fcaf3d-plain", "--no-progress", "--out", out.to_str().expect("utf-8")]);
+    let o = run(&[
+        "ablate",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--scenes",
+        "2",
+        "--val-scenes",
+        "1",
+        "--test-scenes",
+        "1",
+        "--epochs",
+        "1",
+        "--seed",
+        "7",
+        "--only",
+        "fcaf3d-lychee,fcaf3d-plain",
+        "--no-progress",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
     ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("| fcaf3d-lychee |") && stdout.contains("| fcaf3d-plain |") && !stdout.contains("| no-se |"), "{stdout}");
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("ablation.json")).expect("json")).expect("parse");
+    assert!(
+        stdout.contains("| fcaf3d-lychee |") && stdout.contains("| fcaf3d-plain |") && !stdout.contains("| no-se |"),
+        "{stdout}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("ablation.json")).expect("json")).expect("parse");
     let rows = json["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), 2);
     // The plain FCAF3D row has the wider layer 4.
     assert!(rows[1]["parameters"].as_u64() > rows[0]["parameters"].as_u64());
     assert!(out.join("ablation.md").is_file());
-    let o = run(&["ablate", "--scenario", scenario.to_str().expect("utf-8"), "--only", "tr3d", "--out", out.to_str().expect("utf-8")]);
+    let o = run(&[
+        "ablate",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--only",
+        "tr3d",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown ablation row"));
+}
+
+#[test]
+fn train_reads_its_scenes_from_a_generated_set() {
+    let scenario = work_dir().join("scenario.toml");
+    let set = work_dir().join("set");
+    let o = run(&[
+        "generate",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--count",
+        "3",
+        "--seed",
+        "11",
+        "--no-progress",
+        "--out",
+        set.to_str().expect("utf-8"),
+    ]);
+    ok(&o);
+    let out = work_dir().join("from_set");
+    let o = run(&[
+        "train",
+        "--scenario",
+        scenario.to_str().expect("utf-8"),
+        "--from-set",
+        set.to_str().expect("utf-8"),
+        "--val-from-set",
+        set.to_str().expect("utf-8"),
+        "--epochs",
+        "1",
+        "--seed",
+        "5",
+        "--no-progress",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("3 training scenes"), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["fcaf3d-lychee.safetensors", "last.safetensors", "history.json", "training_curve.png"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    // No in-process scenes were made.
+    assert!(!out.join("samples/train_00000.json").exists());
+
+    // A folder that is no set, and a set with no complete scene.
+    let empty = work_dir().join("not_a_set");
+    std::fs::create_dir_all(&empty).expect("dir");
+    let unfinished = work_dir().join("unfinished_set");
+    std::fs::create_dir_all(unfinished.join("scenes/000000")).expect("dir");
+    for (dir, needle) in [(&empty, "is not a generated set"), (&unfinished, "has no complete scenes")] {
+        let o = run(&[
+            "train",
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--from-set",
+            dir.to_str().expect("utf-8"),
+            "--val-scenes",
+            "1",
+            "--epochs",
+            "1",
+            "--no-progress",
+            "--out",
+            work_dir().join("bad_set").to_str().expect("utf-8"),
+        ]);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle) && !err.contains("panicked"), "{err}");
+    }
 }

@@ -16,7 +16,7 @@ fn temporary(path: &Path) -> PathBuf {
 pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<(), DetectorError>) -> Result<(), DetectorError> {
     let tmp = temporary(path);
     let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| DetectorError::Io { path: path.display().to_string(), source })
+        std::fs::rename(&tmp, path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })
     });
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);

@@ -179,7 +179,7 @@ fn json_error(file: &Path, field: &str, reason: impl Into<String>) -> DetectorEr
 fn io_error(path: &Path, source: std::io::Error) -> DetectorError {
     DetectorError::Io {
         path: path.display().to_string(),
-        source,
+        error: source,
     }
 }
 
@@ -278,6 +278,7 @@ fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, 
 ///   OpenCV order, dimensionless), `max_radius_normalised` (largest valid undistorted radius of `(x/z, y/z)`);
 /// - `color_from_depth_row_major_m`: 4×4 rigid transform, row-major, translation in metres;
 /// - `min_range_m`, `max_range_m`: valid depth range, metres, `0 ≤ min < max`.
+/// - `color_resolution` (optional, `720p` when absent): the colour mode's name; the colour lens gives its size.
 ///
 /// Errors name the file and the field (`depth_camera.fx_px`, `color_from_depth_row_major_m[3]`, …).
 pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, DetectorError> {
@@ -299,6 +300,7 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibrat
         "color_from_depth_row_major_m",
         "min_range_m",
         "max_range_m",
+        "color_resolution",
     ])?;
     let format = root.str("format")?;
     if format != CALIBRATION_FORMAT {
@@ -308,6 +310,9 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibrat
         ));
     }
     let depth_mode = root.str("depth_mode")?;
+    if depth_mode == "passive-ir" {
+        return Err(root.fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".to_string()));
+    }
     if !DEPTH_MODES.contains(&depth_mode) {
         return Err(root.fail(
             "depth_mode",
@@ -320,6 +325,10 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibrat
             "depth_unit",
             format!("expected {DEPTH_UNIT:?}, found {depth_unit:?}"),
         ));
+    }
+    // Optional (absent = 720p): the colour camera's size is read from `color_camera` itself.
+    if root.map.contains_key("color_resolution") {
+        root.str("color_resolution")?;
     }
     let depth_lens = read_lens(&root.object("depth_camera")?, "depth_lens")?;
     let color_lens = read_lens(&root.object("color_camera")?, "color_lens")?;

@@ -98,12 +98,12 @@ pub enum DetectorError {
         unit: &'static str,
     },
     /// Reading or writing a file failed at the operating-system level.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file or folder.
         path: String,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error (in the message, not chained as a source, so it is printed once).
+        error: std::io::Error,
     },
     /// An image file cannot be decoded or has the wrong size or pixel type.
     #[error("image {path}: {reason}")]

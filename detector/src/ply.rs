@@ -218,7 +218,7 @@ struct Header {
 pub fn read_ply(path: &Path) -> Result<PointCloud, DetectorError> {
     let file = File::open(path).map_err(|source| DetectorError::Io {
         path: path.display().to_string(),
-        source,
+        error: source,
     })?;
     read_ply_from(file, &path.display().to_string())
 }
@@ -233,7 +233,7 @@ pub fn read_ply_from(
         .read_to_end(&mut bytes)
         .map_err(|source| DetectorError::Io {
             path: origin_name.to_string(),
-            source,
+            error: source,
         })?;
     Reader {
         origin: origin_name,
@@ -754,7 +754,7 @@ fn color_channel(t: ScalarType, v: f64) -> u8 {
 pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(), DetectorError> {
     let io = |p: &Path, source| DetectorError::Io {
         path: p.display().to_string(),
-        source,
+        error: source,
     };
     check_writable(cloud, &path.display().to_string())?;
     crate::atomic_file::write_atomic(path, |tmp| {
@@ -775,7 +775,7 @@ pub fn write_ply_to(
     check_writable(cloud, "<writer>")?;
     write_records(cloud, w, format).map_err(|source| DetectorError::Io {
         path: "<writer>".into(),
-        source,
+        error: source,
     })
 }
 

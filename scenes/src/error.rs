@@ -31,11 +31,11 @@ pub enum SceneError {
         reason: String,
     },
     /// Writing a scene file failed.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}: {error}")]
     Io {
         /// The file being written.
         path: String,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error (in the message, not chained as a source, so it is printed once).
+        error: std::io::Error,
     },
 }

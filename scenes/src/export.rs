@@ -2,7 +2,7 @@
 //! `targets.json`. Each file is written to a temporary name and renamed, so a failed write leaves nothing.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
@@ -10,21 +10,37 @@ use crate::target::{Target, TargetRecord};
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
-    let io = |source| SceneError::Io { path: path.display().to_string(), source };
-    let tmp = path.with_extension(format!(
-        "{}.partial",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")
-    ));
+    write_all_atomic(&[(path, bytes)])
+}
+
+/// The temporary name [`write_atomic`] writes `path` under before renaming it (`NAME.EXT.partial`).
+fn partial_path(path: &Path) -> PathBuf {
+    path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")))
+}
+
+/// Writes several files as one unit: every file is written whole (and synced) under its temporary name
+/// first, and only when all of them are on disk are they renamed into place. A failure (full disk,
+/// read-only folder) removes the temporary files and leaves no file of the set written or replaced.
+pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), SceneError> {
+    let tmps: Vec<PathBuf> = files.iter().map(|(p, _)| partial_path(p)).collect();
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        for ((path, bytes), tmp) in files.iter().zip(&tmps) {
+            let io = |error| SceneError::Io { path: path.display().to_string(), error };
+            let mut f = std::fs::File::create(tmp).map_err(io)?;
+            f.write_all(bytes).map_err(io)?;
+            f.sync_all().map_err(io)?;
+        }
+        for ((path, _), tmp) in files.iter().zip(&tmps) {
+            std::fs::rename(tmp, path).map_err(|error| SceneError::Io { path: path.display().to_string(), error })?;
+        }
+        Ok(())
     })();
     if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+        for tmp in &tmps {
+            let _ = std::fs::remove_file(tmp);
+        }
     }
-    result.map_err(io)
+    result
 }
 
 /// The scene mesh as binary little-endian PLY bytes: vertices `x y z` (float, metres, `base`), faces
@@ -131,7 +147,7 @@ pub fn write_targets_json_with_boxes(
         .collect();
     let mut bytes = serde_json::to_vec_pretty(&records).map_err(|e| SceneError::Io {
         path: path.display().to_string(),
-        source: std::io::Error::other(e),
+        error: std::io::Error::other(e),
     })?;
     bytes.push(b'\n');
     write_atomic(path, &bytes)
@@ -152,6 +168,24 @@ mod tests {
         m.add_part(&tri, &[[0, 1, 2]], Organ::Leaf, 2, green);
         m.add_part(&tri, &[[0, 1, 2]], Organ::Fruit, 1, red);
         m
+    }
+
+    #[test]
+    fn a_failed_file_leaves_none_of_the_set_written() {
+        let dir = std::env::temp_dir().join(format!("lychee-write-all-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let a = dir.join("a.json");
+        std::fs::write(&a, b"old").unwrap();
+        let unwritable = dir.join("missing-folder").join("b.json");
+        let err = write_all_atomic(&[(&a, b"new"), (&unwritable, b"x")]).unwrap_err();
+        assert!(err.to_string().contains("b.json"), "{err}");
+        assert_eq!(std::fs::read(&a).unwrap(), b"old", "the first file was replaced");
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("a.json")], "temporary files left behind");
+        write_all_atomic(&[(&a, b"new"), (&dir.join("c.json"), b"c")]).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), b"new");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

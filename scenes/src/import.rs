@@ -84,7 +84,7 @@ struct Element {
 /// Reads a PLY mesh. Faces may be polygons (triangulated as fans); per-face `label` (organ code), `instance`
 /// and `red green blue` are used when present, otherwise faces are `background`, instance 0, grey.
 pub fn read_mesh_ply(path: &Path) -> Result<SceneMesh, SceneError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|error| SceneError::Io { path: path.display().to_string(), error })?;
     parse_mesh_ply(&bytes).map_err(|reason| SceneError::Ply { path: path.display().to_string(), reason })
 }
 

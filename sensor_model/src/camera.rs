@@ -1,22 +1,27 @@
-//! Azure Kinect DK depth modes, per-mode intrinsics from a reference device calibration, the depth → colour
-//! extrinsics, and a depth camera posed in the arm base frame.
+//! Azure Kinect DK depth modes (and the passive-IR mode), per-mode intrinsics from a device's factory
+//! calibration, the depth → colour extrinsics, and a depth camera posed in the arm base frame.
 //!
 //! Facts from `shared/reference/azure-kinect.md`: per-mode intrinsics come from one calibration stored
 //! *normalised* by a reference image size and cropped per mode, with the SDK's rule
 //! `fx = fx_n·W_cal`, `fy = fy_n·H_cal`, `cx = cx_n·W_cal − crop_x − 0.5`, `cy = cy_n·H_cal − crop_y − 0.5`.
+//! The colour camera's resolutions follow the same rule ([`ColorResolution`]). The reference device is
+//! [`FactoryCalibration::reference`]; [`DeviceCalibration::sample`] draws other plausible devices.
 
 use glam::Vec3;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::color_resolution::ColorResolution;
 use crate::error::SensorError;
+use crate::factory_calibration::FactoryCalibration;
 use crate::lens::RationalLens;
 use crate::mask::IlluminationMask;
 
-/// A depth mode of the Azure Kinect DK (the passive-IR mode has no depth and is not modelled).
+/// A depth-camera mode of the Azure Kinect DK: the four depth modes and the passive-IR mode.
 ///
-/// Every mode has its resolution, range, crop and mask; NFOV unbinned is the one validated against the
-/// specification by this crate's tests.
+/// Every depth mode has its resolution, range, crop and mask; NFOV unbinned is the one validated against the
+/// specification by this crate's tests. [`DepthMode::PassiveIr`] has the illuminator off: no depth (DEPTH16 all
+/// 0), no operating range, and IR16 images the ambient light only.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DepthMode {
@@ -28,12 +33,26 @@ pub enum DepthMode {
     WfovBinned,
     /// Wide field of view unbinned, 1024×1024, 0.25–2.21 m, circular mask.
     WfovUnbinned,
+    /// Passive IR, 1024×1024 through the wide (WFOV unbinned) crop, illuminator off: no depth, IR16 = ambient.
+    PassiveIr,
 }
 
 impl DepthMode {
-    /// All depth modes.
+    /// The four modes that measure depth (every mode but [`DepthMode::PassiveIr`]).
     pub const ALL: [DepthMode; 4] =
         [DepthMode::NfovUnbinned, DepthMode::NfovBinned, DepthMode::WfovBinned, DepthMode::WfovUnbinned];
+
+    /// Every mode: [`Self::ALL`] and [`DepthMode::PassiveIr`].
+    pub const ALL_WITH_PASSIVE_IR: [DepthMode; 5] = [
+        DepthMode::NfovUnbinned,
+        DepthMode::NfovBinned,
+        DepthMode::WfovBinned,
+        DepthMode::WfovUnbinned,
+        DepthMode::PassiveIr,
+    ];
+
+    /// The names [`Self::from_name`] accepts, for error messages.
+    pub const NAMES: &'static str = "nfov-unbinned, nfov-binned, wfov-binned, wfov-unbinned, passive-ir";
 
     /// The mode's name on the command line and in `calibration.json` (`nfov-unbinned`, …).
     pub fn name(self) -> &'static str {
@@ -42,12 +61,18 @@ impl DepthMode {
             DepthMode::NfovBinned => "nfov-binned",
             DepthMode::WfovBinned => "wfov-binned",
             DepthMode::WfovUnbinned => "wfov-unbinned",
+            DepthMode::PassiveIr => "passive-ir",
         }
     }
 
-    /// Parses [`Self::name`].
+    /// Parses [`Self::name`] (any of [`Self::NAMES`]).
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|m| m.name() == name)
+        Self::ALL_WITH_PASSIVE_IR.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether the mode measures depth (the illuminator is on): false only for [`DepthMode::PassiveIr`].
+    pub fn has_depth(self) -> bool {
+        self != DepthMode::PassiveIr
     }
 
     /// Image size `[width, height]`, pixels.
@@ -56,24 +81,26 @@ impl DepthMode {
             DepthMode::NfovUnbinned => [640, 576],
             DepthMode::NfovBinned => [320, 288],
             DepthMode::WfovBinned => [512, 512],
-            DepthMode::WfovUnbinned => [1024, 1024],
+            DepthMode::WfovUnbinned | DepthMode::PassiveIr => [1024, 1024],
         }
     }
 
-    /// Operating range `[min, max]` of the depth value (z), metres \[spec\].
-    pub fn operating_range_m(self) -> [f64; 2] {
+    /// Operating range `[min, max]` of the depth value (z), metres \[spec\]; `None` for the passive-IR mode,
+    /// which measures no depth.
+    pub fn operating_range_m(self) -> Option<[f64; 2]> {
         match self {
-            DepthMode::NfovUnbinned => [0.5, 3.86],
-            DepthMode::NfovBinned => [0.5, 5.46],
-            DepthMode::WfovBinned => [0.25, 2.88],
-            DepthMode::WfovUnbinned => [0.25, 2.21],
+            DepthMode::NfovUnbinned => Some([0.5, 3.86]),
+            DepthMode::NfovBinned => Some([0.5, 5.46]),
+            DepthMode::WfovBinned => Some([0.25, 2.88]),
+            DepthMode::WfovUnbinned => Some([0.25, 2.21]),
+            DepthMode::PassiveIr => None,
         }
     }
 
     /// Size `[W_cal, H_cal]` of the calibration image this mode's intrinsics are scaled to, pixels.
     pub fn calibration_size_px(self) -> [u32; 2] {
         match self {
-            DepthMode::NfovUnbinned | DepthMode::WfovUnbinned => [1024, 1024],
+            DepthMode::NfovUnbinned | DepthMode::WfovUnbinned | DepthMode::PassiveIr => [1024, 1024],
             DepthMode::NfovBinned | DepthMode::WfovBinned => [512, 512],
         }
     }
@@ -83,7 +110,7 @@ impl DepthMode {
         match self {
             DepthMode::NfovUnbinned => [192, 180],
             DepthMode::NfovBinned => [96, 90],
-            DepthMode::WfovBinned | DepthMode::WfovUnbinned => [0, 0],
+            DepthMode::WfovBinned | DepthMode::WfovUnbinned | DepthMode::PassiveIr => [0, 0],
         }
     }
 
@@ -178,7 +205,7 @@ pub const REFERENCE_COLOR_INTRINSICS: NormalisedIntrinsics = NormalisedIntrinsic
     max_radius: 1.7,
 };
 
-/// Colour calibration image size for the 16:9 720p mode, pixels.
+/// Colour calibration image size for the 16:9 720p mode, pixels (= [`ColorResolution::R720p`]'s).
 pub const COLOR_720P_CALIBRATION_SIZE_PX: [u32; 2] = [1280, 960];
 /// Crop from the colour calibration image to 720p, pixels.
 pub const COLOR_720P_CROP_PX: [u32; 2] = [0, 120];
@@ -194,21 +221,28 @@ pub const COLOR_FROM_DEPTH_TRANSLATION_M: [f64; 3] = [-0.0320, -0.0021, 0.0039];
 /// (0, −sin θ, cos θ)` gives θ = −6°. (Real devices store `R[1][2] ≈ +0.10`.)
 pub const COLOR_FROM_DEPTH_ROTATION_X_RAD: f64 = -6.0 * std::f64::consts::PI / 180.0;
 
-/// One device's factory calibration for one depth mode and the 720p colour mode.
+/// One device's calibration for one depth mode and one colour resolution: the lenses in pixels, the
+/// extrinsics and the depth range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeviceCalibration {
     /// The depth mode the depth lens belongs to.
     pub depth_mode: DepthMode,
     /// Depth camera intrinsics for `depth_mode`.
     pub depth_lens: RationalLens,
-    /// Colour camera intrinsics (720p).
+    /// The colour resolution the colour lens belongs to.
+    pub color_resolution: ColorResolution,
+    /// Colour camera intrinsics for `color_resolution`.
     pub color_lens: RationalLens,
     /// Rigid transform mapping points in the depth frame to the colour frame, metres.
     pub color_from_depth: Isometry3<f64>,
-    /// Minimum valid depth (z), metres.
+    /// Minimum valid depth (z), metres (0 in the passive-IR mode, which measures no depth).
     pub min_range_m: f64,
-    /// Maximum valid depth (z), metres.
+    /// Maximum valid depth (z), metres (0 in the passive-IR mode).
     pub max_range_m: f64,
+    /// The seed this device was drawn from ([`Self::sample`]); `None` for the reference device and for a
+    /// calibration read from a file. It also draws the device's systematic depth bias
+    /// ([`crate::systematic_bias::SystematicBias::sample`]), which no calibration file records.
+    pub device_seed: Option<u64>,
 }
 
 impl DeviceCalibration {
@@ -219,17 +253,44 @@ impl DeviceCalibration {
 
     /// The reference device in `mode` with 720p colour.
     pub fn reference_for_mode(mode: DepthMode) -> Self {
-        let depth_lens =
-            REFERENCE_DEPTH_INTRINSICS.to_lens(mode.calibration_size_px(), mode.crop_px(), mode.resolution_px());
-        let color_lens =
-            REFERENCE_COLOR_INTRINSICS.to_lens(COLOR_720P_CALIBRATION_SIZE_PX, COLOR_720P_CROP_PX, COLOR_720P_SIZE_PX);
-        let [tx, ty, tz] = COLOR_FROM_DEPTH_TRANSLATION_M;
-        let color_from_depth = Isometry3::from_parts(
-            Translation3::new(tx, ty, tz),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), COLOR_FROM_DEPTH_ROTATION_X_RAD),
+        FactoryCalibration::reference().for_modes(mode, ColorResolution::R720p)
+    }
+
+    /// A plausible device drawn around the reference from `seed` (same seed → the same device), in `mode`
+    /// with colour at `color_resolution`; the spreads are [`FactoryCalibration::sample`]'s.
+    pub fn sample(mode: DepthMode, color_resolution: ColorResolution, seed: u64) -> Self {
+        Self { device_seed: Some(seed), ..FactoryCalibration::sample(seed).for_modes(mode, color_resolution) }
+    }
+
+    /// The same device with its colour lens re-derived for `color_resolution` (the SDK's crop-and-scale rule
+    /// applied to this calibration's colour lens, so a sampled device stays the same device).
+    #[must_use]
+    pub fn with_color_resolution(mut self, color_resolution: ColorResolution) -> Self {
+        let from = self.color_resolution;
+        if from == color_resolution {
+            return self;
+        }
+        let [w_from, h_from] = from.calibration_size_px().map(f64::from);
+        let [cx_from, cy_from] = from.crop_px().map(f64::from);
+        let l = self.color_lens;
+        // Back to the normalised calibration, then forward to the new size.
+        let normalised = NormalisedIntrinsics {
+            cx: (l.cx + cx_from + 0.5) / w_from,
+            cy: (l.cy + cy_from + 0.5) / h_from,
+            fx: l.fx / w_from,
+            fy: l.fy / h_from,
+            k: l.k,
+            p1: l.p1,
+            p2: l.p2,
+            max_radius: l.max_radius,
+        };
+        self.color_lens = normalised.to_lens(
+            color_resolution.calibration_size_px(),
+            color_resolution.crop_px(),
+            color_resolution.resolution_px(),
         );
-        let [min_range_m, max_range_m] = mode.operating_range_m();
-        Self { depth_mode: mode, depth_lens, color_lens, color_from_depth, min_range_m, max_range_m }
+        self.color_resolution = color_resolution;
+        self
     }
 
     /// `depth_from_color = color_from_depth⁻¹`.
@@ -238,7 +299,7 @@ impl DeviceCalibration {
     }
 
     /// Checks that the calibration can be rendered: positive finite focal lengths, non-empty images, a finite
-    /// extrinsic and `0 < min_range_m < max_range_m`.
+    /// extrinsic and `0 < min_range_m < max_range_m` (both 0 in the passive-IR mode).
     pub fn validate(&self) -> Result<(), SensorError> {
         for (field, lens) in [("depth_lens", &self.depth_lens), ("color_lens", &self.color_lens)] {
             let finite = [lens.fx, lens.fy, lens.cx, lens.cy, lens.p1, lens.p2, lens.max_radius]
@@ -258,7 +319,17 @@ impl DeviceCalibration {
                 });
             }
         }
-        if !(self.min_range_m > 0.0) || !(self.max_range_m > self.min_range_m) || !self.max_range_m.is_finite() {
+        if !self.depth_mode.has_depth() {
+            if self.min_range_m != 0.0 || self.max_range_m != 0.0 {
+                return Err(SensorError::InvalidParameter {
+                    field: "min_range_m/max_range_m",
+                    reason: format!(
+                        "passive IR has no depth range: need 0 and 0, got {} and {}",
+                        self.min_range_m, self.max_range_m
+                    ),
+                });
+            }
+        } else if !(self.min_range_m > 0.0) || !(self.max_range_m > self.min_range_m) || !self.max_range_m.is_finite() {
             return Err(SensorError::InvalidParameter {
                 field: "min_range_m/max_range_m",
                 reason: format!("need 0 < min < max, got {} and {}", self.min_range_m, self.max_range_m),
@@ -464,6 +535,66 @@ mod tests {
             let centre = cal.depth_lens.unproject(cal.depth_lens.cx, cal.depth_lens.cy).expect("centre");
             assert!(centre[0].abs() < 1e-3 && centre[1].abs() < 1e-3);
         }
+    }
+
+    #[test]
+    fn passive_ir_has_the_wide_lens_no_range_and_sees_nothing() {
+        let cal = DeviceCalibration::reference_for_mode(DepthMode::PassiveIr);
+        cal.validate().expect("valid");
+        assert_eq!(cal.depth_lens, DeviceCalibration::reference_for_mode(DepthMode::WfovUnbinned).depth_lens);
+        assert_eq!((cal.min_range_m, cal.max_range_m), (0.0, 0.0));
+        assert!(!DepthMode::PassiveIr.has_depth() && DepthMode::ALL.iter().all(|m| m.has_depth()));
+        assert_eq!(DepthMode::from_name("passive-ir"), Some(DepthMode::PassiveIr));
+        for mode in DepthMode::ALL_WITH_PASSIVE_IR {
+            assert!(DepthMode::NAMES.contains(mode.name()));
+        }
+        let cam =
+            PosedCamera::looking_at(cal.clone(), [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0]).expect("pose");
+        assert!(!cam.sees(Vec3::new(1.0, 0.0, 1.0)), "no depth, so no depth point is seen");
+        let bad = DeviceCalibration { max_range_m: 2.0, ..cal };
+        assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn every_color_resolution_has_a_consistent_lens() {
+        let cal = DeviceCalibration::reference();
+        assert_eq!(cal.color_resolution, ColorResolution::R720p);
+        assert_eq!(ColorResolution::R720p.calibration_size_px(), COLOR_720P_CALIBRATION_SIZE_PX);
+        assert_eq!(ColorResolution::R720p.crop_px(), COLOR_720P_CROP_PX);
+        assert_eq!(ColorResolution::R720p.resolution_px(), COLOR_720P_SIZE_PX);
+        for r in ColorResolution::ALL {
+            let c = cal.clone().with_color_resolution(r);
+            c.validate().expect("valid");
+            let lens = c.color_lens;
+            assert_eq!([lens.width, lens.height], r.resolution_px(), "{}", r.name());
+            assert_eq!(c.color_resolution, r);
+            // Principal point inside the image, near its centre; focal length scales with the width.
+            let (w, h) = (f64::from(lens.width), f64::from(lens.height));
+            assert!(lens.cx > 0.45 * w && lens.cx < 0.55 * w && lens.cy > 0.45 * h && lens.cy < 0.55 * h, "{lens:?}");
+            assert!((lens.fx / w - 607.0 / 1280.0).abs() < 1e-9, "{}: fx {}", r.name(), lens.fx);
+            // The same camera: the centre of the image looks along the same ray at every resolution.
+            let xy = lens.unproject(lens.cx, lens.cy).expect("centre");
+            assert!(xy[0].abs() < 1e-6 && xy[1].abs() < 1e-6);
+            let [hfov, vfov] = lens.field_of_view_rad().expect("fov").map(f64::to_degrees);
+            let four_by_three = r.is_four_by_three();
+            assert!((hfov - 90.0).abs() < 4.0, "{}: {hfov}°", r.name());
+            // 16:9 is a vertical crop of 4:3: the same width of view, less height.
+            assert!(if four_by_three { vfov > 70.0 } else { (vfov - 59.0).abs() < 4.0 }, "{}: {vfov}°", r.name());
+        }
+    }
+
+    #[test]
+    fn reference_1080p_intrinsics_match_real_devices() {
+        let lens = DeviceCalibration::reference().with_color_resolution(ColorResolution::R1080p).color_lens;
+        assert_eq!((lens.width, lens.height), (1920, 1080));
+        assert!((904.0..=918.0).contains(&lens.fx) && (904.0..=918.0).contains(&lens.fy), "{lens:?}");
+        assert!((953.0..=959.0).contains(&lens.cx), "cx {}", lens.cx);
+        assert!((543.0..=555.0).contains(&lens.cy), "cy {}", lens.cy);
+        // Derived directly from the normalised calibration too, not only through the 720p lens.
+        let r = ColorResolution::R1080p;
+        let direct = REFERENCE_COLOR_INTRINSICS.to_lens(r.calibration_size_px(), r.crop_px(), r.resolution_px());
+        assert!((direct.cx - lens.cx).abs() < 1e-9 && (direct.cy - lens.cy).abs() < 1e-9);
+        assert!((direct.fx - lens.fx).abs() < 1e-9);
     }
 
     fn camera_at_origin_looking_along_x() -> PosedCamera {

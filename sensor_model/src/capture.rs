@@ -3,8 +3,9 @@
 //!
 //! File contract (read by `detector` without depending on this crate):
 //! - `depth.png`: 16-bit greyscale PNG, DEPTH16 = millimetres of z along the depth camera's optical axis, 0 = invalid.
-//! - `ir.png`: 16-bit greyscale PNG, active IR brightness (IR16), 0 outside the illumination mask.
-//! - `color.png`: 8-bit RGB PNG, 1280×720, sRGB.
+//! - `ir.png`: 16-bit greyscale PNG, active IR brightness (IR16), 0 outside the illumination mask; in the
+//!   passive-IR mode the ambient light only (and `depth.png` all 0).
+//! - `color.png`: 8-bit RGB PNG at the colour resolution (default 1280×720), sRGB.
 //! - `calibration.json`: [`CalibrationRecord`]; every key carries its unit.
 //!
 //! The true `base_from_depth` is *not* written: it is the simulator's ground truth, and the pipeline must use
@@ -18,6 +19,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuatern
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{isometry_is_finite, DepthMode, DeviceCalibration};
+use crate::color_resolution::ColorResolution;
 use crate::error::SensorError;
 use crate::lens::RationalLens;
 
@@ -157,7 +159,7 @@ pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> SensorError {
-    SensorError::Io { path: path.display().to_string(), source }
+    SensorError::Io { path: path.display().to_string(), error: source }
 }
 
 fn image_error(path: &Path, e: image::ImageError) -> SensorError {
@@ -246,8 +248,12 @@ impl LensRecord {
 pub struct CalibrationRecord {
     /// Format tag, `lychee-sim-calibration-v1`.
     pub format: String,
-    /// Depth mode name (`nfov-unbinned`, …).
+    /// Depth mode name (`nfov-unbinned`, …, `passive-ir`).
     pub depth_mode: String,
+    /// Colour resolution name (`720p`, `1080p`, …). Absent means `720p`: files written before the key existed
+    /// read as 720p, and a 720p calibration leaves it out so its bytes stay what they were.
+    #[serde(default = "default_color_resolution", skip_serializing_if = "is_default_color_resolution")]
+    pub color_resolution: String,
     /// What DEPTH16 holds: always `"millimetres of z along the depth optical axis, 0 = invalid"`.
     pub depth_unit: String,
     /// Depth camera intrinsics.
@@ -256,10 +262,18 @@ pub struct CalibrationRecord {
     pub color_camera: LensRecord,
     /// `color_from_depth` as a 4×4 homogeneous matrix, row-major (`[row][column]`), translation in metres.
     pub color_from_depth_row_major_m: [[f64; 4]; 4],
-    /// Minimum valid depth z, metres.
+    /// Minimum valid depth z, metres (0 in the passive-IR mode).
     pub min_range_m: f64,
-    /// Maximum valid depth z, metres.
+    /// Maximum valid depth z, metres (0 in the passive-IR mode).
     pub max_range_m: f64,
+}
+
+fn default_color_resolution() -> String {
+    ColorResolution::default().name().to_string()
+}
+
+fn is_default_color_resolution(name: &str) -> bool {
+    name == ColorResolution::default().name()
 }
 
 /// Format tag of [`CalibrationRecord::format`].
@@ -280,6 +294,7 @@ impl DeviceCalibration {
         CalibrationRecord {
             format: CALIBRATION_FORMAT.to_string(),
             depth_mode: self.depth_mode.name().to_string(),
+            color_resolution: self.color_resolution.name().to_string(),
             depth_unit: DEPTH_UNIT.to_string(),
             depth_camera: LensRecord::from_lens(&self.depth_lens),
             color_camera: LensRecord::from_lens(&self.color_lens),
@@ -299,8 +314,24 @@ impl DeviceCalibration {
         }
         let depth_mode = DepthMode::from_name(&record.depth_mode).ok_or_else(|| SensorError::InvalidParameter {
             field: "depth_mode",
-            reason: format!("unknown mode {}", record.depth_mode),
+            reason: format!("unknown mode {} ({})", record.depth_mode, DepthMode::NAMES),
         })?;
+        let color_resolution =
+            ColorResolution::from_name(&record.color_resolution).ok_or_else(|| SensorError::InvalidParameter {
+                field: "color_resolution",
+                reason: format!("unknown colour resolution {} ({})", record.color_resolution, ColorResolution::NAMES),
+            })?;
+        let color_size = [record.color_camera.width_px, record.color_camera.height_px];
+        if color_size != color_resolution.resolution_px() {
+            let [w, h] = color_resolution.resolution_px();
+            return Err(SensorError::InvalidParameter {
+                field: "color_camera",
+                reason: format!(
+                    "{}×{} is not the size of {} ({w}×{h})",
+                    color_size[0], color_size[1], record.color_resolution
+                ),
+            });
+        }
         let m = &record.color_from_depth_row_major_m;
         let r = Matrix3::from_fn(|i, j| m[i][j]);
         let orthonormality = (r.transpose() * r - Matrix3::identity()).norm();
@@ -315,10 +346,12 @@ impl DeviceCalibration {
         let calibration = Self {
             depth_mode,
             depth_lens: record.depth_camera.to_lens(),
+            color_resolution,
             color_lens: record.color_camera.to_lens(),
             color_from_depth,
             min_range_m: record.min_range_m,
             max_range_m: record.max_range_m,
+            device_seed: None,
         };
         if !isometry_is_finite(&calibration.color_from_depth) {
             return Err(SensorError::InvalidParameter {
@@ -372,6 +405,42 @@ mod tests {
         assert!((back.color_from_depth.translation.vector - cal.color_from_depth.translation.vector).norm() < 1e-12);
         assert!(back.color_from_depth.rotation.angle_to(&cal.color_from_depth.rotation) < 1e-9);
         assert!(DeviceCalibration::from_json("{}").is_err());
+    }
+
+    #[test]
+    fn sampled_1080p_calibration_round_trips_and_720p_files_keep_their_keys() {
+        let cal = DeviceCalibration::sample(DepthMode::NfovBinned, ColorResolution::R1080p, 7);
+        let text = cal.to_json().expect("json");
+        assert!(text.contains("\"color_resolution\": \"1080p\""), "{text}");
+        let back = DeviceCalibration::from_json(&text).expect("parses");
+        assert_eq!((back.depth_mode, back.color_resolution), (DepthMode::NfovBinned, ColorResolution::R1080p));
+        assert_eq!((back.depth_lens, back.color_lens), (cal.depth_lens, cal.color_lens));
+        assert_eq!((back.color_lens.width, back.color_lens.height), (1920, 1080));
+        assert!((back.color_from_depth.translation.vector - cal.color_from_depth.translation.vector).norm() < 1e-12);
+        assert!(back.color_from_depth.rotation.angle_to(&cal.color_from_depth.rotation) < 1e-9);
+        // A 720p file has no colour-resolution key (as before it existed) and reads back as 720p.
+        let reference = DeviceCalibration::reference().to_json().expect("json");
+        assert!(!reference.contains("color_resolution"));
+        assert_eq!(DeviceCalibration::from_json(&reference).expect("parses").color_resolution, ColorResolution::R720p);
+        // A resolution that disagrees with the colour camera's size, or an unknown one, is refused by name.
+        let wrong = text.replace("\"1080p\"", "\"2160p\"");
+        let e = DeviceCalibration::from_json(&wrong).expect_err("size mismatch").to_string();
+        assert!(e.contains("color_camera") && e.contains("2160p"), "{e}");
+        let unknown = text.replace("\"1080p\"", "\"4k\"");
+        let e = DeviceCalibration::from_json(&unknown).expect_err("unknown").to_string();
+        assert!(e.contains("color_resolution") && e.contains("1536p"), "{e}");
+    }
+
+    #[test]
+    fn passive_ir_calibration_round_trips_with_no_range() {
+        let cal = DeviceCalibration::reference_for_mode(DepthMode::PassiveIr);
+        let text = cal.to_json().expect("json");
+        assert!(text.contains("\"depth_mode\": \"passive-ir\""));
+        let back = DeviceCalibration::from_json(&text).expect("parses");
+        assert_eq!(back.depth_mode, DepthMode::PassiveIr);
+        assert_eq!((back.min_range_m, back.max_range_m), (0.0, 0.0));
+        let ranged = text.replace("\"max_range_m\": 0.0", "\"max_range_m\": 2.0");
+        assert!(DeviceCalibration::from_json(&ranged).is_err(), "passive IR with a depth range");
     }
 
     #[test]

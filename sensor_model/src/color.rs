@@ -38,8 +38,14 @@ pub fn light_factor(sun_term: f32) -> f32 {
 
 /// Shaded sRGB (0–255, unrounded) of a surface with sRGB albedo `albedo_srgb` and sun term `sun_term`.
 pub fn shade_srgb(albedo_srgb: [u8; 3], sun_term: f32) -> [f32; 3] {
+    shade_linear(albedo_srgb.map(srgb_to_linear), sun_term)
+}
+
+/// [`shade_srgb`] of an albedo already in linear light (`srgb_to_linear` of each channel), so a renderer can
+/// linearise each material once rather than once per pixel (the same numbers).
+pub fn shade_linear(albedo_linear: [f32; 3], sun_term: f32) -> [f32; 3] {
     let light = light_factor(sun_term);
-    albedo_srgb.map(|c| linear_to_srgb(srgb_to_linear(c) * light))
+    albedo_linear.map(|c| linear_to_srgb(c * light))
 }
 
 #[cfg(test)]

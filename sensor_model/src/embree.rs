@@ -9,7 +9,9 @@
 //! back-face culling (Debian's build has `EMBREE_BACKFACE_CULLING OFF`), the triangle's unit geometric normal
 //! turned towards the ray origin. The scene is built with `RTC_SCENE_FLAG_ROBUST` (watertight edges: a ray
 //! through a shared edge hits one of its triangles) and high build quality. Embree's BVH build is
-//! deterministic, and each ray is traced on its own, so results do not depend on the thread count.
+//! deterministic, and a ray's result does not depend on the rays it shares a packet with (packets of 16,
+//! `rtcIntersect16` / `rtcOccluded16`, give the single-ray answers bit for bit), so results do not depend on
+//! the thread count.
 
 use std::ffi::{c_char, c_int, c_uint, c_void};
 use std::sync::OnceLock;
@@ -128,6 +130,7 @@ struct Api {
     release_geometry: unsafe extern "C" fn(RtcGeometry),
     intersect1: unsafe extern "C" fn(RtcScene, *mut RtcIntersectContext, *mut RtcRayHit),
     intersect16: unsafe extern "C" fn(*const c_int, RtcScene, *mut RtcIntersectContext, *mut RtcRayHit16),
+    occluded16: unsafe extern "C" fn(*const c_int, RtcScene, *mut RtcIntersectContext, *mut RtcRay16),
 }
 
 /// The loaded library and one device for the process (an Embree device is thread-safe).
@@ -176,6 +179,7 @@ fn load() -> Result<Embree, String> {
         release_geometry: sym!("rtcReleaseGeometry"),
         intersect1: sym!("rtcIntersect1"),
         intersect16: sym!("rtcIntersect16"),
+        occluded16: sym!("rtcOccluded16"),
     };
     // SAFETY: a null config string selects the defaults.
     let device = unsafe { (api.new_device)(std::ptr::null()) };
@@ -291,24 +295,53 @@ impl EmbreeRaycaster {
     }
 }
 
+impl RtcRay16 {
+    /// A packet of rays `origin_of(k) + t·dirs_unit[k]`, `0 ≤ t ≤ max_distance_m`, with the `valid` mask of its
+    /// first `dirs_unit.len()` (≤ 16) lanes.
+    #[inline]
+    fn new(origin_of: impl Fn(usize) -> Vec3, dirs_unit: &[Vec3], max_distance_m: f32) -> (Self, Valid16) {
+        let mut valid = Valid16([0; 16]);
+        let mut ray = RtcRay16 {
+            org: [[0.0; 16]; 3],
+            tnear: [0.0; 16],
+            dir: [[0.0; 16]; 3],
+            time: [0.0; 16],
+            tfar: [max_distance_m; 16],
+            mask: [u32::MAX; 16],
+            id: [0; 16],
+            flags: [0; 16],
+        };
+        for (k, d) in dirs_unit.iter().take(16).enumerate() {
+            let o = origin_of(k);
+            valid.0[k] = -1;
+            for (axis, (&oa, &da)) in o.as_ref().iter().zip(d.as_ref()).enumerate() {
+                ray.org[axis][k] = oa;
+                ray.dir[axis][k] = da;
+            }
+        }
+        (ray, valid)
+    }
+}
+
+/// The intersect context of a packet of coherent rays (they start close together and point alike).
+#[inline]
+fn coherent_context() -> RtcIntersectContext {
+    RtcIntersectContext {
+        flags: RTC_INTERSECT_CONTEXT_FLAG_COHERENT,
+        filter: std::ptr::null(),
+        inst_id: [RTC_INVALID_GEOMETRY_ID],
+    }
+}
+
 impl EmbreeRaycaster {
     /// First hits of up to 16 rays from one `origin` (a camera's pixels), traced as one coherent packet:
     /// `hits[k]` gets the hit of `dirs_unit[k]`, with the same semantics as [`Self::cast`].
     pub fn cast_packet(&self, origin: Vec3, dirs_unit: &[Vec3], max_distance_m: f32, hits: &mut [Option<RayHit>]) {
         debug_assert!(dirs_unit.len() <= 16 && hits.len() >= dirs_unit.len());
         let n = dirs_unit.len().min(16).min(hits.len());
-        let mut valid = Valid16([0; 16]);
+        let (ray, valid) = RtcRay16::new(|_| origin, &dirs_unit[..n], max_distance_m);
         let mut rh = RtcRayHit16 {
-            ray: RtcRay16 {
-                org: [[origin.x; 16], [origin.y; 16], [origin.z; 16]],
-                tnear: [0.0; 16],
-                dir: [[0.0; 16]; 3],
-                time: [0.0; 16],
-                tfar: [max_distance_m; 16],
-                mask: [u32::MAX; 16],
-                id: [0; 16],
-                flags: [0; 16],
-            },
+            ray,
             hit: RtcHit16 {
                 ng: [[0.0; 16]; 3],
                 u: [0.0; 16],
@@ -318,17 +351,7 @@ impl EmbreeRaycaster {
                 inst_id: [[RTC_INVALID_GEOMETRY_ID; 16]],
             },
         };
-        for (k, d) in dirs_unit[..n].iter().enumerate() {
-            valid.0[k] = -1;
-            rh.ray.dir[0][k] = d.x;
-            rh.ray.dir[1][k] = d.y;
-            rh.ray.dir[2][k] = d.z;
-        }
-        let mut context = RtcIntersectContext {
-            flags: RTC_INTERSECT_CONTEXT_FLAG_COHERENT,
-            filter: std::ptr::null(),
-            inst_id: [RTC_INVALID_GEOMETRY_ID],
-        };
+        let mut context = coherent_context();
         // SAFETY: as in `cast`; the packet and its valid mask have Embree's 64-byte layout.
         unsafe { (self.embree.api.intersect16)(valid.0.as_ptr(), self.scene, &mut context, &mut rh) };
         for k in 0..n {
@@ -337,6 +360,22 @@ impl EmbreeRaycaster {
                 let normal = if n.dot(dirs_unit[k]) > 0.0 { -n } else { n };
                 RayHit { distance_m: rh.ray.tfar[k], triangle: rh.hit.prim_id[k], normal }
             });
+        }
+    }
+
+    /// Whether each of up to 16 rays `origins[k] + t·dirs_unit[k]`, `0 ≤ t ≤ max_distance_m`, meets any
+    /// triangle (`rtcOccluded16`: stops at the first hit found, cheaper than [`Self::cast_packet`]). The
+    /// rays should be coherent (e.g. shadow rays of neighbouring pixels towards the sun).
+    pub fn occluded_packet(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
+        debug_assert!(dirs_unit.len() <= 16 && origins.len() >= dirs_unit.len() && occluded.len() >= dirs_unit.len());
+        let n = dirs_unit.len().min(16).min(origins.len()).min(occluded.len());
+        let (mut ray, valid) = RtcRay16::new(|k| origins[k], &dirs_unit[..n], max_distance_m);
+        let mut context = coherent_context();
+        // SAFETY: as in `cast_packet`; `rtcOccluded16` takes the ray half of the packet only.
+        unsafe { (self.embree.api.occluded16)(valid.0.as_ptr(), self.scene, &mut context, &mut ray) };
+        for (occ, &tfar) in occluded[..n].iter_mut().zip(&ray.tfar) {
+            // Embree marks an occluded ray by setting its tfar to −∞.
+            *occ = tfar == f32::NEG_INFINITY;
         }
     }
 }
@@ -417,6 +456,28 @@ mod tests {
             assert_eq!(*h, e.cast(Vec3::ZERO, *d, 10.0), "ray {d}");
         }
         assert!(hits.iter().any(Option::is_some) && hits.iter().any(Option::is_none));
+    }
+
+    #[test]
+    fn occluded_packets_equal_single_ray_hits() {
+        if !embree_or_skip() {
+            return;
+        }
+        let e = EmbreeRaycaster::new(&two_triangles()).expect("embree scene");
+        // Rays from many origins: in front of the plate towards it, beside it, behind it, and too short.
+        let origins: Vec<Vec3> =
+            (0..45).map(|k| Vec3::new(k as f32 / 15.0 - 0.5, k as f32 / 20.0 - 1.1, 0.4)).collect();
+        let dirs: Vec<Vec3> = (0..45).map(|k| Vec3::new(1.0, 0.2 - k as f32 / 60.0, -0.1).normalize()).collect();
+        for max_m in [10.0, 0.7] {
+            let mut occluded = vec![false; dirs.len()];
+            for ((o, d), out) in origins.chunks(16).zip(dirs.chunks(16)).zip(occluded.chunks_mut(16)) {
+                e.occluded_packet(o, d, max_m, out);
+            }
+            for ((o, d), occ) in origins.iter().zip(&dirs).zip(&occluded) {
+                assert_eq!(*occ, e.cast(*o, *d, max_m).is_some(), "ray {o} {d} up to {max_m} m");
+            }
+            assert!(occluded.iter().any(|&b| b) && occluded.iter().any(|&b| !b), "both outcomes at {max_m} m");
+        }
     }
 
     #[test]

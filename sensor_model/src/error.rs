@@ -64,12 +64,12 @@ pub enum SensorError {
         reason: String,
     },
     /// A file system operation failed.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}: {error}")]
     Io {
         /// The path being written or renamed.
         path: String,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error (in the message, not chained as a source, so it is printed once).
+        error: std::io::Error,
     },
     /// Encoding an image failed.
     #[error("cannot encode {path}: {reason}")]

@@ -178,6 +178,12 @@ impl RationalLens {
     /// cheap sub-pixel ray directions (`xy(u + du, v + dv) ≈ xy + J·[du, dv]`).
     pub fn unproject_with_jacobian(&self, u: f64, v: f64) -> Option<([f64; 2], [[f64; 2]; 2])> {
         let xy = self.unproject(u, v)?;
+        Some((xy, self.unprojection_jacobian(xy)?))
+    }
+
+    /// The 2×2 Jacobian `∂(x, y)/∂(u, v)` of the unprojection at undistorted normalised coordinates `xy` (those
+    /// [`Self::unproject`] gave for the pixel): [`Self::unproject_with_jacobian`] for a known `xy`.
+    pub fn unprojection_jacobian(&self, xy: [f64; 2]) -> Option<[[f64; 2]; 2]> {
         let (_, j) = self.distort_with_jacobian(xy)?;
         // ∂(x'',y'')/∂(x,y) = j; ∂(x'',y'')/∂(u,v) = diag(1/fx, 1/fy); so ∂(x,y)/∂(u,v) = j⁻¹·diag(1/fx, 1/fy).
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
@@ -185,7 +191,7 @@ impl RationalLens {
             return None;
         }
         let inv = [[j[1][1] / det, -j[0][1] / det], [-j[1][0] / det, j[0][0] / det]];
-        Some((xy, [[inv[0][0] / self.fx, inv[0][1] / self.fy], [inv[1][0] / self.fx, inv[1][1] / self.fy]]))
+        Some([[inv[0][0] / self.fx, inv[0][1] / self.fy], [inv[1][0] / self.fx, inv[1][1] / self.fy]])
     }
 
     /// Horizontal and vertical field of view in radians, edge to edge of the image through the principal

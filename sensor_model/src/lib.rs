@@ -1,10 +1,16 @@
 //! Azure Kinect DK camera models and time-of-flight depth + colour rendering for lychee-sim.
 //!
 //! - [`lens`]: the rational (Brown–Conrady, OpenCV order) lens model with analytic unprojection.
-//! - [`camera`]: depth modes, per-mode intrinsics from a reference device calibration, the depth → colour
+//! - [`camera`]: depth modes (and passive IR), per-mode intrinsics from a device calibration, the depth → colour
 //!   extrinsics, and [`PosedCamera`] (a [`scenes::Viewpoint`]).
+//! - [`color_resolution`]: the colour camera's resolutions and their crop-and-scale rule.
+//! - [`factory_calibration`]: a device's normalised factory calibration, the reference one and devices drawn
+//!   around it by seed.
 //! - [`mask`]: the illumination mask (NFOV hexagon, WFOV disc).
 //! - [`tof`]: signal, shot noise under ambient light, invalidation and mixed pixels.
+//! - [`multipath`]: one-bounce screen-space multipath (longer depths, invalid concave corners).
+//! - [`systematic_bias`]: a device's smooth systematic depth bias field, drawn from a device seed.
+//! - [`passive_ir`]: the passive-IR mode's image (illuminator off: ambient light only, no depth).
 //! - [`noise`]: the counter-based RNG that makes renders independent of thread scheduling.
 //! - [`color`]: the colour camera's shading (sky + sun with cast shadows).
 //! - [`ray_caster`]: the ray-casting backends, parry's BVH or Intel Embree ([`embree`], loaded at run time).
@@ -29,22 +35,29 @@
 pub mod camera;
 pub mod capture;
 pub mod color;
+pub mod color_resolution;
 pub mod embree;
 pub mod error;
+pub mod factory_calibration;
 pub mod lens;
 pub mod mask;
+pub mod multipath;
 pub mod noise;
+pub mod passive_ir;
 pub mod ray_caster;
 pub mod ray_table;
 mod render_stage;
 pub mod renderer_raycast;
 #[cfg(feature = "wgpu")]
 pub mod renderer_wgpu;
+pub mod systematic_bias;
 pub mod tof;
 
 pub use camera::{DepthMode, DeviceCalibration, NormalisedIntrinsics, PosedCamera};
 pub use capture::{write_rgb_png, CalibrationRecord, Capture, LensRecord};
+pub use color_resolution::ColorResolution;
 pub use error::SensorError;
+pub use factory_calibration::FactoryCalibration;
 pub use lens::RationalLens;
 pub use mask::IlluminationMask;
 pub use noise::CounterRng;

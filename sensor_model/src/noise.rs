@@ -51,6 +51,58 @@ impl CounterRng {
         let u2 = self.uniform(index, draw.wrapping_mul(2).wrapping_add(1));
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
+
+    /// [`Self::normal`] with its cosine from a polynomial instead of libm's (the costliest part of a draw):
+    /// within [`NORMAL_APPROX_MAX_ERROR`] of it. For consumers that only round the draw (colour noise): they
+    /// take the exact draw where the approximate one lands that close to a rounding boundary, so their bytes
+    /// are the exact draws' bytes.
+    #[inline]
+    pub fn normal_approx(&self, index: u64, draw: u32) -> f64 {
+        let u1 = self.uniform(index, draw.wrapping_mul(2));
+        let u2 = self.uniform(index, draw.wrapping_mul(2).wrapping_add(1));
+        (-2.0 * u1.ln()).sqrt() * cos_of_turn_angle(std::f64::consts::TAU * u2)
+    }
+}
+
+/// A bound on `|normal_approx − normal|` for the same `(index, draw)`, with a wide margin: the polynomial
+/// cosine is good to ~1e-15 and the Box–Muller radius is at most √(2·54·ln 2) ≈ 8.7, so the true error is
+/// ~1e-14 (the unit test checks ~1e-14 on a million draws).
+pub const NORMAL_APPROX_MAX_ERROR: f64 = 1e-12;
+
+/// cos θ for θ ∈ [0, 2π]: reduced to the nearest quadrant (Cody–Waite two-part π/2), then Taylor polynomials to
+/// r¹⁶ / r¹⁵ on |r| ≤ π/4, whose remainders are below 1e-16.
+#[inline]
+fn cos_of_turn_angle(theta: f64) -> f64 {
+    // π/2 as the nearest f64 plus the remainder.
+    const PIO2_HI: f64 = std::f64::consts::FRAC_PI_2;
+    const PIO2_LO: f64 = 6.123_233_995_736_766e-17;
+    // θ ≥ 0: truncation of θ·2/π + ½ is the nearest quadrant.
+    let q = (theta * std::f64::consts::FRAC_2_PI + 0.5) as i64;
+    let qf = q as f64;
+    let r = (theta - qf * PIO2_HI) - qf * PIO2_LO;
+    let r2 = r * r;
+    let c = 1.0
+        + r2 * (-1.0 / 2.0
+            + r2 * (1.0 / 24.0
+                + r2 * (-1.0 / 720.0
+                    + r2 * (1.0 / 40_320.0
+                        + r2 * (-1.0 / 3_628_800.0
+                            + r2 * (1.0 / 479_001_600.0
+                                + r2 * (-1.0 / 87_178_291_200.0 + r2 * (1.0 / 20_922_789_888_000.0))))))));
+    let s = r
+        * (1.0
+            + r2 * (-1.0 / 6.0
+                + r2 * (1.0 / 120.0
+                    + r2 * (-1.0 / 5_040.0
+                        + r2 * (1.0 / 362_880.0
+                            + r2 * (-1.0 / 39_916_800.0
+                                + r2 * (1.0 / 6_227_020_800.0 + r2 * (-1.0 / 1_307_674_368_000.0))))))));
+    match q & 3 {
+        0 => c,
+        1 => -s,
+        2 => -c,
+        _ => s,
+    }
 }
 
 #[cfg(test)]
@@ -69,6 +121,23 @@ mod tests {
         assert_ne!(rng.bits(17, 2), CounterRng::new(42, stream_id("test"), 4).bits(17, 2));
         assert_ne!(rng.bits(17, 2), rng.bits(17, 3));
         assert_ne!(rng.bits(17, 2), rng.bits(18, 2));
+    }
+
+    #[test]
+    fn approximate_normals_stay_within_their_bound() {
+        let rng = CounterRng::new(7, stream_id("test"), 1);
+        let mut worst = 0.0f64;
+        for i in 0..1_000_000u64 {
+            worst = worst.max((rng.normal_approx(i, (i % 3) as u32) - rng.normal(i, (i % 3) as u32)).abs());
+        }
+        assert!(worst < NORMAL_APPROX_MAX_ERROR / 50.0, "worst error {worst:e}");
+        // The cosine itself over its whole domain, quadrant boundaries and ends included.
+        let mut worst_cos = 0.0f64;
+        for k in 0..=200_000 {
+            let theta = std::f64::consts::TAU * f64::from(k) / 200_000.0;
+            worst_cos = worst_cos.max((cos_of_turn_angle(theta) - theta.cos()).abs());
+        }
+        assert!(worst_cos < 1e-15, "cosine error {worst_cos:e}");
     }
 
     #[test]

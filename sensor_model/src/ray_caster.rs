@@ -21,6 +21,31 @@ pub trait RayCaster: Send + Sync {
             *h = self.cast(origin, *d, max_distance_m);
         }
     }
+
+    /// Whether each of many rays `origins[k] + t·dirs_unit[k]`, `0 ≤ t ≤ max_distance_m`, meets any surface
+    /// (shadow rays): `occluded[k]` is `self.cast(origins[k], dirs_unit[k], max_distance_m).is_some()`.
+    /// Backends with an any-hit packet query (Embree) override it.
+    fn occluded_many(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
+        for ((o, d), occ) in origins.iter().zip(dirs_unit).zip(occluded.iter_mut()) {
+            *occ = self.cast(*o, *d, max_distance_m).is_some();
+        }
+    }
+}
+
+/// Side of the square pixel tiles the renderers trace as one packet (4 × 4 = 16 rays, Embree's packet size):
+/// neighbouring pixels' rays stay close together through the BVH, which is what makes packets pay.
+pub const PACKET_TILE: usize = 4;
+
+/// The pixels of a band of `rows` image rows of width `w` in packet order: [`PACKET_TILE`]² tiles left to right
+/// (then the next band of tiles down), row-major inside a tile; each pixel is its row-major index in the band.
+/// Taken 16 at a time, the pixels of this order (or of a subset kept in this order) are coherent packets.
+pub fn tile_order(w: usize, rows: usize) -> impl Iterator<Item = usize> {
+    (0..rows).step_by(PACKET_TILE).flat_map(move |j0| {
+        (0..w).step_by(PACKET_TILE).flat_map(move |i0| {
+            let (j1, i1) = ((j0 + PACKET_TILE).min(rows), (i0 + PACKET_TILE).min(w));
+            (j0..j1).flat_map(move |j| (i0..i1).map(move |i| j * w + i))
+        })
+    })
 }
 
 impl RayCaster for SceneRaycaster {
@@ -37,6 +62,12 @@ impl RayCaster for EmbreeRaycaster {
     fn cast_many(&self, origin: Vec3, dirs_unit: &[Vec3], max_distance_m: f32, hits: &mut [Option<RayHit>]) {
         for (d, h) in dirs_unit.chunks(16).zip(hits.chunks_mut(16)) {
             self.cast_packet(origin, d, max_distance_m, h);
+        }
+    }
+
+    fn occluded_many(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
+        for ((o, d), occ) in origins.chunks(16).zip(dirs_unit.chunks(16)).zip(occluded.chunks_mut(16)) {
+            self.occluded_packet(o, d, max_distance_m, occ);
         }
     }
 }
@@ -78,5 +109,24 @@ impl RaycastBackend {
             Self::Parry => Box::new(SceneRaycaster::new(mesh)?),
             Self::Embree => Box::new(EmbreeRaycaster::new(mesh)?),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tile_order_visits_every_pixel_once_in_4x4_tiles() {
+        for (w, rows) in [(10, 4), (8, 3), (5, 9), (1, 1), (0, 4)] {
+            let mut order: Vec<usize> = tile_order(w, rows).collect();
+            order.sort_unstable();
+            assert_eq!(order, (0..w * rows).collect::<Vec<_>>(), "{w}×{rows}");
+        }
+        // A 10 × 4 band: two full tiles, then the 2-wide remainder.
+        let order: Vec<usize> = tile_order(10, 4).collect();
+        assert_eq!(&order[..6], &[0, 1, 2, 3, 10, 11]);
+        assert_eq!(&order[16..20], &[4, 5, 6, 7]);
+        assert_eq!(&order[32..], &[8, 9, 18, 19, 28, 29, 38, 39]);
     }
 }

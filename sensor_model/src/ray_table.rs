@@ -21,11 +21,15 @@ pub fn camera_ray(xy: [f64; 2]) -> Vec3 {
 }
 
 /// A small cache of per-lens ray tables: row-major `(height, width)` unit directions in the camera frame,
-/// `Vec3::NAN` where the lens cannot unproject the pixel centre.
+/// `Vec3::NAN` where the lens cannot unproject the pixel centre, and the undistorted normalised coordinates
+/// they come from (`[NaN; 2]` there).
 #[derive(Default)]
 pub struct RayTableCache {
-    tables: Mutex<Vec<(RationalLens, Arc<Vec<Vec3>>)>>,
+    tables: Mutex<Vec<CachedTable>>,
 }
+
+/// One lens's entry of a [`RayTableCache`]: the lens, its ray directions and its normalised coordinates.
+type CachedTable = (RationalLens, Arc<Vec<Vec3>>, Arc<Vec<[f64; 2]>>);
 
 impl RayTableCache {
     /// An empty cache.
@@ -42,27 +46,71 @@ impl RayTableCache {
 
     /// The ray table of `lens`, computed on first use (a poisoned lock only costs the caching).
     pub fn get(&self, lens: &RationalLens) -> Arc<Vec<Vec3>> {
+        self.entry(lens).1
+    }
+
+    /// `lens.unproject(i, j)` of every pixel centre, row-major, `[NaN; 2]` where it fails: what the ray table is
+    /// made of, kept so that the edge pass need not solve the lens again (computed with the ray table).
+    pub fn normalised(&self, lens: &RationalLens) -> Arc<Vec<[f64; 2]>> {
+        self.entry(lens).2
+    }
+
+    /// The cached entry of `lens`, computed on first use.
+    fn entry(&self, lens: &RationalLens) -> CachedTable {
         if let Ok(tables) = self.tables.lock() {
-            if let Some((_, table)) = tables.iter().find(|(l, _)| l == lens) {
-                return Arc::clone(table);
+            if let Some((l, dirs, xy)) = tables.iter().find(|(l, _, _)| l == lens) {
+                return (*l, Arc::clone(dirs), Arc::clone(xy));
             }
         }
         let w = lens.width as usize;
-        let mut dirs = vec![Vec3::NAN; lens.num_pixels()];
-        dirs.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
-            for (i, d) in row.iter_mut().enumerate() {
-                if let Some(xy) = lens.unproject(i as f64, j as f64) {
-                    *d = camera_ray(xy);
+        let mut xy = vec![[f64::NAN; 2]; lens.num_pixels()];
+        xy.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+            for (i, p) in row.iter_mut().enumerate() {
+                if let Some(q) = lens.unproject(i as f64, j as f64) {
+                    *p = q;
                 }
             }
         });
-        let table = Arc::new(dirs);
+        let dirs: Vec<Vec3> =
+            xy.par_iter().map(|&p| if p[0].is_nan() { Vec3::NAN } else { camera_ray(p) }).collect();
+        let entry = (*lens, Arc::new(dirs), Arc::new(xy));
         if let Ok(mut tables) = self.tables.lock() {
             if tables.len() >= RAY_TABLE_CACHE_LEN {
                 tables.remove(0);
             }
-            tables.push((*lens, Arc::clone(&table)));
+            tables.push((entry.0, Arc::clone(&entry.1), Arc::clone(&entry.2)));
         }
-        table
+        entry
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::DeviceCalibration;
+
+    #[test]
+    fn tables_hold_the_lens_unprojection_of_every_pixel_centre() {
+        let lens = DeviceCalibration::reference().depth_lens;
+        let cache = RayTableCache::new();
+        let (dirs, xy) = (cache.get(&lens), cache.normalised(&lens));
+        assert_eq!((dirs.len(), xy.len()), (lens.num_pixels(), lens.num_pixels()));
+        let w = lens.width as usize;
+        let (mut valid, mut invalid) = (0, 0);
+        for k in (0..lens.num_pixels()).step_by(97) {
+            match lens.unproject((k % w) as f64, (k / w) as f64) {
+                Some(q) => {
+                    assert_eq!((xy[k], dirs[k]), (q, camera_ray(q)), "pixel {k}");
+                    valid += 1;
+                }
+                None => {
+                    assert!(xy[k][0].is_nan() && xy[k][1].is_nan() && dirs[k].is_nan(), "pixel {k}");
+                    invalid += 1;
+                }
+            }
+        }
+        assert!(valid > 3000, "{valid} valid, {invalid} invalid samples");
+        // A second call hands out the cached tables.
+        assert!(Arc::ptr_eq(&xy, &cache.normalised(&lens)) && Arc::ptr_eq(&dirs, &cache.get(&lens)));
     }
 }

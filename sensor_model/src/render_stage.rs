@@ -8,8 +8,9 @@
 //! 1. [`tof_sample`]: a hit's range, returned signal and ambient ([`TofModel::signal`]).
 //! 2. [`plan_edges`]: which pixels are depth edges and the 3×3 sub-ray directions they need (the renderer
 //!    then resolves those rays in one batch, which suits a GPU as well as a ray caster).
-//! 3. [`finish_depth`]: phasor mixing of edge pixels, shot noise and invalidation ([`TofModel::measure`]),
-//!    with every random draw from [`CounterRng`] keyed by pixel, so the bytes do not depend on scheduling.
+//! 3. [`finish_depth`]: phasor mixing of edge pixels, one-bounce multipath ([`crate::multipath`]), shot noise,
+//!    the device's systematic bias and invalidation ([`TofModel::measure_with_bias`]), with every random draw
+//!    from [`CounterRng`] keyed by pixel, so the bytes do not depend on scheduling.
 //! 4. [`color_image`]: Lambertian shading with cast shadows ([`crate::color`]) and colour sensor noise.
 
 use glam::{Mat3, Vec3};
@@ -18,11 +19,13 @@ use rayon::prelude::*;
 use scenes::{Material, RayHit, SceneMesh};
 
 use crate::capture::NO_INSTANCE;
-use crate::color::{shade_srgb, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
+use crate::color::{shade_linear, srgb_to_linear, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
 use crate::lens::RationalLens;
-use crate::noise::{stream_id, CounterRng};
-use crate::ray_caster::RayCaster;
+use crate::multipath::{IndirectField, SurfacePoint};
+use crate::noise::{stream_id, CounterRng, NORMAL_APPROX_MAX_ERROR};
+use crate::ray_caster::{tile_order, RayCaster, PACKET_TILE};
 use crate::ray_table::camera_ray;
+use crate::systematic_bias::normalised_image_uv;
 use crate::tof::{Ambient, NoiseConfig, SubSample, TofModel};
 
 /// Sub-rays per axis of a supersampled edge pixel (3×3 = 9; odd, so the centre sub-ray is the primary ray and
@@ -74,7 +77,7 @@ pub(crate) struct Primary {
 impl Primary {
     /// A pixel outside the illumination mask or the lens's valid radius.
     pub const UNLIT: Primary = Primary {
-        sample: SubSample { range_m: f32::NAN, signal: 0.0, ambient_signal: 0.0 },
+        sample: SubSample::at_range(f32::NAN, 0.0, 0.0),
         z_m: f32::NAN,
         cos_axis: 1.0,
         triangle: u32::MAX,
@@ -98,7 +101,7 @@ pub(crate) fn material(mesh: &SceneMesh, triangle: u32) -> &Material {
 }
 
 /// One ToF ray's return: range, signal and ambient of `hit` (none: a miss) for the unit ray `dir_cam` in the
-/// camera frame, `dir` in `base`.
+/// camera frame, `dir` in `base`, with the ray and surface the multipath estimate needs.
 #[inline]
 pub(crate) fn tof_sample(
     mesh: &SceneMesh,
@@ -108,14 +111,23 @@ pub(crate) fn tof_sample(
     dir: Vec3,
     hit: Option<&RayHit>,
 ) -> SubSample {
-    let Some(hit) = hit else { return SubSample::MISS };
-    let rho = f64::from(material(mesh, hit.triangle).nir_reflectance);
-    let cos_incidence = f64::from(-hit.normal.dot(dir)).abs();
+    let Some(hit) = hit else {
+        // A miss keeps its direction: the multipath estimate measures pixel solid angles from neighbours.
+        return SubSample { surface: SurfacePoint { direction: dir, ..SurfacePoint::NONE }, ..SubSample::MISS };
+    };
+    let rho = material(mesh, hit.triangle).nir_reflectance;
+    let cos_normal = -hit.normal.dot(dir);
     let range = f64::from(hit.distance_m);
     SubSample {
         range_m: hit.distance_m,
-        signal: model.signal(rho, cos_incidence, range, f64::from(dir_cam.z)) as f32,
-        ambient_signal: model.ambient_signal(rho, ambient) as f32,
+        signal: model.signal(f64::from(rho), f64::from(cos_normal).abs(), range, f64::from(dir_cam.z)) as f32,
+        ambient_signal: model.ambient_signal(f64::from(rho), ambient) as f32,
+        surface: SurfacePoint {
+            direction: dir,
+            // The side the camera sees (a renderer may hand back either orientation).
+            normal: if cos_normal < 0.0 { -hit.normal } else { hit.normal },
+            reflectance: rho,
+        },
     }
 }
 
@@ -145,8 +157,15 @@ impl EdgePlan {
 
 /// Finds the depth edges among the lit pixels (none when mixed pixels are off) and lays out their sub-rays:
 /// sub-sample `s` of pixel `(i, j)` looks through `(i + du, j + dv)`, `du, dv ∈ {−⅓, 0, ⅓}`, placed with the
-/// lens's local Jacobian (cheap, and exact to ~1e-4 px at a third of a pixel).
-pub(crate) fn plan_edges(primary: &[Primary], lens: &RationalLens, model: &TofModel, noise: &NoiseConfig) -> EdgePlan {
+/// lens's local Jacobian (cheap, and exact to ~1e-4 px at a third of a pixel) at the pixel's normalised
+/// coordinates `pixel_xy[k]` ([`crate::ray_table::RayTableCache::normalised`]: the lens is not solved again).
+pub(crate) fn plan_edges(
+    primary: &[Primary],
+    lens: &RationalLens,
+    pixel_xy: &[[f64; 2]],
+    model: &TofModel,
+    noise: &NoiseConfig,
+) -> EdgePlan {
     let (w, h) = (lens.width as usize, lens.height as usize);
     let mut plan = EdgePlan { slots: vec![EdgePlan::NOT_EDGE; w * h], sub_rays: Vec::new() };
     if !noise.mixed_pixels || w == 0 {
@@ -163,7 +182,9 @@ pub(crate) fn plan_edges(primary: &[Primary], lens: &RationalLens, model: &TofMo
     let rays: Vec<Option<[Vec3; EDGE_SUB_RAYS_PER_PIXEL]>> = edges
         .par_iter()
         .map(|&k| {
-            let (xy, jac) = lens.unproject_with_jacobian((k % w) as f64, (k / w) as f64)?;
+            // `lens.unproject_with_jacobian(i, j)`, with the unprojection from the table.
+            let xy = pixel_xy.get(k).copied().filter(|xy| !xy[0].is_nan())?;
+            let jac = lens.unprojection_jacobian(xy)?;
             let mut dirs = [Vec3::NAN; EDGE_SUB_RAYS_PER_PIXEL];
             let subs = (0..n_sub * n_sub).filter(|&s| 2 * s + 1 != n_sub * n_sub);
             for (d, s) in dirs.iter_mut().zip(subs) {
@@ -211,8 +232,8 @@ fn is_depth_edge(primary: &[Primary], w: usize, h: usize, i: usize, j: usize, mo
 }
 
 /// DEPTH16 (mm of z, 0 = invalid) and IR16 of a `w × h` image from its primaries, its edge plan and the
-/// returns of the plan's sub-rays (`sub_samples[k]` for `plan.sub_rays[k]`): edges, mixing, noise and
-/// invalidation, with draws from `(seed, frame_index)`.
+/// returns of the plan's sub-rays (`sub_samples[k]` for `plan.sub_rays[k]`): edges, mixing, multipath, noise,
+/// systematic bias and invalidation, with draws from `(seed, frame_index)`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finish_depth(
     primary: &[Primary],
@@ -233,6 +254,10 @@ pub(crate) fn finish_depth(
         return (depth, ir);
     }
     let n_sub = EDGE_SUBSAMPLES_PER_AXIS;
+    let h = n / w;
+    let indirect = noise.multipath.then(|| IndirectField::new(primary, w, model));
+    let bias = model.systematic_bias;
+    let apply_bias = noise.systematic_bias && !bias.is_zero();
     depth.par_chunks_mut(w).zip(ir.par_chunks_mut(w)).enumerate().for_each(|(j, (drow, irow))| {
         let mut subs = [SubSample::MISS; EDGE_SUBSAMPLES_PER_AXIS * EDGE_SUBSAMPLES_PER_AXIS];
         for i in 0..w {
@@ -264,17 +289,29 @@ pub(crate) fn finish_depth(
                     }
                 }
             }
-            let (d, a) = model.measure(sample, f64::from(p.cos_axis), random_noise, draws);
-            drow[i] = d;
+            let mut ambiguous = false;
+            if let Some(extra) = indirect.as_ref().and_then(|field| field.at(i, j, &p)) {
+                ambiguous = f64::from(extra.signal) > model.multipath_ambiguity_ratio * f64::from(sample.signal);
+                sample = model.with_indirect(sample, extra);
+            }
+            let uv = normalised_image_uv(i, j, w, h);
+            let bias_m = |z_m: f64| if apply_bias { bias.bias_m(uv, z_m) } else { 0.0 };
+            let (d, a) = model.measure_with_bias(sample, f64::from(p.cos_axis), bias_m, random_noise, draws);
+            // The multipath-ambiguity filter drops the depth; the IR image still sees both returns.
+            drow[i] = if ambiguous { 0 } else { d };
             irow[i] = a;
         }
     });
     (depth, ir)
 }
 
+/// Rows of pixels per parallel task of [`color_image`]: one row of packet tiles.
+const COLOR_BAND_ROWS: usize = PACKET_TILE;
+
 /// The 8-bit sRGB colour image, row-major `(height, width, 3)` of `lens`: pixel `k` looks along `rays[k]`
-/// (camera frame; NaN: sky), `primary_hit(k, dir_in_base)` says what it meets first, shadows are cast with
-/// `shadows` towards `sun_direction`, and sensor noise is drawn from `(seed, frame_index)`.
+/// (camera frame; NaN: sky); `primary_hits(k0, hits)` fills `hits[m]` with what pixel `k0 + m` meets first (it is
+/// handed whole bands of rows, so it can trace them in packets; entries of NaN rays are ignored); shadows are cast
+/// with `shadows` towards `sun_direction`, and sensor noise is drawn from `(seed, frame_index)`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn color_image(
     mesh: &SceneMesh,
@@ -286,7 +323,7 @@ pub(crate) fn color_image(
     sun_direction: Vec3,
     seed: u64,
     frame_index: u32,
-    primary_hit: impl Fn(usize, Vec3) -> Option<RayHit> + Sync,
+    primary_hits: impl Fn(usize, &mut [Option<RayHit>]) + Sync,
 ) -> Vec<u8> {
     let (w, h) = (lens.width as usize, lens.height as usize);
     let mut rgb = vec![0u8; w * h * 3];
@@ -296,46 +333,254 @@ pub(crate) fn color_image(
     let sun = sun_direction.try_normalize();
     let rng = CounterRng::new(seed, stream_id("sensor_model/color"), frame_index);
     let sigma = if noise.color_noise_sigma_dn.is_finite() { noise.color_noise_sigma_dn.max(0.0) } else { 0.0 };
-    rgb.par_chunks_mut(w * 3).enumerate().for_each(|(j, row)| {
-        for i in 0..w {
-            let k = j * w + i;
-            let dir_cam = rays[k];
-            let value: [f32; 3] = match (!dir_cam.is_nan()).then_some(dir_cam) {
+    // Each material linearised once, and its shade without sun (shadowed or facing away: most pixels) kept.
+    let palette: Vec<([f32; 3], [f32; 3])> = mesh
+        .materials
+        .iter()
+        .chain([&FALLBACK_MATERIAL])
+        .map(|m| {
+            let linear = m.albedo_srgb.map(srgb_to_linear);
+            (linear, shade_linear(linear, 0.0))
+        })
+        .collect();
+    let fallback = mesh.materials.len();
+    rgb.par_chunks_mut(COLOR_BAND_ROWS * w * 3).enumerate().for_each_init(ColorBand::default, |band, (b, out)| {
+        let k0 = b * COLOR_BAND_ROWS * w;
+        let n = out.len() / 3;
+        band.hits.clear();
+        band.hits.resize(n, None);
+        primary_hits(k0, &mut band.hits);
+        band.sun_terms.clear();
+        band.sun_terms.resize(n, 0.0);
+        if let Some(s) = sun {
+            band.shade_sun(shadows, frame, &rays[k0..k0 + n], w, s);
+        }
+        for (m, px) in out.chunks_exact_mut(3).enumerate() {
+            let k = k0 + m;
+            let value: [f32; 3] = match band.hits[m].filter(|_| !rays[k].is_nan()) {
                 None => SKY_SRGB.map(f32::from),
-                Some(dir_cam) => {
-                    let dir = frame.rotation * dir_cam;
-                    match primary_hit(k, dir) {
-                        None => SKY_SRGB.map(f32::from),
-                        Some(hit) => shade(mesh, shadows, frame.origin, dir, &hit, sun),
-                    }
+                Some(hit) => {
+                    // `material`'s choice, as an index into the palette.
+                    let index = mesh.face_material.get(hit.triangle as usize).map_or(fallback, |&i| i as usize);
+                    let (linear, no_sun) = palette[index.min(fallback)];
+                    let sun_term = band.sun_terms[m];
+                    if sun_term == 0.0 { no_sun } else { shade_linear(linear, sun_term) }
                 }
             };
-            let index = k as u64;
             for c in 0..3 {
-                let n = if sigma > 0.0 { sigma * rng.normal(index, c as u32) } else { 0.0 };
-                row[3 * i + c] = (f64::from(value[c]) + n).round().clamp(0.0, 255.0) as u8;
+                px[c] = noisy_byte(&rng, k as u64, c as u32, f64::from(value[c]), sigma);
             }
         }
     });
     rgb
 }
 
-/// Shaded sRGB (unrounded) of `hit` on the ray from `origin` along `dir`: its albedo under sky light, plus the
-/// sun where the surface faces it and a shadow ray towards it meets nothing.
+/// `(value + sigma·rng.normal(index, draw)).round().clamp(0.0, 255.0) as u8` (no draw when `sigma` is 0), the
+/// colour sensor's noisy byte, computed with [`CounterRng::normal_approx`]: only where the approximate draw lands
+/// within its error of a half-integer could the exact one round to another byte, and there the exact one is
+/// taken (about one value in 10¹¹), so the byte is always the exact draw's.
 #[inline]
-fn shade(mesh: &SceneMesh, shadows: &dyn RayCaster, origin: Vec3, dir: Vec3, hit: &RayHit, sun: Option<Vec3>) -> [f32; 3] {
-    let albedo = material(mesh, hit.triangle).albedo_srgb;
-    let sun_term = sun.map_or(0.0, |s| {
-        let cos = hit.normal.dot(s);
-        if cos <= 0.0 {
-            return 0.0;
+fn noisy_byte(rng: &CounterRng, index: u64, draw: u32, value: f64, sigma: f64) -> u8 {
+    if !(sigma > 0.0) {
+        return round_to_byte(value + 0.0);
+    }
+    let x = value + sigma * rng.normal_approx(index, draw);
+    if near_half_integer(x, sigma * NORMAL_APPROX_MAX_ERROR) {
+        return round_to_byte(value + sigma * rng.normal(index, draw));
+    }
+    round_to_byte(x)
+}
+
+/// Below this magnitude an f64's integer part fits an i64 exactly and `x − trunc(x)` is exact.
+const EXACT_TRUNC_LIMIT: f64 = 4_503_599_627_370_496.0; // 2^52
+
+/// `x.round().clamp(0.0, 255.0) as u8` (round half away from zero), without the libm call where `|x| < 2^52`.
+#[inline]
+fn round_to_byte(x: f64) -> u8 {
+    if !(x.abs() < EXACT_TRUNC_LIMIT) {
+        return x.round().clamp(0.0, 255.0) as u8;
+    }
+    let t = x as i64 as f64;
+    let r = if (x - t).abs() >= 0.5 { t + 1.0f64.copysign(x) } else { t };
+    r.clamp(0.0, 255.0) as u8
+}
+
+/// Whether `x` may lie within `error` (plus f64 rounding of the sums, 1e-12·|x| + 1e-12) of a half-integer, where
+/// rounding changes; always true where `|x| ≥ 2^52` or `x` is not finite.
+#[inline]
+fn near_half_integer(x: f64, error: f64) -> bool {
+    if !(x.abs() < EXACT_TRUNC_LIMIT) {
+        return true;
+    }
+    let frac = (x - x as i64 as f64).abs();
+    (frac - 0.5).abs() <= error + x.abs() * 1e-12 + 1e-12
+}
+
+/// One band of [`color_image`]: its primary hits, the sun's shadow rays and each pixel's sun term, in buffers
+/// reused across the bands of a task.
+#[derive(Default)]
+struct ColorBand {
+    /// First hit of each pixel of the band (row-major).
+    hits: Vec<Option<RayHit>>,
+    /// `max(0, n·s)` where the pixel's surface faces the sun and sees it, else 0.
+    sun_terms: Vec<f32>,
+    /// Pixels (in the band) of the sun-facing hits, in packet order, with their `n·s`.
+    lit: Vec<(usize, f32)>,
+    /// Shadow-ray origins of those pixels, `base`, metres.
+    origins: Vec<Vec3>,
+    /// The sun direction, once per shadow ray.
+    dirs: Vec<Vec3>,
+    /// Whether each shadow ray meets an occluder.
+    occluded: Vec<bool>,
+}
+
+impl ColorBand {
+    /// Sets the sun term of every pixel whose hit faces the sun at `sun` (unit, towards the sun): its cosine
+    /// where a shadow ray towards the sun meets nothing. The shadow rays go out in packet order (4×4 tiles),
+    /// so neighbouring origins trace together.
+    fn shade_sun(&mut self, shadows: &dyn RayCaster, frame: &RayFrame, rays: &[Vec3], w: usize, sun: Vec3) {
+        self.lit.clear();
+        self.origins.clear();
+        for k in tile_order(w, rays.len() / w) {
+            let Some(hit) = self.hits[k].filter(|_| !rays[k].is_nan()) else { continue };
+            let cos = hit.normal.dot(sun);
+            if cos <= 0.0 {
+                continue;
+            }
+            let dir = frame.rotation * rays[k];
+            self.lit.push((k, cos));
+            self.origins.push(frame.origin + dir * hit.distance_m + hit.normal * SHADOW_RAY_OFFSET_M);
         }
-        let p = origin + dir * hit.distance_m + hit.normal * SHADOW_RAY_OFFSET_M;
-        if shadows.cast(p, s, SHADOW_RAY_LENGTH_M).is_some() {
-            0.0
-        } else {
-            cos
+        self.dirs.clear();
+        self.dirs.resize(self.origins.len(), sun);
+        self.occluded.clear();
+        self.occluded.resize(self.origins.len(), false);
+        shadows.occluded_many(&self.origins, &self.dirs, SHADOW_RAY_LENGTH_M, &mut self.occluded);
+        for (&(k, cos), &occluded) in self.lit.iter().zip(&self.occluded) {
+            self.sun_terms[k] = if occluded { 0.0 } else { cos };
         }
-    });
-    shade_srgb(albedo, sun_term)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::DeviceCalibration;
+    use crate::multipath::tests::{corner, primaries, wall};
+    use crate::ray_table::RayTableCache;
+    use crate::systematic_bias::{SystematicBias, SPEC_SYSTEMATIC_ERROR_M, SPEC_SYSTEMATIC_ERROR_REL};
+
+    #[test]
+    fn colour_noise_bytes_are_the_exact_draws_bytes() {
+        let rng = CounterRng::new(5, stream_id("sensor_model/color"), 2);
+        let exact = |index: u64, draw: u32, v: f64, sigma: f64| {
+            let n = if sigma > 0.0 { sigma * rng.normal(index, draw) } else { 0.0 };
+            (v + n).round().clamp(0.0, 255.0) as u8
+        };
+        // Large sigmas put many draws near half-integers; values cover both clamps and exact halves.
+        for (k, sigma) in [0.0, 1.5, 40.0, 1e6].into_iter().enumerate() {
+            for index in 0..200_000u64 {
+                let v = [0.0, 0.5, 127.5, 254.5, 255.0, 300.0, -3.0][index as usize % 7] + (index % 13) as f64 * 0.25;
+                let draw = (index % 3) as u32 + k as u32;
+                assert_eq!(noisy_byte(&rng, index, draw, v, sigma), exact(index, draw, v, sigma), "{index} {v} {sigma}");
+            }
+        }
+        for x in [0.5, 1.5, 2.499_999_999_999_999_6, -0.5, -0.3, 254.5, 255.49, 1e17, f64::NAN, f64::INFINITY, -1e300] {
+            assert_eq!(round_to_byte(x), x.round().clamp(0.0, 255.0) as u8, "{x}");
+        }
+        assert!(near_half_integer(2.5, 0.0) && near_half_integer(-7.5 + 1e-13, 0.0) && !near_half_integer(2.4, 1e-3));
+    }
+
+    /// DEPTH16 of frame `frame` of edge-free primaries (flat walls and corners need no sub-rays).
+    fn depth_of(primary: &[Primary], w: usize, model: &TofModel, noise: &NoiseConfig, frame: u32) -> Vec<u16> {
+        let lens = DeviceCalibration::reference().depth_lens;
+        let plan = plan_edges(primary, &lens, &RayTableCache::shared().normalised(&lens), model, noise);
+        assert!(plan.sub_rays.is_empty(), "the test scenes have no depth edges");
+        finish_depth(primary, &plan, &[], model, noise, 7, frame, w).0
+    }
+
+    #[test]
+    fn systematic_bias_shifts_valid_depths_by_the_field_and_none_stays_exact() {
+        let (primary, w, model) = primaries(wall(2.0), 0.5);
+        let h = primary.len() / w;
+        let device = model.with_systematic_bias(SystematicBias::sample(3));
+        let exact = NoiseConfig { systematic_bias: true, ..NoiseConfig::none() };
+        let (ideal, biased) = (depth_of(&primary, w, &model, &exact, 0), depth_of(&primary, w, &device, &exact, 0));
+        let mut checked = 0;
+        for (k, (&a, &b)) in ideal.iter().zip(&biased).enumerate() {
+            if a == 0 {
+                assert_eq!(b, 0);
+                continue;
+            }
+            let z_m = f64::from(primary[k].z_m);
+            let expected_mm =
+                1000.0 * (z_m + device.systematic_bias.bias_m(normalised_image_uv(k % w, k / w, w, h), z_m));
+            assert!((f64::from(b) - expected_mm).abs() <= 0.501, "pixel {k}: {b} mm vs {expected_mm:.2}");
+            checked += 1;
+        }
+        assert!(checked > 100_000 && ideal != biased);
+        // `none` switches the field off: exact geometry whatever the device.
+        assert_eq!(depth_of(&primary, w, &device, &NoiseConfig::none(), 0), ideal);
+    }
+
+    /// The spec's σ / bias table for a sampled device (seed 3) with everything on (indoor noise, multipath,
+    /// its systematic bias): flat walls, the central 64×64 pixels, 4 frames. Prints the table (`--nocapture`).
+    #[test]
+    fn sampled_device_wall_errors_stay_within_spec() {
+        let seed = 3;
+        let device_bias = SystematicBias::sample(seed);
+        let noise = NoiseConfig::indoor();
+        let mut out =
+            format!("flat wall, sampled device {seed} ({device_bias:?}), indoor, central 64×64 px, 4 frames\n");
+        out += "  ρ850   z (m)   σ (mm)   bias (mm)   bias bound (mm)   valid\n";
+        let lens = DeviceCalibration::reference().depth_lens;
+        let (cu, cv) = (lens.cx.round() as usize, lens.cy.round() as usize);
+        for rho in [0.15f32, 0.5, 0.95] {
+            for z_m in [0.5f32, 1.0, 2.0, 3.0] {
+                let (primary, w, model) = primaries(wall(z_m), rho);
+                let model = model.with_systematic_bias(device_bias);
+                let frames: Vec<Vec<u16>> = (0..4).map(|f| depth_of(&primary, w, &model, &noise, f)).collect();
+                let (mut err, mut n, mut var, mut var_n) = (0.0f64, 0usize, 0.0f64, 0usize);
+                for j in cv - 32..cv + 32 {
+                    for i in cu - 32..cu + 32 {
+                        let v: Vec<f64> =
+                            frames.iter().map(|f| f[j * w + i]).filter(|&d| d != 0).map(f64::from).collect();
+                        err += v.iter().map(|d| d - 1000.0 * f64::from(z_m)).sum::<f64>();
+                        n += v.len();
+                        if v.len() >= 2 {
+                            let m = v.iter().sum::<f64>() / v.len() as f64;
+                            var += v.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+                            var_n += 1;
+                        }
+                    }
+                }
+                let (sigma_mm, bias_mm) = ((var / var_n.max(1) as f64).sqrt(), err / n.max(1) as f64);
+                let bound_mm = 1000.0 * (SPEC_SYSTEMATIC_ERROR_M + SPEC_SYSTEMATIC_ERROR_REL * f64::from(z_m));
+                let valid = n as f64 / (4.0 * 64.0 * 64.0);
+                out += &format!(
+                    "  {rho:4.2}   {z_m:5.2}   {sigma_mm:6.2}   {bias_mm:+9.2}   {bound_mm:15.1}   {:5.1} %\n",
+                    100.0 * valid
+                );
+                assert!(valid > 0.3 && sigma_mm <= 17.0 && bias_mm.abs() <= bound_mm, "{out}");
+            }
+        }
+        print!("{out}");
+    }
+
+    #[test]
+    fn multipath_depths_do_not_depend_on_the_thread_count() {
+        let (primary, w, model) = primaries(corner(1.1), 0.7);
+        let model = model.with_systematic_bias(SystematicBias::sample(9));
+        let noise = NoiseConfig::indoor();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+            pool.install(|| depth_of(&primary, w, &model, &noise, 2))
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(4));
+        let off = depth_of(&primary, w, &model, &NoiseConfig { multipath: false, ..noise }, 2);
+        let lost = one.iter().zip(&off).filter(|&(&a, &b)| a == 0 && b != 0).count();
+        assert!(lost > 500, "the corner's ambiguity filter drops pixels: {lost}");
+    }
 }

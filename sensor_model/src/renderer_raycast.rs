@@ -1,5 +1,10 @@
-//! The CPU ray-casting renderer: ToF depth + IR and colour through [`scenes::SceneRaycaster`], parallel over
-//! image rows with rayon, deterministic for any thread count (all noise comes from [`crate::CounterRng`]).
+//! The CPU ray-casting renderer: ToF depth + IR and colour through a [`RayCaster`] (parry or Embree), parallel
+//! over bands of 4 image rows with rayon, deterministic for any thread count (all noise comes from
+//! [`crate::CounterRng`]; packets are formed by image position, never by thread).
+//!
+//! Every pass hands its rays to the ray caster in batches — camera rays in 4×4 pixel tiles, edge sub-rays in
+//! runs, sun-shadow rays in tile order through [`RayCaster::occluded_many`] — so Embree traces them as 16-ray
+//! packets; parry casts them one by one. Either way each ray's hit is exactly its single-ray hit.
 //!
 //! Depth pass 1 casts one primary ray per lit pixel (through the pixel centre, unprojected by the rational
 //! lens). Pass 2 looks at each pixel's 3×3 neighbourhood of primary depths: where it spans more than the edge
@@ -11,15 +16,16 @@
 
 use glam::Vec3;
 use rayon::prelude::*;
-use scenes::SceneMesh;
+use scenes::{RayHit, SceneMesh};
 
 use crate::camera::{isometry_is_finite, PosedCamera};
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::error::SensorError;
-use crate::ray_caster::{RayCaster, RaycastBackend};
+use crate::passive_ir;
+use crate::ray_caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
 use crate::ray_table::RayTableCache;
 use crate::render_stage::{self, Primary, RayFrame};
-use crate::tof::{NoiseConfig, TofModel};
+use crate::tof::{NoiseConfig, SubSample, TofModel};
 
 pub use crate::render_stage::{COLOR_MAX_DISTANCE_M, EDGE_SUBSAMPLES_PER_AXIS, FALLBACK_MATERIAL};
 
@@ -166,35 +172,46 @@ impl RaycastRenderer {
         if w == 0 || h == 0 || !isometry_is_finite(&camera.base_from_depth) {
             return (vec![0; w * h], vec![0; w * h], vec![NO_INSTANCE; w * h]);
         }
+        let frame = RayFrame::new(&camera.base_from_depth);
+        let rays = self.ray_tables.get(lens);
+        if !camera.calibration.depth_mode.has_depth() {
+            let distance_m = passive_ir::PASSIVE_IR_MAX_DISTANCE_M;
+            let hit = |_, dir| self.raycaster.cast(frame.origin, dir, distance_m);
+            return passive_ir::passive_ir_frame(mesh, &rays, &frame, noise, seed, frame_index, hit);
+        }
         let model = TofModel::for_calibration(&camera.calibration);
         let mask = camera.illumination_mask();
-        let frame = RayFrame::new(&camera.base_from_depth);
         let ambient = noise.ambient;
-        let rays = self.ray_tables.get(lens);
         let max_distance_m = model.max_cast_distance_m as f32;
-        let cast = |dir_cam: Vec3| {
-            let dir = frame.rotation * dir_cam;
-            let hit = self.raycaster.cast(frame.origin, dir, max_distance_m);
-            (render_stage::tof_sample(mesh, &model, ambient, dir_cam, dir, hit.as_ref()), hit)
-        };
+        let raycaster = self.raycaster.as_ref();
 
-        // Pass 1: primary rays.
+        // Pass 1: primary rays, a band of image rows per task, traced in packets of 4×4 pixel tiles.
         let mut primary = vec![Primary::UNLIT; w * h];
-        primary.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
-            for (i, px) in row.iter_mut().enumerate() {
-                let dir_cam = rays[j * w + i];
-                if dir_cam.is_nan() || !mask.contains(i as f64, j as f64) {
-                    continue;
-                }
-                let (sample, hit) = cast(dir_cam);
-                *px = Primary::lit(sample, hit.map_or(u32::MAX, |h| h.triangle), dir_cam);
+        primary.par_chunks_mut(BAND_ROWS * w).enumerate().for_each_init(BandRays::default, |scratch, (band, out)| {
+            let j0 = band * BAND_ROWS;
+            let lit = |k: usize| mask.contains((k % w) as f64, (j0 + k / w) as f64);
+            scratch.cast(raycaster, &frame, &rays[j0 * w..j0 * w + out.len()], w, max_distance_m, lit);
+            for (&k, (dir, hit)) in scratch.pixels.iter().zip(scratch.dirs.iter().zip(&scratch.hits)) {
+                let dir_cam = rays[j0 * w + k];
+                let sample = render_stage::tof_sample(mesh, &model, ambient, dir_cam, *dir, hit.as_ref());
+                out[k] = Primary::lit(sample, hit.map_or(u32::MAX, |h| h.triangle), dir_cam);
             }
         });
         let instance_gt = render_stage::instance_labels(mesh, &primary);
 
-        // Pass 2: edges (supersampled with more rays), mixing, noise, invalidation.
-        let plan = render_stage::plan_edges(&primary, lens, &model, noise);
-        let sub_samples: Vec<_> = plan.sub_rays.par_iter().map(|&d| cast(d).0).collect();
+        // Pass 2: edges (supersampled with more rays), mixing, noise, invalidation. An edge pixel's 8 sub-rays
+        // lie within its footprint and edge pixels come in runs, so consecutive sub-rays make coherent packets.
+        let plan = render_stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
+        let mut sub_samples = vec![SubSample::MISS; plan.sub_rays.len()];
+        sub_samples.par_chunks_mut(SUB_RAYS_PER_TASK).zip(plan.sub_rays.par_chunks(SUB_RAYS_PER_TASK)).for_each_init(
+            BandRays::default,
+            |scratch, (out, dirs_cam)| {
+                scratch.cast(raycaster, &frame, dirs_cam, dirs_cam.len(), max_distance_m, |_| true);
+                for (&k, (dir, hit)) in scratch.pixels.iter().zip(scratch.dirs.iter().zip(&scratch.hits)) {
+                    out[k] = render_stage::tof_sample(mesh, &model, ambient, dirs_cam[k], *dir, hit.as_ref());
+                }
+            },
+        );
         let (depth, ir) =
             render_stage::finish_depth(&primary, &plan, &sub_samples, &model, noise, seed, frame_index, w);
         (depth, ir, instance_gt)
@@ -218,9 +235,73 @@ impl RaycastRenderer {
         }
         let frame = RayFrame::new(&base_from_color);
         let rays = self.ray_tables.get(lens);
-        render_stage::color_image(mesh, self.raycaster.as_ref(), lens, &frame, &rays, noise, sun_direction, seed, frame_index, |_, dir| {
-            self.raycaster.cast(frame.origin, dir, COLOR_MAX_DISTANCE_M)
-        })
+        let raycaster = self.raycaster.as_ref();
+        let primary_hits = |k0: usize, hits: &mut [Option<RayHit>]| {
+            // `color_image` hands out whole bands of rows: trace them in 4×4 tiles, as the depth pass does.
+            let mut scratch = BandRays::default();
+            scratch.cast(raycaster, &frame, &rays[k0..k0 + hits.len()], w, COLOR_MAX_DISTANCE_M, |_| true);
+            for (&k, hit) in scratch.pixels.iter().zip(&scratch.hits) {
+                hits[k] = *hit;
+            }
+        };
+        render_stage::color_image(
+            mesh,
+            raycaster,
+            lens,
+            &frame,
+            &rays,
+            noise,
+            sun_direction,
+            seed,
+            frame_index,
+            primary_hits,
+        )
+    }
+}
+
+/// Rows of pixels per parallel task of the depth pass: one row of packet tiles.
+const BAND_ROWS: usize = PACKET_TILE;
+/// Edge sub-rays per parallel task (16 packets).
+const SUB_RAYS_PER_TASK: usize = 256;
+
+/// One band's rays in packet order and their first hits: scratch buffers reused across the bands of a task.
+#[derive(Default)]
+struct BandRays {
+    /// Index of each traced ray in the band (row-major), in packet order.
+    pixels: Vec<usize>,
+    /// Its direction in `base`, unit.
+    dirs: Vec<Vec3>,
+    /// Its first hit.
+    hits: Vec<Option<RayHit>>,
+}
+
+impl BandRays {
+    /// Traces the rays of a band of `w`-wide rows from the camera at `frame`: `rays_cam[k]` (camera frame,
+    /// unit; NaN: not traced) for every `k` that `keep` accepts, visited in [`tile_order`] so that each run of
+    /// 16 is one coherent packet, up to `max_distance_m`.
+    fn cast(
+        &mut self,
+        raycaster: &dyn RayCaster,
+        frame: &RayFrame,
+        rays_cam: &[Vec3],
+        w: usize,
+        max_distance_m: f32,
+        keep: impl Fn(usize) -> bool,
+    ) {
+        self.pixels.clear();
+        self.dirs.clear();
+        let rows = if w == 0 { 0 } else { rays_cam.len().div_ceil(w) };
+        for k in tile_order(w, rows).filter(|&k| k < rays_cam.len()) {
+            let dir_cam = rays_cam[k];
+            if dir_cam.is_nan() || !keep(k) {
+                continue;
+            }
+            self.pixels.push(k);
+            self.dirs.push(frame.rotation * dir_cam);
+        }
+        self.hits.clear();
+        self.hits.resize(self.dirs.len(), None);
+        raycaster.cast_many(frame.origin, &self.dirs, max_distance_m, &mut self.hits);
     }
 }
 
@@ -457,6 +538,52 @@ mod tests {
         let expected_shadow = crate::color::shade_srgb(GREY.albedo_srgb, 0.0)[0];
         assert!((f32::from(lit) - expected_lit).abs() <= 1.0, "lit {lit} vs {expected_lit}");
         assert!((f32::from(shadowed) - expected_shadow).abs() <= 1.0, "shadow {shadowed} vs {expected_shadow}");
+    }
+
+    /// A ray caster that forwards only `cast`, so `cast_many` and `occluded_many` take the trait's one-ray-at-a-
+    /// time defaults: the renderer through it is the per-ray path the packets must reproduce.
+    struct PerRay(Box<dyn RayCaster>);
+
+    impl RayCaster for PerRay {
+        fn cast(&self, origin: Vec3, dir_unit: Vec3, max_distance_m: f32) -> Option<scenes::RayHit> {
+            self.0.cast(origin, dir_unit, max_distance_m)
+        }
+    }
+
+    #[test]
+    fn packets_render_the_same_bytes_as_single_rays_on_the_default_scene() {
+        let cfg = scenes::SceneConfig::default();
+        let seed = 3;
+        let target = scenes::primary_picking_point(&cfg, seed).as_dvec3();
+        let eye = target - glam::DVec3::new(0.5, 0.3, -0.1);
+        let (eye, target) = (eye.to_array(), target.to_array());
+        let cam = PosedCamera::looking_at(DeviceCalibration::reference(), eye, target, [0.0, 0.0, 1.0]).expect("pose");
+        let views: [&dyn scenes::Viewpoint; 1] = [&cam];
+        let scene = scenes::generate(&cfg, seed, None, &views).expect("scene");
+        let mesh = &scene.mesh;
+        let mut backends = vec![RaycastBackend::Parry];
+        match crate::embree::embree_available() {
+            Ok(()) => backends.push(RaycastBackend::Embree),
+            Err(e) if std::env::var_os("CI").is_none() => eprintln!("Embree skipped: {e}"),
+            Err(e) => panic!("CI is set but {e}"),
+        }
+        for backend in backends {
+            let packets = RaycastRenderer::with_backend(mesh, backend).expect("renderer");
+            let per_ray = RaycastRenderer {
+                raycaster: Box::new(PerRay(backend.build(mesh).expect("ray caster"))),
+                backend,
+                num_triangles: mesh.triangles.len(),
+                ray_tables: RayTableCache::shared(),
+            };
+            let noise = NoiseConfig::sunlight();
+            let render = |r: &RaycastRenderer| r.render(mesh, &cam, &noise, scene.sun_direction, 11, 2);
+            let (a, b) = (render(&packets), render(&per_ray));
+            assert!(a.valid_depth_pixels() > 50_000, "{}: {} valid pixels", backend.name(), a.valid_depth_pixels());
+            assert!(a.depth_mm == b.depth_mm, "{}: depth differs", backend.name());
+            assert!(a.ir == b.ir, "{}: IR differs", backend.name());
+            assert!(a.instance_gt == b.instance_gt, "{}: instance labels differ", backend.name());
+            assert!(a.color_rgb == b.color_rgb, "{}: colour differs", backend.name());
+        }
     }
 
     #[test]

@@ -65,6 +65,7 @@ use crate::camera::{isometry_is_finite, PosedCamera};
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::error::SensorError;
 use crate::lens::RationalLens;
+use crate::passive_ir;
 use crate::ray_table::RayTableCache;
 use crate::render_stage::{self, Primary, RayFrame, COLOR_MAX_DISTANCE_M};
 use crate::renderer_raycast::{check_mesh_labels, check_render_inputs, Renderer};
@@ -366,11 +367,18 @@ impl WgpuRenderer {
         if w == 0 || h == 0 || !isometry_is_finite(&camera.base_from_depth) {
             return Ok((vec![0; w * h], vec![0; w * h], vec![NO_INSTANCE; w * h]));
         }
+        let frame = RayFrame::new(&camera.base_from_depth);
+        let rays = self.ray_tables.get(lens);
+        if !camera.calibration.depth_mode.has_depth() {
+            let hits = match self.rasterise(&frame, lens, &rays, passive_ir::PASSIVE_IR_MAX_DISTANCE_M)? {
+                Some(raster) => self.resolve(&raster, &rays)?,
+                None => vec![None; rays.len()],
+            };
+            return Ok(passive_ir::passive_ir_frame(mesh, &rays, &frame, noise, seed, frame_index, |k, _| hits[k]));
+        }
         let model = TofModel::for_calibration(&camera.calibration);
         let mask = camera.illumination_mask();
-        let frame = RayFrame::new(&camera.base_from_depth);
         let ambient = noise.ambient;
-        let rays = self.ray_tables.get(lens);
         let Some(raster) = self.rasterise(&frame, lens, &rays, model.max_cast_distance_m as f32)? else {
             return Ok((vec![0; w * h], vec![0; w * h], vec![NO_INSTANCE; w * h]));
         };
@@ -399,7 +407,7 @@ impl WgpuRenderer {
         let instance_gt = render_stage::instance_labels(mesh, &primary);
 
         // Pass 2: the edge pixels' sub-rays against the same raster, then the shared ToF stage.
-        let plan = render_stage::plan_edges(&primary, lens, &model, noise);
+        let plan = render_stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
         let sub_hits = if plan.sub_rays.is_empty() { Vec::new() } else { self.resolve(&raster, &plan.sub_rays)? };
         let sub_samples: Vec<_> =
             plan.sub_rays.par_iter().zip(&sub_hits).map(|(&dir_cam, hit)| sample(dir_cam, hit.as_ref())).collect();
@@ -441,7 +449,7 @@ impl WgpuRenderer {
             sun_direction,
             seed,
             frame_index,
-            |k, _| hits[k],
+            |k0, out: &mut [Option<RayHit>]| out.copy_from_slice(&hits[k0..k0 + out.len()]),
         ))
     }
 

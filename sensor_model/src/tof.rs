@@ -18,10 +18,18 @@
 //!
 //! At depth edges (3×3 neighbourhood spans more than [`TofModel::edge_span_threshold_m`]) the pixel is
 //! supersampled and its sub-samples' phasors `A·e^{i·4π f r / c}` are summed ([`TofModel::resolve_mixed`]).
+//!
+//! Light that reaches a pixel's surface through one other visible surface (one-bounce multipath,
+//! [`crate::multipath`]) adds a longer-path phasor ([`TofModel::with_indirect`]): the pixel reads farther than
+//! true, and is invalid where the indirect share exceeds [`TofModel::multipath_ambiguity_ratio`]. Each device
+//! adds its own smooth systematic bias field ([`TofModel::systematic_bias`], [`crate::systematic_bias`]) to
+//! the measured depth ([`TofModel::measure_with_bias`]).
 
 use serde::{Deserialize, Serialize};
 
 use crate::camera::DeviceCalibration;
+use crate::multipath::{SurfacePoint, MULTIPATH_AMBIGUITY_RATIO};
+use crate::systematic_bias::SystematicBias;
 
 /// Speed of light in vacuum, m/s.
 pub const SPEED_OF_LIGHT_M_PER_S: f64 = 299_792_458.0;
@@ -96,24 +104,43 @@ pub struct NoiseConfig {
     /// Supersample depth edges and mix their phasors (flying pixels, edge dropout). Systematic, not random:
     /// on even when the ambient is `None`.
     pub mixed_pixels: bool,
+    /// One-bounce multipath between visible surfaces ([`crate::multipath`]): longer depths and invalid pixels
+    /// in concave corners. Off for `none`, whose depths are exact geometry.
+    pub multipath: bool,
+    /// Add the device's systematic depth bias ([`TofModel::systematic_bias`]; zero for the reference device).
+    /// Off for `none`.
+    pub systematic_bias: bool,
     /// Standard deviation of the colour camera's per-channel sensor noise, 8-bit sRGB counts.
     pub color_noise_sigma_dn: f64,
 }
 
 impl NoiseConfig {
-    /// No random noise anywhere (mixed pixels stay: they are geometry, not noise).
+    /// No random noise, no multipath and no systematic bias: exact geometry (mixed pixels stay: they are
+    /// geometry, not noise).
     pub fn none() -> Self {
-        Self { ambient: Ambient::None, mixed_pixels: true, color_noise_sigma_dn: 0.0 }
+        Self {
+            ambient: Ambient::None,
+            mixed_pixels: true,
+            multipath: false,
+            systematic_bias: false,
+            color_noise_sigma_dn: 0.0,
+        }
     }
 
     /// The specification's indoor condition.
     pub fn indoor() -> Self {
-        Self { ambient: Ambient::Indoor, mixed_pixels: true, color_noise_sigma_dn: 1.5 }
+        Self {
+            ambient: Ambient::Indoor,
+            mixed_pixels: true,
+            multipath: true,
+            systematic_bias: true,
+            color_noise_sigma_dn: 1.5,
+        }
     }
 
     /// Direct sunlight in the field.
     pub fn sunlight() -> Self {
-        Self { ambient: Ambient::Sunlight, mixed_pixels: true, color_noise_sigma_dn: 1.5 }
+        Self { ambient: Ambient::Sunlight, ..Self::indoor() }
     }
 
     /// The preset of a command-line name: `none`, `indoor` or `sunlight`.
@@ -147,11 +174,20 @@ pub struct SubSample {
     pub signal: f32,
     /// Collected ambient `B` in the units of `S` (0 for a miss).
     pub ambient_signal: f32,
+    /// The ray and the surface it met, for the multipath estimate ([`SurfacePoint::NONE`] where unknown).
+    pub surface: SurfacePoint,
 }
 
 impl SubSample {
     /// A ray that hit nothing.
-    pub const MISS: SubSample = SubSample { range_m: f32::INFINITY, signal: 0.0, ambient_signal: 0.0 };
+    pub const MISS: SubSample =
+        SubSample { range_m: f32::INFINITY, signal: 0.0, ambient_signal: 0.0, surface: SurfacePoint::NONE };
+
+    /// A return of `signal` from range `range_m` (metres) with ambient `ambient_signal` and no surface record
+    /// (a mixed or indirect return).
+    pub const fn at_range(range_m: f32, signal: f32, ambient_signal: f32) -> Self {
+        SubSample { range_m, signal, ambient_signal, surface: SurfacePoint::NONE }
+    }
 }
 
 /// The ToF model's constants for one device calibration (mode range, thresholds, noise scale).
@@ -193,6 +229,12 @@ pub struct TofModel {
     pub max_cast_distance_m: f64,
     /// IR16 counts per unit of signal.
     pub ir_counts_per_signal: f64,
+    /// A pixel whose indirect (multipath) amplitude exceeds this share of its direct amplitude is invalid:
+    /// the device's multipath-ambiguity filter \[est\] ([`MULTIPATH_AMBIGUITY_RATIO`]).
+    pub multipath_ambiguity_ratio: f64,
+    /// The device's smooth systematic depth bias ([`SystematicBias::ZERO`] for the reference device; set
+    /// with [`Self::with_systematic_bias`]).
+    pub systematic_bias: SystematicBias,
 }
 
 impl TofModel {
@@ -227,7 +269,25 @@ impl TofModel {
             min_mixed_fraction: 0.125,
             max_cast_distance_m: 2.0 * max_range_m + far_gap_m,
             ir_counts_per_signal: IR_COUNTS_PER_SIGNAL,
+            multipath_ambiguity_ratio: MULTIPATH_AMBIGUITY_RATIO,
+            // The reference device is the ideal one; a sampled device brings its own field.
+            systematic_bias: calibration.device_seed.map_or(SystematicBias::ZERO, SystematicBias::sample),
         }
+    }
+
+    /// The same model for a device whose systematic depth bias is `bias` (e.g.
+    /// [`SystematicBias::sample`]`(device_seed)`).
+    ///
+    /// ```
+    /// use sensor_model::{systematic_bias::SystematicBias, DeviceCalibration, TofModel};
+    /// let model = TofModel::for_calibration(&DeviceCalibration::reference())
+    ///     .with_systematic_bias(SystematicBias::sample(42));
+    /// assert_eq!(model.systematic_bias, SystematicBias::sample(42));
+    /// ```
+    #[must_use]
+    pub fn with_systematic_bias(mut self, bias: SystematicBias) -> Self {
+        self.systematic_bias = bias;
+        self
     }
 
     /// Relative illuminator irradiance `I` at `cos_axis` = cosine of the angle θ between the ray and the
@@ -284,7 +344,22 @@ impl TofModel {
             return None;
         }
         let range = reference_range_m + im.atan2(re) / k;
-        Some(SubSample { range_m: range as f32, signal: amplitude as f32, ambient_signal: (ambient / n) as f32 })
+        Some(SubSample::at_range(range as f32, amplitude as f32, (ambient / n) as f32))
+    }
+
+    /// A direct return with an indirect (multipath) return added: their phasors summed as the mixed-pixel
+    /// model sums sub-samples, so the result reads between the two ranges, weighted by amplitude. The
+    /// indirect return's `range_m` is half its round-trip path; its ambient is ignored (already counted in
+    /// the direct return). Returns `direct` unchanged when the indirect one has no signal.
+    pub fn with_indirect(&self, direct: SubSample, indirect: SubSample) -> SubSample {
+        if !(indirect.signal > 0.0) || !indirect.range_m.is_finite() || !direct.range_m.is_finite() {
+            return direct;
+        }
+        let indirect = SubSample { ambient_signal: 0.0, ..indirect };
+        match self.phasor_mix(&[direct, indirect], f64::from(direct.range_m), 1) {
+            Some(mixed) => SubSample { surface: direct.surface, ..mixed },
+            None => direct,
+        }
     }
 
     /// Resolves a supersampled edge pixel into one measurement, or `None` when the sensor would invalidate it.
@@ -339,6 +414,20 @@ impl TofModel {
     /// amplitude noise), ignored when `random_noise` is false. Depth is 0 when invalid; IR is the (noisy)
     /// amplitude wherever something was hit, even beyond the range.
     pub fn measure(&self, sample: SubSample, cos_axis: f64, random_noise: bool, normal_draws: [f64; 2]) -> (u16, u16) {
+        self.measure_with_bias(sample, cos_axis, |_| 0.0, random_noise, normal_draws)
+    }
+
+    /// [`Self::measure`] with a systematic depth error: `bias_m(z)` (metres, `z` the measured depth in
+    /// metres) is added to the measured z before the range check and the quantisation to millimetres, as a
+    /// device reports it (e.g. `|z| model.systematic_bias.bias_m(uv, z)`).
+    pub fn measure_with_bias(
+        &self,
+        sample: SubSample,
+        cos_axis: f64,
+        bias_m: impl Fn(f64) -> f64,
+        random_noise: bool,
+        normal_draws: [f64; 2],
+    ) -> (u16, u16) {
         if !sample.range_m.is_finite() || !(sample.signal > 0.0) {
             return (0, 0);
         }
@@ -355,6 +444,7 @@ impl TofModel {
             return (0, ir);
         }
         let z = (f64::from(sample.range_m) + sigma_r * normal_draws[0]) * cos_axis;
+        let z = z + bias_m(z);
         if !(z >= self.min_range_m && z <= self.max_range_m) {
             return (0, ir);
         }
@@ -391,7 +481,7 @@ mod tests {
     }
 
     fn hit(range_m: f32, signal: f32) -> SubSample {
-        SubSample { range_m, signal, ambient_signal: 0.01 }
+        SubSample::at_range(range_m, signal, 0.01)
     }
 
     #[test]
@@ -419,5 +509,21 @@ mod tests {
         assert_eq!(m.measure(hit(5.0, 0.5), 1.0, false, [0.0; 2]).0, 0);
         assert_eq!(m.measure(hit(0.3, 0.5), 1.0, false, [0.0; 2]).0, 0);
         assert_eq!(m.measure(hit(3.0, 0.005), 1.0, false, [0.0; 2]).0, 0);
+    }
+
+    #[test]
+    fn an_indirect_return_reads_longer_and_a_bias_shifts_the_depth() {
+        let m = model();
+        let direct = hit(1.0, 0.5);
+        let mixed = m.with_indirect(direct, SubSample::at_range(1.2, 0.1, 5.0));
+        // Small phase: ≈ amplitude-weighted mean of the ranges, 1 + 0.2·0.1/0.6.
+        assert!(mixed.range_m > 1.03 && mixed.range_m < 1.04, "{mixed:?}");
+        assert!(mixed.signal > 0.59 && mixed.signal < 0.6 && mixed.ambient_signal == direct.ambient_signal);
+        assert_eq!(m.with_indirect(direct, SubSample::at_range(1.2, 0.0, 0.0)), direct);
+        assert_eq!(m.with_indirect(direct, SubSample::MISS), direct);
+        assert_eq!(m.measure_with_bias(direct, 1.0, |z| 0.004 + 0.001 * z, false, [0.0; 2]).0, 1005);
+        assert_eq!(m.measure_with_bias(direct, 1.0, |_| 0.0, false, [0.0; 2]), m.measure(direct, 1.0, false, [0.0; 2]));
+        // The bias moves a depth out of the operating range like any other error.
+        assert_eq!(m.measure_with_bias(hit(3.859, 0.5), 1.0, |_| 0.005, false, [0.0; 2]).0, 0);
     }
 }

@@ -125,7 +125,10 @@ fn wall_errors(frames: &[Vec<u16>], region: &[usize], true_mm: f64) -> WallError
 /// At 0.5 m the wall sits exactly on the minimum operating range, so about half of the noisy depths fall
 /// below 0.5 m and read 0: the surviving depths are a truncated distribution (bias ≈ +0.8σ, std ≈ 0.6σ);
 /// both stay far inside the bounds. Elsewhere the measured bias is the sampling error of the mean
-/// (≈ σ/√16384, < 0.1 mm): the model has no per-device systematic offset yet.
+/// (≈ σ/√16384, < 0.1 mm): `indoor` has multipath and the systematic bias on, but a flat wall gets no
+/// multipath and the reference device's bias field is zero. The same table for a *sampled* device's field
+/// (`SystematicBias::sample`) is `render_stage::tests::sampled_device_wall_errors_stay_within_spec` (inside the
+/// crate: renderers take their `TofModel` from the calibration, which carries no device seed yet).
 #[test]
 fn flat_wall_random_and_systematic_error_within_spec() {
     let mut out = String::new();
@@ -383,4 +386,132 @@ fn flying_pixels_survive_a_near_background_and_vanish_against_a_far_one() {
         assert!(c.in_between <= 1, "{name}: {} in-between pixels survive", c.in_between);
         assert!(c.invalid_edge >= rows * 9 / 10, "{name}: only {} edge pixels invalidated", c.invalid_edge);
     }
+}
+
+/// A concave 90° corner seen from inside: two walls (ρ850 `rho`) meeting along the vertical line
+/// `x = 0, z = crease_z_m`, each at 45° to the optical axis, so the crease is the farthest point of the view.
+/// Wall A (`x ≤ 0`) is the plane `z = crease + x`, wall B (`x ≥ 0`) `z = crease − x`.
+fn corner(crease_z_m: f32, rho: f32) -> SceneMesh {
+    let mut mesh = SceneMesh::new();
+    let m = mesh.add_material(Material::new([128, 128, 128], rho));
+    let (c, t, y) = (crease_z_m, 0.9 * crease_z_m, 3.0f32);
+    for side in [-1.0f32, 1.0] {
+        let v = [
+            Vec3::new(0.0, -y, c),
+            Vec3::new(side * t, -y, c - t),
+            Vec3::new(side * t, y, c - t),
+            Vec3::new(0.0, y, c),
+        ];
+        mesh.add_part(&v, &[[0, 1, 2], [0, 2, 3]], Organ::Background, 0, m);
+    }
+    mesh
+}
+
+/// True z of pixel `(u, v)` looking into [`corner`]: the ray `s·(x, y, 1)` meets `z = crease − |x_3d|` at
+/// `z = crease / (1 + |x|)`.
+fn corner_true_z_m(lens: &RationalLens, crease_z_m: f64, u: usize, v: usize) -> Option<f64> {
+    let [x, _] = lens.unproject(u as f64, v as f64)?;
+    Some(crease_z_m / (1.0 + x.abs()))
+}
+
+/// Mean depth error (mm, valid pixels) and invalid share of a band of columns `cols` (absolute distance in
+/// pixels from the crease's column, both sides) over the central rows.
+struct Band {
+    bias_mm: f64,
+    invalid_share: f64,
+}
+
+fn corner_band(depth: &[u16], lens: &RationalLens, crease_z_m: f64, cols: std::ops::Range<usize>) -> Band {
+    let w = lens.width as usize;
+    // x = 0 images onto the principal point's column (up to the ~1e-4 tangential terms).
+    let crease_u = lens.cx.round() as usize;
+    let (mut err, mut valid, mut total) = (0.0f64, 0usize, 0usize);
+    for v in 200..376usize {
+        for offset in cols.clone() {
+            for u in [crease_u - offset, crease_u + offset] {
+                let Some(z) = corner_true_z_m(lens, crease_z_m, u, v) else { continue };
+                total += 1;
+                let d = depth[v * w + u];
+                if d != 0 {
+                    err += f64::from(d) - 1000.0 * z;
+                    valid += 1;
+                }
+            }
+        }
+    }
+    Band { bias_mm: err / valid.max(1) as f64, invalid_share: 1.0 - valid as f64 / total.max(1) as f64 }
+}
+
+/// Multipath (depth camera page: "multipath ambiguity" in concave corners; reference doc: real ToF
+/// multipath reads *longer* than true): looking into a 90° corner at 1.2 m, the walls read longer than true
+/// near the crease, more so than away from it, and the ambiguity filter invalidates pixels next to the crease;
+/// with multipath off the same render (same noise draws) has no bias and no such losses. A flat wall gets no
+/// multipath at all.
+#[test]
+fn concave_corner_reads_longer_and_loses_pixels_a_flat_wall_does_not() {
+    let mut out = String::new();
+    let lens = DeviceCalibration::reference().depth_lens;
+    let crease_z_m = 1.2f32;
+    let mesh = corner(crease_z_m, 0.5);
+    let on = NoiseConfig::indoor();
+    let off = NoiseConfig { multipath: false, ..NoiseConfig::indoor() };
+    let (depth_on, depth_off) = (&render_frames(&mesh, on, 1)[0], &render_frames(&mesh, off, 1)[0]);
+    let bands = [0..4usize, 4..12, 12..24, 24..48, 48..96, 96..160];
+    let _ = writeln!(out, "corner of two ρ 0.5 walls, crease at {crease_z_m} m, indoor, rows 200..376:");
+    let _ = writeln!(out, "  px from crease   bias on (mm)   bias off (mm)   invalid on   invalid off");
+    let mut rows = Vec::new();
+    for cols in bands.iter().cloned() {
+        let (a, b) = (
+            corner_band(depth_on, &lens, f64::from(crease_z_m), cols.clone()),
+            corner_band(depth_off, &lens, f64::from(crease_z_m), cols.clone()),
+        );
+        let _ = writeln!(
+            out,
+            "  {:>3}..{:<3}          {:+8.2}        {:+8.2}      {:6.1} %     {:6.1} %",
+            cols.start,
+            cols.end,
+            a.bias_mm,
+            b.bias_mm,
+            100.0 * a.invalid_share,
+            100.0 * b.invalid_share
+        );
+        rows.push((a, b));
+    }
+    // A flat wall: the same frame with and without multipath.
+    let flat = wall(1.2, 0.5);
+    let region = central_region(&lens, 200);
+    let mean = |d: &[u16]| {
+        let v: Vec<f64> = region.iter().map(|&k| d[k]).filter(|&d| d != 0).map(f64::from).collect();
+        (v.iter().sum::<f64>() / v.len().max(1) as f64, v.len())
+    };
+    let ((mean_on, n_on), (mean_off, n_off)) =
+        (mean(&render_frames(&flat, on, 1)[0]), mean(&render_frames(&flat, off, 1)[0]));
+    let _ = writeln!(
+        out,
+        "flat wall at 1.2 m: mean {mean_on:.3} mm ({n_on} valid) vs {mean_off:.3} mm off ({n_off} valid)"
+    );
+    print!("{out}");
+    // 12–24 px from the crease: ≈ 4–8 cm along the walls; 96–160 px: beyond the multipath window.
+    let (near, far) = (&rows[2].0, &rows[5].0);
+    assert!(near.bias_mm > 2.0, "near the crease multipath must read longer: {:+.2} mm", near.bias_mm);
+    assert!(near.bias_mm > far.bias_mm + 1.0, "bias near {:+.2} vs far {:+.2} mm", near.bias_mm, far.bias_mm);
+    for (a, b) in &rows {
+        // Same noise draws with and without: multipath only adds (its extra signal also shrinks the noise).
+        assert!(
+            a.bias_mm > b.bias_mm - 0.1,
+            "multipath never reads shorter: {:+.2} vs {:+.2} mm",
+            a.bias_mm,
+            b.bias_mm
+        );
+        assert!(b.bias_mm.abs() < 0.5, "multipath off: no bias, {:+.2} mm", b.bias_mm);
+    }
+    let (crease_on, crease_off) = (&rows[1].0, &rows[1].1);
+    assert!(
+        crease_on.invalid_share > crease_off.invalid_share + 0.5,
+        "the ambiguity filter drops pixels next to the crease: {:.3} vs {:.3} invalid",
+        crease_on.invalid_share,
+        crease_off.invalid_share
+    );
+    assert!(far.invalid_share <= rows[5].1.invalid_share + 0.01, "far from the crease nothing is dropped");
+    assert!((mean_on - mean_off).abs() < 0.5 && n_on == n_off, "flat wall: {mean_on:.3} vs {mean_off:.3} mm");
 }

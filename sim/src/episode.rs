@@ -98,6 +98,14 @@ impl EpisodeConfig {
         self
     }
 
+    /// The same settings with the device `calibration` (its depth mode, colour resolution and factory
+    /// calibration): the camera every capture, and the views' visibility, use.
+    #[must_use]
+    pub fn with_calibration(mut self, calibration: DeviceCalibration) -> Self {
+        self.calibration = calibration;
+        self
+    }
+
     /// The same settings with sway-simulation settings `physics`.
     #[must_use]
     pub fn with_physics(mut self, physics: PhysicsConfig) -> Self {
@@ -112,9 +120,10 @@ pub fn plan_views(arm: &Arm, target_in_base: Vec3, cfg: &EpisodeConfig) -> Resul
     Ok(plan_capture_poses(arm, t, &cfg.flange_from_depth_true, &cfg.plan)?)
 }
 
-/// The posed cameras of planned captures (for occlusion measurement and rendering).
-pub fn posed_cameras(poses: &[CapturePose]) -> Vec<PosedCamera> {
-    poses.iter().map(|p| PosedCamera::new(DeviceCalibration::reference(), p.base_from_depth)).collect()
+/// The posed cameras of planned captures with the device `calibration` (for occlusion measurement and
+/// rendering; `EpisodeConfig::calibration` is the episode's).
+pub fn posed_cameras(calibration: &DeviceCalibration, poses: &[CapturePose]) -> Vec<PosedCamera> {
+    poses.iter().map(|p| PosedCamera::new(calibration.clone(), p.base_from_depth)).collect()
 }
 
 /// One capture of an episode.
@@ -247,7 +256,7 @@ mod tests {
         let scene_cfg = SceneConfig::default();
         let target = scenes::primary_picking_point(&scene_cfg, seed);
         let poses = plan_views(&arm, target, &cfg).expect("reachable");
-        let cameras = posed_cameras(&poses);
+        let cameras = posed_cameras(&cfg.calibration, &poses);
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
         let scene = scenes::generate(&scene_cfg, seed, None, &views).expect("scene");
         (arm, scene, poses, cfg)

@@ -454,7 +454,7 @@ fn write_scene(
     files.put(mmdet3d::points_path(index), &mmdet3d::points_bin(&cloud.positions, &cloud.colors))?;
 
     // Ground truth as `lychee-sim scene` writes it: measured occlusion, per-view visible fractions and boxes.
-    let cameras = sim::episode::posed_cameras(&poses);
+    let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
     let records: Vec<scenes::TargetRecord> = scene
         .targets
         .iter()

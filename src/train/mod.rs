@@ -4,16 +4,19 @@
 //! Output folder:
 //! - `samples/`: the cached training and validation scenes.
 //! - `last.safetensors` (+ `.json` model config, `.optimizer.safetensors`) and `train_state.json`: the state
-//!   after the last finished epoch, for `--resume`.
+//!   after the last finished epoch, for `--resume`; `previous.safetensors` and `previous.optimizer.safetensors`:
+//!   the epoch before, kept so that a run killed while saving resumes from the files its `train_state.json`
+//!   names (by SHA-256).
 //! - `fcaf3d-lychee.safetensors` (+ `.json`, `.detector.json` with the score threshold): the epoch with the
 //!   best validation F1, the file `eval --detector fcaf3d-lychee --weights` takes.
-//! - `history.json` and `training_curve.svg`: loss and validation F1 per epoch.
+//! - `history.json`, `training_curve.svg` and `training_curve.png`: loss and validation F1 per epoch.
 //!
 //! Same seed, same options, same thread count: same weights. (The fused sparse convolution is bit-identical
 //! across thread counts, candle's reductions are not guaranteed to be.)
 
 pub mod ablate;
 pub mod curve;
+pub mod raster;
 pub mod samples;
 
 use std::path::{Path, PathBuf};
@@ -24,7 +27,7 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::checkpoint::{load_optimizer, load_weights, save_optimizer, save_weights};
+use detector::fcaf3d::checkpoint::{load_config, load_optimizer, load_weights_from_bytes, save_optimizer, save_weights};
 use detector::fcaf3d::train::train_step;
 use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
 use scenes::OcclusionLevel;
@@ -60,6 +63,11 @@ pub struct TrainOptions {
     pub samples_dir: Option<PathBuf>,
     /// Which pipeline cloud the network is given.
     pub input: CloudInput,
+    /// Train on the scenes of this `lychee-sim generate` set (all its complete scenes) instead of
+    /// `train_scenes` generated in-process.
+    pub train_from_set: Option<PathBuf>,
+    /// Validate on the scenes of this generated set instead of `val_scenes` generated in-process.
+    pub val_from_set: Option<PathBuf>,
 }
 
 /// One epoch's figures.
@@ -104,6 +112,46 @@ pub struct TrainState {
     pub history: Vec<EpochRecord>,
     /// Best epoch so far (1-based) by validation F1; 0: none.
     pub best_epoch: usize,
+    /// The checkpoint files this state belongs to (absent in states written before they were recorded).
+    #[serde(default)]
+    pub checkpoint: Option<CheckpointSums>,
+}
+
+/// SHA-256 of a checkpoint's weight and optimiser files: which of `last.*` / `previous.*` a state belongs to.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CheckpointSums {
+    /// Of `NAME.safetensors`.
+    pub weights_sha256: String,
+    /// Of `NAME.optimizer.safetensors`.
+    pub optimizer_sha256: String,
+}
+
+/// The checkpoint files that are rotated (`last` → `previous`), by suffix: weights and optimiser state. (The
+/// model config beside the weights, `last.json`, is the run's and does not change.)
+const ROTATED: [&str; 2] = [".safetensors", ".optimizer.safetensors"];
+
+/// The bytes of `last{suffix}` or, failing that, `previous{suffix}` in `dir` whose SHA-256 is `want` (any
+/// `last{suffix}` when the state records no sums).
+fn checkpoint_file(dir: &Path, suffix: &str, want: Option<&str>) -> Result<(PathBuf, Vec<u8>)> {
+    for name in ["last", "previous"] {
+        let path = dir.join(format!("{name}{suffix}"));
+        match (std::fs::read(&path), want) {
+            (Ok(bytes), None) => return Ok((path, bytes)),
+            (Ok(bytes), Some(w)) if crate::generate::manifest::sha256_hex(&bytes) == w => return Ok((path, bytes)),
+            (Err(e), None) => return Err(e).with_context(|| format!("--resume: reading {}", path.display())),
+            _ => {}
+        }
+    }
+    anyhow::bail!("--resume: neither last{suffix} nor previous{suffix} in {} is the file train_state.json names (SHA-256 differs)", dir.display())
+}
+
+/// Fault-injection hook of the reliability tests: `LYCHEE_SIM_FAULT=train-save:EPOCH:STEP` aborts the process
+/// (no destructors, like a kill) at `STEP` of epoch `EPOCH`'s checkpoint save.
+fn fault_point(epoch: usize, step: &str) {
+    if std::env::var("LYCHEE_SIM_FAULT").is_ok_and(|v| v == format!("train-save:{epoch}:{step}")) {
+        eprintln!("train: fault injected at {step} of epoch {epoch}'s save");
+        std::process::abort();
+    }
 }
 
 /// `det`'s detections of `sample`'s cloud, as the scorer sees them.
@@ -143,18 +191,28 @@ pub fn validate(det: &Fcaf3dDetector, val: &[Sample], radius_m: f32) -> Result<(
 pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> {
     opts.recipe.validate().context("training recipe")?;
     opts.model.validate().context("model config")?;
-    if opts.train_scenes == 0 || opts.val_scenes == 0 {
+    if (opts.train_scenes == 0 && opts.train_from_set.is_none()) || (opts.val_scenes == 0 && opts.val_from_set.is_none()) {
         anyhow::bail!("--scenes and --val-scenes must be at least 1");
     }
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let seed = opts.recipe.seed;
     let samples_dir = opts.samples_dir.clone().unwrap_or_else(|| opts.out.join("samples"));
     let t0 = Instant::now();
-    let bar = crate::progress::bar(opts.progress, opts.train_scenes + opts.val_scenes, "scenes", "train");
+    // The bar counts the scenes generated in-process (or read from the cache); a set's scenes load quickly.
+    let in_process = |set: &Option<PathBuf>, n: usize| if set.is_some() { 0 } else { n };
+    let bar = crate::progress::bar(opts.progress, in_process(&opts.train_from_set, opts.train_scenes) + in_process(&opts.val_from_set, opts.val_scenes), "scenes", "train");
     let tick = || bar.inc(1);
-    let train_set = load_or_generate(ctx, seed, Split::Train, opts.train_scenes, opts.input, &samples_dir, &tick)?;
-    let val_set = load_or_generate(ctx, seed, Split::Val, opts.val_scenes, opts.input, &samples_dir, &tick)?;
+    let train_set = match &opts.train_from_set {
+        Some(dir) => samples::load_set(ctx, dir, opts.input, &|| {}).context("--from-set")?,
+        None => load_or_generate(ctx, seed, Split::Train, opts.train_scenes, opts.input, &samples_dir, &tick)?,
+    };
+    let val_set = match &opts.val_from_set {
+        Some(dir) => samples::load_set(ctx, dir, opts.input, &|| {}).context("--val-from-set")?,
+        None => load_or_generate(ctx, seed, Split::Val, opts.val_scenes, opts.input, &samples_dir, &tick)?,
+    };
     bar.finish_and_clear();
+    // What a resumed run must match: the scenes actually used (a set's count when read from one).
+    let scene_counts = [train_set.len(), val_set.len()];
     let train_samples: Vec<_> = train_set.iter().map(Sample::train_sample).collect();
     let n_boxes: usize = train_samples.iter().map(|s| s.boxes.len()).sum();
     eprintln!(
@@ -171,21 +229,32 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     let (model, mut opt, mut state) = if opts.resume {
         let text = std::fs::read_to_string(&state_path).with_context(|| format!("--resume: reading {}", state_path.display()))?;
         let state: TrainState = serde_json::from_str(&text).with_context(|| format!("{}: not a training state", state_path.display()))?;
-        if state.recipe != opts.recipe || state.scenes != [opts.train_scenes, opts.val_scenes] {
+        if state.recipe != opts.recipe || state.scenes != scene_counts {
             anyhow::bail!("--resume: {} was trained with other options (recipe or scene counts differ)", state_path.display());
         }
-        let model = load_weights(&last)?;
-        if model.config != opts.model {
+        // A run killed while saving epoch k + 1 left the state of epoch k: its files may be `previous.*` then.
+        let sums = state.checkpoint.as_ref();
+        if load_config(&last)? != opts.model {
             anyhow::bail!("--resume: {} has another model configuration", last.display());
         }
+        let (weights, bytes) = checkpoint_file(&opts.out, ROTATED[0], sums.map(|s| s.weights_sha256.as_str()))?;
+        let model = load_weights_from_bytes(opts.model.clone(), &bytes, &weights)?;
+        let (optimizer, _) = checkpoint_file(&opts.out, ROTATED[1], sums.map(|s| s.optimizer_sha256.as_str()))?;
         let mut opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
-        load_optimizer(&mut opt, &last_opt)?;
+        load_optimizer(&mut opt, &optimizer)?;
         eprintln!("train: resuming after epoch {}", state.epochs_done);
         (model, opt, state)
     } else {
         let model = Fcaf3d::new(opts.model.clone())?;
         let opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
-        let state = TrainState { epochs_done: 0, recipe: opts.recipe.clone(), scenes: [opts.train_scenes, opts.val_scenes], history: Vec::new(), best_epoch: 0 };
+        let state = TrainState {
+            epochs_done: 0,
+            recipe: opts.recipe.clone(),
+            scenes: scene_counts,
+            history: Vec::new(),
+            best_epoch: 0,
+            checkpoint: None,
+        };
         (model, opt, state)
     };
     // The network lives in its detector (min_score 0: validation tries every threshold); training updates its
@@ -267,12 +336,31 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
             let settings = DetectorSettings { inference: InferenceConfig::default(), min_score: rec.val_threshold };
             scenes::export::write_atomic(&DetectorSettings::path(&best_path), (serde_json::to_string_pretty(&settings)? + "\n").as_bytes())?;
         }
-        // Weights and optimiser first, the state last: a state on disk always has its files.
+        // The state on disk names its checkpoint by SHA-256 and that checkpoint survives until the next state
+        // is written: `last.*` becomes `previous.*`, the new `last.*` is written, then the state.
+        fault_point(epoch + 1, "start");
+        for suffix in ROTATED {
+            let (cur, prev) = (opts.out.join(format!("last{suffix}")), opts.out.join(format!("previous{suffix}")));
+            if cur.exists() {
+                std::fs::rename(&cur, &prev).with_context(|| format!("cannot rename {} to {}", cur.display(), prev.display()))?;
+            }
+        }
+        fault_point(epoch + 1, "rotated");
         save_weights(model, &last, false)?;
+        fault_point(epoch + 1, "weights");
         save_optimizer(&opt, &last_opt)?;
+        fault_point(epoch + 1, "optimizer");
+        let sum = |path: &Path| std::fs::read(path).map(|b| crate::generate::manifest::sha256_hex(&b));
+        state.checkpoint = Some(CheckpointSums {
+            weights_sha256: sum(&last).with_context(|| format!("cannot read back {}", last.display()))?,
+            optimizer_sha256: sum(&last_opt).with_context(|| format!("cannot read back {}", last_opt.display()))?,
+        });
         scenes::export::write_atomic(&state_path, (serde_json::to_string_pretty(&state)? + "\n").as_bytes())?;
+        fault_point(epoch + 1, "state");
         write_history(&opts.out, &state)?;
     }
+    // Again after the loop: a run killed between its state and its history gets its history back on resume.
+    write_history(&opts.out, &state)?;
     Ok(state.history)
 }
 
@@ -280,6 +368,8 @@ fn write_history(out: &Path, state: &TrainState) -> Result<()> {
     scenes::export::write_atomic(&out.join("history.json"), (serde_json::to_string_pretty(&state.history)? + "\n").as_bytes())?;
     let svg = curve::training_curve_svg(&state.history, state.best_epoch)?;
     scenes::export::write_atomic(&out.join("training_curve.svg"), svg.as_bytes())?;
+    let png = curve::training_curve_png(&state.history, state.best_epoch)?;
+    scenes::export::write_atomic(&out.join("training_curve.png"), &png)?;
     Ok(())
 }
 

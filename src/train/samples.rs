@@ -6,6 +6,8 @@
 //! `SPLIT_NNNNN.json` (seed, requested level, every target's picking point and measured level; written
 //! last, so a scene whose JSON exists is complete); with [`CloudInput::Stitched`] (the "no voxel
 //! downsampling" ablation) also `SPLIT_NNNNN.stitched.ply`, the cloud before the pipeline's voxel grid.
+//!
+//! [`load_set`] reads the same samples from a set `lychee-sim generate` exported instead.
 
 use std::path::{Path, PathBuf};
 
@@ -99,7 +101,8 @@ impl Sample {
     /// The training sample: the cloud and a [`DEFAULT_BOX_SIZE_M`] box on every scored (not hidden) target.
     #[must_use]
     pub fn train_sample(&self) -> TrainSample {
-        let picks: Vec<[f32; 3]> = self.record.targets.iter().filter(|t| t.level.is_some()).map(|t| t.picking_point).collect();
+        let picks: Vec<[f32; 3]> =
+            self.record.targets.iter().filter(|t| t.level.is_some()).map(|t| t.picking_point).collect();
         TrainSample::from_cloud(&self.cloud, &picks, DEFAULT_BOX_SIZE_M)
     }
 
@@ -130,13 +133,20 @@ fn paths(dir: &Path, split: Split, index: usize, input: CloudInput) -> (PathBuf,
 /// Reads a cached scene; `None` when it is not (completely) there.
 fn read_cached(dir: &Path, split: Split, index: usize, seed: u64, input: CloudInput) -> Result<Option<Sample>> {
     let (ply, json) = paths(dir, split, index, input);
-    let Ok(text) = std::fs::read_to_string(&json) else { return Ok(None) };
+    let Ok(text) = std::fs::read_to_string(&json) else {
+        return Ok(None);
+    };
     if !ply.is_file() {
         return Ok(None);
     }
-    let record: SampleRecord = serde_json::from_str(&text).with_context(|| format!("{}: not a sample record", json.display()))?;
+    let record: SampleRecord =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a sample record", json.display()))?;
     if record.seed != seed {
-        anyhow::bail!("{}: scene seed {} but this run needs {seed} (another --seed? use another --out)", json.display(), record.seed);
+        anyhow::bail!(
+            "{}: scene seed {} but this run needs {seed} (another --seed? use another --out)",
+            json.display(),
+            record.seed
+        );
     }
     let cloud = detector::read_ply(&ply).with_context(|| format!("cached sample {}", ply.display()))?;
     Ok(Some(Sample { cloud, record }))
@@ -181,7 +191,10 @@ pub fn load_or_generate(
                 .map(|t| {
                     let ratio = t.occlusion.as_ref().map_or(1.0, |o| o.ratio);
                     let level = Some(thresholds.level(ratio)).filter(|&l| l != OcclusionLevel::Hidden);
-                    SampleTarget { picking_point: t.picking_point.to_array(), level: level.map(|l| l.name().to_string()) }
+                    SampleTarget {
+                        picking_point: t.picking_point.to_array(),
+                        level: level.map(|l| l.name().to_string()),
+                    }
                 })
                 .collect();
             let record = SampleRecord { seed, requested: requested.name().to_string(), targets };
@@ -204,4 +217,137 @@ pub fn load_or_generate(
             Ok(Sample { cloud, record })
         })
         .collect()
+}
+
+/// The complete scenes of a set `lychee-sim generate` wrote to `dir` (`dir/scenes/NNNNNN/scene.json`), in
+/// index order, as the in-process path builds them: the set's `cloud.ply` is the pipeline's stitched, filtered
+/// cloud, voxelised here with the scenario's voxel size as the pipeline does for [`CloudInput::Voxelised`] (the
+/// same centroids, bit for bit) and used as is for [`CloudInput::Stitched`]; every target of `targets.json`
+/// with its level from the measured ratio and the scenario's thresholds. Files are checked against the SHA-256
+/// sums of `scene.json`; incomplete scenes (no `scene.json` yet) are skipped. `on_scene` is called per scene.
+pub fn load_set(ctx: &EvalContext, dir: &Path, input: CloudInput, on_scene: &(dyn Fn() + Sync)) -> Result<Vec<Sample>> {
+    use crate::generate::manifest::{sha256_hex, SceneRecord, SCENE_RECORD_FORMAT};
+    let scenes_dir = dir.join("scenes");
+    let entries = std::fs::read_dir(&scenes_dir).with_context(|| {
+        format!(
+            "{} is not a generated set (no scenes/ folder; make one with `lychee-sim generate --out DIR`)",
+            dir.display()
+        )
+    })?;
+    let mut indices = Vec::new();
+    for e in entries {
+        let e = e.with_context(|| format!("listing {}", scenes_dir.display()))?;
+        let name = e.file_name();
+        let index = name.to_str().filter(|n| n.len() == 6).and_then(|n| n.parse::<u64>().ok());
+        if let (Some(index), true) = (index, e.path().join("scene.json").is_file()) {
+            indices.push(index);
+        }
+    }
+    indices.sort_unstable();
+    if indices.is_empty() {
+        anyhow::bail!("{} has no complete scenes (no scenes/NNNNNN/scene.json)", dir.display());
+    }
+    let thresholds = &ctx.scenario.scene.occlusion;
+    let voxel_size_m = ctx.pipeline.voxel_size_m;
+    indices
+        .into_par_iter()
+        .map(|index| {
+            let scene_json = scenes_dir.join(format!("{index:06}")).join("scene.json");
+            let record = SceneRecord::read(&scene_json)
+                .with_context(|| format!("{}: not a scene record", scene_json.display()))?;
+            if record.format != SCENE_RECORD_FORMAT {
+                anyhow::bail!("{}: format `{}`, expected `{SCENE_RECORD_FORMAT}`", scene_json.display(), record.format);
+            }
+            // A scene file as generate wrote it (its SHA-256 recorded in scene.json).
+            let read = |name: &str| -> Result<Vec<u8>> {
+                let rel = format!("{}/{name}", crate::generate::scene_dir(index));
+                let want =
+                    record.files.get(&rel).with_context(|| format!("{}: lists no {rel}", scene_json.display()))?;
+                let path = dir.join(&rel);
+                let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+                if sha256_hex(&bytes) != *want {
+                    anyhow::bail!("{}: SHA-256 differs from scene.json (changed since generate?)", path.display());
+                }
+                Ok(bytes)
+            };
+            let ply_rel = format!("{}/cloud.ply", crate::generate::scene_dir(index));
+            let stitched = detector::read_ply_from(
+                std::io::Cursor::new(read("cloud.ply")?),
+                &dir.join(&ply_rel).display().to_string(),
+            )?;
+            let cloud = match input {
+                CloudInput::Voxelised => detector::voxel_down_sample(&stitched, voxel_size_m)?,
+                CloudInput::Stitched => stitched,
+            };
+            let targets: Vec<scenes::TargetRecord> = serde_json::from_slice(&read("targets.json")?)
+                .with_context(|| format!("{}/targets.json: not a target list", crate::generate::scene_dir(index)))?;
+            let targets = targets
+                .iter()
+                .map(|t| {
+                    let level = Some(thresholds.level(t.occlusion_ratio)).filter(|&l| l != OcclusionLevel::Hidden);
+                    SampleTarget { picking_point: t.picking_point, level: level.map(|l| l.name().to_string()) }
+                })
+                .collect();
+            on_scene();
+            Ok(Sample {
+                cloud,
+                record: SampleRecord { seed: record.seed, requested: record.requested_level.clone(), targets },
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::{generate, scene_level, scene_seed, shard::Shard, GenerateOptions};
+
+    /// One small scene: one or two clusters, one hand-eye calibration of 8 board views, no wind.
+    const SCENARIO: &str =
+        "name = \"samples-test\"\nlevels = [\"slight\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
+[scene]\nclusters_min = 1\nclusters_max = 2\n[hand_eye]\nposes = 8\ncalibrations = 1\n[physics]\nwind = \"calm\"\n";
+
+    #[test]
+    fn train_samples_from_a_generated_set_match_the_in_process_ones() {
+        let scenario = crate::scenario::Scenario::from_toml_str(SCENARIO, "test").expect("scenario");
+        let ctx = EvalContext::new(scenario).expect("context");
+        let dir = tempfile::tempdir().expect("temp dir");
+        let run_seed = 3;
+        let opts = GenerateOptions {
+            count: 1,
+            run_seed,
+            shard: Shard::new(0, 1).expect("shard"),
+            jpeg: false,
+            threads: Some(2),
+            out: dir.path().to_path_buf(),
+            progress: false,
+        };
+        generate(&ctx, &opts).expect("generate");
+        let from_set = load_set(&ctx, dir.path(), CloudInput::Voxelised, &|| {}).expect("load set");
+        assert_eq!(from_set.len(), 1);
+
+        // The same scene through the in-process path: generate's seed, level and hand-eye estimate.
+        let x_hat = calibrate(&ctx, run_seed, false).expect("calibrate")[0].flange_from_depth();
+        let level = scene_level(&ctx.scenario.requested_levels(), 0).expect("level");
+        let captured = capture_scene(&ctx, scene_seed(run_seed, 0), level, &x_hat).expect("capture");
+        let (a, b) = (&from_set[0].cloud, &captured.out.cloud_in_base);
+        assert!(!b.is_empty());
+        assert_eq!(a.positions, b.positions, "voxelised positions differ");
+        assert_eq!(a.colors, b.colors, "voxelised colours differ");
+        let thresholds = &ctx.scenario.scene.occlusion;
+        let want: Vec<SampleTarget> = captured
+            .scene
+            .targets
+            .iter()
+            .map(|t| {
+                let level = Some(thresholds.level(t.occlusion.as_ref().map_or(1.0, |o| o.ratio)))
+                    .filter(|&l| l != OcclusionLevel::Hidden);
+                SampleTarget { picking_point: t.picking_point.to_array(), level: level.map(|l| l.name().to_string()) }
+            })
+            .collect();
+        assert_eq!(from_set[0].record.targets, want);
+        assert_eq!(from_set[0].record.seed, scene_seed(run_seed, 0));
+        // The boxes the network is trained on.
+        assert_eq!(from_set[0].train_sample().boxes.len(), want.iter().filter(|t| t.level.is_some()).count());
+    }
 }

@@ -48,14 +48,14 @@ pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), Detec
     let tensors = model_tensors(model, if half { DType::F16 } else { DType::F32 })?;
     let config = serde_json::to_string_pretty(&model.config)?;
     let cfg_path = config_path(path);
-    write_atomic(&cfg_path, |tmp| std::fs::write(tmp, config + "\n").map_err(|source| DetectorError::Io { path: tmp.display().to_string(), source }))?;
+    write_atomic(&cfg_path, |tmp| std::fs::write(tmp, config + "\n").map_err(|source| DetectorError::Io { path: tmp.display().to_string(), error: source }))?;
     write_atomic(path, |tmp| candle_core::safetensors::save(&tensors, tmp).map_err(|e| ckpt_err(path, e.to_string())))
 }
 
 /// Reads the configuration beside `weights` ([`config_path`]).
 pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
     let cfg_path = config_path(weights);
-    let text = std::fs::read_to_string(&cfg_path).map_err(|source| DetectorError::Io { path: cfg_path.display().to_string(), source })?;
+    let text = std::fs::read_to_string(&cfg_path).map_err(|source| DetectorError::Io { path: cfg_path.display().to_string(), error: source })?;
     let config: Fcaf3dConfig = serde_json::from_str(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
     config.validate().map_err(|e| ckpt_err(&cfg_path, e.to_string()))?;
     Ok(config)
@@ -64,7 +64,7 @@ pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
 /// Loads a model from `weights` and the configuration beside it.
 pub fn load_weights(weights: &Path) -> Result<Fcaf3d, DetectorError> {
     let config = load_config(weights)?;
-    let bytes = std::fs::read(weights).map_err(|source| DetectorError::Io { path: weights.display().to_string(), source })?;
+    let bytes = std::fs::read(weights).map_err(|source| DetectorError::Io { path: weights.display().to_string(), error: source })?;
     load_weights_from_bytes(config, &bytes, weights)
 }
 
@@ -115,7 +115,7 @@ pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
 
 /// Restores what [`save_optimizer`] wrote into `opt` (built over the same model's variables).
 pub fn load_optimizer(opt: &mut AdamW, path: &Path) -> Result<(), DetectorError> {
-    let bytes = std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
     let mut file = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
     let n = opt.num_vars();
     let mut m = Vec::with_capacity(n);

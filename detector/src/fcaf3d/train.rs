@@ -294,7 +294,7 @@ impl Fcaf3dDetector {
             Ok(text) => serde_json::from_str::<DetectorSettings>(&text)
                 .map_err(|e| DetectorError::Checkpoint { path: sp.display().to_string(), reason: e.to_string() })?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => DetectorSettings::default(),
-            Err(source) => return Err(DetectorError::Io { path: sp.display().to_string(), source }),
+            Err(source) => return Err(DetectorError::Io { path: sp.display().to_string(), error: source }),
         };
         if !(0.0..=1.0).contains(&settings.min_score) {
             return Err(DetectorError::Checkpoint { path: sp.display().to_string(), reason: format!("min_score {} is outside [0, 1]", settings.min_score) });

@@ -4,16 +4,21 @@
 //! Per offset `k` with pairs `(in_k, out_k)`: forward `Out[out_k] += X[in_k] · W_k`; backward
 //! `dX[in_k] += dOut[out_k] · W_kᵀ` (the forward pass over the swapped map) and `dW_k = X[in_k]ᵀ · dOut[out_k]`.
 //!
+//! Where the CPU has AVX-512 and the output channels are a multiple of 16, each offset's pairs go through the
+//! gather-free [`super::pair_kernels`] (rows read in place, products added straight into their output rows);
+//! otherwise rows are gathered into a contiguous buffer, multiplied on the `gemm` crate and scattered back.
+//!
 //! Threads never share an output element: the forward pass splits the output rows into fixed chunks of
 //! [`CHUNK_ROWS`] (each chunk sums its offsets in weight order), the weight gradient splits by offset. The
 //! chunking does not depend on the thread count, so the result bytes do not either.
 
 use std::sync::Arc;
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Storage, Tensor};
 use rayon::prelude::*;
 
-use super::kernel_map::KernelMap;
+use super::kernel_map::{KernelMap, OffsetPairs};
+use super::pair_kernels;
 use crate::error::DetectorError;
 
 /// Output rows per work item of the forward pass, and pairs per accumulation block of the weight gradient
@@ -74,11 +79,35 @@ fn gemm_f32(
     }
 }
 
+/// Copies rows `rows` of `src` (row length `c`) into `dst`, resized to `rows.len() × c`.
+fn gather_rows(dst: &mut Vec<f32>, src: &[f32], c: usize, rows: &[u32]) {
+    dst.resize(rows.len() * c, 0.0);
+    for (d, &i) in dst.chunks_exact_mut(c).zip(rows) {
+        let i = i as usize;
+        d.copy_from_slice(&src[i * c..(i + 1) * c]);
+    }
+}
+
+/// Adds row `j` of `src` (row length `c`) to row `rows[j] − r0` of `dst`.
+fn scatter_add_rows(dst: &mut [f32], src: &[f32], c: usize, rows: &[u32], r0: usize) {
+    for (s, &o) in src.chunks_exact(c).zip(rows) {
+        let o = o as usize - r0;
+        for (d, s) in dst[o * c..(o + 1) * c].iter_mut().zip(s) {
+            *d += s;
+        }
+    }
+}
+
+/// The pairs of `p` whose output row lies in `r0..r1` (output rows are sorted): a range of pair indices.
+fn pairs_in_rows(p: &OffsetPairs, r0: usize, r1: usize) -> std::ops::Range<usize> {
+    p.out_rows.partition_point(|&o| (o as usize) < r0)..p.out_rows.partition_point(|&o| (o as usize) < r1)
+}
+
 /// Gather-GEMM-scatter: `out (n_out × c_out) = Σ_k scatter_{out_k}(X[in_k] · W_k)` where `x` is
 /// `(map.n_in × c_in)` and `w` is `(K × c_in × c_out)`. Rows of `out` are owned by one chunk each.
 fn gather_gemm_scatter(x: &[f32], c_in: usize, w: &[f32], c_out: usize, map: &KernelMap) -> Vec<f32> {
     let mut out = vec![0f32; map.n_out * c_out];
-    if c_out == 0 {
+    if c_out == 0 || c_in == 0 {
         return out;
     }
     let block = c_in * c_out;
@@ -93,36 +122,40 @@ fn gather_gemm_scatter(x: &[f32], c_in: usize, w: &[f32], c_out: usize, map: &Ke
                 let wk = &w[k * block..(k + 1) * block];
                 if p.identity {
                     // The centre of a submanifold conv: X's rows r0..r1 go straight into the chunk.
-                    gemm_f32((rows, c_out, c_in), out_chunk, c_out, true, &x[r0 * c_in..r1 * c_in], (c_in, 1), wk, w_strides);
+                    gemm_f32(
+                        (rows, c_out, c_in),
+                        out_chunk,
+                        c_out,
+                        true,
+                        &x[r0 * c_in..r1 * c_in],
+                        (c_in, 1),
+                        wk,
+                        w_strides,
+                    );
                     continue;
                 }
-                let a = p.out_rows.partition_point(|&o| (o as usize) < r0);
-                let b = p.out_rows.partition_point(|&o| (o as usize) < r1);
-                let m = b - a;
+                let range = pairs_in_rows(p, r0, r1);
+                let m = range.len();
                 if m == 0 {
                     continue;
                 }
-                gathered.resize(m * c_in, 0.0);
-                for (dst, &i) in gathered.chunks_exact_mut(c_in.max(1)).zip(&p.in_rows[a..b]) {
-                    let i = i as usize;
-                    dst.copy_from_slice(&x[i * c_in..(i + 1) * c_in]);
+                let (ins, outs) = (&p.in_rows[range.clone()], &p.out_rows[range]);
+                if pair_kernels::scatter_pairs(out_chunk, r0, x, c_in, wk, c_out, ins, outs) {
+                    continue;
                 }
+                gather_rows(gathered, x, c_in, ins);
                 product.resize(m * c_out, 0.0);
                 gemm_f32((m, c_out, c_in), product, c_out, false, gathered, (c_in, 1), wk, w_strides);
-                for (src, &o) in product.chunks_exact(c_out).zip(&p.out_rows[a..b]) {
-                    let o = o as usize - r0;
-                    for (d, s) in out_chunk[o * c_out..(o + 1) * c_out].iter_mut().zip(src) {
-                        *d += s;
-                    }
-                }
+                scatter_add_rows(out_chunk, product, c_out, outs, r0);
             }
         },
     );
     out
 }
 
-/// `dW (K × c_in × c_out)`, `dW_k = X[in_k]ᵀ · G[out_k]`; one offset per work item, its pairs taken in fixed
-/// blocks of [`CHUNK_ROWS`] (gathered into small reused buffers, accumulated in block order).
+/// `dW (K × c_in × c_out)`, `dW_k = X[in_k]ᵀ · G[out_k]`; one offset per work item, its pairs summed in map
+/// order (the pair kernels), or without them in fixed blocks of [`CHUNK_ROWS`] gathered into small reused
+/// buffers and accumulated in block order.
 fn weight_gradient(x: &[f32], c_in: usize, g: &[f32], c_out: usize, map: &KernelMap) -> Vec<f32> {
     let block = c_in * c_out;
     let mut dw = vec![0f32; map.pairs.len() * block];
@@ -132,28 +165,36 @@ fn weight_gradient(x: &[f32], c_in: usize, g: &[f32], c_out: usize, map: &Kernel
     dw.par_chunks_mut(block).zip(map.pairs.par_iter()).for_each_init(
         || (Vec::<f32>::new(), Vec::<f32>::new()),
         |(gx, gg), (dwk, p)| {
-            let m = p.in_rows.len();
+            if p.in_rows.is_empty() || pair_kernels::outer_pairs(dwk, x, c_in, g, c_out, &p.in_rows, &p.out_rows) {
+                return;
+            }
             if p.identity {
-                gemm_f32((c_in, c_out, m), dwk, c_out, false, x, (1, c_in), g, (c_out, 1));
+                gemm_f32((c_in, c_out, p.in_rows.len()), dwk, c_out, false, x, (1, c_in), g, (c_out, 1));
                 return;
             }
             for (bi, (ins, outs)) in p.in_rows.chunks(CHUNK_ROWS).zip(p.out_rows.chunks(CHUNK_ROWS)).enumerate() {
-                let mb = ins.len();
-                gx.resize(mb * c_in, 0.0);
-                for (dst, &i) in gx.chunks_exact_mut(c_in).zip(ins) {
-                    let i = i as usize;
-                    dst.copy_from_slice(&x[i * c_in..(i + 1) * c_in]);
-                }
-                gg.resize(mb * c_out, 0.0);
-                for (dst, &o) in gg.chunks_exact_mut(c_out).zip(outs) {
-                    let o = o as usize;
-                    dst.copy_from_slice(&g[o * c_out..(o + 1) * c_out]);
-                }
-                gemm_f32((c_in, c_out, mb), dwk, c_out, bi > 0, gx, (1, c_in), gg, (c_out, 1));
+                gather_rows(gx, x, c_in, ins);
+                gather_rows(gg, g, c_out, outs);
+                gemm_f32((c_in, c_out, ins.len()), dwk, c_out, bi > 0, gx, (1, c_in), gg, (c_out, 1));
             }
         },
     );
     dw
+}
+
+/// `W_kᵀ` for every offset: `(K × c_in × c_out) → (K × c_out × c_in)` (a contiguous right operand packs
+/// faster than a strided view).
+fn transpose_blocks(w: &[f32], c_in: usize, c_out: usize) -> Vec<f32> {
+    let block = (c_in * c_out).max(1);
+    let mut w_t = vec![0f32; w.len()];
+    for (dst, src) in w_t.chunks_exact_mut(block).zip(w.chunks_exact(block)) {
+        for i in 0..c_in {
+            for o in 0..c_out {
+                dst[o * c_in + i] = src[i * c_out + o];
+            }
+        }
+    }
+    w_t
 }
 
 /// The f32 data of a contiguous CPU tensor.
@@ -166,11 +207,21 @@ fn contiguous_f32<'a>(op: &'static str, s: &'a CpuStorage, l: &Layout) -> candle
 }
 
 /// Checks `xs (n, c_in)` against `w (K, c_in, c_out)` and `n == n_rows`; returns `(c_in, c_out)`.
-fn check_dims(op: &'static str, xs: &Layout, w: &Layout, n_rows: usize, volume: usize) -> candle_core::Result<(usize, usize)> {
+fn check_dims(
+    op: &'static str,
+    xs: &Layout,
+    w: &Layout,
+    n_rows: usize,
+    volume: usize,
+) -> candle_core::Result<(usize, usize)> {
     let (n, c_in) = xs.shape().dims2()?;
     let (k, c_in_w, c_out) = w.shape().dims3()?;
     if n != n_rows || k != volume || c_in_w != c_in {
-        candle_core::bail!("{op}: features {:?} and weight {:?} do not fit a map of {n_rows} rows and {volume} offsets", xs.dims(), w.dims());
+        candle_core::bail!(
+            "{op}: features {:?} and weight {:?} do not fit a map of {n_rows} rows and {volume} offsets",
+            xs.dims(),
+            w.dims()
+        );
     }
     Ok((c_in, c_out))
 }
@@ -187,7 +238,13 @@ impl CustomOp2 for FusedSparseConv {
         "sparse_conv"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (c_in, c_out) = check_dims(self.name(), l1, l2, self.map.n_in, self.map.pairs.len())?;
         let x = contiguous_f32(self.name(), s1, l1)?;
         let w = contiguous_f32(self.name(), s2, l2)?;
@@ -195,76 +252,49 @@ impl CustomOp2 for FusedSparseConv {
         Ok((CpuStorage::F32(out), Shape::from((self.map.n_out, c_out))))
     }
 
-    fn bwd(&self, xs: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        xs: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let name = "sparse_conv_backward";
         let grad = grad.contiguous()?;
-        let dx = grad.apply_op2_no_bwd(w, &SparseConvBackwardData { map: self.map.clone() })?;
-        let dw = xs.apply_op2_no_bwd(&grad, &SparseConvBackwardWeight { map: self.map.clone() })?;
+        let (xs_storage, xs_layout) = xs.storage_and_layout();
+        let (w_storage, w_layout) = w.storage_and_layout();
+        let (g_storage, g_layout) = grad.storage_and_layout();
+        let (Storage::Cpu(xs_cpu), Storage::Cpu(w_cpu), Storage::Cpu(g_cpu)) = (&*xs_storage, &*w_storage, &*g_storage)
+        else {
+            candle_core::bail!("{name}: only the CPU device is implemented");
+        };
+        let (c_in, c_out) = check_dims(name, xs_layout, w_layout, self.map.n_in, self.map.pairs.len())?;
+        if g_layout.shape().dims2()? != (self.map.n_out, c_out) {
+            candle_core::bail!(
+                "{name}: grad {:?} does not fit {} output rows and {c_out} channels",
+                g_layout.dims(),
+                self.map.n_out
+            );
+        }
+        let x = contiguous_f32(name, xs_cpu, xs_layout)?;
+        let w_data = contiguous_f32(name, w_cpu, w_layout)?;
+        let g = contiguous_f32(name, g_cpu, g_layout)?;
+        let w_t = transpose_blocks(w_data, c_in, c_out);
+        let dx = gather_gemm_scatter(g, c_out, &w_t, c_in, &self.map.transposed());
+        let dw = weight_gradient(x, c_in, g, c_out, &self.map);
+        let dx = Tensor::from_vec(dx, (self.map.n_in, c_in), xs.device())?;
+        let dw = Tensor::from_vec(dw, (self.map.pairs.len(), c_in, c_out), w.device())?;
         Ok((Some(dx), Some(dw)))
     }
 }
 
-/// `(grad (n_out, c_out), w (K, c_in, c_out)) → dX (n_in, c_in)`: the forward pass over the swapped map with
-/// `W_kᵀ`. No second-order gradient.
-#[derive(Clone, Debug)]
-struct SparseConvBackwardData {
-    map: Arc<KernelMap>,
-}
-
-impl CustomOp2 for SparseConvBackwardData {
-    fn name(&self) -> &'static str {
-        "sparse_conv_backward_data"
-    }
-
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (n, c_out) = l1.shape().dims2()?;
-        let (k, c_in, c_out_w) = l2.shape().dims3()?;
-        if n != self.map.n_out || k != self.map.pairs.len() || c_out_w != c_out {
-            candle_core::bail!("{}: grad {:?} and weight {:?} do not fit the map", self.name(), l1.dims(), l2.dims());
-        }
-        let g = contiguous_f32(self.name(), s1, l1)?;
-        let w = contiguous_f32(self.name(), s2, l2)?;
-        // W_kᵀ, `(K × c_out × c_in)`: a contiguous right operand packs faster than a strided view.
-        let block = c_in * c_out;
-        let mut w_t = vec![0f32; w.len()];
-        for (dst, src) in w_t.chunks_exact_mut(block.max(1)).zip(w.chunks_exact(block.max(1))) {
-            for i in 0..c_in {
-                for o in 0..c_out {
-                    dst[o * c_in + i] = src[i * c_out + o];
-                }
-            }
-        }
-        let t = self.map.transposed();
-        let dx = gather_gemm_scatter(g, c_out, &w_t, c_in, &t);
-        Ok((CpuStorage::F32(dx), Shape::from((self.map.n_in, c_in))))
-    }
-}
-
-/// `(xs (n_in, c_in), grad (n_out, c_out)) → dW (K, c_in, c_out)`. No second-order gradient.
-#[derive(Clone, Debug)]
-struct SparseConvBackwardWeight {
-    map: Arc<KernelMap>,
-}
-
-impl CustomOp2 for SparseConvBackwardWeight {
-    fn name(&self) -> &'static str {
-        "sparse_conv_backward_weight"
-    }
-
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (n_in, c_in) = l1.shape().dims2()?;
-        let (n_out, c_out) = l2.shape().dims2()?;
-        if n_in != self.map.n_in || n_out != self.map.n_out {
-            candle_core::bail!("{}: xs {:?} and grad {:?} do not fit the map", self.name(), l1.dims(), l2.dims());
-        }
-        let x = contiguous_f32(self.name(), s1, l1)?;
-        let g = contiguous_f32(self.name(), s2, l2)?;
-        let dw = weight_gradient(x, c_in, g, c_out, &self.map);
-        Ok((CpuStorage::F32(dw), Shape::from((self.map.pairs.len(), c_in, c_out))))
-    }
-}
-
 /// Checks features `xs (map.n_in, c_in)` and `weight (K, c_in, c_out)` (f32, CPU) against `map`.
-pub(crate) fn check_operands(op: &'static str, xs: &Tensor, weight: &Tensor, map: &KernelMap) -> Result<(), DetectorError> {
+pub(crate) fn check_operands(
+    op: &'static str,
+    xs: &Tensor,
+    weight: &Tensor,
+    map: &KernelMap,
+) -> Result<(), DetectorError> {
     let bad = |reason: String| DetectorError::Sparse { operation: op, reason };
     if xs.dtype() != candle_core::DType::F32 || weight.dtype() != candle_core::DType::F32 {
         return Err(bad(format!("dtypes {:?} and {:?}, expected f32", xs.dtype(), weight.dtype())));
@@ -333,7 +363,9 @@ mod tests {
         let r = random_tensor((map.n_out, c_out), seed + 2);
         let fused = forward_backward(sparse_conv, &xs, &w, &r, map);
         let composed = forward_backward(sparse_conv_composed, &xs, &w, &r, map);
-        for (name, a, b) in [("forward", 0, 0), ("d/dxs", 1, 1), ("d/dw", 2, 2)].map(|(n, i, j)| (n, &fused[i], &composed[j])) {
+        for (name, a, b) in
+            [("forward", 0, 0), ("d/dxs", 1, 1), ("d/dw", 2, 2)].map(|(n, i, j)| (n, &fused[i], &composed[j]))
+        {
             let e = relative_error(a, b);
             assert!(e <= 1e-4, "{label} c_in {c_in} c_out {c_out}: {name} relative error {e}");
         }
@@ -357,6 +389,7 @@ mod tests {
         let map = Arc::new(KernelMap::build(&c, &c, KernelShape::K3).expect("map"));
         assert!(map.n_out > 2 * CHUNK_ROWS && map.pairs.iter().filter(|p| p.in_rows.len() > CHUNK_ROWS).count() > 1);
         check_against_oracle("k3 submanifold, several chunks", &map, 8, 12, 501);
+        check_against_oracle("k3 submanifold, several chunks, pair kernels", &map, 64, 64, 502);
     }
 
     #[test]
@@ -379,18 +412,21 @@ mod tests {
     fn sparse_fused_is_thread_count_independent() {
         let c = random_coords(1500, 2, 1, 42);
         let map = Arc::new(KernelMap::build(&c, &c, KernelShape::K3).expect("map"));
-        let xs = random_tensor((map.n_in, 24), 1);
-        let w = random_tensor((27, 24, 40), 2);
-        let r = random_tensor((map.n_out, 40), 3);
-        let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
-            pool.install(|| forward_backward(sparse_conv, &xs, &w, &r, &map))
-        };
-        let bits = |v: [Vec<f32>; 3]| v.map(|x| x.iter().map(|f| f.to_bits()).collect::<Vec<u32>>());
-        let one = bits(run(1));
-        let two = bits(run(2));
-        let three = bits(run(3));
-        assert!(one == two && one == three, "results differ between thread counts");
+        // 24 → 40 channels take the gather + GEMM path, 32 → 64 the pair kernels where the CPU has them.
+        for (c_in, c_out) in [(24, 40), (32, 64)] {
+            let xs = random_tensor((map.n_in, c_in), 1);
+            let w = random_tensor((27, c_in, c_out), 2);
+            let r = random_tensor((map.n_out, c_out), 3);
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+                pool.install(|| forward_backward(sparse_conv, &xs, &w, &r, &map))
+            };
+            let bits = |v: [Vec<f32>; 3]| v.map(|x| x.iter().map(|f| f.to_bits()).collect::<Vec<u32>>());
+            let one = bits(run(1));
+            let two = bits(run(2));
+            let three = bits(run(3));
+            assert!(one == two && one == three, "{c_in} → {c_out}: results differ between thread counts");
+        }
     }
 
     #[test]

@@ -27,6 +27,7 @@ pub mod conv;
 pub mod coords;
 pub mod kernel_map;
 pub mod ops;
+pub mod pair_kernels;
 pub mod pool;
 pub mod se_res;
 pub mod synthetic;
