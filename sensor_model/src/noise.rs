@@ -52,27 +52,50 @@ impl CounterRng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
-    /// [`Self::normal`] with its cosine from a polynomial instead of libm's (the costliest part of a draw):
-    /// within [`NORMAL_APPROX_MAX_ERROR`] of it. For consumers that only round the draw (colour noise): they
-    /// take the exact draw where the approximate one lands that close to a rounding boundary, so their bytes
-    /// are the exact draws' bytes.
+    /// [`Self::normal`] with its logarithm and cosine from short polynomials instead of libm's (the costliest
+    /// part of a draw): within [`NORMAL_APPROX_MAX_ERROR`] of it. For consumers that only round the draw (colour
+    /// noise): they take the exact draw where the approximate one lands that close to a rounding boundary, so
+    /// their bytes are the exact draws' bytes.
     #[inline]
     pub fn normal_approx(&self, index: u64, draw: u32) -> f64 {
         let u1 = self.uniform(index, draw.wrapping_mul(2));
         let u2 = self.uniform(index, draw.wrapping_mul(2).wrapping_add(1));
-        (-2.0 * u1.ln()).sqrt() * cos_of_turn_angle(std::f64::consts::TAU * u2)
+        (-2.0 * ln_approx(u1)).sqrt() * cos_approx(std::f64::consts::TAU * u2)
     }
 }
 
-/// A bound on `|normal_approx − normal|` for the same `(index, draw)`, with a wide margin: the polynomial
-/// cosine is good to ~1e-15 and the Box–Muller radius is at most √(2·54·ln 2) ≈ 8.7, so the true error is
-/// ~1e-14 (the unit test checks ~1e-14 on a million draws).
-pub const NORMAL_APPROX_MAX_ERROR: f64 = 1e-12;
+/// A bound on `|normal_approx − normal|` for the same `(index, draw)`, with a 10× margin: the polynomial cosine
+/// is good to 1.2e-10 and the logarithm to ~1e-12 relative, and the Box–Muller radius is at most
+/// √(2·54·ln 2) ≈ 8.7, so the error stays below ~1.1e-9 (the unit test measures it on a million draws).
+pub const NORMAL_APPROX_MAX_ERROR: f64 = 1e-8;
+
+/// ln u for u ∈ (0, 1] (libm's elsewhere): u = m·2^e with m ∈ [√½, √2], ln m = 2·atanh((m − 1)/(m + 1)) to
+/// the s¹³ term (|s| ≤ 0.172: relative error ≤ 2e-12, also as u → 1).
+#[inline]
+fn ln_approx(u: f64) -> f64 {
+    if !(f64::MIN_POSITIVE..=1.0).contains(&u) {
+        return u.ln();
+    }
+    let bits = u.to_bits();
+    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    if m > std::f64::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let atanh = s
+        * (1.0
+            + s2 * (1.0 / 3.0
+                + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 * (1.0 / 13.0)))))));
+    e as f64 * std::f64::consts::LN_2 + 2.0 * atanh
+}
 
 /// cos θ for θ ∈ [0, 2π]: reduced to the nearest quadrant (Cody–Waite two-part π/2), then Taylor polynomials to
-/// r¹⁶ / r¹⁵ on |r| ≤ π/4, whose remainders are below 1e-16.
+/// r¹⁰ / r¹¹ on |r| ≤ π/4 (alternating series: errors below (π/4)¹²/12! = 1.2e-10 and (π/4)¹³/13! = 7e-12).
 #[inline]
-fn cos_of_turn_angle(theta: f64) -> f64 {
+fn cos_approx(theta: f64) -> f64 {
     // π/2 as the nearest f64 plus the remainder.
     const PIO2_HI: f64 = std::f64::consts::FRAC_PI_2;
     const PIO2_LO: f64 = 6.123_233_995_736_766e-17;
@@ -83,20 +106,12 @@ fn cos_of_turn_angle(theta: f64) -> f64 {
     let r2 = r * r;
     let c = 1.0
         + r2 * (-1.0 / 2.0
-            + r2 * (1.0 / 24.0
-                + r2 * (-1.0 / 720.0
-                    + r2 * (1.0 / 40_320.0
-                        + r2 * (-1.0 / 3_628_800.0
-                            + r2 * (1.0 / 479_001_600.0
-                                + r2 * (-1.0 / 87_178_291_200.0 + r2 * (1.0 / 20_922_789_888_000.0))))))));
+            + r2 * (1.0 / 24.0 + r2 * (-1.0 / 720.0 + r2 * (1.0 / 40_320.0 + r2 * (-1.0 / 3_628_800.0)))));
     let s = r
         * (1.0
             + r2 * (-1.0 / 6.0
                 + r2 * (1.0 / 120.0
-                    + r2 * (-1.0 / 5_040.0
-                        + r2 * (1.0 / 362_880.0
-                            + r2 * (-1.0 / 39_916_800.0
-                                + r2 * (1.0 / 6_227_020_800.0 + r2 * (-1.0 / 1_307_674_368_000.0))))))));
+                    + r2 * (-1.0 / 5_040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
     match q & 3 {
         0 => c,
         1 => -s,
@@ -130,14 +145,24 @@ mod tests {
         for i in 0..1_000_000u64 {
             worst = worst.max((rng.normal_approx(i, (i % 3) as u32) - rng.normal(i, (i % 3) as u32)).abs());
         }
-        assert!(worst < NORMAL_APPROX_MAX_ERROR / 50.0, "worst error {worst:e}");
-        // The cosine itself over its whole domain, quadrant boundaries and ends included.
+        assert!(worst < NORMAL_APPROX_MAX_ERROR / 5.0, "worst error {worst:e}");
+        // The cosine over its whole domain (quadrant boundaries and ends included), the logarithm's relative
+        // error over (0, 1], down to the smallest uniform and up to 1.
         let mut worst_cos = 0.0f64;
         for k in 0..=200_000 {
             let theta = std::f64::consts::TAU * f64::from(k) / 200_000.0;
-            worst_cos = worst_cos.max((cos_of_turn_angle(theta) - theta.cos()).abs());
+            worst_cos = worst_cos.max((cos_approx(theta) - theta.cos()).abs());
         }
-        assert!(worst_cos < 1e-15, "cosine error {worst_cos:e}");
+        assert!(worst_cos < 1.2e-10, "cosine error {worst_cos:e}");
+        let mut worst_ln = 0.0f64;
+        let near_one = (1..2000).map(|k| 1.0 - f64::from(k) * f64::EPSILON);
+        let spread = (1..200_000).map(|k| (f64::from(k) / 200_000.0).powi(7));
+        for u in near_one.chain(spread).chain([0.5 / (1u64 << 53) as f64, 0.5, std::f64::consts::FRAC_1_SQRT_2, 1.0]) {
+            let exact = u.ln();
+            let err = if exact == 0.0 { ln_approx(u).abs() } else { ((ln_approx(u) - exact) / exact).abs() };
+            worst_ln = worst_ln.max(err);
+        }
+        assert!(worst_ln < 2e-12, "logarithm relative error {worst_ln:e}");
     }
 
     #[test]

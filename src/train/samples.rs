@@ -350,4 +350,39 @@ mod tests {
         // The boxes the network is trained on.
         assert_eq!(from_set[0].train_sample().boxes.len(), want.iter().filter(|t| t.level.is_some()).count());
     }
+
+    /// Issue 7's assigner test on the scenes `train` really uses: every picking-point box of a generated
+    /// training set (stitched, voxelised clouds of the simulator) gets at least one positive location of the
+    /// shipped CPU configuration's head.
+    #[test]
+    fn every_box_of_a_generated_training_set_gets_a_positive_location() {
+        use detector::fcaf3d::{assign, voxelize, Fcaf3d, Fcaf3dConfig};
+        let scenario = crate::scenario::Scenario::from_toml_str(&SCENARIO.replace("[\"slight\"]", "[\"unobstructed\", \"slight\", \"severe\"]"), "test").expect("scenario");
+        let ctx = EvalContext::new(scenario).expect("context");
+        let dir = tempfile::tempdir().expect("temp dir");
+        let samples = load_or_generate(&ctx, 17, Split::Train, 6, CloudInput::Voxelised, dir.path(), &|| {}).expect("samples");
+        let config = Fcaf3dConfig::cpu();
+        let model = Fcaf3d::new(config.clone()).expect("model");
+        let mut n_boxes = 0;
+        for sample in &samples {
+            let ts = sample.train_sample();
+            if ts.boxes.is_empty() {
+                continue;
+            }
+            let points: Vec<(u32, [f32; 3])> = ts.points.iter().map(|p| (0, *p)).collect();
+            let xs = voxelize(&points, &ts.colors, config.voxel_m).expect("voxels");
+            let levels = model.forward(&xs, &detector::sparse::CoordinateManager::new(), false).expect("forward");
+            let targets = assign(&levels, std::slice::from_ref(&ts.boxes), config.voxel_m, config.assigner_min_locations, config.assigner_top_k)
+                .expect("assign");
+            let mut per_box = vec![0usize; ts.boxes.len()];
+            for t in &targets {
+                for b in t.box_index.iter().flatten() {
+                    per_box[*b as usize] += 1;
+                }
+            }
+            assert!(per_box.iter().all(|&n| n >= 1), "scene seed {}: positives per box {per_box:?}", sample.record.seed);
+            n_boxes += per_box.len();
+        }
+        assert!(n_boxes >= 6, "only {n_boxes} boxes");
+    }
 }
