@@ -690,7 +690,27 @@ fn generate_command(
     Ok(())
 }
 
+/// Caps glibc's malloc arenas at one per core (unless `MALLOC_ARENA_MAX` is set). glibc gives a thread that
+/// meets a locked arena a new one, up to 8 per core; scene-sized buffers freed on other threads then fragment
+/// them and `generate`'s peak RSS creeps up scene after scene (330 → 377 MB over 60 scenes on 2 cores, against
+/// a flat 230–256 MB with 2 arenas; RELIABILITY.md).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn limit_malloc_arenas() {
+    if std::env::var_os("MALLOC_ARENA_MAX").is_some() {
+        return;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    // SAFETY: mallopt only sets an allocator parameter; it runs before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, i32::try_from(cores).unwrap_or(i32::MAX));
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn limit_malloc_arenas() {}
+
 fn main() -> ExitCode {
+    limit_malloc_arenas();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
