@@ -690,19 +690,23 @@ fn generate_command(
     Ok(())
 }
 
-/// Caps glibc's malloc arenas at one per core (unless `MALLOC_ARENA_MAX` is set). glibc gives a thread that
-/// meets a locked arena a new one, up to 8 per core; scene-sized buffers freed on other threads then fragment
-/// them and `generate`'s peak RSS creeps up scene after scene (330 → 377 MB over 60 scenes on 2 cores, against
-/// a flat 230–256 MB with 2 arenas; RELIABILITY.md).
+/// Keeps glibc's heap from fragmenting over long runs (unless `MALLOC_ARENA_MAX` / `MALLOC_MMAP_THRESHOLD_` are
+/// set): at most one arena per core (glibc allows 8 per core, and scene-sized buffers freed on other threads
+/// fragment them), and a fixed 256 KiB mmap threshold (glibc raises its threshold each time a mapped buffer is
+/// freed, up to 32 MiB, after which the multi-megabyte images and meshes of every scene land in the arenas).
+/// `generate`'s peak RSS crept 330 → 377 MB over 60 scenes with glibc's defaults and stays flat with both
+/// (RELIABILITY.md).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn limit_malloc_arenas() {
-    if std::env::var_os("MALLOC_ARENA_MAX").is_some() {
-        return;
-    }
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
-    // SAFETY: mallopt only sets an allocator parameter; it runs before any other thread exists.
+    // SAFETY: mallopt only sets allocator parameters; it runs before any other thread exists.
     unsafe {
-        libc::mallopt(libc::M_ARENA_MAX, i32::try_from(cores).unwrap_or(i32::MAX));
+        if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
+            libc::mallopt(libc::M_ARENA_MAX, i32::try_from(cores).unwrap_or(i32::MAX));
+        }
+        if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none() {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 256 * 1024);
+        }
     }
 }
 
