@@ -557,8 +557,7 @@ pub fn write_outputs_with_figures(
     // leaves no report half-written (and no new figure beside an old report).
     let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     for (k, c) in calibrations.iter().enumerate() {
-        let text = serde_json::to_string_pretty(c).context("hand-eye report")? + "\n";
-        files.push((dir.join("handeye").join(format!("calibration_{k}.json")), text.into_bytes()));
+        files.push((dir.join("handeye").join(format!("calibration_{k}.json")), c.report_json().context("hand-eye report")?));
     }
     let timing_json = serde_json::to_vec_pretty(timing).context("timing.json")?;
     let mut markdown = report.to_markdown();

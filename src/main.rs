@@ -697,7 +697,7 @@ fn generate_command(
 /// `generate`'s peak RSS crept 330 → 377 MB over 60 scenes with glibc's defaults and stays flat with both
 /// (RELIABILITY.md).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn limit_malloc_arenas() {
+fn tune_malloc() {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
     // SAFETY: mallopt only sets allocator parameters; it runs before any other thread exists.
     unsafe {
@@ -711,10 +711,10 @@ fn limit_malloc_arenas() {
 }
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-fn limit_malloc_arenas() {}
+fn tune_malloc() {}
 
 fn main() -> ExitCode {
-    limit_malloc_arenas();
+    tune_malloc();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

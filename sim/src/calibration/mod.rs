@@ -437,9 +437,15 @@ impl CalibrationReport {
             path: path.to_path_buf(),
             reason,
         };
-        let mut text = serde_json::to_string_pretty(self).map_err(|e| fail(e.to_string()))?;
-        text.push('\n');
-        scenes::export::write_atomic(path, text.as_bytes()).map_err(|e| fail(e.to_string()))
+        let bytes = self.report_json().map_err(|e| fail(e.to_string()))?;
+        scenes::export::write_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
+    }
+
+    /// The report file's bytes: pretty JSON and a final newline (what [`Self::write_report_to`] writes).
+    pub fn report_json(&self) -> Result<Vec<u8>, serde_json::Error> {
+        let mut bytes = serde_json::to_vec_pretty(self)?;
+        bytes.push(b'\n');
+        Ok(bytes)
     }
 
     /// Reads a report written by [`Self::write_report`] (e.g. to reuse a cached X̂ for a seed).
