@@ -52,22 +52,22 @@ impl CounterRng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
-    /// [`Self::normal`] with its logarithm and cosine from short polynomials instead of libm's (the costliest
-    /// part of a draw): within [`NORMAL_APPROX_MAX_ERROR`] of it. For consumers that only round the draw (colour
-    /// noise): they take the exact draw where the approximate one lands that close to a rounding boundary, so
-    /// their bytes are the exact draws' bytes.
+    /// Two independent standard normal numbers for `(index, draw)` from one 64-bit draw: Box–Muller's cosine
+    /// and sine branches on its two 32-bit halves as uniforms, with the logarithm, sine and cosine from short
+    /// polynomials (IEEE arithmetic only: the same bits on every platform, and about 4× cheaper than two
+    /// [`Self::normal`] draws). The 32-bit uniforms cut the tails at √(2·ln 2³³) ≈ 6.8 σ (a probability of
+    /// 1e-11), which per-pixel sensor noise never reaches in practice; the polynomials are good to 1e-10.
     #[inline]
-    pub fn normal_approx(&self, index: u64, draw: u32) -> f64 {
-        let u1 = self.uniform(index, draw.wrapping_mul(2));
-        let u2 = self.uniform(index, draw.wrapping_mul(2).wrapping_add(1));
-        (-2.0 * ln_approx(u1)).sqrt() * cos_approx(std::f64::consts::TAU * u2)
+    pub fn normal_pair(&self, index: u64, draw: u32) -> [f64; 2] {
+        let bits = self.bits(index, draw);
+        const SCALE: f64 = 1.0 / 4_294_967_296.0;
+        let u1 = ((bits >> 32) as f64 + 0.5) * SCALE;
+        let u2 = ((bits & 0xffff_ffff) as f64 + 0.5) * SCALE;
+        let radius = (-2.0 * ln_approx(u1)).sqrt();
+        let (sin, cos) = sin_cos_approx(std::f64::consts::TAU * u2);
+        [radius * cos, radius * sin]
     }
 }
-
-/// A bound on `|normal_approx − normal|` for the same `(index, draw)`, with a 10× margin: the polynomial cosine
-/// is good to 1.2e-10 and the logarithm to ~1e-12 relative, and the Box–Muller radius is at most
-/// √(2·54·ln 2) ≈ 8.7, so the error stays below ~1.1e-9 (the unit test measures it on a million draws).
-pub const NORMAL_APPROX_MAX_ERROR: f64 = 1e-8;
 
 /// ln u for u ∈ (0, 1] (libm's elsewhere): u = m·2^e with m ∈ [√½, √2], ln m = 2·atanh((m − 1)/(m + 1)) to
 /// the s¹³ term (|s| ≤ 0.172: relative error ≤ 2e-12, also as u → 1).
@@ -92,10 +92,11 @@ fn ln_approx(u: f64) -> f64 {
     e as f64 * std::f64::consts::LN_2 + 2.0 * atanh
 }
 
-/// cos θ for θ ∈ [0, 2π]: reduced to the nearest quadrant (Cody–Waite two-part π/2), then Taylor polynomials to
-/// r¹⁰ / r¹¹ on |r| ≤ π/4 (alternating series: errors below (π/4)¹²/12! = 1.2e-10 and (π/4)¹³/13! = 7e-12).
+/// (sin θ, cos θ) for θ ∈ [0, 2π]: reduced to the nearest quadrant (Cody–Waite two-part π/2), then Taylor
+/// polynomials to r¹⁰ / r¹¹ on |r| ≤ π/4 (alternating series: errors below (π/4)¹²/12! = 1.2e-10 and
+/// (π/4)¹³/13! = 7e-12).
 #[inline]
-fn cos_approx(theta: f64) -> f64 {
+fn sin_cos_approx(theta: f64) -> (f64, f64) {
     // π/2 as the nearest f64 plus the remainder.
     const PIO2_HI: f64 = std::f64::consts::FRAC_PI_2;
     const PIO2_LO: f64 = 6.123_233_995_736_766e-17;
@@ -113,10 +114,10 @@ fn cos_approx(theta: f64) -> f64 {
                 + r2 * (1.0 / 120.0
                     + r2 * (-1.0 / 5_040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
     match q & 3 {
-        0 => c,
-        1 => -s,
-        2 => -c,
-        _ => s,
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
     }
 }
 
@@ -139,21 +140,32 @@ mod tests {
     }
 
     #[test]
-    fn approximate_normals_stay_within_their_bound() {
+    fn normal_pairs_are_independent_unit_normals_and_their_polynomials_are_accurate() {
         let rng = CounterRng::new(7, stream_id("test"), 1);
-        let mut worst = 0.0f64;
-        for i in 0..1_000_000u64 {
-            worst = worst.max((rng.normal_approx(i, (i % 3) as u32) - rng.normal(i, (i % 3) as u32)).abs());
+        let n = 400_000u64;
+        let pairs: Vec<[f64; 2]> = (0..n).map(|i| rng.normal_pair(i, (i % 3) as u32)).collect();
+        for c in 0..2 {
+            let mean = pairs.iter().map(|p| p[c]).sum::<f64>() / n as f64;
+            let var = pairs.iter().map(|p| (p[c] - mean).powi(2)).sum::<f64>() / n as f64;
+            let kurt = pairs.iter().map(|p| (p[c] - mean).powi(4)).sum::<f64>() / n as f64 / (var * var);
+            assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.01 && (kurt - 3.0).abs() < 0.05, "{c}: {mean} {var} {kurt}");
+            // The share beyond 2σ, against 2·(1 − Φ(2)) = 0.0455.
+            let tail = pairs.iter().filter(|p| p[c].abs() > 2.0).count() as f64 / n as f64;
+            assert!((tail - 0.0455).abs() < 0.002, "{c}: tail {tail}");
         }
-        assert!(worst < NORMAL_APPROX_MAX_ERROR / 5.0, "worst error {worst:e}");
-        // The cosine over its whole domain (quadrant boundaries and ends included), the logarithm's relative
-        // error over (0, 1], down to the smallest uniform and up to 1.
-        let mut worst_cos = 0.0f64;
+        let corr = pairs.iter().map(|p| p[0] * p[1]).sum::<f64>() / n as f64;
+        assert!(corr.abs() < 0.01, "correlation {corr}");
+        assert_eq!(rng.normal_pair(17, 2), CounterRng::new(7, stream_id("test"), 1).normal_pair(17, 2));
+        assert_ne!(rng.normal_pair(17, 2), rng.normal_pair(17, 3));
+        // The sine and cosine over their whole domain (quadrant boundaries and ends included), the logarithm's
+        // relative error over (0, 1], down to the smallest uniform and up to 1.
+        let mut worst = 0.0f64;
         for k in 0..=200_000 {
             let theta = std::f64::consts::TAU * f64::from(k) / 200_000.0;
-            worst_cos = worst_cos.max((cos_approx(theta) - theta.cos()).abs());
+            let (s, c) = sin_cos_approx(theta);
+            worst = worst.max((c - theta.cos()).abs()).max((s - theta.sin()).abs());
         }
-        assert!(worst_cos < 1.2e-10, "cosine error {worst_cos:e}");
+        assert!(worst < 1.2e-10, "sine/cosine error {worst:e}");
         let mut worst_ln = 0.0f64;
         let near_one = (1..2000).map(|k| 1.0 - f64::from(k) * f64::EPSILON);
         let spread = (1..200_000).map(|k| (f64::from(k) / 200_000.0).powi(7));

@@ -22,7 +22,7 @@ use crate::capture::NO_INSTANCE;
 use crate::color::{shade_linear, srgb_to_linear, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
 use crate::lens::RationalLens;
 use crate::multipath::{IndirectField, SurfacePoint};
-use crate::noise::{stream_id, CounterRng, NORMAL_APPROX_MAX_ERROR};
+use crate::noise::{stream_id, CounterRng};
 use crate::ray_caster::{tile_order, RayCaster, PACKET_TILE};
 use crate::ray_table::camera_ray;
 use crate::systematic_bias::normalised_image_uv;
@@ -266,7 +266,7 @@ pub(crate) fn finish_depth(
                 continue;
             }
             let index = (j * w + i) as u64;
-            let draws = if random_noise { [rng.normal(index, 0), rng.normal(index, 1)] } else { [0.0; 2] };
+            let draws = if random_noise { rng.normal_pair(index, 0) } else { [0.0; 2] };
             let mut sample = p.sample;
             match plan.slots[j * w + i] {
                 EdgePlan::NOT_EDGE => {}
@@ -367,28 +367,21 @@ pub(crate) fn color_image(
                     if sun_term == 0.0 { no_sun } else { shade_linear(linear, sun_term) }
                 }
             };
-            for c in 0..3 {
-                px[c] = noisy_byte(&rng, k as u64, c as u32, f64::from(value[c]), sigma);
+            if sigma > 0.0 {
+                // Three channels from two pairs of draws.
+                let [r, g] = rng.normal_pair(k as u64, 0);
+                let [b, _] = rng.normal_pair(k as u64, 1);
+                for (c, n) in [r, g, b].into_iter().enumerate() {
+                    px[c] = round_to_byte(f64::from(value[c]) + sigma * n);
+                }
+            } else {
+                for c in 0..3 {
+                    px[c] = round_to_byte(f64::from(value[c]));
+                }
             }
         }
     });
     rgb
-}
-
-/// `(value + sigma·rng.normal(index, draw)).round().clamp(0.0, 255.0) as u8` (no draw when `sigma` is 0), the
-/// colour sensor's noisy byte, computed with [`CounterRng::normal_approx`]: only where the approximate draw lands
-/// within its error of a half-integer could the exact one round to another byte, and there the exact one is
-/// taken (about one value in 10¹¹), so the byte is always the exact draw's.
-#[inline]
-fn noisy_byte(rng: &CounterRng, index: u64, draw: u32, value: f64, sigma: f64) -> u8 {
-    if !(sigma > 0.0) {
-        return round_to_byte(value + 0.0);
-    }
-    let x = value + sigma * rng.normal_approx(index, draw);
-    if near_half_integer(x, sigma * NORMAL_APPROX_MAX_ERROR) {
-        return round_to_byte(value + sigma * rng.normal(index, draw));
-    }
-    round_to_byte(x)
 }
 
 /// Below this magnitude an f64's integer part fits an i64 exactly and `x − trunc(x)` is exact.
@@ -403,17 +396,6 @@ fn round_to_byte(x: f64) -> u8 {
     let t = x as i64 as f64;
     let r = if (x - t).abs() >= 0.5 { t + 1.0f64.copysign(x) } else { t };
     r.clamp(0.0, 255.0) as u8
-}
-
-/// Whether `x` may lie within `error` (plus f64 rounding of the sums, 1e-12·|x| + 1e-12) of a half-integer, where
-/// rounding changes; always true where `|x| ≥ 2^52` or `x` is not finite.
-#[inline]
-fn near_half_integer(x: f64, error: f64) -> bool {
-    if !(x.abs() < EXACT_TRUNC_LIMIT) {
-        return true;
-    }
-    let frac = (x - x as i64 as f64).abs();
-    (frac - 0.5).abs() <= error + x.abs() * 1e-12 + 1e-12
 }
 
 /// One band of [`color_image`]: its primary hits, the sun's shadow rays and each pixel's sun term, in buffers
@@ -471,24 +453,10 @@ mod tests {
     use crate::systematic_bias::{SystematicBias, SPEC_SYSTEMATIC_ERROR_M, SPEC_SYSTEMATIC_ERROR_REL};
 
     #[test]
-    fn colour_noise_bytes_are_the_exact_draws_bytes() {
-        let rng = CounterRng::new(5, stream_id("sensor_model/color"), 2);
-        let exact = |index: u64, draw: u32, v: f64, sigma: f64| {
-            let n = if sigma > 0.0 { sigma * rng.normal(index, draw) } else { 0.0 };
-            (v + n).round().clamp(0.0, 255.0) as u8
-        };
-        // Large sigmas put many draws near half-integers; values cover both clamps and exact halves.
-        for (k, sigma) in [0.0, 1.5, 40.0, 1e6].into_iter().enumerate() {
-            for index in 0..200_000u64 {
-                let v = [0.0, 0.5, 127.5, 254.5, 255.0, 300.0, -3.0][index as usize % 7] + (index % 13) as f64 * 0.25;
-                let draw = (index % 3) as u32 + k as u32;
-                assert_eq!(noisy_byte(&rng, index, draw, v, sigma), exact(index, draw, v, sigma), "{index} {v} {sigma}");
-            }
-        }
+    fn round_to_byte_is_round_then_clamp() {
         for x in [0.5, 1.5, 2.499_999_999_999_999_6, -0.5, -0.3, 254.5, 255.49, 1e17, f64::NAN, f64::INFINITY, -1e300] {
             assert_eq!(round_to_byte(x), x.round().clamp(0.0, 255.0) as u8, "{x}");
         }
-        assert!(near_half_integer(2.5, 0.0) && near_half_integer(-7.5 + 1e-13, 0.0) && !near_half_integer(2.4, 1e-3));
     }
 
     /// DEPTH16 of frame `frame` of edge-free primaries (flat walls and corners need no sub-rays).
