@@ -57,7 +57,7 @@ impl CounterRng {
     /// polynomials (IEEE arithmetic only: the same bits on every platform, and about 4× cheaper than two
     /// [`Self::normal`] draws). The 32-bit uniforms cut the tails at √(2·ln 2³³) ≈ 6.8 σ (a probability of
     /// 1e-11), which per-pixel sensor noise never reaches in practice; the polynomials are good to 1e-10.
-    #[inline]
+    #[inline(always)]
     pub fn normal_pair(&self, index: u64, draw: u32) -> [f64; 2] {
         let bits = self.bits(index, draw);
         const SCALE: f64 = 1.0 / 4_294_967_296.0;
@@ -67,22 +67,50 @@ impl CounterRng {
         let (sin, cos) = sin_cos_approx(std::f64::consts::TAU * u2);
         [radius * cos, radius * sin]
     }
+
+    /// `out[m] = self.normal_pair(index0 + m, draw)`: the same values, in a branch-free loop the compiler
+    /// vectorises (8 lanes where the CPU has AVX-512).
+    pub fn fill_normal_pairs(&self, index0: u64, draw: u32, out: &mut [[f64; 2]]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx512_available() {
+            // SAFETY: the CPU has AVX-512F and DQ, checked above.
+            return unsafe { self.fill_normal_pairs_avx512(index0, draw, out) };
+        }
+        self.fill_normal_pairs_body(index0, draw, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq")]
+    unsafe fn fill_normal_pairs_avx512(&self, index0: u64, draw: u32, out: &mut [[f64; 2]]) {
+        self.fill_normal_pairs_body(index0, draw, out);
+    }
+
+    #[inline(always)]
+    fn fill_normal_pairs_body(&self, index0: u64, draw: u32, out: &mut [[f64; 2]]) {
+        for (m, pair) in out.iter_mut().enumerate() {
+            *pair = self.normal_pair(index0.wrapping_add(m as u64), draw);
+        }
+    }
 }
 
-/// ln u for u ∈ (0, 1] (libm's elsewhere): u = m·2^e with m ∈ [√½, √2], ln m = 2·atanh((m − 1)/(m + 1)) to
-/// the s¹³ term (|s| ≤ 0.172: relative error ≤ 2e-12, also as u → 1).
-#[inline]
+/// Whether this CPU runs [`CounterRng::fill_normal_pairs`]'s AVX-512 loop (checked once).
+#[cfg(target_arch = "x86_64")]
+fn avx512_available() -> bool {
+    static AVAILABLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVAILABLE.get_or_init(|| std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq"))
+}
+
+/// ln u for a positive normal (not subnormal) f64 `u`: u = m·2^e with m ∈ [√½, √2], ln m = 2·atanh((m − 1)/(m + 1))
+/// to the s¹³ term (|s| ≤ 0.172: relative error ≤ 2e-12, also as u → 1). Branch-free, so it vectorises.
+#[inline(always)]
 fn ln_approx(u: f64) -> f64 {
-    if !(f64::MIN_POSITIVE..=1.0).contains(&u) {
-        return u.ln();
-    }
+    debug_assert!(u.is_normal() && u > 0.0);
     let bits = u.to_bits();
-    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
-    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
-    if m > std::f64::consts::SQRT_2 {
-        m *= 0.5;
-        e += 1;
-    }
+    let e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let high = m > std::f64::consts::SQRT_2;
+    let m = if high { m * 0.5 } else { m };
+    let e = if high { e + 1 } else { e };
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
     let atanh = s
@@ -95,7 +123,7 @@ fn ln_approx(u: f64) -> f64 {
 /// (sin θ, cos θ) for θ ∈ [0, 2π]: reduced to the nearest quadrant (Cody–Waite two-part π/2), then Taylor
 /// polynomials to r¹⁰ / r¹¹ on |r| ≤ π/4 (alternating series: errors below (π/4)¹²/12! = 1.2e-10 and
 /// (π/4)¹³/13! = 7e-12).
-#[inline]
+#[inline(always)]
 fn sin_cos_approx(theta: f64) -> (f64, f64) {
     // π/2 as the nearest f64 plus the remainder.
     const PIO2_HI: f64 = std::f64::consts::FRAC_PI_2;
@@ -113,11 +141,13 @@ fn sin_cos_approx(theta: f64) -> (f64, f64) {
             + r2 * (-1.0 / 6.0
                 + r2 * (1.0 / 120.0
                     + r2 * (-1.0 / 5_040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
-    match q & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
+    // Quadrant q: (sin, cos) = (s, c), (c, −s), (−s, −c), (−c, s); written as selects so it vectorises.
+    let odd = q & 1 != 0;
+    let (sin, cos) = (if odd { c } else { s }, if odd { -s } else { c });
+    if q & 2 != 0 {
+        (-sin, -cos)
+    } else {
+        (sin, cos)
     }
 }
 
@@ -157,6 +187,17 @@ mod tests {
         assert!(corr.abs() < 0.01, "correlation {corr}");
         assert_eq!(rng.normal_pair(17, 2), CounterRng::new(7, stream_id("test"), 1).normal_pair(17, 2));
         assert_ne!(rng.normal_pair(17, 2), rng.normal_pair(17, 3));
+        // The batch (vectorised where the CPU allows) gives the same bits as one at a time.
+        let mut batch = vec![[0.0; 2]; 1003];
+        rng.fill_normal_pairs(u64::MAX - 500, 4, &mut batch);
+        for (m, pair) in batch.iter().enumerate() {
+            let single = rng.normal_pair((u64::MAX - 500).wrapping_add(m as u64), 4);
+            assert_eq!(pair.map(f64::to_bits), single.map(f64::to_bits), "{m}");
+        }
+        rng.fill_normal_pairs_body(9, 1, &mut batch);
+        for (m, pair) in batch.iter().enumerate() {
+            assert_eq!(pair.map(f64::to_bits), rng.normal_pair(9 + m as u64, 1).map(f64::to_bits), "{m}");
+        }
         // The sine and cosine over their whole domain (quadrant boundaries and ends included), the logarithm's
         // relative error over (0, 1], down to the smallest uniform and up to 1.
         let mut worst = 0.0f64;

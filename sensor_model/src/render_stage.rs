@@ -355,6 +355,12 @@ pub(crate) fn color_image(
         if let Some(s) = sun {
             band.shade_sun(shadows, frame, &rays[k0..k0 + n], w, s);
         }
+        if sigma > 0.0 {
+            band.noise_rg.resize(n, [0.0; 2]);
+            band.noise_b.resize(n, [0.0; 2]);
+            rng.fill_normal_pairs(k0 as u64, 0, &mut band.noise_rg[..n]);
+            rng.fill_normal_pairs(k0 as u64, 1, &mut band.noise_b[..n]);
+        }
         for (m, px) in out.chunks_exact_mut(3).enumerate() {
             let k = k0 + m;
             let value: [f32; 3] = match band.hits[m].filter(|_| !rays[k].is_nan()) {
@@ -369,8 +375,8 @@ pub(crate) fn color_image(
             };
             if sigma > 0.0 {
                 // Three channels from two pairs of draws.
-                let [r, g] = rng.normal_pair(k as u64, 0);
-                let [b, _] = rng.normal_pair(k as u64, 1);
+                let [r, g] = band.noise_rg[m];
+                let [b, _] = band.noise_b[m];
                 for (c, n) in [r, g, b].into_iter().enumerate() {
                     px[c] = round_to_byte(f64::from(value[c]) + sigma * n);
                 }
@@ -414,6 +420,9 @@ struct ColorBand {
     dirs: Vec<Vec3>,
     /// Whether each shadow ray meets an occluder.
     occluded: Vec<bool>,
+    /// Each pixel's colour-noise draws: red and green, then blue (and one unused).
+    noise_rg: Vec<[f64; 2]>,
+    noise_b: Vec<[f64; 2]>,
 }
 
 impl ColorBand {
