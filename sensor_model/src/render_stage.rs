@@ -459,7 +459,7 @@ mod tests {
     use crate::camera::DeviceCalibration;
     use crate::multipath::tests::{corner, primaries, wall};
     use crate::ray_table::RayTableCache;
-    use crate::systematic_bias::{SystematicBias, SPEC_SYSTEMATIC_ERROR_M, SPEC_SYSTEMATIC_ERROR_REL};
+    use crate::systematic_bias::SystematicBias;
 
     #[test]
     fn round_to_byte_is_round_then_clamp() {
@@ -498,50 +498,6 @@ mod tests {
         assert!(checked > 100_000 && ideal != biased);
         // `none` switches the field off: exact geometry whatever the device.
         assert_eq!(depth_of(&primary, w, &device, &NoiseConfig::none(), 0), ideal);
-    }
-
-    /// The spec's σ / bias table for a sampled device (seed 3) with everything on (indoor noise, multipath,
-    /// its systematic bias): flat walls, the central 64×64 pixels, 4 frames. Prints the table (`--nocapture`).
-    #[test]
-    fn sampled_device_wall_errors_stay_within_spec() {
-        let seed = 3;
-        let device_bias = SystematicBias::sample(seed);
-        let noise = NoiseConfig::indoor();
-        let mut out =
-            format!("flat wall, sampled device {seed} ({device_bias:?}), indoor, central 64×64 px, 4 frames\n");
-        out += "  ρ850   z (m)   σ (mm)   bias (mm)   bias bound (mm)   valid\n";
-        let lens = DeviceCalibration::reference().depth_lens;
-        let (cu, cv) = (lens.cx.round() as usize, lens.cy.round() as usize);
-        for rho in [0.15f32, 0.5, 0.95] {
-            for z_m in [0.5f32, 1.0, 2.0, 3.0] {
-                let (primary, w, model) = primaries(wall(z_m), rho);
-                let model = model.with_systematic_bias(device_bias);
-                let frames: Vec<Vec<u16>> = (0..4).map(|f| depth_of(&primary, w, &model, &noise, f)).collect();
-                let (mut err, mut n, mut var, mut var_n) = (0.0f64, 0usize, 0.0f64, 0usize);
-                for j in cv - 32..cv + 32 {
-                    for i in cu - 32..cu + 32 {
-                        let v: Vec<f64> =
-                            frames.iter().map(|f| f[j * w + i]).filter(|&d| d != 0).map(f64::from).collect();
-                        err += v.iter().map(|d| d - 1000.0 * f64::from(z_m)).sum::<f64>();
-                        n += v.len();
-                        if v.len() >= 2 {
-                            let m = v.iter().sum::<f64>() / v.len() as f64;
-                            var += v.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
-                            var_n += 1;
-                        }
-                    }
-                }
-                let (sigma_mm, bias_mm) = ((var / var_n.max(1) as f64).sqrt(), err / n.max(1) as f64);
-                let bound_mm = 1000.0 * (SPEC_SYSTEMATIC_ERROR_M + SPEC_SYSTEMATIC_ERROR_REL * f64::from(z_m));
-                let valid = n as f64 / (4.0 * 64.0 * 64.0);
-                out += &format!(
-                    "  {rho:4.2}   {z_m:5.2}   {sigma_mm:6.2}   {bias_mm:+9.2}   {bound_mm:15.1}   {:5.1} %\n",
-                    100.0 * valid
-                );
-                assert!(valid > 0.3 && sigma_mm <= 17.0 && bias_mm.abs() <= bound_mm, "{out}");
-            }
-        }
-        print!("{out}");
     }
 
     #[test]

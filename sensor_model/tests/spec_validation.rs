@@ -25,7 +25,10 @@ use std::fmt::Write as _;
 use glam::Vec3;
 use nalgebra::Isometry3;
 use scenes::{Material, Organ, SceneMesh};
-use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, RaycastRenderer};
+use sensor_model::systematic_bias::{normalised_image_uv, SystematicBias};
+use sensor_model::{
+    ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, RaycastRenderer,
+};
 
 /// Seed of every render here (the statistics are stable for any seed; a fixed one keeps the test exact).
 const SEED: u64 = 20_240_611;
@@ -50,11 +53,15 @@ fn camera() -> PosedCamera {
     PosedCamera::new(DeviceCalibration::reference(), Isometry3::identity())
 }
 
-/// `frames` DEPTH16 frames (independent noise: frame indices 0..frames) of `mesh`.
+/// `frames` DEPTH16 frames (independent noise: frame indices 0..frames) of `mesh`, seen by the reference device.
 fn render_frames(mesh: &SceneMesh, noise: NoiseConfig, frames: u32) -> Vec<Vec<u16>> {
+    render_frames_with(&camera(), mesh, noise, frames)
+}
+
+/// [`render_frames`] seen by `cam`.
+fn render_frames_with(cam: &PosedCamera, mesh: &SceneMesh, noise: NoiseConfig, frames: u32) -> Vec<Vec<u16>> {
     let renderer = RaycastRenderer::new(mesh).expect("renderer over a valid mesh");
-    let cam = camera();
-    (0..frames).map(|f| renderer.render_depth(mesh, &cam, &noise, SEED, f).0).collect()
+    (0..frames).map(|f| renderer.render_depth(mesh, cam, &noise, SEED, f).0).collect()
 }
 
 /// Indices of the pixels of the `2·half × 2·half` square centred on the principal point.
@@ -126,9 +133,8 @@ fn wall_errors(frames: &[Vec<u16>], region: &[usize], true_mm: f64) -> WallError
 /// below 0.5 m and read 0: the surviving depths are a truncated distribution (bias ≈ +0.8σ, std ≈ 0.6σ);
 /// both stay far inside the bounds. Elsewhere the measured bias is the sampling error of the mean
 /// (≈ σ/√16384, < 0.1 mm): `indoor` has multipath and the systematic bias on, but a flat wall gets no
-/// multipath and the reference device's bias field is zero. The same table for a *sampled* device's field
-/// (`SystematicBias::sample`) is `render_stage::tests::sampled_device_wall_errors_stay_within_spec` (inside the
-/// crate: renderers take their `TofModel` from the calibration, which carries no device seed yet).
+/// multipath and the reference device's bias field is zero. The same table for *sampled* devices, whose bias
+/// fields are not zero, is [`sampled_devices_wall_errors_stay_within_spec_and_read_their_own_bias`].
 #[test]
 fn flat_wall_random_and_systematic_error_within_spec() {
     let mut out = String::new();
@@ -167,6 +173,67 @@ fn flat_wall_random_and_systematic_error_within_spec() {
     }
     print!("{out}");
     assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// The spec's wall test for devices drawn by seed (`DeviceCalibration::sample`: their own intrinsics, lens and
+/// systematic bias field), through the public renderer as `render --device-seed` uses it: σ ≤ 17 mm and bias
+/// within ±(11 mm + 0.1 %) for each; and each device reads its *own* bias — the measured mean error of the
+/// central 64×64 pixels matches the mean of its `SystematicBias::sample(seed)` field over those pixels (to the
+/// sampling error). The nearest wall is at 0.55 m, not on the 0.5 m range limit itself: a device that reads a
+/// few mm short drops a wall at exactly 0.5 m below its minimum range (device 27, −3.2 mm: every pixel 0), as
+/// the real device would.
+#[test]
+fn sampled_devices_wall_errors_stay_within_spec_and_read_their_own_bias() {
+    const FRAMES: u32 = 4;
+    let mut out = String::new();
+    let mut failures = Vec::new();
+    for (seed, rhos) in [(3u64, &[0.15f32, 0.50, 0.95][..]), (11, &[0.50][..]), (27, &[0.50][..])] {
+        let cam = PosedCamera::new(
+            DeviceCalibration::sample(DepthMode::NfovUnbinned, ColorResolution::R720p, seed),
+            Isometry3::identity(),
+        );
+        let lens = cam.calibration.depth_lens.clone();
+        let field = SystematicBias::sample(seed);
+        let region = central_region(&lens, 32);
+        let (w, h) = (lens.width as usize, lens.height as usize);
+        let _ = writeln!(
+            out,
+            "flat wall, sampled device {seed} (cx {:.1}, cy {:.1} px), indoor, central 64×64 px, {FRAMES} frames",
+            lens.cx, lens.cy
+        );
+        let _ = writeln!(out, "  ρ850   z (m)   σ (mm)   bias (mm)   its field (mm)   bias bound (mm)   valid");
+        for &rho in rhos {
+            for z_m in [0.55f32, 1.0, 2.0, 3.0] {
+                let frames = render_frames_with(&cam, &wall(z_m, rho), NoiseConfig::indoor(), FRAMES);
+                let true_mm = f64::from(z_m) * 1000.0;
+                let e = wall_errors(&frames, &region, true_mm);
+                let field_at = |k: usize| field.bias_m(normalised_image_uv(k % w, k / w, w, h), f64::from(z_m));
+                let field_mm = 1000.0 * region.iter().map(|&k| field_at(k)).sum::<f64>() / region.len() as f64;
+                let bias_bound_mm = 11.0 + 0.001 * true_mm;
+                let _ = writeln!(
+                    out,
+                    "  {rho:4.2}   {z_m:5.2}   {:6.2}   {:+9.2}   {field_mm:+14.2}   {bias_bound_mm:15.1}   {:5.1} %",
+                    e.sigma_mm,
+                    e.bias_mm,
+                    100.0 * e.valid_share
+                );
+                let case = format!("device {seed} ρ {rho} z {z_m}");
+                if !(e.valid_share > 0.3 && e.sigma_mm <= 17.0 && e.bias_mm.abs() <= bias_bound_mm) {
+                    let valid = 100.0 * e.valid_share;
+                    failures.push(format!("{case}: σ {:.2} mm, bias {:+.2} mm, {valid:.1} % valid", e.sigma_mm, e.bias_mm));
+                }
+                // Sampling error of the mean: σ over √(valid pixel-frames), plus DEPTH16's 1 mm rounding.
+                let n = e.valid_share * (region.len() as f64) * f64::from(FRAMES);
+                let tolerance_mm = 4.0 * e.sigma_mm / n.max(1.0).sqrt() + 0.05;
+                if !((e.bias_mm - field_mm).abs() <= tolerance_mm) {
+                    let bias = e.bias_mm;
+                    failures.push(format!("{case}: bias {bias:+.2} mm, its field {field_mm:+.2} mm (± {tolerance_mm:.2})"));
+                }
+            }
+        }
+    }
+    print!("{out}");
+    assert!(failures.is_empty(), "{failures:#?}\n{out}");
 }
 
 /// Angle between the camera rays through pixel coordinates `a` and `b` (pixel-centre convention: the image
