@@ -130,8 +130,11 @@ impl RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Capture {
-        let (depth_mm, ir, instance_gt) = self.render_depth_with_instances(mesh, camera, noise, seed, frame_index);
-        let color_rgb = self.render_color(mesh, camera, noise, sun_direction, seed, frame_index);
+        // The two cameras render independently; side by side, each fills the other's serial stretches.
+        let ((depth_mm, ir, instance_gt), color_rgb) = rayon::join(
+            || self.render_depth_with_instances(mesh, camera, noise, seed, frame_index),
+            || self.render_color(mesh, camera, noise, sun_direction, seed, frame_index),
+        );
         Capture {
             depth_mm,
             ir,
