@@ -171,12 +171,7 @@ pub(crate) fn plan_edges(
     if !noise.mixed_pixels || w == 0 {
         return plan;
     }
-    let mut is_edge = vec![false; w * h];
-    is_edge.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
-        for (i, e) in row.iter_mut().enumerate() {
-            *e = !primary[j * w + i].z_m.is_nan() && is_depth_edge(primary, w, h, i, j, model);
-        }
-    });
+    let is_edge = depth_edges(primary, w, h, model);
     let edges: Vec<usize> = (0..w * h).filter(|&k| is_edge[k]).collect();
     let n_sub = EDGE_SUBSAMPLES_PER_AXIS;
     let rays: Vec<Option<[Vec3; EDGE_SUB_RAYS_PER_PIXEL]>> = edges
@@ -210,25 +205,35 @@ pub(crate) fn plan_edges(
     plan
 }
 
-/// Whether pixel `(i, j)`'s 3×3 neighbourhood of primary z spans more than the edge threshold (a miss counts
-/// as infinitely far; unlit neighbours are ignored).
-#[inline]
-fn is_depth_edge(primary: &[Primary], w: usize, h: usize, i: usize, j: usize, model: &TofModel) -> bool {
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    for jj in j.saturating_sub(1)..(j + 2).min(h) {
-        for ii in i.saturating_sub(1)..(i + 2).min(w) {
-            let z = primary[jj * w + ii].z_m;
-            if z.is_nan() {
+/// Per pixel of a `w × h` image, whether it is lit and its 3×3 neighbourhood of primary z spans more than the
+/// edge threshold (a miss counts as infinitely far; unlit neighbours are ignored). The neighbourhood minimum and
+/// maximum are separable (a row pass, then a column pass over a compact z image), and `f32::min` / `max` skip
+/// the unlit pixels' NaN.
+fn depth_edges(primary: &[Primary], w: usize, h: usize, model: &TofModel) -> Vec<bool> {
+    let z: Vec<f32> = primary.par_iter().map(|p| p.z_m).collect();
+    let mut row_lo = vec![0.0f32; w * h];
+    let mut row_hi = vec![0.0f32; w * h];
+    row_lo.par_chunks_mut(w).zip(row_hi.par_chunks_mut(w)).zip(z.par_chunks(w)).for_each(|((lo, hi), zr)| {
+        for i in 0..w {
+            let window = &zr[i.saturating_sub(1)..(i + 2).min(w)];
+            lo[i] = window.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+            hi[i] = window.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        }
+    });
+    let mut is_edge = vec![false; w * h];
+    is_edge.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+        let rows = j.saturating_sub(1)..(j + 2).min(h);
+        for (i, e) in row.iter_mut().enumerate() {
+            if z[j * w + i].is_nan() {
                 continue;
             }
-            lo = lo.min(z);
-            hi = hi.max(z);
+            let lo = rows.clone().map(|jj| row_lo[jj * w + i]).fold(f32::INFINITY, f32::min);
+            let hi = rows.clone().map(|jj| row_hi[jj * w + i]).fold(f32::NEG_INFINITY, f32::max);
+            // `lo` infinite: nothing but misses around.
+            *e = lo.is_finite() && f64::from(hi - lo) > model.edge_span_threshold_m(f64::from(lo));
         }
-    }
-    if !lo.is_finite() {
-        return false; // nothing but misses around
-    }
-    f64::from(hi - lo) > model.edge_span_threshold_m(f64::from(lo))
+    });
+    is_edge
 }
 
 /// DEPTH16 (mm of z, 0 = invalid) and IR16 of a `w × h` image from its primaries, its edge plan and the
