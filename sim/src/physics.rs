@@ -366,9 +366,7 @@ pub fn simulate_sway(
 /// The stepping behind [`simulate_sway`] (inputs already checked).
 fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[f64], seed: u64) -> Vec<PhysicsState> {
     let models = cluster_models(scene, cfg);
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vec3::ZERO; // the rest pose already balances gravity; its change is added per step
-    world.integration_parameters.dt = cfg.step_s as f32;
+    let mut world = new_world(cfg);
     let bodies: Vec<ClusterBody> = models.iter().map(|m| add_cluster(&mut world, m, cfg)).collect();
     let mut field = WindField::new(wind, scenes::rng::derive_seed(seed, 0, "sim/wind"));
     let rho_cd = 0.5 * cfg.air_density_kg_m3 * cfg.drag_coefficient;
@@ -377,23 +375,7 @@ fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[
         field.advance(cfg.step_s);
         let v_wind = field.velocity_m_s();
         for (b, m) in bodies.iter().zip(&models) {
-            let body = &mut world.bodies[b.handle];
-            body.reset_forces(false);
-            body.reset_torques(false);
-            let pose = *body.position();
-            let drag_point = pose.transform_point(b.drag_local);
-            let v_rel = v_wind - v64(body.velocity_at_point(drag_point));
-            let speed = v_rel.norm();
-            if speed > 0.0 {
-                let force = v_rel * (rho_cd * m.projected_area_m2(&(v_rel / speed)) * speed);
-                body.add_force_at_point(v32(&force), drag_point, false);
-            }
-            // Gravity's change of moment about the pivot since rest: exactly zero while unrotated.
-            let arm_change = pose.rotation * b.com_local - b.com_local;
-            let torque = arm_change.cross(b.weight);
-            if torque != Vec3::ZERO {
-                body.add_torque(torque, false);
-            }
+            apply_loads(world, b, m, &v_wind, rho_cd);
         }
         world.step();
     };
@@ -429,6 +411,44 @@ fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[
         states.push(PhysicsState { time_s: t, cluster_sway });
     }
     states
+}
+
+/// An empty rapier world stepping `cfg.step_s`, without gravity: the rest pose already balances it and its
+/// change is added per step ([`apply_loads`]).
+fn new_world(cfg: &PhysicsConfig) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vec3::ZERO;
+    world.integration_parameters.dt = cfg.step_s as f32;
+    world.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
+    world
+}
+
+/// Solver iterations (substeps) per step: rapier's default 4. With 2 a cluster rings 1 % slow and damps 12 %
+/// more than its model (the free-vibration test: 4.627 Hz / ζ 0.108 against 4.674 Hz / 0.096; with 4, 4.646 Hz /
+/// 0.102), for 4 % off a capture; with 1 the frequency misses by 2.4 %.
+const SOLVER_ITERATIONS: usize = 4;
+
+/// Sets the loads on cluster `b` (model `m`) for the next step: the drag of the air moving at `v_wind` (m/s,
+/// `base`) relative to the cluster, with `rho_cd` = ½·ρ·C_d, and gravity's change of moment about the pivot
+/// since rest (the joint carries the rest load).
+fn apply_loads(world: &mut PhysicsWorld, b: &ClusterBody, m: &ClusterModel, v_wind: &Vector3<f64>, rho_cd: f64) {
+    let body = &mut world.bodies[b.handle];
+    body.reset_forces(false);
+    body.reset_torques(false);
+    let pose = *body.position();
+    let drag_point = pose.transform_point(b.drag_local);
+    let v_rel = v_wind - v64(body.velocity_at_point(drag_point));
+    let speed = v_rel.norm();
+    if speed > 0.0 {
+        let force = v_rel * (rho_cd * m.projected_area_m2(&(v_rel / speed)) * speed);
+        body.add_force_at_point(v32(&force), drag_point, false);
+    }
+    // Gravity's change of moment about the pivot since rest: exactly zero while unrotated.
+    let arm_change = pose.rotation * b.com_local - b.com_local;
+    let torque = arm_change.cross(b.weight);
+    if torque != Vec3::ZERO {
+        body.add_torque(torque, false);
+    }
 }
 
 /// Adds one cluster: a fixed branch body and the dynamic cluster body, both at the pivot (so the joint's
@@ -657,6 +677,63 @@ mod tests {
         assert!(m.com_in_base.z < m.pivot_in_base.z - 0.08, "centre of mass below the pivot");
         let f = m.bending_frequency_hz();
         assert!(f > 1.0 && f < 40.0, "{f} Hz");
+    }
+
+    /// Validates the stepped world against the model it is built from: a cluster kicked about a bending axis in
+    /// still air rings at ω_d = ω_n·√(1 − ζ²) and decays with ζ, where ω_n² = (k + m·g·d)/I (the stem's bending
+    /// stiffness plus the hanging cluster's pendulum stiffness, `d` the centre of mass below the pivot, `I` about
+    /// the axis through the pivot) and ζ = c/(2·√((k + m·g·d)·I)). The kick is small (≈ 0.01 rad) so the air's
+    /// quadratic drag adds almost nothing.
+    #[test]
+    fn free_bending_vibration_rings_at_the_model_frequency_and_damping() {
+        let scene = toy_scene(10);
+        let cfg = PhysicsConfig::default();
+        let m = &cluster_models(&scene, &cfg)[0];
+        let mut world = new_world(&cfg);
+        let b = add_cluster(&mut world, m, &cfg);
+        let axis = m.stem_axis.cross(&Vector3::x()).normalize();
+        let r = m.com_in_base - m.pivot_in_base;
+        let inertia = axis.dot(&((m.inertia_about_com_kg_m2 + (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m.mass_kg) * axis));
+        let d = r.dot(&Vector3::z()).abs();
+        let k = m.bending_stiffness_nm_rad + m.mass_kg * cfg.gravity_m_s2 * d;
+        let omega_n = (k / inertia).sqrt();
+        let zeta = m.bending_damping_nms_rad / (2.0 * (k * inertia).sqrt());
+        let f_expected = omega_n * (1.0 - zeta * zeta).sqrt() / std::f64::consts::TAU;
+        // The kick: spin about the axis through the pivot (the centre of mass moves with it).
+        let w0 = axis * (0.01 * omega_n);
+        let body = &mut world.bodies[b.handle];
+        body.set_angvel(v32(&w0), true);
+        body.set_linvel(v32(&w0.cross(&r)), true);
+        let rho_cd = 0.5 * cfg.air_density_kg_m3 * cfg.drag_coefficient;
+        let steps = (2.0 / f_expected / cfg.step_s).round() as usize * 4; // eight periods
+        let mut angle = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            apply_loads(&mut world, &b, m, &Vector3::zeros(), rho_cd);
+            world.step();
+            let q = world.bodies[b.handle].position().rotation;
+            angle.push(f64::from(q.to_scaled_axis().dot(v32(&axis))));
+        }
+        // Period from the downward zero crossings (linearly interpolated), damping from successive maxima.
+        let crossings: Vec<f64> = (1..steps)
+            .filter(|&i| angle[i - 1] > 0.0 && angle[i] <= 0.0)
+            .take(5)
+            .map(|i| (i - 1) as f64 + angle[i - 1] / (angle[i - 1] - angle[i]))
+            .collect();
+        assert!(crossings.len() >= 5, "{} crossings", crossings.len());
+        let period_s = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64 * cfg.step_s;
+        let f_measured = 1.0 / period_s;
+        // Maxima above 2 % of the kick's (below that, f32 rounding of the pose makes spurious ones).
+        let first = angle.iter().copied().fold(0.0f64, f64::max);
+        let peaks: Vec<f64> = (1..steps - 1)
+            .filter(|&i| angle[i] > angle[i - 1] && angle[i] >= angle[i + 1] && angle[i] > 0.02 * first)
+            .map(|i| angle[i])
+            .collect();
+        let cycles = (peaks.len() - 1) as f64;
+        let delta = (peaks[0] / peaks[peaks.len() - 1]).ln() / cycles;
+        let zeta_measured = delta / (4.0 * std::f64::consts::PI.powi(2) + delta * delta).sqrt();
+        assert!((f_measured / f_expected - 1.0).abs() < 0.02, "{f_measured:.3} Hz vs the model's {f_expected:.3} Hz");
+        assert!((zeta_measured / zeta - 1.0).abs() < 0.15, "ζ {zeta_measured:.4} vs the model's {zeta:.4}");
+        println!("bending: {f_measured:.3} Hz (model {f_expected:.3} Hz), ζ {zeta_measured:.4} (model {zeta:.4})");
     }
 
     #[test]
