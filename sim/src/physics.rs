@@ -693,7 +693,9 @@ mod tests {
         let b = add_cluster(&mut world, m, &cfg);
         let axis = m.stem_axis.cross(&Vector3::x()).normalize();
         let r = m.com_in_base - m.pivot_in_base;
-        let inertia = axis.dot(&((m.inertia_about_com_kg_m2 + (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m.mass_kg) * axis));
+        // Parallel-axis theorem: the inertia about the axis through the pivot.
+        let steiner = (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m.mass_kg;
+        let inertia = axis.dot(&((m.inertia_about_com_kg_m2 + steiner) * axis));
         let d = r.dot(&Vector3::z()).abs();
         let k = m.bending_stiffness_nm_rad + m.mass_kg * cfg.gravity_m_s2 * d;
         let omega_n = (k / inertia).sqrt();
