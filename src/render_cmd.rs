@@ -180,29 +180,21 @@ pub fn render(
     } else {
         None
     };
+    // Every file is encoded first and then written as one unit: a full disk leaves no partial capture (and no
+    // new image beside an old points.ply).
+    let mut files: Vec<(&str, Vec<u8>)> = capture.encode_files()?;
+    files.push(("intrinsic.json", serde_json::to_vec_pretty(&Open3dIntrinsic::of_lens(&calibration.depth_lens))?));
+    if let Some(pose) = base_from_flange {
+        files.push((detector::capture_io::FLANGE_POSE_FILE, detector::capture_io::flange_pose_json(&pose)?));
+    }
+    if let Some(cloud) = &cloud {
+        let mut ply = Vec::new();
+        detector::ply::write_ply_to(cloud, &mut ply, detector::ply::PlyFormat::BinaryLittleEndian)?;
+        files.push(("points.ply", ply));
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
-    // Every file is written into a staging folder beside them and moved into place only when all are there:
-    // a full disk leaves no partial capture (and no new image beside an old points.ply).
-    let staging = out.join(".render.partial");
-    let _ = std::fs::remove_dir_all(&staging);
-    let result = (|| -> Result<()> {
-        capture.write_to_dir(&staging)?;
-        let intrinsic = Open3dIntrinsic::of_lens(&calibration.depth_lens);
-        scenes::export::write_atomic(&staging.join("intrinsic.json"), &serde_json::to_vec_pretty(&intrinsic)?)?;
-        if let Some(pose) = base_from_flange {
-            detector::capture_io::write_flange_pose(&staging.join(detector::capture_io::FLANGE_POSE_FILE), &pose)?;
-        }
-        if let Some(cloud) = &cloud {
-            detector::ply::write_ply(cloud, &staging.join("points.ply"), detector::ply::PlyFormat::BinaryLittleEndian)?;
-        }
-        for entry in std::fs::read_dir(&staging).with_context(|| format!("cannot list {}", staging.display()))? {
-            let from = entry.with_context(|| format!("cannot list {}", staging.display()))?.path();
-            let to = out.join(from.file_name().unwrap_or_default());
-            std::fs::rename(&from, &to).with_context(|| format!("cannot move {} to {}", from.display(), to.display()))?;
-        }
-        Ok(())
-    })();
-    let _ = std::fs::remove_dir_all(&staging);
-    result?;
+    let paths: Vec<PathBuf> = files.iter().map(|(name, _)| out.join(name)).collect();
+    let refs: Vec<(&Path, &[u8])> = paths.iter().zip(&files).map(|(p, (_, b))| (p.as_path(), b.as_slice())).collect();
+    scenes::export::write_all_atomic(&refs)?;
     Ok(())
 }

@@ -288,7 +288,10 @@ pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, Detector
 
 /// [`read_calibration_json`] on the text of a `calibration.json`; `path` names its source in errors (it is not
 /// opened). The entry point of the `calibration_json` fuzz target.
-pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibration, DetectorError> {
+pub fn parse_calibration_json(
+    text: &str,
+    path: &Path,
+) -> Result<CaptureCalibration, DetectorError> {
     let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
     root.deny_unknown(&[
@@ -311,7 +314,10 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibrat
     }
     let depth_mode = root.str("depth_mode")?;
     if depth_mode == "passive-ir" {
-        return Err(root.fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".to_string()));
+        return Err(root.fail(
+            "depth_mode",
+            "a passive-IR capture has no depth to build a point cloud from".to_string(),
+        ));
     }
     if !DEPTH_MODES.contains(&depth_mode) {
         return Err(root.fail(
@@ -373,11 +379,9 @@ pub fn read_flange_pose(path: &Path) -> Result<Option<Isometry3<f64>>, DetectorE
         .map_err(|reason| root.fail("base_from_flange", reason))
 }
 
-/// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
-pub fn write_flange_pose(
-    path: &Path,
-    base_from_flange: &Isometry3<f64>,
-) -> Result<(), DetectorError> {
+/// The bytes of a [`FLANGE_POSE_FILE`]: `{"base_from_flange": 4×4 rows}` (row-major, metres), as
+/// [`write_flange_pose`] writes them. Errors on a non-finite transform.
+pub fn flange_pose_json(base_from_flange: &Isometry3<f64>) -> Result<Vec<u8>, DetectorError> {
     let m = base_from_flange.to_homogeneous();
     let rows: Vec<Vec<f64>> = (0..4)
         .map(|r| (0..4).map(|c| m[(r, c)]).collect())
@@ -387,8 +391,20 @@ pub fn write_flange_pose(
             name: "base_from_flange",
         });
     }
-    let text = serde_json::to_string_pretty(&serde_json::json!({ "base_from_flange": rows }))?;
-    crate::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, text.as_bytes()).map_err(|e| io_error(tmp, e)))
+    Ok(serde_json::to_vec_pretty(
+        &serde_json::json!({ "base_from_flange": rows }),
+    )?)
+}
+
+/// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
+pub fn write_flange_pose(
+    path: &Path,
+    base_from_flange: &Isometry3<f64>,
+) -> Result<(), DetectorError> {
+    let bytes = flange_pose_json(base_from_flange)?;
+    crate::atomic_file::write_atomic(path, |tmp| {
+        std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e))
+    })
 }
 
 /// Decodes an image file (format from its content).

@@ -71,44 +71,41 @@ impl Capture {
         self.depth_mm.iter().filter(|&&d| d != 0).count()
     }
 
-    /// Writes `depth.png`, `ir.png`, `color.png` and `calibration.json` into `dir` (created if missing).
-    ///
-    /// All files are first written under temporary names (`*.tmp`) and then renamed into place, so a failure
-    /// never leaves a half-written file under a final name.
-    pub fn write_to_dir(&self, dir: &Path) -> Result<(), SensorError> {
+    /// The files of this capture, encoded: `depth.png` (DEPTH16), `ir.png` (IR16), `color.png` (8-bit sRGB) and
+    /// `calibration.json`, as `(file name, bytes)`, for writers that write them together with files of their own
+    /// (see [`Self::write_to_dir`]).
+    pub fn encode_files(&self) -> Result<Vec<(&'static str, Vec<u8>)>, SensorError> {
         self.validate()?;
-        std::fs::create_dir_all(dir).map_err(|source| io_error(dir, source))?;
         let depth = &self.calibration.depth_lens;
         let color = &self.calibration.color_lens;
         let json = self.calibration.to_json()?;
-
         let depth_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.depth_mm[..]);
         let ir_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.ir[..]);
         let color_img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(color.width, color.height, &self.color_rgb[..]);
         let (Some(depth_img), Some(ir_img), Some(color_img)) = (depth_img, ir_img, color_img) else {
             return Err(SensorError::BufferSize { what: "image", expected: 0, found: 0 });
         };
-        // Write everything under temporary names first, then rename: a failure leaves no final-named file
-        // of this capture half-written, and no mix of old and new files from a failed encode.
-        let names = ["depth.png", "ir.png", "color.png", "calibration.json"];
-        let tmp_paths: Vec<PathBuf> = names.iter().map(|n| dir.join(format!("{n}.tmp"))).collect();
-        let result = (|| {
-            depth_img.save_with_format(&tmp_paths[0], ImageFormat::Png).map_err(|e| image_error(&tmp_paths[0], e))?;
-            ir_img.save_with_format(&tmp_paths[1], ImageFormat::Png).map_err(|e| image_error(&tmp_paths[1], e))?;
-            color_img.save_with_format(&tmp_paths[2], ImageFormat::Png).map_err(|e| image_error(&tmp_paths[2], e))?;
-            std::fs::write(&tmp_paths[3], json.as_bytes()).map_err(|source| io_error(&tmp_paths[3], source))?;
-            for (tmp, name) in tmp_paths.iter().zip(names) {
-                let final_path = dir.join(name);
-                std::fs::rename(tmp, &final_path).map_err(|source| io_error(&final_path, source))?;
-            }
-            Ok(())
-        })();
-        if result.is_err() {
-            for tmp in &tmp_paths {
-                let _ = std::fs::remove_file(tmp);
-            }
-        }
-        result
+        let png = |name: &'static str, write: &dyn Fn(&mut std::io::Cursor<Vec<u8>>) -> image::ImageResult<()>| {
+            let mut bytes = std::io::Cursor::new(Vec::new());
+            write(&mut bytes).map_err(|e| image_error(Path::new(name), e))?;
+            Ok::<_, SensorError>((name, bytes.into_inner()))
+        };
+        Ok(vec![
+            png("depth.png", &|w| depth_img.write_to(w, ImageFormat::Png))?,
+            png("ir.png", &|w| ir_img.write_to(w, ImageFormat::Png))?,
+            png("color.png", &|w| color_img.write_to(w, ImageFormat::Png))?,
+            ("calibration.json", json.into_bytes()),
+        ])
+    }
+
+    /// Writes [`Self::encode_files`] into `dir` (created if missing) as one unit
+    /// ([`scenes::export::write_all_atomic`]): a failure leaves no file of the capture written or replaced.
+    pub fn write_to_dir(&self, dir: &Path) -> Result<(), SensorError> {
+        let files = self.encode_files()?;
+        std::fs::create_dir_all(dir).map_err(|source| io_error(dir, source))?;
+        let paths: Vec<PathBuf> = files.iter().map(|(name, _)| dir.join(name)).collect();
+        let refs: Vec<(&Path, &[u8])> = paths.iter().zip(&files).map(|(p, (_, b))| (p.as_path(), b.as_slice())).collect();
+        scenes::export::write_all_atomic(&refs).map_err(SensorError::from_write)
     }
 
     /// Back-projects every valid depth pixel to a point in the depth camera frame, metres (row-major order;
@@ -141,21 +138,15 @@ impl Capture {
 }
 
 /// Writes an 8-bit sRGB image (row-major RGB, `width × height`) as a PNG, through a temporary file and a
-/// rename so that a failure leaves nothing under `path`.
+/// rename ([`scenes::export::write_atomic`]) so that a failure leaves nothing under `path`.
 pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), SensorError> {
     let expected = width as usize * height as usize * 3;
     let img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(width, height, rgb)
         .filter(|_| rgb.len() == expected)
         .ok_or(SensorError::BufferSize { what: "rgb image", expected, found: rgb.len() })?;
-    let tmp = path.with_extension("png.tmp");
-    let result = img
-        .save_with_format(&tmp, ImageFormat::Png)
-        .map_err(|e| image_error(&tmp, e))
-        .and_then(|_| std::fs::rename(&tmp, path).map_err(|source| io_error(path, source)));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, ImageFormat::Png).map_err(|e| image_error(path, e))?;
+    scenes::export::write_atomic(path, bytes.get_ref()).map_err(SensorError::from_write)
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> SensorError {

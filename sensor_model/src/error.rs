@@ -88,3 +88,13 @@ pub enum SensorError {
         reason: String,
     },
 }
+
+impl SensorError {
+    /// A write error of [`scenes::export`]: its I/O error as ours (naming the file), anything else wrapped.
+    pub(crate) fn from_write(e: scenes::SceneError) -> Self {
+        match e {
+            scenes::SceneError::Io { path, error } => SensorError::Io { path, error },
+            source => SensorError::Scene { source },
+        }
+    }
+}
