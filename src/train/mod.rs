@@ -27,7 +27,7 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::checkpoint::{load_config, load_optimizer, load_weights_from_bytes, save_optimizer, save_weights};
+use detector::fcaf3d::checkpoint::{load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights};
 use detector::fcaf3d::train::train_step;
 use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
 use scenes::OcclusionLevel;
@@ -239,9 +239,9 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         }
         let (weights, bytes) = checkpoint_file(&opts.out, ROTATED[0], sums.map(|s| s.weights_sha256.as_str()))?;
         let model = load_weights_from_bytes(opts.model.clone(), &bytes, &weights)?;
-        let (optimizer, _) = checkpoint_file(&opts.out, ROTATED[1], sums.map(|s| s.optimizer_sha256.as_str()))?;
+        let (optimizer, bytes) = checkpoint_file(&opts.out, ROTATED[1], sums.map(|s| s.optimizer_sha256.as_str()))?;
         let mut opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
-        load_optimizer(&mut opt, &optimizer)?;
+        load_optimizer_from_bytes(&mut opt, &bytes, &optimizer)?;
         eprintln!("train: resuming after epoch {}", state.epochs_done);
         (model, opt, state)
     } else {

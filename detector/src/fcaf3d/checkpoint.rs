@@ -116,7 +116,12 @@ pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
 /// Restores what [`save_optimizer`] wrote into `opt` (built over the same model's variables).
 pub fn load_optimizer(opt: &mut AdamW, path: &Path) -> Result<(), DetectorError> {
     let bytes = std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
-    let mut file = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
+    load_optimizer_from_bytes(opt, &bytes, path)
+}
+
+/// [`load_optimizer`] on the bytes of an optimiser file already read (`path` names it in errors).
+pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> Result<(), DetectorError> {
+    let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
     let n = opt.num_vars();
     let mut m = Vec::with_capacity(n);
     let mut v = Vec::with_capacity(n);
