@@ -14,8 +14,9 @@ use anyhow::{Context, Result};
 use sim::arm::Arm;
 use sim::calibration::{run_calibration, CalibrationConfig, CalibrationReport};
 
-/// Bumped whenever the calibration procedure changes its results, so stale cache entries are not reused.
-pub const CALIBRATION_REVISION: u32 = 1;
+/// Bumped whenever the calibration procedure changes its results, so stale cache entries are not reused —
+/// including changes of the sensor model it renders the checkerboard with (2: `CounterRng::normal_pair` noise).
+pub const CALIBRATION_REVISION: u32 = 2;
 
 /// The cache folder for hand-eye reports, if one can be named (see the module docs).
 pub fn cache_dir() -> Option<PathBuf> {

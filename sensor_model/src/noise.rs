@@ -44,18 +44,10 @@ impl CounterRng {
         ((self.bits(index, draw) >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// A standard normal number for `(index, draw)` (Box–Muller on draws `2·draw` and `2·draw + 1`).
-    #[inline]
-    pub fn normal(&self, index: u64, draw: u32) -> f64 {
-        let u1 = self.uniform(index, draw.wrapping_mul(2));
-        let u2 = self.uniform(index, draw.wrapping_mul(2).wrapping_add(1));
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
     /// Two independent standard normal numbers for `(index, draw)` from one 64-bit draw: Box–Muller's cosine
     /// and sine branches on its two 32-bit halves as uniforms, with the logarithm, sine and cosine from short
     /// polynomials (IEEE arithmetic only: the same bits on every platform, and about 4× cheaper than two
-    /// [`Self::normal`] draws). The 32-bit uniforms cut the tails at √(2·ln 2³³) ≈ 6.8 σ (a probability of
+    /// draws with libm's functions). The 32-bit uniforms cut the tails at √(2·ln 2³³) ≈ 6.8 σ (a probability of
     /// 1e-11), which per-pixel sensor noise never reaches in practice; the polynomials are good to 1e-10.
     #[inline(always)]
     pub fn normal_pair(&self, index: u64, draw: u32) -> [f64; 2] {
@@ -156,14 +148,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn normal_draws_have_unit_moments_and_are_reproducible() {
+    fn draws_depend_on_frame_index_and_draw() {
         let rng = CounterRng::new(42, stream_id("test"), 3);
-        let n = 200_000u64;
-        let xs: Vec<f64> = (0..n).map(|i| rng.normal(i, 0)).collect();
-        let mean = xs.iter().sum::<f64>() / n as f64;
-        let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
-        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.02, "mean {mean}, var {var}");
-        assert_eq!(rng.normal(17, 2), CounterRng::new(42, stream_id("test"), 3).normal(17, 2));
         assert_ne!(rng.bits(17, 2), CounterRng::new(42, stream_id("test"), 4).bits(17, 2));
         assert_ne!(rng.bits(17, 2), rng.bits(17, 3));
         assert_ne!(rng.bits(17, 2), rng.bits(18, 2));

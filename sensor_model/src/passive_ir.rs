@@ -70,7 +70,7 @@ pub(crate) fn passive_ir_frame(
                 return (0, NO_INSTANCE);
             };
             let rho = f64::from(material(mesh, h.triangle).nir_reflectance);
-            let draw = random_noise.then(|| rng.normal(k as u64, 0));
+            let draw = random_noise.then(|| rng.normal_pair(k as u64, 0)[0]);
             let instance = mesh
                 .face_instance
                 .get(h.triangle as usize)
