@@ -557,7 +557,8 @@ pub fn write_outputs_with_figures(
     // leaves no report half-written (and no new figure beside an old report).
     let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     for (k, c) in calibrations.iter().enumerate() {
-        files.push((dir.join("handeye").join(format!("calibration_{k}.json")), c.report_json().context("hand-eye report")?));
+        let report = c.report_json().context("hand-eye report")?;
+        files.push((dir.join("handeye").join(format!("calibration_{k}.json")), report));
     }
     let timing_json = serde_json::to_vec_pretty(timing).context("timing.json")?;
     let mut markdown = report.to_markdown();
@@ -577,8 +578,7 @@ pub fn write_outputs_with_figures(
             created.push(folder);
         }
     }
-    let refs: Vec<(&Path, &[u8])> = files.iter().map(|(p, b)| (p.as_path(), b.as_slice())).collect();
-    if let Err(e) = scenes::export::write_all_atomic(&refs) {
+    if let Err(e) = scenes::export::write_all_atomic(&files) {
         for folder in &created {
             let _ = std::fs::remove_dir(folder); // only if still empty
         }

@@ -193,8 +193,7 @@ pub fn render(
         files.push(("points.ply", ply));
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
-    let paths: Vec<PathBuf> = files.iter().map(|(name, _)| out.join(name)).collect();
-    let refs: Vec<(&Path, &[u8])> = paths.iter().zip(&files).map(|(p, (_, b))| (p.as_path(), b.as_slice())).collect();
-    scenes::export::write_all_atomic(&refs)?;
+    let files: Vec<(PathBuf, Vec<u8>)> = files.into_iter().map(|(name, bytes)| (out.join(name), bytes)).collect();
+    scenes::export::write_all_atomic(&files)?;
     Ok(())
 }

@@ -21,16 +21,18 @@ fn partial_path(path: &Path) -> PathBuf {
 /// Writes several files as one unit: every file is written whole (and synced) under its temporary name
 /// first, and only when all of them are on disk are they renamed into place. A failure (full disk,
 /// read-only folder) removes the temporary files and leaves no file of the set written or replaced.
-pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), SceneError> {
-    let tmps: Vec<PathBuf> = files.iter().map(|(p, _)| partial_path(p)).collect();
+pub fn write_all_atomic<P: AsRef<Path>, B: AsRef<[u8]>>(files: &[(P, B)]) -> Result<(), SceneError> {
+    let tmps: Vec<PathBuf> = files.iter().map(|(p, _)| partial_path(p.as_ref())).collect();
     let result = (|| {
         for ((path, bytes), tmp) in files.iter().zip(&tmps) {
+            let (path, bytes) = (path.as_ref(), bytes.as_ref());
             let io = |error| SceneError::Io { path: path.display().to_string(), error };
             let mut f = std::fs::File::create(tmp).map_err(io)?;
             f.write_all(bytes).map_err(io)?;
             f.sync_all().map_err(io)?;
         }
         for ((path, _), tmp) in files.iter().zip(&tmps) {
+            let path = path.as_ref();
             std::fs::rename(tmp, path).map_err(|error| SceneError::Io { path: path.display().to_string(), error })?;
         }
         Ok(())
@@ -178,12 +180,12 @@ mod tests {
         let a = dir.join("a.json");
         std::fs::write(&a, b"old").unwrap();
         let unwritable = dir.join("missing-folder").join("b.json");
-        let err = write_all_atomic(&[(&a, b"new"), (&unwritable, b"x")]).unwrap_err();
+        let err = write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).unwrap_err();
         assert!(err.to_string().contains("b.json"), "{err}");
         assert_eq!(std::fs::read(&a).unwrap(), b"old", "the first file was replaced");
         let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(left, vec![std::ffi::OsString::from("a.json")], "temporary files left behind");
-        write_all_atomic(&[(&a, b"new"), (&dir.join("c.json"), b"c")]).unwrap();
+        write_all_atomic(&[(a.clone(), &b"new"[..]), (dir.join("c.json"), &b"c"[..])]).unwrap();
         assert_eq!(std::fs::read(&a).unwrap(), b"new");
         std::fs::remove_dir_all(&dir).unwrap();
     }

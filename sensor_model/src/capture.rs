@@ -85,15 +85,10 @@ impl Capture {
         let (Some(depth_img), Some(ir_img), Some(color_img)) = (depth_img, ir_img, color_img) else {
             return Err(SensorError::BufferSize { what: "image", expected: 0, found: 0 });
         };
-        let png = |name: &'static str, write: &dyn Fn(&mut std::io::Cursor<Vec<u8>>) -> image::ImageResult<()>| {
-            let mut bytes = std::io::Cursor::new(Vec::new());
-            write(&mut bytes).map_err(|e| image_error(Path::new(name), e))?;
-            Ok::<_, SensorError>((name, bytes.into_inner()))
-        };
         Ok(vec![
-            png("depth.png", &|w| depth_img.write_to(w, ImageFormat::Png))?,
-            png("ir.png", &|w| ir_img.write_to(w, ImageFormat::Png))?,
-            png("color.png", &|w| color_img.write_to(w, ImageFormat::Png))?,
+            ("depth.png", png_bytes(&depth_img, Path::new("depth.png"))?),
+            ("ir.png", png_bytes(&ir_img, Path::new("ir.png"))?),
+            ("color.png", png_bytes(&color_img, Path::new("color.png"))?),
             ("calibration.json", json.into_bytes()),
         ])
     }
@@ -101,11 +96,10 @@ impl Capture {
     /// Writes [`Self::encode_files`] into `dir` (created if missing) as one unit
     /// ([`scenes::export::write_all_atomic`]): a failure leaves no file of the capture written or replaced.
     pub fn write_to_dir(&self, dir: &Path) -> Result<(), SensorError> {
-        let files = self.encode_files()?;
+        let files: Vec<(PathBuf, Vec<u8>)> =
+            self.encode_files()?.into_iter().map(|(name, bytes)| (dir.join(name), bytes)).collect();
         std::fs::create_dir_all(dir).map_err(|source| io_error(dir, source))?;
-        let paths: Vec<PathBuf> = files.iter().map(|(name, _)| dir.join(name)).collect();
-        let refs: Vec<(&Path, &[u8])> = paths.iter().zip(&files).map(|(p, (_, b))| (p.as_path(), b.as_slice())).collect();
-        scenes::export::write_all_atomic(&refs).map_err(SensorError::from_write)
+        scenes::export::write_all_atomic(&files).map_err(SensorError::from_write)
     }
 
     /// Back-projects every valid depth pixel to a point in the depth camera frame, metres (row-major order;
@@ -144,9 +138,18 @@ pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result
     let img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(width, height, rgb)
         .filter(|_| rgb.len() == expected)
         .ok_or(SensorError::BufferSize { what: "rgb image", expected, found: rgb.len() })?;
+    scenes::export::write_atomic(path, &png_bytes(&img, path)?).map_err(SensorError::from_write)
+}
+
+/// `img` encoded as PNG; `path` names it in errors.
+fn png_bytes<P>(img: &ImageBuffer<P, &[P::Subpixel]>, path: &Path) -> Result<Vec<u8>, SensorError>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
     let mut bytes = std::io::Cursor::new(Vec::new());
     img.write_to(&mut bytes, ImageFormat::Png).map_err(|e| image_error(path, e))?;
-    scenes::export::write_atomic(path, bytes.get_ref()).map_err(SensorError::from_write)
+    Ok(bytes.into_inner())
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> SensorError {

@@ -85,11 +85,10 @@ impl CounterRng {
     }
 }
 
-/// Whether this CPU runs [`CounterRng::fill_normal_pairs`]'s AVX-512 loop (checked once).
+/// Whether this CPU runs [`CounterRng::fill_normal_pairs`]'s AVX-512 loop (std caches the detection).
 #[cfg(target_arch = "x86_64")]
 fn avx512_available() -> bool {
-    static AVAILABLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *AVAILABLE.get_or_init(|| std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq"))
+    std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq")
 }
 
 /// ln u for a positive normal (not subnormal) f64 `u`: u = m·2^e with m ∈ [√½, √2], ln m = 2·atanh((m − 1)/(m + 1))
