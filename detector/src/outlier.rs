@@ -2,15 +2,10 @@
 
 use std::num::NonZeroUsize;
 
-use glam::Vec3;
-use rayon::prelude::*;
-
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
-use crate::spatial::{morton_order, PointIndex};
-
-/// Queries per rayon task of [`remove_statistical_outlier`].
-const SOR_QUERY_CHUNK: usize = 1024;
+use crate::neighbor_grid::knn_mean_distances;
+use crate::spatial::PointIndex;
 
 /// Statistical outlier removal, eq. (3), with Open3D's `remove_statistical_outlier` semantics.
 ///
@@ -20,7 +15,8 @@ const SOR_QUERY_CHUNK: usize = 1024;
 /// Exactly as Open3D does, `μ` and `σ` are divided by the count of all points that found neighbours (zeros
 /// included), and a point whose neighbours all coincide with it (value 0) is removed.
 ///
-/// Returns the kept points and their indices in `cloud`, ascending. Values are computed in parallel; the result
+/// Returns the kept points and their indices in `cloud`, ascending. Values are computed in parallel, cell by cell
+/// over a grid with the kd-tree for the points it cannot settle (exact either way: `neighbor_grid`); the result
 /// does not depend on the thread count. An empty cloud gives an empty result.
 pub fn remove_statistical_outlier(
     cloud: &PointCloud,
@@ -46,35 +42,14 @@ pub fn remove_statistical_outlier(
         // The same optional arrays as the input, as for a non-empty cloud.
         return Ok((cloud.select(&[]), Vec::new()));
     }
-    // The tree and the queries run over a Morton-ordered copy of the points: neighbouring queries follow
-    // each other and their neighbours lie close in memory, so the kd-tree walk and the f64 distance
-    // reads stay in cache. Each value is then put back at its point's index, so the order is invisible.
-    let order = morton_order(&cloud.positions);
-    let positions: Vec<Vec3> = order.iter().map(|&i| cloud.positions[i]).collect();
     // The values depend on neighbour distances only, so a parallel tree build cannot change them.
-    let Some(index) = PointIndex::new_parallel(&positions) else {
+    let Some(index) = PointIndex::new_parallel(&cloud.positions) else {
         return Err(DetectorError::CloudTooLarge {
             operation: "remove_statistical_outlier",
             reason: format!("{} points do not fit the kd-tree", cloud.len()),
         });
     };
-    let all: Vec<usize> = (0..positions.len()).collect();
-    // Chunks of consecutive queries: one reusable buffer per chunk and few enough rayon tasks to keep
-    // scheduling cheap. Each point's mean neighbour distance is in f64 like Open3D, summed in ascending order.
-    let sorted_values: Vec<f64> = all
-        .par_chunks(SOR_QUERY_CHUNK)
-        .flat_map_iter(|chunk| {
-            let mut out = Vec::with_capacity(chunk.len());
-            index.for_each_knn_distances(&positions, chunk, k, |d| {
-                out.push(d.iter().sum::<f64>() / d.len() as f64);
-            });
-            out
-        })
-        .collect();
-    let mut values = vec![0.0f64; positions.len()];
-    for (&i, v) in order.iter().zip(sorted_values) {
-        values[i] = v;
-    }
+    let values = knn_mean_distances(&cloud.positions, &index, k);
     // Every point finds at least itself, so all of them count as "valid" in Open3D's sense.
     let valid = values.len() as f64;
     let mean = values.iter().filter(|&&v| v > 0.0).sum::<f64>() / valid;
