@@ -690,7 +690,7 @@ fn generate_command(
     Ok(())
 }
 
-/// Keeps glibc's heap from fragmenting over long runs (unless `MALLOC_ARENA_MAX` / `MALLOC_MMAP_THRESHOLD_` are
+/// Keeps glibc's heap from fragmenting over long runs (`eval`, `generate`, `train`, `ablate`; unless `MALLOC_ARENA_MAX` / `MALLOC_MMAP_THRESHOLD_` are
 /// set): at most one arena per core (glibc allows 8 per core, and scene-sized buffers freed on other threads
 /// fragment them), and a fixed 256 KiB mmap threshold (glibc raises its threshold each time a mapped buffer is
 /// freed, up to 32 MiB, after which the multi-megabyte images and meshes of every scene land in the arenas).
@@ -699,7 +699,8 @@ fn generate_command(
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_malloc() {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
-    // SAFETY: mallopt only sets allocator parameters; it runs before any other thread exists.
+    // SAFETY: mallopt only sets allocator parameters; it runs before any other thread exists (right after
+    // parsing the command line).
     unsafe {
         if std::env::var_os("MALLOC_ARENA_MAX").is_none() {
             libc::mallopt(libc::M_ARENA_MAX, i32::try_from(cores).unwrap_or(i32::MAX));
@@ -714,8 +715,14 @@ fn tune_malloc() {
 fn tune_malloc() {}
 
 fn main() -> ExitCode {
-    tune_malloc();
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    // Only the long runs of many scenes: one-shot commands and `bench` keep glibc's defaults, whose dynamic mmap
+    // threshold reuses a freed large buffer instead of mapping (and faulting in) a new one — the fixed 256 KiB
+    // threshold made `voxel_down_sample` on 300k points 35 % slower (7.7 → 10.6 ms, 2 threads).
+    if matches!(cli.command, Command::Eval { .. } | Command::Generate { .. } | Command::Train { .. } | Command::Ablate { .. }) {
+        tune_malloc();
+    }
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // One line: the error and its causes.
