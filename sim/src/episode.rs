@@ -21,7 +21,7 @@ use crate::capture_poses::{plan_capture_poses, CapturePlanConfig, CapturePose};
 use crate::encoder::EncoderNoise;
 use crate::error::SimError;
 use crate::hand_eye::{nominal_flange_from_depth, rotation_error_rad, translation_error_m};
-use crate::physics::{pose_scene, simulate_sway, PhysicsConfig, PhysicsState};
+use crate::physics::{pose_scene, simulate_sway_each, PhysicsConfig, PhysicsState};
 use crate::timing::{schedule_episode, EpisodeSchedule, TimingConfig};
 use crate::wind::WindPreset;
 
@@ -169,8 +169,10 @@ impl Episode {
 }
 
 /// Runs an episode over `scene`: schedules the motion ([`schedule_episode`]), simulates the clusters'
-/// sway at the capture times and the cut ([`simulate_sway`], skipped without wind), renders each planned
-/// pose in the scene as posed at its time stamp, reads the noisy encoders, and hands on the hand-eye
+/// sway at the capture times and the cut ([`simulate_sway_each`], skipped without wind), renders each planned
+/// pose in the scene as posed at its time stamp — as soon as the world reaches it, while the world steps on
+/// towards the next (same bytes as stepping first, on any thread count) — reads the noisy encoders, and hands
+/// on the hand-eye
 /// estimate X̂ (`flange_from_depth_estimate`, from [`crate::calibration::run_calibration`]).
 ///
 /// # Errors
@@ -190,28 +192,14 @@ pub fn capture(
     let schedule = schedule_episode(arm, poses, None, &cfg.timing);
     let n_targets = scene.targets.len();
     let calm = cfg.wind.is_calm();
-    // Fast path without wind: the clusters hang still, so nothing is stepped nor re-posed.
-    let (capture_states, physics_at_cut) = if calm {
-        let states = schedule.capture_times_s.iter().map(|&t| PhysicsState::at_rest(t, n_targets)).collect();
-        (states, PhysicsState::at_rest(schedule.cut_time_s, n_targets))
-    } else {
-        let mut times = schedule.capture_times_s.clone();
-        times.push(schedule.cut_time_s);
-        let mut states = simulate_sway(scene, &cfg.physics, &cfg.wind.params(), &times, seed)?;
-        let at_cut = states.pop().unwrap_or_else(|| PhysicsState::at_rest(schedule.cut_time_s, n_targets));
-        (states, at_cut)
-    };
-
     let mut rng_enc = ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, 0, "sim/encoder"));
-    let estimate = *flange_from_depth_estimate;
-    let shared_renderer = if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
     let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
-    let mut captures = Vec::with_capacity(poses.len());
-    for (k, pose) in poses.iter().enumerate() {
+    // Without wind the clusters hang still, so one renderer serves every view.
+    let shared_renderer = if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
+    let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
         // The camera is where the *true* joints put it.
         let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
         let camera = PosedCamera::new(cfg.calibration.clone(), base_from_flange_true * cfg.flange_from_depth_true);
-        let state = capture_states.get(k).cloned().unwrap_or_else(|| PhysicsState::at_rest(0.0, n_targets));
         let capture = match &shared_renderer {
             Some(renderer) => {
                 Renderer::render(renderer, &scene.mesh, &camera, &cfg.noise, scene.sun_direction, sensor_seed, k as u32)?
@@ -224,19 +212,53 @@ pub fn capture(
             }
         };
         let joints_measured_rad = cfg.encoder.measure(&pose.joints_rad, &mut rng_enc);
-        captures.push(EpisodeCapture {
+        Ok(EpisodeCapture {
             name: pose.name,
             capture,
             joints_measured_rad,
             base_from_flange_measured: arm.forward_kinematics(&joints_measured_rad),
             time_s: state.time_s,
             physics: state,
-        });
-    }
+        })
+    };
+    let (captures, physics_at_cut) = if calm {
+        let captures = poses
+            .iter()
+            .zip(&schedule.capture_times_s)
+            .enumerate()
+            .map(|(k, (pose, &t))| render_view(k, pose, PhysicsState::at_rest(t, n_targets)))
+            .collect::<Result<Vec<_>, _>>()?;
+        (captures, PhysicsState::at_rest(schedule.cut_time_s, n_targets))
+    } else {
+        // The world steps on (serial, single-threaded) while the views it has reached render: each view
+        // needs only its own time stamp, and the steps to the cut need none of them.
+        let mut times = schedule.capture_times_s.clone();
+        times.push(schedule.cut_time_s);
+        let (sender, states) = std::sync::mpsc::channel();
+        let params = cfg.wind.params();
+        let (stepped, rendered) = rayon::join(
+            move || simulate_sway_each(scene, &cfg.physics, &params, &times, seed, |s| sender.send(s).unwrap_or(())),
+            move || -> Result<_, SimError> {
+                let next_state = || states.recv().ok();
+                let mut captures = Vec::with_capacity(poses.len());
+                for (k, pose) in poses.iter().enumerate() {
+                    // None only when the physics failed; its error is the one reported.
+                    let Some(state) = next_state() else { return Ok(None) };
+                    captures.push(render_view(k, pose, state)?);
+                }
+                Ok(next_state().map(|at_cut| (captures, at_cut)))
+            },
+        );
+        stepped?;
+        rendered?.ok_or_else(|| SimError::InvalidConfig {
+            field: "physics",
+            reason: "the sway simulation ended before the capture times".into(),
+        })?
+    };
     let scene_at_cut = if calm { scene.clone() } else { pose_scene(scene, &physics_at_cut) };
     Ok(Episode {
         captures,
-        flange_from_depth_estimate: estimate,
+        flange_from_depth_estimate: *flange_from_depth_estimate,
         flange_from_depth_true: cfg.flange_from_depth_true,
         schedule,
         physics_at_cut,
@@ -247,6 +269,7 @@ pub fn capture(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::physics::simulate_sway;
     use scenes::SceneConfig;
 
     /// A generated scene with its planned poses, as the evaluation builds them.
@@ -303,9 +326,20 @@ mod tests {
         let moved = (ep.scene_at_cut.targets[k].picking_point - scene.targets[k].picking_point).length();
         assert!(moved > 0.0 && moved < 0.03, "{moved} m");
         assert_eq!(ep.scene_at_cut.mesh.vertices.len(), scene.mesh.vertices.len(), "no vertex was shared");
-        // Same seed, same bytes.
-        let again = capture(&arm, &scene, &poses, &cfg, &x, 3).expect("episode");
-        assert_eq!(again.captures[2].capture.depth_mm, ep.captures[2].capture.depth_mm);
+        // The views render while the world steps on: each one in the state the world reaches at its time, as
+        // stepping everything first gives.
+        let mut times = ep.schedule.capture_times_s.clone();
+        times.push(ep.schedule.cut_time_s);
+        let states = simulate_sway(&scene, &cfg.physics, &cfg.wind.params(), &times, 3).expect("sway");
+        let stepped: Vec<&PhysicsState> = ep.captures.iter().map(|c| &c.physics).chain([&ep.physics_at_cut]).collect();
+        assert_eq!(stepped, states.iter().collect::<Vec<_>>());
+        // Same seed, same bytes, on one thread (the world, then the views, in turn) as on two.
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+        let again = pool.install(|| capture(&arm, &scene, &poses, &cfg, &x, 3)).expect("episode");
+        for (a, b) in again.captures.iter().zip(&ep.captures) {
+            assert_eq!((&a.capture.depth_mm, &a.capture.ir), (&b.capture.depth_mm, &b.capture.ir));
+            assert_eq!(a.capture.color_rgb, b.capture.color_rgb);
+        }
         assert_eq!(again.scene_at_cut.mesh.vertices, ep.scene_at_cut.mesh.vertices);
     }
 

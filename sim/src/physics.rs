@@ -350,6 +350,25 @@ pub fn simulate_sway(
     times_s: &[f64],
     seed: u64,
 ) -> Result<Vec<PhysicsState>, SimError> {
+    let mut states = Vec::with_capacity(times_s.len());
+    simulate_sway_each(scene, cfg, wind, times_s, seed, |s| states.push(s))?;
+    Ok(states)
+}
+
+/// [`simulate_sway`], handing each state to `on_state` as soon as the world reaches its time (in `times_s`
+/// order), so that a consumer (the episode's renderer) can start on the first while the world steps on. The
+/// inputs are checked before the first step: on an error `on_state` is never called.
+///
+/// # Errors
+/// As [`simulate_sway`].
+pub fn simulate_sway_each(
+    scene: &Scene,
+    cfg: &PhysicsConfig,
+    wind: &WindParams,
+    times_s: &[f64],
+    seed: u64,
+    mut on_state: impl FnMut(PhysicsState),
+) -> Result<(), SimError> {
     cfg.validate()?;
     if let Some(t) = times_s.iter().find(|t| !t.is_finite() || **t < 0.0) {
         return Err(SimError::InvalidConfig { field: "physics.times_s", reason: format!("{t} is not finite and ≥ 0") });
@@ -358,13 +377,22 @@ pub fn simulate_sway(
         return Err(SimError::InvalidConfig { field: "physics.times_s", reason: format!("{} after {}", w[1], w[0]) });
     }
     if wind.is_calm() {
-        return Ok(times_s.iter().map(|&t| PhysicsState::at_rest(t, scene.targets.len())).collect());
+        times_s.iter().for_each(|&t| on_state(PhysicsState::at_rest(t, scene.targets.len())));
+    } else {
+        step_world(scene, cfg, wind, times_s, seed, on_state);
     }
-    Ok(step_world(scene, cfg, wind, times_s, seed))
+    Ok(())
 }
 
-/// The stepping behind [`simulate_sway`] (inputs already checked).
-fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[f64], seed: u64) -> Vec<PhysicsState> {
+/// The stepping behind [`simulate_sway_each`] (inputs already checked).
+fn step_world(
+    scene: &Scene,
+    cfg: &PhysicsConfig,
+    wind: &WindParams,
+    times_s: &[f64],
+    seed: u64,
+    mut on_state: impl FnMut(PhysicsState),
+) {
     let models = cluster_models(scene, cfg);
     let mut world = new_world(cfg);
     let bodies: Vec<ClusterBody> = models.iter().map(|m| add_cluster(&mut world, m, cfg)).collect();
@@ -385,7 +413,6 @@ fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[
         step(&mut world, &mut field);
     }
     let mut done: u64 = 0;
-    let mut states = Vec::with_capacity(times_s.len());
     for &t in times_s {
         let target_steps = (t / cfg.step_s).round() as u64;
         while done < target_steps {
@@ -408,9 +435,8 @@ fn step_world(scene: &Scene, cfg: &PhysicsConfig, wind: &WindParams, times_s: &[
                 now * b.rest.inverse()
             })
             .collect();
-        states.push(PhysicsState { time_s: t, cluster_sway });
+        on_state(PhysicsState { time_s: t, cluster_sway });
     }
-    states
 }
 
 /// An empty rapier world stepping `cfg.step_s`, without gravity: the rest pose already balances it and its
@@ -755,7 +781,9 @@ mod tests {
     fn rest_pose_is_an_equilibrium_of_the_stepped_world() {
         // Stepping with no wind: the rest pose must not sag (no gravity bias) — only f32 rounding moves it.
         let scene = toy_scene(8);
-        let states = step_world(&scene, &PhysicsConfig::default(), &WindPreset::Calm.params(), &[0.0, 5.0], 1);
+        let mut states = Vec::new();
+        step_world(&scene, &PhysicsConfig::default(), &WindPreset::Calm.params(), &[0.0, 5.0], 1, |s| states.push(s));
+        assert_eq!(states.len(), 2);
         for s in &states {
             let d = s.picking_point_displacement_m(&scene, 0);
             assert!(d < 1e-6, "{d} m");
