@@ -39,7 +39,8 @@ const MAX_COORD: u32 = (1 << COORD_BITS) - 2;
 /// The mean distance (m, f64) from each point of `positions` to its `k` nearest points, itself included (fewer
 /// when the cloud has fewer than `k` points), in `positions` order; one point's distances are summed in
 /// ascending order, as Open3D does. `index` must be a [`PointIndex`] over `positions`. Exact: the same values
-/// as asking the tree for every point. The result does not depend on the thread count.
+/// as asking the tree for every point, up to which of several neighbours tied in f32 squared distance is taken
+/// as the k-th. The result does not depend on the thread count.
 pub(crate) fn knn_mean_distances(positions: &[Vec3], index: &PointIndex, k: NonZeroUsize) -> Vec<f64> {
     let n = positions.len();
     let Some(grid) = cell_size(positions, index, k).and_then(|cell_m| Grid::new(positions, cell_m)) else {
