@@ -320,7 +320,7 @@ const COLOR_BAND_ROWS: usize = PACKET_TILE;
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn color_image(
     mesh: &SceneMesh,
-    shadows: &dyn RayCaster,
+    shadows: SunShadows<'_>,
     lens: &RationalLens,
     frame: &RayFrame,
     rays: &[Vec3],
@@ -358,7 +358,7 @@ pub(crate) fn color_image(
         band.sun_terms.clear();
         band.sun_terms.resize(n, 0.0);
         if let Some(s) = sun {
-            band.shade_sun(shadows, frame, &rays[k0..k0 + n], w, s);
+            band.shade_sun(shadows, frame, &rays[k0..k0 + n], k0, w, s);
         }
         if sigma > 0.0 {
             band.noise_rg.resize(n, [0.0; 2]);
@@ -434,28 +434,55 @@ impl ColorBand {
     /// Sets the sun term of every pixel whose hit faces the sun at `sun` (unit, towards the sun): its cosine
     /// where a shadow ray towards the sun meets nothing. The shadow rays go out in packet order (4×4 tiles),
     /// so neighbouring origins trace together.
-    fn shade_sun(&mut self, shadows: &dyn RayCaster, frame: &RayFrame, rays: &[Vec3], w: usize, sun: Vec3) {
+    fn shade_sun(&mut self, shadows: SunShadows<'_>, frame: &RayFrame, rays: &[Vec3], k0: usize, w: usize, sun: Vec3) {
         self.lit.clear();
         self.origins.clear();
         for k in tile_order(w, rays.len() / w) {
             let Some(hit) = self.hits[k].filter(|_| !rays[k].is_nan()) else { continue };
-            let cos = hit.normal.dot(sun);
-            if cos <= 0.0 {
-                continue;
-            }
-            let dir = frame.rotation * rays[k];
+            let Some((origin, cos)) = shadow_ray(frame, rays[k], &hit, sun) else { continue };
             self.lit.push((k, cos));
-            self.origins.push(frame.origin + dir * hit.distance_m + hit.normal * SHADOW_RAY_OFFSET_M);
+            self.origins.push(origin);
         }
-        self.dirs.clear();
-        self.dirs.resize(self.origins.len(), sun);
         self.occluded.clear();
         self.occluded.resize(self.origins.len(), false);
-        shadows.occluded_many(&self.origins, &self.dirs, SHADOW_RAY_LENGTH_M, &mut self.occluded);
+        match shadows {
+            SunShadows::Traced(caster) => {
+                self.dirs.clear();
+                self.dirs.resize(self.origins.len(), sun);
+                caster.occluded_many(&self.origins, &self.dirs, SHADOW_RAY_LENGTH_M, &mut self.occluded);
+            }
+            SunShadows::Resolved(occluded) => {
+                for (o, &(k, _)) in self.occluded.iter_mut().zip(&self.lit) {
+                    *o = occluded.get(k0 + k).copied().unwrap_or(false);
+                }
+            }
+        }
         for (&(k, cos), &occluded) in self.lit.iter().zip(&self.occluded) {
             self.sun_terms[k] = if occluded { 0.0 } else { cos };
         }
     }
+}
+
+/// Where [`color_image`]'s sun shadows come from.
+#[derive(Clone, Copy)]
+pub(crate) enum SunShadows<'a> {
+    /// Shadow rays traced by a CPU ray caster.
+    Traced(&'a dyn RayCaster),
+    /// Per image pixel, whether its shadow ray ([`shadow_ray`]) meets an occluder, found beforehand (the wgpu
+    /// renderer's sun raster); pixels without a shadow ray are ignored.
+    Resolved(&'a [bool]),
+}
+
+/// The shadow ray of a pixel looking along `ray_cam` (camera frame of `frame`, unit) that meets `hit`, when its
+/// surface faces the sun at `sun` (unit, towards the sun): its origin (`base`, m; lifted off the surface by
+/// [`SHADOW_RAY_OFFSET_M`]) and `n·s`. Shadow rays run towards the sun for [`SHADOW_RAY_LENGTH_M`].
+pub(crate) fn shadow_ray(frame: &RayFrame, ray_cam: Vec3, hit: &RayHit, sun: Vec3) -> Option<(Vec3, f32)> {
+    let cos = hit.normal.dot(sun);
+    if cos <= 0.0 {
+        return None;
+    }
+    let dir = frame.rotation * ray_cam;
+    Some((frame.origin + dir * hit.distance_m + hit.normal * SHADOW_RAY_OFFSET_M, cos))
 }
 
 #[cfg(test)]

@@ -249,7 +249,7 @@ impl RaycastRenderer {
         };
         render_stage::color_image(
             mesh,
-            raycaster,
+            render_stage::SunShadows::Traced(raycaster),
             lens,
             &frame,
             &rays,

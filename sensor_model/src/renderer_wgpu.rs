@@ -42,9 +42,15 @@
 //! stage (`render_stage`), so with equal hits the two renderers give equal bytes.
 //!
 //! Colour: the colour camera's primary hits come from the GPU (its own raster and resolve through the colour
-//! lens), but **the sun's cast shadows are traced by the CPU ray caster** ([`scenes::SceneRaycaster`], built
-//! once in [`WgpuRenderer::new`]): a shadow map would need its own resolution and bias tuning to match the
-//! ray-cast shadows, and is left for later. Shadow rays are cast only from sun-facing hits.
+//! lens), and so do **the sun's cast shadows**: the scene is rasterised once more, orthographically along the
+//! sun, into a visibility buffer of the face nearest the sun per texel (over the extent of that view's shadow
+//! rays, texels of [`SUN_TEXEL_M`] or coarser to stay within [`SUN_RASTER_MAX_TEXELS`] a side). A shadow ray
+//! runs along the sun, so it projects to a single point of that raster; the faces in the texels around it are
+//! intersected with the ray analytically (from its own origin, lifted off the surface as the ray caster's) and
+//! any hit within range shadows the pixel. Default scene, frontal view: 99.93 % of the 628,308 shadow rays
+//! agree with the ray caster's (the rest: an occluder that is nearest the sun in no texel around the ray, at
+//! leaf edges). Shadow rays are cast only from sun-facing hits, with the same origins as the ray caster's
+//! (`render_stage::shadow_ray`).
 //!
 //! # Adapters
 //!
@@ -58,7 +64,7 @@ use std::sync::{mpsc, Arc, Mutex};
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 use rayon::prelude::*;
-use scenes::{RayHit, SceneMesh, SceneRaycaster};
+use scenes::{RayHit, SceneMesh};
 use wgpu::util::DeviceExt;
 
 use crate::camera::{isometry_is_finite, PosedCamera};
@@ -67,7 +73,8 @@ use crate::error::SensorError;
 use crate::lens::RationalLens;
 use crate::passive_ir;
 use crate::ray_table::RayTableCache;
-use crate::render_stage::{self, Primary, RayFrame, COLOR_MAX_DISTANCE_M};
+use crate::color::SHADOW_RAY_LENGTH_M;
+use crate::render_stage::{self, Primary, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::renderer_raycast::{check_mesh_labels, check_render_inputs, Renderer};
 use crate::tof::{NoiseConfig, TofModel};
 
@@ -88,6 +95,13 @@ const RESOLVE_WORKGROUP_SIZE: u32 = 64;
 const MAX_WORKGROUPS_PER_DIMENSION: u32 = 65_535;
 /// Face index of a ray that hit nothing.
 const NO_FACE: u32 = u32::MAX;
+/// The finest texel of the sun raster, metres: well under a stalk's width, so the 3×3 search around a shadow
+/// ray finds the stalks and leaves across it.
+pub const SUN_TEXEL_M: f32 = 5e-4;
+/// The largest side of the sun raster, texels (a wide view coarsens the texels rather than growing further).
+pub const SUN_RASTER_MAX_TEXELS: u32 = 4096;
+/// Room left before and after the mesh along the sun in the sun raster's depth range, metres.
+const SUN_DEPTH_MARGIN_M: f32 = 0.01;
 
 /// DEPTH16, IR16 and the instance labels of one depth frame, each row-major `(height, width)`.
 pub type DepthFrame = (Vec<u16>, Vec<u16>, Vec<u32>);
@@ -175,13 +189,16 @@ pub struct WgpuRenderer {
     adapter_info: wgpu::AdapterInfo,
     raster_pipeline: wgpu::RenderPipeline,
     resolve_pipeline: wgpu::ComputePipeline,
+    /// The orthographic raster along the sun and the resolve of the shadow rays against it.
+    sun_raster_pipeline: wgpu::RenderPipeline,
+    shadow_pipeline: wgpu::ComputePipeline,
     /// Three [`RasterVertex`] per face.
     vertices: wgpu::Buffer,
     /// Three `vec4` vertices per face, for the resolve's intersections.
     triangles: wgpu::Buffer,
     num_triangles: usize,
-    /// CPU ray caster for the colour camera's sun shadows.
-    shadows: SceneRaycaster,
+    /// The mesh's bounding box in `base`, metres (lower, upper corner).
+    bounds_m: (Vec3, Vec3),
     ray_tables: &'static RayTableCache,
     raster_scale: f64,
     search_radius_texels: u32,
@@ -195,8 +212,14 @@ impl WgpuRenderer {
     /// Fails with [`SensorError::NoGpuAdapter`] when wgpu finds no adapter at all, [`SensorError::Gpu`] when
     /// the device cannot be created, and as [`crate::RaycastRenderer::new`] on an empty or invalid mesh.
     pub fn new(mesh: &SceneMesh) -> Result<Self, SensorError> {
-        let shadows = SceneRaycaster::new(mesh)?;
+        if mesh.triangles.is_empty() {
+            return Err(scenes::SceneError::EmptyMesh.into());
+        }
         let (vertices, triangles) = mesh_buffers(mesh)?;
+        let bounds_m = vertices.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), v| {
+            let p = Vec3::from_array(v.position_m);
+            (lo.min(p), hi.max(p))
+        });
         let (device, queue, adapter_info) = request_device()?;
         let gpu_errors = Arc::new(Mutex::new(Vec::new()));
         let sink = Arc::clone(&gpu_errors);
@@ -210,54 +233,62 @@ impl WgpuRenderer {
             label: Some("sensor_model renderer_wgpu"),
             source: wgpu::ShaderSource::Wgsl(SHADER_WGSL.into()),
         });
-        let raster_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("visibility raster"),
-            layout: None,
-            vertex: wgpu::VertexState {
+        let raster = |label, entry_point| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: None,
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some(entry_point),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<RasterVertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Uint32],
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    // The ray caster is double-sided (a camera inside a leaf's hull still sees the leaf).
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: wgpu::TextureFormat::Depth32Float,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Greater),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some("raster_fs"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: wgpu::TextureFormat::R32Uint,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let raster_pipeline = raster("visibility raster", "raster_vs");
+        let sun_raster_pipeline = raster("sun raster", "sun_raster_vs");
+        let compute = |label, entry_point| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(label),
+                layout: None,
                 module: &module,
-                entry_point: Some("raster_vs"),
+                entry_point: Some(entry_point),
                 compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<RasterVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Uint32],
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                // The ray caster is double-sided (a camera inside a leaf's hull still sees the leaf).
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: wgpu::TextureFormat::Depth32Float,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Greater),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &module,
-                entry_point: Some("raster_fs"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: wgpu::TextureFormat::R32Uint,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let resolve_pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("visibility resolve"),
-            layout: None,
-            module: &module,
-            entry_point: Some("resolve"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+                cache: None,
+            })
+        };
+        let resolve_pipeline = compute("visibility resolve", "resolve");
+        let shadow_pipeline = compute("shadow resolve", "resolve_shadow");
         let vertex_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("raster vertices"),
             contents: bytemuck::cast_slice(&vertices),
@@ -274,10 +305,12 @@ impl WgpuRenderer {
             adapter_info,
             raster_pipeline,
             resolve_pipeline,
+            sun_raster_pipeline,
+            shadow_pipeline,
             vertices: vertex_buffer,
             triangles: triangle_buffer,
             num_triangles: mesh.triangles.len(),
-            shadows,
+            bounds_m,
             ray_tables: RayTableCache::shared(),
             raster_scale: DEFAULT_RASTER_SCALE,
             search_radius_texels: DEFAULT_SEARCH_RADIUS_TEXELS,
@@ -416,8 +449,8 @@ impl WgpuRenderer {
         Ok((depth, ir, instance_gt))
     }
 
-    /// Renders the 8-bit sRGB colour image, row-major `(height, width, 3)` of the colour lens: primary hits
-    /// from the GPU, sun shadows from the CPU ray caster (see the module doc).
+    /// Renders the 8-bit sRGB colour image, row-major `(height, width, 3)` of the colour lens: primary hits and
+    /// sun shadows from the GPU (see the module doc).
     pub fn render_color(
         &self,
         mesh: &SceneMesh,
@@ -439,9 +472,13 @@ impl WgpuRenderer {
             Some(raster) => self.resolve(&raster, &rays)?,
             None => vec![None; rays.len()],
         };
+        let occluded = match sun_direction.try_normalize() {
+            Some(sun) => self.sun_occlusion(&frame, &rays, &hits, sun)?,
+            None => Vec::new(),
+        };
         Ok(render_stage::color_image(
             mesh,
-            &self.shadows,
+            SunShadows::Resolved(&occluded),
             lens,
             &frame,
             &rays,
@@ -497,7 +534,14 @@ impl WgpuRenderer {
             raster: [pinhole.width as f32, pinhole.height as f32, NEAR_PLANE_M, max_distance_m],
             counts: [0; 4],
         };
-        let size = wgpu::Extent3d { width: pinhole.width, height: pinhole.height, depth_or_array_layers: 1 };
+        let faces = self.raster_pass(&self.raster_pipeline, &uniform, pinhole.width, pinhole.height);
+        Ok(Some(Raster { uniform, faces }))
+    }
+
+    /// Draws every face through `pipeline` (the camera's or the sun's vertex stage) into a new `width × height`
+    /// R32Uint visibility buffer (face + 1, 0 = nothing) with a reversed-z depth test, and returns its view.
+    fn raster_pass(&self, pipeline: &wgpu::RenderPipeline, uniform: &ViewUniform, width: u32, height: u32) -> wgpu::TextureView {
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let texture = |label, format, usage| {
             self.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
@@ -518,10 +562,10 @@ impl WgpuRenderer {
         let depth = texture("visibility depth", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let faces_view = faces.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
-        let uniform_buffer = self.uniform_buffer(&uniform);
+        let uniform_buffer = self.uniform_buffer(uniform);
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster view"),
-            layout: &self.raster_pipeline.get_bind_group_layout(0),
+            layout: &pipeline.get_bind_group_layout(0),
             entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniform_buffer.as_entire_binding() }],
         });
         let mut encoder = self.device.create_command_encoder(&Default::default());
@@ -545,13 +589,108 @@ impl WgpuRenderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.raster_pipeline);
+            pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &bind_group, &[]);
             pass.set_vertex_buffer(0, self.vertices.slice(..));
             pass.draw(0..3 * self.num_triangles as u32, 0..1);
         }
         self.queue.submit([encoder.finish()]);
-        Ok(Some(Raster { uniform, faces: faces_view }))
+        faces_view
+    }
+
+    /// For each pixel of a colour image (`rays`: its camera-frame rays from `frame`, `hits`: their first hits),
+    /// whether its shadow ray towards `sun` (unit) meets a face ([`render_stage::shadow_ray`]; false where it
+    /// has none), from an orthographic raster along the sun: each shadow ray projects to one point of it, and
+    /// the faces stored in the texels around that point (the face nearest the sun in each) are intersected with
+    /// the ray analytically, as the camera rays are.
+    fn sun_occlusion(&self, frame: &RayFrame, rays: &[Vec3], hits: &[Option<RayHit>], sun: Vec3) -> Result<Vec<bool>, SensorError> {
+        let queries: Vec<(usize, Vec3)> = hits
+            .par_iter()
+            .enumerate()
+            .filter_map(|(k, hit)| {
+                let hit = hit.as_ref().filter(|_| !rays[k].is_nan())?;
+                render_stage::shadow_ray(frame, rays[k], hit, sun).map(|(origin, _)| (k, origin))
+            })
+            .collect();
+        let mut occluded = vec![false; hits.len()];
+        if queries.is_empty() {
+            return Ok(occluded);
+        }
+        // The sun's frame: x, y across the sun, z away from it.
+        let away = -sun;
+        let across = if away.x.abs() < 0.9 { Vec3::X } else { Vec3::Y };
+        let ex = across.cross(away).normalize();
+        let ey = away.cross(ex);
+        let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+        for (_, o) in &queries {
+            let (x, y) = (ex.dot(*o), ey.dot(*o));
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        let (lo, hi) = self.bounds_m;
+        let corners = (0..8).map(|c| Vec3::new([lo.x, hi.x][c & 1], [lo.y, hi.y][(c >> 1) & 1], [lo.z, hi.z][c >> 2]));
+        let (z0, z1) = corners.fold((f32::MAX, f32::MIN), |(z0, z1), p| (z0.min(away.dot(p)), z1.max(away.dot(p))));
+        // Texels no finer than SUN_TEXEL_M, and as fine as the size limit allows over the shadow rays' extent.
+        let margin = self.search_radius_texels + 2;
+        let max_size = self.device.limits().max_texture_dimension_2d.min(SUN_RASTER_MAX_TEXELS);
+        let span = (x1 - x0).max(y1 - y0);
+        let texel_m = SUN_TEXEL_M.max(span / (max_size - 2 * margin - 2) as f32);
+        let width = ((x1 - x0) / texel_m).ceil() as u32 + 2 * margin + 1;
+        let height = ((y1 - y0) / texel_m).ceil() as u32 + 2 * margin + 1;
+        // Texel (0, 0)'s centre at (x0, y0) less the margin; depth measured from just before the mesh's sun side.
+        let m = margin as f32 * texel_m;
+        let origin = ex * (x0 - m) + ey * (y0 - m) + away * (z0 - SUN_DEPTH_MARGIN_M);
+        let per_m = 1.0 / texel_m;
+        let n = u32::try_from(queries.len())
+            .map_err(|_| SensorError::InvalidParameter { field: "shadow rays", reason: format!("{} in one batch", queries.len()) })?;
+        let groups = n.div_ceil(RESOLVE_WORKGROUP_SIZE);
+        let groups_x = groups.min(MAX_WORKGROUPS_PER_DIMENSION);
+        let uniform = ViewUniform {
+            rotation_cols: [[ex.x, ex.y, ex.z, 0.0], [ey.x, ey.y, ey.z, 0.0], [away.x, away.y, away.z, 0.0]],
+            origin: [origin.x, origin.y, origin.z, 0.0],
+            pinhole: [per_m, per_m, 0.0, 0.0],
+            raster: [width as f32, height as f32, z1 - z0 + 2.0 * SUN_DEPTH_MARGIN_M, SHADOW_RAY_LENGTH_M],
+            counts: [n, groups_x * RESOLVE_WORKGROUP_SIZE, self.search_radius_texels, 0],
+        };
+        let faces = self.raster_pass(&self.sun_raster_pipeline, &uniform, width, height);
+        let origins: Vec<[f32; 4]> = queries.iter().map(|(_, o)| [o.x, o.y, o.z, 1.0]).collect();
+        let origin_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("shadow origins"),
+            contents: bytemuck::cast_slice(&origins),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let bytes = 4 * u64::from(n);
+        let buffer = |label, usage| {
+            self.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes, usage, mapped_at_creation: false })
+        };
+        let flags = buffer("shadow flags", wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
+        let flags_read = buffer("shadow flags read-back", wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+        let uniform_buffer = self.uniform_buffer(&uniform);
+        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("shadow resolve"),
+            layout: &self.shadow_pipeline.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: uniform_buffer.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&faces) },
+                wgpu::BindGroupEntry { binding: 2, resource: self.triangles.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 6, resource: origin_buffer.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 7, resource: flags.as_entire_binding() },
+            ],
+        });
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.shadow_pipeline);
+            pass.set_bind_group(0, &bind_group, &[]);
+            pass.dispatch_workgroups(groups_x, groups.div_ceil(groups_x), 1);
+        }
+        encoder.copy_buffer_to_buffer(&flags, 0, &flags_read, 0, bytes);
+        self.queue.submit([encoder.finish()]);
+        let words: Vec<u32> = self.read_back(&flags_read)?;
+        self.take_gpu_errors()?;
+        for ((k, _), w) in queries.iter().zip(words) {
+            occluded[*k] = w != 0;
+        }
+        Ok(occluded)
     }
 
     /// Resolves the first hits of `dirs_cam` (camera frame, NaN: not traced) against `raster`.
@@ -701,6 +840,9 @@ fn mesh_buffers(mesh: &SceneMesh) -> Result<(Vec<RasterVertex>, Vec<[f32; 4]>), 
             let p = mesh.vertices.get(index as usize).ok_or_else(|| SensorError::MalformedMesh {
                 reason: format!("face {face} names vertex {index} of {}", mesh.vertices.len()),
             })?;
+            if !p.is_finite() {
+                return Err(SensorError::MalformedMesh { reason: format!("vertex {index} is not finite") });
+            }
             vertices.push(RasterVertex { position_m: p.to_array(), face: face as u32 });
             triangles.push([p.x, p.y, p.z, 0.0]);
         }
@@ -846,6 +988,44 @@ mod tests {
         other.triangles.pop();
         let result = Renderer::render(&gpu, &other, &camera, &noise, scene.sun_direction, 0, 0);
         assert!(matches!(result, Err(SensorError::MeshMismatch { .. })));
+    }
+
+    #[test]
+    fn sun_shadows_from_the_sun_raster_agree_with_traced_shadow_rays_or_skip() {
+        let (scene, camera) = default_scene(4);
+        let Some(gpu) = renderer_or_skip(&scene.mesh) else { return };
+        let lens = &camera.calibration.color_lens;
+        let frame = RayFrame::new(&camera.base_from_color());
+        let rays = gpu.ray_tables.get(lens);
+        let raster = gpu.rasterise(&frame, lens, &rays, COLOR_MAX_DISTANCE_M).expect("raster").expect("rays");
+        let hits = gpu.resolve(&raster, &rays).expect("hits");
+        let sun = scene.sun_direction.normalize();
+        let resolved = gpu.sun_occlusion(&frame, &rays, &hits, sun).expect("sun raster");
+        // The same shadow rays, traced through parry's BVH as the ray-cast renderer does.
+        let traced = scenes::SceneRaycaster::new(&scene.mesh).expect("bvh");
+        let (mut rays_cast, mut agree, mut shadowed) = (0usize, 0usize, 0usize);
+        for (k, hit) in hits.iter().enumerate() {
+            let Some(hit) = hit.filter(|_| !rays[k].is_nan()) else { continue };
+            let Some((origin, _)) = render_stage::shadow_ray(&frame, rays[k], &hit, sun) else {
+                assert!(!resolved[k], "pixel {k} has no shadow ray but reads occluded");
+                continue;
+            };
+            let occluded = traced.cast(origin, sun, SHADOW_RAY_LENGTH_M).is_some();
+            rays_cast += 1;
+            agree += usize::from(occluded == resolved[k]);
+            shadowed += usize::from(occluded);
+        }
+        let share = agree as f64 / rays_cast.max(1) as f64;
+        println!(
+            "sun shadows, {} triangles: {rays_cast} shadow rays, {:.1} % occluded when traced; the sun raster agrees on \
+             {:.3} %",
+            scene.mesh.num_triangles(),
+            100.0 * shadowed as f64 / rays_cast.max(1) as f64,
+            100.0 * share
+        );
+        assert!(rays_cast > 50_000, "only {rays_cast} sun-facing pixels");
+        assert!(shadowed > rays_cast / 20 && shadowed < rays_cast * 19 / 20, "{shadowed} of {rays_cast} shadowed");
+        assert!(share >= 0.99, "the sun raster agrees with the traced shadow rays on only {:.3} %", 100.0 * share);
     }
 
     #[test]

@@ -4,6 +4,8 @@
 //    R32Uint visibility buffer (face index + 1, 0 = nothing) with a reversed-z Depth32Float buffer.
 // 2. `resolve`: for each exact lens ray, look up the faces around the ray's pinhole position and intersect the
 //    ray with each of them analytically: metric range along the ray, face normal and face index.
+// 3. `sun_raster_vs` (with `raster_fs`) and `resolve_shadow`: the same for the sun's shadow rays, through an
+//    orthographic view along the sun (every shadow ray projects to one point of it).
 
 // One camera view. Vectors are vec4 so the layout is the same in WGSL and in the host's plain struct.
 struct View {
@@ -63,12 +65,12 @@ const NO_FACE: u32 = 0xffffffffu;
 // Slack on the barycentric tests, so a ray through a shared edge finds at least one of its two faces.
 const BARYCENTRIC_SLACK: f32 = 1e-6;
 
-// Möller–Trumbore from the focal point (the vertices are taken relative to it), double-sided like the ray
-// caster. Returns the range along the unit `dir`, or −1 when the ray misses the face.
-fn intersect(face: u32, dir: vec3<f32>) -> f32 {
-    let a = triangles[3u * face].xyz - view.origin.xyz;
-    let e1 = triangles[3u * face + 1u].xyz - view.origin.xyz - a;
-    let e2 = triangles[3u * face + 2u].xyz - view.origin.xyz - a;
+// Möller–Trumbore from `origin` along the unit `dir` (the vertices are taken relative to the origin), double-sided
+// like the ray caster. Returns the range along `dir`, or −1 when the ray misses the face.
+fn intersect_from(face: u32, origin: vec3<f32>, dir: vec3<f32>) -> f32 {
+    let a = triangles[3u * face].xyz - origin;
+    let e1 = triangles[3u * face + 1u].xyz - origin - a;
+    let e2 = triangles[3u * face + 2u].xyz - origin - a;
     let pv = cross(dir, e2);
     let det = dot(e1, pv);
     if (det == 0.0) {
@@ -88,6 +90,21 @@ fn intersect(face: u32, dir: vec3<f32>) -> f32 {
     return dot(e2, qv) * inv;
 }
 
+// The face stored at `texel` of the visibility buffer; NO_FACE where it holds none (0 − 1 wraps to it) or lies
+// outside.
+fn face_at(texel: vec2<i32>) -> u32 {
+    let size = vec2<i32>(textureDimensions(faces));
+    if (any(texel < vec2<i32>(0)) || any(texel >= size)) {
+        return NO_FACE;
+    }
+    return textureLoad(faces, texel, 0).r - 1u;
+}
+
+// The intersection from the view's focal point.
+fn intersect(face: u32, dir: vec3<f32>) -> f32 {
+    return intersect_from(face, view.origin.xyz, dir);
+}
+
 @compute @workgroup_size(64)
 fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     let k = gid.x + gid.y * view.counts.y;
@@ -103,22 +120,17 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
         let u = view.pinhole.x * ray.x / ray.z + view.pinhole.z;
         let v = view.pinhole.y * ray.y / ray.z + view.pinhole.w;
         let centre = vec2<i32>(i32(round(u)), i32(round(v)));
-        let size = vec2<i32>(textureDimensions(faces));
         var last = NO_FACE;
         // Texels searched on each side of the ray's pinhole position (see the Rust module doc).
         let radius = i32(view.counts.z);
         for (var dj = -radius; dj <= radius; dj++) {
             for (var di = -radius; di <= radius; di++) {
-                let texel = centre + vec2<i32>(di, dj);
-                if (any(texel < vec2<i32>(0)) || any(texel >= size)) {
-                    continue;
-                }
-                let stored = textureLoad(faces, texel, 0).r;
+                let face = face_at(centre + vec2<i32>(di, dj));
                 // Neighbouring texels mostly hold the same face: test it once.
-                if (stored == 0u || stored - 1u == last) {
+                if (face == NO_FACE || face == last) {
                     continue;
                 }
-                last = stored - 1u;
+                last = face;
                 let t = intersect(last, dir);
                 if (t < 0.0 || t > view.raster.w) {
                     continue;
@@ -143,4 +155,63 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     hits[k] = vec4<f32>(n, best_t);
     hit_faces[k] = best_face;
+}
+
+// The sun view: rot0, rot1 span the plane across the sun, rot2 points away from the sun; `origin` is a point on
+// the sun's side of the whole mesh; pinhole = (texels per metre, texels per metre, cx, cy); raster.z = the depth
+// range (m) along rot2.
+@vertex
+fn sun_raster_vs(@location(0) position: vec3<f32>, @location(1) face: u32) -> VertexOut {
+    let d = position - view.origin.xyz;
+    let u = view.pinhole.x * dot(view.rot0.xyz, d) + view.pinhole.z;
+    let v = view.pinhole.y * dot(view.rot1.xyz, d) + view.pinhole.w;
+    var out: VertexOut;
+    // Orthographic: ndc z = 1 nearest the sun, 0 at the far end of the range (the Greater test keeps the face
+    // nearest the sun).
+    out.clip = vec4<f32>(
+        2.0 * (u + 0.5) / view.raster.x - 1.0,
+        1.0 - 2.0 * (v + 0.5) / view.raster.y,
+        clamp(1.0 - dot(view.rot2.xyz, d) / view.raster.z, 0.0, 1.0),
+        1.0,
+    );
+    out.face = face + 1u;
+    return out;
+}
+
+// Shadow-ray origins, base frame, metres; w = 0: not traced.
+@group(0) @binding(6) var<storage, read> shadow_origins: array<vec4<f32>>;
+// Per origin: 1 when a face lies towards the sun within raster.w metres, else 0.
+@group(0) @binding(7) var<storage, read_write> shadow_occluded: array<u32>;
+
+@compute @workgroup_size(64)
+fn resolve_shadow(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x + gid.y * view.counts.y;
+    if (k >= view.counts.x) {
+        return;
+    }
+    let o = shadow_origins[k];
+    var occluded = 0u;
+    if (o.w > 0.0) {
+        let to_sun = -view.rot2.xyz;
+        let d = o.xyz - view.origin.xyz;
+        let u = view.pinhole.x * dot(view.rot0.xyz, d) + view.pinhole.z;
+        let v = view.pinhole.y * dot(view.rot1.xyz, d) + view.pinhole.w;
+        let centre = vec2<i32>(i32(round(u)), i32(round(v)));
+        var last = NO_FACE;
+        let radius = i32(view.counts.z);
+        for (var dj = -radius; dj <= radius; dj++) {
+            for (var di = -radius; di <= radius; di++) {
+                let face = face_at(centre + vec2<i32>(di, dj));
+                if (face == NO_FACE || face == last) {
+                    continue;
+                }
+                last = face;
+                let t = intersect_from(last, o.xyz, to_sun);
+                if (t >= 0.0 && t <= view.raster.w) {
+                    occluded = 1u;
+                }
+            }
+        }
+    }
+    shadow_occluded[k] = occluded;
 }
