@@ -100,9 +100,38 @@ fn face_at(texel: vec2<i32>) -> u32 {
     return textureLoad(faces, texel, 0).r - 1u;
 }
 
-// The intersection from the view's focal point.
-fn intersect(face: u32, dir: vec3<f32>) -> f32 {
-    return intersect_from(face, view.origin.xyz, dir);
+// The nearest hit among the faces stored in the texels around `centre` (view.counts.z on each side).
+struct Nearest {
+    // Range along the ray, m (−1: none).
+    t: f32,
+    // The face, NO_FACE when the ray meets none of them.
+    face: u32,
+};
+
+// The nearest of the faces stored around texel `centre` that the ray `origin + t·dir` (unit `dir`) meets
+// within 0 ≤ t ≤ view.raster.w; ties (a ray through a shared edge) go to the lower face index.
+fn nearest_around(centre: vec2<i32>, origin: vec3<f32>, dir: vec3<f32>) -> Nearest {
+    var best = Nearest(-1.0, NO_FACE);
+    var last = NO_FACE;
+    let radius = i32(view.counts.z);
+    for (var dj = -radius; dj <= radius; dj++) {
+        for (var di = -radius; di <= radius; di++) {
+            let face = face_at(centre + vec2<i32>(di, dj));
+            // Neighbouring texels mostly hold the same face: test it once.
+            if (face == NO_FACE || face == last) {
+                continue;
+            }
+            last = face;
+            let t = intersect_from(face, origin, dir);
+            if (t < 0.0 || t > view.raster.w) {
+                continue;
+            }
+            if (best.face == NO_FACE || t < best.t || (t == best.t && face < best.face)) {
+                best = Nearest(t, face);
+            }
+        }
+    }
+    return best;
 }
 
 @compute @workgroup_size(64)
@@ -119,29 +148,10 @@ fn resolve(@builtin(global_invocation_id) gid: vec3<u32>) {
         dir = view.rot0.xyz * ray.x + view.rot1.xyz * ray.y + view.rot2.xyz * ray.z;
         let u = view.pinhole.x * ray.x / ray.z + view.pinhole.z;
         let v = view.pinhole.y * ray.y / ray.z + view.pinhole.w;
-        let centre = vec2<i32>(i32(round(u)), i32(round(v)));
-        var last = NO_FACE;
-        // Texels searched on each side of the ray's pinhole position (see the Rust module doc).
-        let radius = i32(view.counts.z);
-        for (var dj = -radius; dj <= radius; dj++) {
-            for (var di = -radius; di <= radius; di++) {
-                let face = face_at(centre + vec2<i32>(di, dj));
-                // Neighbouring texels mostly hold the same face: test it once.
-                if (face == NO_FACE || face == last) {
-                    continue;
-                }
-                last = face;
-                let t = intersect(last, dir);
-                if (t < 0.0 || t > view.raster.w) {
-                    continue;
-                }
-                // Nearest hit; ties (a ray through a shared edge) go to the lower face index.
-                if (best_face == NO_FACE || t < best_t || (t == best_t && last < best_face)) {
-                    best_t = t;
-                    best_face = last;
-                }
-            }
-        }
+        // Texels searched around the ray's pinhole position (see the Rust module doc).
+        let nearest = nearest_around(vec2<i32>(i32(round(u)), i32(round(v))), view.origin.xyz, dir);
+        best_t = nearest.t;
+        best_face = nearest.face;
     }
     if (best_face == NO_FACE) {
         hits[k] = vec4<f32>(0.0, 0.0, 0.0, -1.0);
@@ -196,21 +206,9 @@ fn resolve_shadow(@builtin(global_invocation_id) gid: vec3<u32>) {
         let d = o.xyz - view.origin.xyz;
         let u = view.pinhole.x * dot(view.rot0.xyz, d) + view.pinhole.z;
         let v = view.pinhole.y * dot(view.rot1.xyz, d) + view.pinhole.w;
-        let centre = vec2<i32>(i32(round(u)), i32(round(v)));
-        var last = NO_FACE;
-        let radius = i32(view.counts.z);
-        for (var dj = -radius; dj <= radius; dj++) {
-            for (var di = -radius; di <= radius; di++) {
-                let face = face_at(centre + vec2<i32>(di, dj));
-                if (face == NO_FACE || face == last) {
-                    continue;
-                }
-                last = face;
-                let t = intersect_from(last, o.xyz, to_sun);
-                if (t >= 0.0 && t <= view.raster.w) {
-                    occluded = 1u;
-                }
-            }
+        // Any face met towards the sun within range shadows the origin.
+        if (nearest_around(vec2<i32>(i32(round(u)), i32(round(v))), o.xyz, to_sun).face != NO_FACE) {
+            occluded = 1u;
         }
     }
     shadow_occluded[k] = occluded;
