@@ -56,7 +56,7 @@ pub const TILT_SPREAD_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
 
 /// Draws of distortion coefficients tried before a sampled device keeps the reference distortion (a draw is
 /// rejected when its lens folds over inside the metric radius).
-const DISTORTION_ATTEMPTS: u64 = 8;
+pub const DISTORTION_ATTEMPTS: u64 = 8;
 /// Directions × radii at which [`is_monotonic_within_max_radius`] checks a lens.
 const MONOTONIC_CHECK_DIRECTIONS: usize = 16;
 /// Radii per direction of [`is_monotonic_within_max_radius`].
