@@ -441,10 +441,13 @@ impl ColorBand {
             let Some(hit) = self.hits[k].filter(|_| !rays[k].is_nan()) else { continue };
             let Some((origin, cos)) = shadow_ray(frame, rays[k], &hit, sun) else { continue };
             self.lit.push((k, cos));
-            self.origins.push(origin);
+            // Resolved shadows were cast from the same origins already.
+            if matches!(shadows, SunShadows::Traced(_)) {
+                self.origins.push(origin);
+            }
         }
         self.occluded.clear();
-        self.occluded.resize(self.origins.len(), false);
+        self.occluded.resize(self.lit.len(), false);
         match shadows {
             SunShadows::Traced(caster) => {
                 self.dirs.clear();

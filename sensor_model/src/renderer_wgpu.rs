@@ -182,6 +182,31 @@ struct Raster {
     faces: wgpu::TextureView,
 }
 
+/// The workgroups of a resolve dispatch: one invocation per item, in rows of at most
+/// [`MAX_WORKGROUPS_PER_DIMENSION`] workgroups (the shaders find their item as `x + y · row_items`).
+#[derive(Clone, Copy, Debug)]
+struct DispatchGrid {
+    items: u32,
+    groups_x: u32,
+    groups_y: u32,
+}
+
+impl DispatchGrid {
+    /// The grid for `n` items; `what` names them in the error when `n` does not fit a u32.
+    fn new(n: usize, what: &'static str) -> Result<Self, SensorError> {
+        let items = u32::try_from(n)
+            .map_err(|_| SensorError::InvalidParameter { field: what, reason: format!("{n} rays in one batch") })?;
+        let groups = items.div_ceil(RESOLVE_WORKGROUP_SIZE);
+        let groups_x = groups.min(MAX_WORKGROUPS_PER_DIMENSION).max(1);
+        Ok(Self { items, groups_x, groups_y: groups.div_ceil(groups_x) })
+    }
+
+    /// Invocations per row of workgroups.
+    fn row_items(self) -> u32 {
+        self.groups_x * RESOLVE_WORKGROUP_SIZE
+    }
+}
+
 /// The GPU renderer of one scene state (build it again after the geometry moves).
 pub struct WgpuRenderer {
     device: wgpu::Device,
@@ -640,16 +665,13 @@ impl WgpuRenderer {
         let m = margin as f32 * texel_m;
         let origin = ex * (x0 - m) + ey * (y0 - m) + away * (z0 - SUN_DEPTH_MARGIN_M);
         let per_m = 1.0 / texel_m;
-        let n = u32::try_from(queries.len())
-            .map_err(|_| SensorError::InvalidParameter { field: "shadow rays", reason: format!("{} in one batch", queries.len()) })?;
-        let groups = n.div_ceil(RESOLVE_WORKGROUP_SIZE);
-        let groups_x = groups.min(MAX_WORKGROUPS_PER_DIMENSION);
+        let grid = DispatchGrid::new(queries.len(), "shadow rays")?;
         let uniform = ViewUniform {
             rotation_cols: [[ex.x, ex.y, ex.z, 0.0], [ey.x, ey.y, ey.z, 0.0], [away.x, away.y, away.z, 0.0]],
             origin: [origin.x, origin.y, origin.z, 0.0],
             pinhole: [per_m, per_m, 0.0, 0.0],
             raster: [width as f32, height as f32, z1 - z0 + 2.0 * SUN_DEPTH_MARGIN_M, SHADOW_RAY_LENGTH_M],
-            counts: [n, groups_x * RESOLVE_WORKGROUP_SIZE, self.search_radius_texels, 0],
+            counts: [grid.items, grid.row_items(), self.search_radius_texels, 0],
         };
         let faces = self.raster_pass(&self.sun_raster_pipeline, &uniform, width, height);
         let origins: Vec<[f32; 4]> = queries.iter().map(|(_, o)| [o.x, o.y, o.z, 1.0]).collect();
@@ -658,7 +680,7 @@ impl WgpuRenderer {
             contents: bytemuck::cast_slice(&origins),
             usage: wgpu::BufferUsages::STORAGE,
         });
-        let bytes = 4 * u64::from(n);
+        let bytes = 4 * u64::from(grid.items);
         let buffer = |label, usage| {
             self.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes, usage, mapped_at_creation: false })
         };
@@ -676,15 +698,7 @@ impl WgpuRenderer {
                 wgpu::BindGroupEntry { binding: 7, resource: flags.as_entire_binding() },
             ],
         });
-        let mut encoder = self.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.shadow_pipeline);
-            pass.set_bind_group(0, &bind_group, &[]);
-            pass.dispatch_workgroups(groups_x, groups.div_ceil(groups_x), 1);
-        }
-        encoder.copy_buffer_to_buffer(&flags, 0, &flags_read, 0, bytes);
-        self.queue.submit([encoder.finish()]);
+        self.dispatch(&self.shadow_pipeline, &bind_group, grid, &[(&flags, &flags_read, bytes)]);
         let words: Vec<u32> = self.read_back(&flags_read)?;
         self.take_gpu_errors()?;
         for ((k, _), w) in queries.iter().zip(words) {
@@ -699,12 +713,8 @@ impl WgpuRenderer {
         if n == 0 {
             return Ok(Vec::new());
         }
-        let n_u32 = u32::try_from(n)
-            .map_err(|_| SensorError::InvalidParameter { field: "dirs_cam", reason: format!("{n} rays in one batch") })?;
-        let groups = n_u32.div_ceil(RESOLVE_WORKGROUP_SIZE);
-        let groups_x = groups.min(MAX_WORKGROUPS_PER_DIMENSION);
-        let groups_y = groups.div_ceil(groups_x);
-        let counts = [n_u32, groups_x * RESOLVE_WORKGROUP_SIZE, self.search_radius_texels, 0];
+        let grid = DispatchGrid::new(n, "dirs_cam")?;
+        let counts = [grid.items, grid.row_items(), self.search_radius_texels, 0];
         let uniform = ViewUniform { counts, ..raster.uniform };
         let rays: Vec<[f32; 4]> = dirs_cam
             .par_iter()
@@ -738,16 +748,7 @@ impl WgpuRenderer {
                 wgpu::BindGroupEntry { binding: 5, resource: faces.as_entire_binding() },
             ],
         });
-        let mut encoder = self.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.resolve_pipeline);
-            pass.set_bind_group(0, &bind_group, &[]);
-            pass.dispatch_workgroups(groups_x, groups_y, 1);
-        }
-        encoder.copy_buffer_to_buffer(&hits, 0, &hits_read, 0, hit_bytes);
-        encoder.copy_buffer_to_buffer(&faces, 0, &faces_read, 0, face_bytes);
-        self.queue.submit([encoder.finish()]);
+        self.dispatch(&self.resolve_pipeline, &bind_group, grid, &[(&hits, &hits_read, hit_bytes), (&faces, &faces_read, face_bytes)]);
         let hit_words: Vec<[f32; 4]> = self.read_back(&hits_read)?;
         let face_ids: Vec<u32> = self.read_back(&faces_read)?;
         self.take_gpu_errors()?;
@@ -762,6 +763,28 @@ impl WgpuRenderer {
                 })
             })
             .collect())
+    }
+
+    /// Runs `pipeline` (a resolve shader) over `grid` with `bind_group`, then copies each `(from, to, bytes)` for
+    /// read-back, in one submission.
+    fn dispatch(
+        &self,
+        pipeline: &wgpu::ComputePipeline,
+        bind_group: &wgpu::BindGroup,
+        grid: DispatchGrid,
+        copies: &[(&wgpu::Buffer, &wgpu::Buffer, u64)],
+    ) {
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.dispatch_workgroups(grid.groups_x, grid.groups_y, 1);
+        }
+        for &(from, to, bytes) in copies {
+            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
+        }
+        self.queue.submit([encoder.finish()]);
     }
 
     /// A uniform buffer holding `uniform`.

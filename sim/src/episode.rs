@@ -172,8 +172,7 @@ impl Episode {
 /// sway at the capture times and the cut ([`simulate_sway_each`], skipped without wind), renders each planned
 /// pose in the scene as posed at its time stamp — as soon as the world reaches it, while the world steps on
 /// towards the next (same bytes as stepping first, on any thread count) — reads the noisy encoders, and hands
-/// on the hand-eye
-/// estimate X̂ (`flange_from_depth_estimate`, from [`crate::calibration::run_calibration`]).
+/// on the hand-eye estimate X̂ (`flange_from_depth_estimate`, from [`crate::calibration::run_calibration`]).
 ///
 /// # Errors
 /// [`SimError::InvalidConfig`] for bad timing or physics settings, and rendering errors.
