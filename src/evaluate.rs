@@ -135,6 +135,8 @@ pub struct SceneOutcome {
     pub times: StageTimes,
     /// What the report shows of this scene (only for the preview scenes: [`run_scene_with_preview`]).
     pub preview: Option<crate::preview::ScenePreview>,
+    /// Its lines of `targets.jsonl` and `detections.jsonl` (matched at the scenario's radius).
+    pub records: (Vec<crate::records::TargetLine>, Vec<crate::records::DetectionLine>),
 }
 
 /// The seed of scene `index` of a run.
@@ -151,8 +153,15 @@ pub struct ArmPlan {
     pub leaf_contacts: usize,
 }
 
+/// The seed stream of a scene's aim error ([`sim::episode::aim_point`]).
+const AIM_STREAM: &str = "eval/aim";
+
+/// Aim points drawn for a scene before its capture plan is given up as unreachable.
+const AIM_ATTEMPTS: usize = 8;
+
 /// Generates scene `seed` with the primary target at `level`, planning the capture views first (the
-/// occlusion is measured from them). The plan is then checked for arm and camera collisions with the canopy
+/// occlusion is measured from them). The views are aimed at the primary picking point plus the scene's aim
+/// error (`[capture] aim_error_m`), as a robot aims from its approach estimate. The plan is then checked for arm and camera collisions with the canopy
 /// at the poses and along the moves; a colliding plan is replanned (other stand-off or elevation) and the
 /// scene regenerated for the new views, so its occlusion is controlled for the views actually used.
 pub fn build_scene(
@@ -160,9 +169,27 @@ pub fn build_scene(
     seed: u64,
     level: Option<OcclusionLevel>,
 ) -> Result<(Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan)> {
-    let target = scenes::primary_picking_point(&ctx.scenario.scene, seed);
-    let poses = sim::episode::plan_views(&ctx.arm, target, &ctx.episode)
-        .with_context(|| format!("scene seed {seed}: capture poses"))?;
+    let true_target = scenes::primary_picking_point(&ctx.scenario.scene, seed);
+    // An approach estimate the arm cannot take all three views around is estimated anew, as a robot would
+    // re-estimate (draws from the scene's own stream, so the outcome stays deterministic).
+    let mut aim_rng = scenes::rng::stream(seed, 0, AIM_STREAM);
+    let mut planned = None;
+    let mut last_error = None;
+    for _ in 0..AIM_ATTEMPTS {
+        let aim = sim::episode::aim_point(true_target, ctx.scenario.capture.aim_error_m, &mut aim_rng);
+        match sim::episode::plan_views(&ctx.arm, aim, &ctx.episode) {
+            Ok(p) => {
+                planned = Some((aim, p));
+                break;
+            }
+            Err(e) => last_error = Some(e),
+        }
+    }
+    let (target, poses) = match (planned, last_error) {
+        (Some(p), _) => p,
+        (None, Some(e)) => return Err(anyhow::Error::new(e).context(format!("scene seed {seed}: capture poses ({AIM_ATTEMPTS} aim points)"))),
+        (None, None) => anyhow::bail!("scene seed {seed}: no aim point tried"),
+    };
     let generate = |poses: &[sim::capture_poses::CapturePose]| -> Result<Scene> {
         let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, poses);
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
@@ -350,10 +377,27 @@ pub fn score_captured_scene(
         .primary()
         .and_then(|t| t.occlusion.as_ref())
         .map_or(OcclusionLevel::Hidden, |o| o.level);
-    let detections = dets
+    let detections: Vec<ScoredDetection> = dets
         .iter()
         .map(|d| ScoredDetection { picking_point: Vec3::from_array(d.picking_point_in_base), score: d.score })
         .collect();
+    let records = {
+        // The organ under each point of the detector's cloud, for what the false positives lie on.
+        let mut labelled = out.cloud_in_base.clone();
+        crate::generate::label_organs(&scene.mesh, &mut labelled)?;
+        let truth_records: Vec<scenes::TargetRecord> = truth.targets.iter().map(scenes::Target::record).collect();
+        let facts = crate::records::SceneFacts {
+            seed,
+            requested,
+            cultivar: &ctx.scenario.cultivar,
+            wind: &ctx.scenario.physics.wind,
+            truth: &truth_records,
+            cloud_m: &labelled.positions,
+            organ_codes: labelled.labels.as_deref().unwrap_or(&[]),
+        };
+        let radius = ctx.scenario.match_radius_m;
+        crate::records::scene_records(&facts, &targets, &detections, &match_scene(&targets, &detections, radius), radius)
+    };
     let preview = if want_preview {
         let frontal = episode.captures.iter().find(|c| c.name == "frontal").or(episode.captures.first());
         frontal.map(|c| crate::preview::ScenePreview::from_capture(requested, seed, &c.capture, &out.cloud_in_base))
@@ -371,6 +415,7 @@ pub fn score_captured_scene(
         hand_eye_error: episode.hand_eye_error(),
         times: StageTimes { detect_s: (t4 - t3).as_secs_f64(), ..times },
         preview,
+        records,
     })
 }
 
@@ -435,6 +480,7 @@ pub fn evaluate_with_figures(
     }
     let by_radius = radius_map(radii.iter().map(|&r| (r, score(&matches_at(r)))).collect());
     let figures = gather_figures(&mut outcomes, &headline, radius);
+    let breakdown = crate::records::Breakdown::of(&figures.records.0, &figures.records.1);
 
     let mut counts = TargetCounts::default();
     for o in &outcomes {
@@ -477,6 +523,7 @@ pub fn evaluate_with_figures(
             with_leaf_contacts: outcomes.iter().filter(|o| o.arm_plan.leaf_contacts > 0).count(),
             blind_views: outcomes.iter().map(|o| o.blind_views).sum(),
         },
+        breakdown,
     };
     let mut stages = StageTimes::default();
     for o in &outcomes {
@@ -497,6 +544,9 @@ fn gather_figures(outcomes: &mut [SceneOutcome], headline: &[SceneMatch], radius
             *figures.targets.entry(l).or_default() += n;
         }
         figures.detections.extend(o.detections.iter().zip(&m.outcomes).map(|(d, &r)| (d.score, r)));
+        let (t, d) = std::mem::take(&mut o.records);
+        figures.records.0.extend(t);
+        figures.records.1.extend(d);
         if let Some(mut p) = o.preview.take() {
             p.targets = o.targets.clone();
             p.detections = o.detections.iter().copied().zip(m.outcomes.iter().copied()).collect();
@@ -567,6 +617,8 @@ pub fn write_outputs_with_figures(
         files.extend(rendered.files.into_iter().map(|(name, bytes)| (dir.join(name), bytes)));
         files.push((dir.join("report.html"), rendered.html.into_bytes()));
         markdown.push_str(&rendered.markdown);
+        files.push((dir.join("targets.jsonl"), crate::records::jsonl(&figures.records.0).context("targets.jsonl")?));
+        files.push((dir.join("detections.jsonl"), crate::records::jsonl(&figures.records.1).context("detections.jsonl")?));
     }
     files.push((dir.join("report.json"), report.to_json()));
     files.push((dir.join("report.md"), markdown.into_bytes()));

@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod render_cmd;
 pub mod preview;
 pub mod progress;
+pub mod records;
 pub mod report;
 pub mod report_html;
 pub mod report_plots;

@@ -240,6 +240,9 @@ struct TrainArgs {
     /// Turn the squeeze-excitation blocks off (the paper's ablation).
     #[arg(long)]
     no_se: bool,
+    /// Turn the auxiliary organ segmentation head off (its labels come from the simulator).
+    #[arg(long)]
+    no_aux_seg: bool,
     /// Training scenes.
     #[arg(long, default_value_t = 120)]
     scenes: usize,
@@ -281,6 +284,9 @@ fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::Tra
     let scenario = Scenario::load(&args.scenario)?;
     let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
     model.se = !args.no_se;
+    if args.no_aux_seg {
+        model.seg_classes = 0;
+    }
     let epochs = args.epochs;
     let mut recipe = detector::fcaf3d::TrainConfig { epochs, batch_size: args.batch_size, lr: args.lr, seed: args.seed.unwrap_or(scenario.seed), ..Default::default() };
     // FCAF3D's milestones (after epochs 8 and 11 of 12), scaled to the requested length.
@@ -310,6 +316,9 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Eval { scenario, scenes_per_level, seed, detector, weights, wind, out, quick, no_progress } => {
             let mut scenario = Scenario::load(&scenario)?;
+            if scenario.mix.is_some() {
+                bail!("scenario `{}` has a [mix] section, which only `generate` uses: eval scores one cultivar, wind and ambient per run", scenario.name);
+            }
             if let Some(w) = wind {
                 if sim::wind::WindPreset::from_name(&w).is_none() {
                     bail!("unknown --wind `{w}` (calm, breeze, gusty)");

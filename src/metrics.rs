@@ -47,6 +47,8 @@ pub struct SceneMatch {
     pub matched_hidden: usize,
     /// What the matching made of each detection, in the order the detections were given.
     pub outcomes: Vec<DetectionOutcome>,
+    /// Per detection, the target it matched (scored or hidden), by index into the scene's targets.
+    pub matched_target: Vec<Option<usize>>,
 }
 
 /// What greedy matching made of one detection.
@@ -78,6 +80,7 @@ pub fn match_scene(targets: &[ScoredTarget], detections: &[ScoredDetection], rad
     order.sort_by(|&a, &b| detections[b].score.total_cmp(&detections[a].score));
     let mut matched = vec![false; targets.len()];
     out.outcomes = vec![DetectionOutcome::Hidden; detections.len()];
+    out.matched_target = vec![None; detections.len()];
     for &d in &order {
         let p = detections[d].picking_point;
         let nearest = (0..targets.len())
@@ -88,6 +91,7 @@ pub fn match_scene(targets: &[ScoredTarget], detections: &[ScoredDetection], rad
         match nearest {
             Some((t, _)) => {
                 matched[t] = true;
+                out.matched_target[d] = Some(t);
                 match targets[t].level {
                     Some(l) => {
                         out.tp.entry(l).or_default().push(p - targets[t].picking_point);

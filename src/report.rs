@@ -71,6 +71,9 @@ pub struct Report {
     pub stitching: BTreeMap<String, StitchSummary>,
     /// Collision checks of the capture plans (arm links and camera against the canopy).
     pub arm_plans: ArmPlanSummary,
+    /// False positives by what they lie on and missed targets by reason, per level (`targets.jsonl` and
+    /// `detections.jsonl` hold them one by one).
+    pub breakdown: crate::records::Breakdown,
 }
 
 /// How the capture plans fared in the collision check.
@@ -210,6 +213,7 @@ impl Report {
             let o = &sc.overall;
             let _ = writeln!(s, "| {r} | {} | {} | {} | {:.3} | {:.3} | {:.3} |", o.tp, o.fp, o.fn_, o.precision, o.recall, o.f1);
         }
+        s.push_str(&self.breakdown.to_markdown());
         let t = &self.targets;
         let _ = writeln!(
             s,

@@ -122,6 +122,39 @@ fn score_row(s: &mut String, name: &str, l: &LevelScore) {
     );
 }
 
+/// The FP kinds and FN reasons per level, as two tables.
+fn breakdown_section(s: &mut String, b: &crate::records::Breakdown) {
+    use crate::records::{FnReason, FpKind};
+    let _ = writeln!(s, "<section id=\"breakdown\">\n<h2>Where the detector fails</h2>\n<p>False positives by what they lie on:</p>\n<table><tr><th>level</th>");
+    for k in FpKind::ALL {
+        let _ = write!(s, "<th>{}</th>", k.name());
+    }
+    let _ = writeln!(s, "</tr>");
+    for (level, kinds) in &b.fp_kinds {
+        let _ = write!(s, "<tr><td>{}</td>", escape(level));
+        for k in FpKind::ALL {
+            let _ = write!(s, "<td>{}</td>", kinds.get(k.name()).copied().unwrap_or(0));
+        }
+        let _ = writeln!(s, "</tr>");
+    }
+    let _ = writeln!(s, "</table>\n<p>Missed targets by reason:</p>\n<table><tr><th>level</th>");
+    for r in FnReason::ALL {
+        let _ = write!(s, "<th>{}</th>", r.name());
+    }
+    let _ = writeln!(s, "</tr>");
+    for (level, reasons) in &b.fn_reasons {
+        let _ = write!(s, "<tr><td>{}</td>", escape(level));
+        for r in FnReason::ALL {
+            let _ = write!(s, "<td>{}</td>", reasons.get(r.name()).copied().unwrap_or(0));
+        }
+        let _ = writeln!(s, "</tr>");
+    }
+    let _ = writeln!(
+        s,
+        "</table>\n<p class=\"note\">duplicate: within the match radius of a target another detection matched; near_target: within twice the radius of a target; on_*: the organ of the nearest labelled point of the stitched cloud within 1.5 cm; not_in_cloud: no stitched point within the radius of the picking point; too_far: a detection within twice the radius. One line per target and per detection in <code>targets.jsonl</code> and <code>detections.jsonl</code>.</p>\n</section>"
+    );
+}
+
 fn page(
     report: &Report,
     figures: &ReportFigures,
@@ -164,6 +197,8 @@ fn page(
         "<p class=\"note\">At the {} m match radius. A false positive counts at the level of the nearest scored target in its scene, so the levels add up to the overall figures.</p>\n</section>",
         report.match_radius_m
     );
+
+    breakdown_section(&mut s, &report.breakdown);
 
     let _ = writeln!(s, "<section id=\"loc-error\">\n<h2>Localisation error of the true positives</h2>\n{loc}");
     let e = &report.loc_error_m;

@@ -29,6 +29,8 @@ pub struct ReportFigures {
     pub targets: BTreeMap<OcclusionLevel, usize>,
     /// Preview scenes: the first scene of each requested level, in level order.
     pub previews: Vec<ScenePreview>,
+    /// Every target's and every detection's record, in scene order (`targets.jsonl`, `detections.jsonl`).
+    pub records: (Vec<crate::records::TargetLine>, Vec<crate::records::DetectionLine>),
 }
 
 /// A named precision–recall curve with its average precision.

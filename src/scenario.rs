@@ -73,6 +73,38 @@ pub struct Scenario {
     /// Which detector scores the scenes.
     #[serde(default)]
     pub detector: DetectorSection,
+    /// Conditions `generate` varies from scene to scene (training sets); absent: every scene is made under
+    /// the scenario's own cultivar, wind and ambient light.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mix: Option<MixSection>,
+    /// The scenario's own `[scene]` keys (without `cultivar`), which override any cultivar preset: kept so a
+    /// [`Conditions`] variant can start from another preset with the same overrides.
+    #[serde(skip)]
+    scene_overrides: toml::Table,
+}
+
+/// `[mix]`: the conditions `generate` draws for each scene, uniformly and independently from each list, from
+/// the scene's own seed stream. An empty or absent list keeps the scenario's own value.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MixSection {
+    /// Cultivar presets (`huaizhi`, `feizixiao`).
+    pub cultivars: Vec<String>,
+    /// Wind presets (`calm`, `breeze`, `gusty`).
+    pub winds: Vec<String>,
+    /// Ambient infrared conditions (`indoor`, `sunlight`, `none`).
+    pub ambients: Vec<String>,
+}
+
+/// The conditions of one scene: cultivar, wind and ambient light.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Conditions {
+    /// Cultivar preset.
+    pub cultivar: String,
+    /// Wind preset.
+    pub wind: String,
+    /// Ambient infrared condition.
+    pub ambient: String,
 }
 
 fn default_seed() -> u64 {
@@ -104,13 +136,20 @@ pub struct CaptureSection {
     pub side_angle_deg: f64,
     /// Elevation of the cameras above the target (tilted down to it), degrees.
     pub elevation_deg: f64,
+    /// Standard deviation per axis of the error of the approach estimate the three views are aimed at,
+    /// metres: a robot aims from a coarse estimate of the target (the paper takes it from the point-cloud
+    /// stream), not from the true picking point. One draw per scene; 0 aims at the true picking point.
+    pub aim_error_m: f64,
 }
 
 impl Default for CaptureSection {
     fn default() -> Self {
-        Self { standoff_m: 0.6, side_angle_deg: 45.0, elevation_deg: 0.0 }
+        Self { standoff_m: 0.6, side_angle_deg: 45.0, elevation_deg: 0.0, aim_error_m: DEFAULT_AIM_ERROR_M }
     }
 }
+
+/// Default `[capture] aim_error_m`, metres (σ per axis of the approach estimate's error).
+pub const DEFAULT_AIM_ERROR_M: f64 = 0.03;
 
 /// `[sensor]`: the depth camera's conditions and which device it is.
 ///
@@ -387,11 +426,90 @@ impl Scenario {
             path: format!("cultivar preset {cultivar}"),
             message: e.to_string(),
         })?;
-        merged.extend(scene);
+        merged.extend(scene.clone());
         table.insert("scene".into(), toml::Value::Table(merged));
         table.insert("cultivar".into(), toml::Value::String(cultivar));
-        let s: Scenario = table.try_into().map_err(parse_error)?;
+        let mut s: Scenario = table.try_into().map_err(parse_error)?;
+        s.scene_overrides = scene;
         s.validate(origin)?;
+        if let Some(mix) = &s.mix {
+            for c in s.mix_conditions(mix) {
+                s.with_conditions(&c).map_err(|e| match e {
+                    ScenarioError::Invalid { field, reason, .. } => ScenarioError::Invalid {
+                        path: origin.to_string(),
+                        field: format!("mix ({field})"),
+                        reason,
+                    },
+                    other => other,
+                })?;
+            }
+        }
+        Ok(s)
+    }
+
+    /// Every combination of the `[mix]` lists (the scenario's own value where a list is empty).
+    fn mix_conditions(&self, mix: &MixSection) -> Vec<Conditions> {
+        let or_own = |list: &[String], own: &str| if list.is_empty() { vec![own.to_string()] } else { list.to_vec() };
+        let mut all = Vec::new();
+        for cultivar in or_own(&mix.cultivars, &self.cultivar) {
+            for wind in or_own(&mix.winds, &self.physics.wind) {
+                for ambient in or_own(&mix.ambients, &self.sensor.ambient) {
+                    all.push(Conditions { cultivar: cultivar.clone(), wind: wind.clone(), ambient: ambient.clone() });
+                }
+            }
+        }
+        all
+    }
+
+    /// The scenario's own conditions.
+    #[must_use]
+    pub fn conditions(&self) -> Conditions {
+        Conditions { cultivar: self.cultivar.clone(), wind: self.physics.wind.clone(), ambient: self.sensor.ambient.clone() }
+    }
+
+    /// The conditions of scene `index` of a `generate` run seeded `run_seed`: each `[mix]` list drawn from
+    /// the scene's `generate/mix` stream; without `[mix]`, the scenario's own.
+    #[must_use]
+    pub fn scene_conditions(&self, run_seed: u64, index: u64) -> Conditions {
+        let Some(mix) = &self.mix else { return self.conditions() };
+        use rand::Rng;
+        let mut rng = scenes::rng::stream(run_seed, index, "generate/mix");
+        let mut pick = |list: &[String], own: &str| {
+            if list.is_empty() {
+                own.to_string()
+            } else {
+                list[rng.random_range(0..list.len())].clone()
+            }
+        };
+        Conditions {
+            cultivar: pick(&mix.cultivars, &self.cultivar),
+            wind: pick(&mix.winds, &self.physics.wind),
+            ambient: pick(&mix.ambients, &self.sensor.ambient),
+        }
+    }
+
+    /// The scenario under other conditions, without `[mix]`: the `[scene]` table starts from the cultivar's
+    /// preset with this scenario's own `[scene]` keys over it, as [`Scenario::from_toml_str`] builds it.
+    pub fn with_conditions(&self, c: &Conditions) -> Result<Scenario, ScenarioError> {
+        let origin = format!("{} ({} / {} / {})", self.name, c.cultivar, c.wind, c.ambient);
+        let invalid = |field: &str, reason: String| ScenarioError::Invalid { path: origin.clone(), field: field.into(), reason };
+        let preset = CULTIVARS
+            .iter()
+            .find(|(n, _)| *n == c.cultivar)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| invalid("cultivars", format!("unknown cultivar `{}`", c.cultivar)))?;
+        let mut merged: toml::Table = toml::from_str(preset)
+            .map_err(|e| ScenarioError::Parse { path: format!("cultivar preset {}", c.cultivar), message: e.to_string() })?;
+        merged.extend(self.scene_overrides.clone());
+        let mut s = self.clone();
+        s.scene = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| ScenarioError::Parse { path: origin.clone(), message: e.to_string() })?;
+        s.cultivar = c.cultivar.clone();
+        s.physics.wind = c.wind.clone();
+        s.sensor.ambient = c.ambient.clone();
+        s.mix = None;
+        s.validate(&origin)?;
         Ok(s)
     }
 
@@ -439,6 +557,9 @@ impl Scenario {
                 "capture.standoff_m",
                 &format!("{} m is outside the depth camera's range {min_m}–{max_m} m ({})", c.standoff_m, mode.name()),
             ));
+        }
+        if !(c.aim_error_m.is_finite() && (0.0..=0.1).contains(&c.aim_error_m)) {
+            return Err(bad("capture.aim_error_m", "must be within 0..=0.1 m (σ per axis of the aim point's error)"));
         }
         if !(c.side_angle_deg.is_finite() && c.side_angle_deg > 0.0 && c.side_angle_deg < 90.0) {
             return Err(bad("capture.side_angle_deg", "must be within (0, 90) degrees"));

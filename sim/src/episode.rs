@@ -120,6 +120,17 @@ pub fn plan_views(arm: &Arm, target_in_base: Vec3, cfg: &EpisodeConfig) -> Resul
     Ok(plan_capture_poses(arm, t, &cfg.flange_from_depth_true, &cfg.plan)?)
 }
 
+/// The point the three views are aimed at: the target's picking point plus the error of the robot's approach
+/// estimate, drawn per axis from N(0, `aim_error_m`²) with `rng` (0: the true point). Metres, `base`.
+pub fn aim_point(target_in_base: Vec3, aim_error_m: f64, rng: &mut impl rand::Rng) -> Vec3 {
+    if aim_error_m <= 0.0 {
+        return target_in_base;
+    }
+    let mut draw = || (aim_error_m * rng.sample::<f64, _>(rand_distr::StandardNormal)) as f32;
+    let error = Vec3::new(draw(), draw(), draw());
+    target_in_base + error
+}
+
 /// The posed cameras of planned captures with the device `calibration` (for occlusion measurement and
 /// rendering; `EpisodeConfig::calibration` is the episode's).
 pub fn posed_cameras(calibration: &DeviceCalibration, poses: &[CapturePose]) -> Vec<PosedCamera> {

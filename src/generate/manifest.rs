@@ -108,6 +108,9 @@ pub struct SceneRecord {
     pub split: String,
     /// Colour image extension, `png` or `jpg`.
     pub image_ext: String,
+    /// The scene's cultivar, wind and ambient light, when the scenario's `[mix]` varies them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conditions: Option<crate::scenario::Conditions>,
     /// Points in `cloud.ply` and the mmdet3d `.bin`.
     pub points: usize,
     /// The scored targets' boxes (targets whose measured level is not `hidden`).

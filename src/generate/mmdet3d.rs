@@ -142,6 +142,7 @@ mod tests {
             measured_level: "slight".into(),
             split: "val".into(),
             image_ext: "png".into(),
+            conditions: None,
             points: 0,
             boxes_3d: vec![Box3dRecord { target_id: 0, bbox_3d: bbox_3d(Vec3::X, [0.02, 0.02, 0.04]) }],
             views: Vec::new(),

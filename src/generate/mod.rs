@@ -120,6 +120,7 @@ pub fn shard_manifest_path(shard: &Shard) -> String {
 
 /// What a complete scene's record must say to be kept on resume.
 struct Expected<'a> {
+    scenario_full: &'a crate::scenario::Scenario,
     run_seed: u64,
     scenario: &'a ScenarioId,
     image_ext: &'static str,
@@ -127,6 +128,11 @@ struct Expected<'a> {
 }
 
 impl Expected<'_> {
+    /// The conditions scene `index` records: its `[mix]` draw, or none without `[mix]`.
+    fn conditions(&self, index: u64) -> Option<crate::scenario::Conditions> {
+        self.scenario_full.mix.is_some().then(|| self.scenario_full.scene_conditions(self.run_seed, index))
+    }
+
     /// The record of scene `index` if it is complete and belongs to this run.
     fn complete_record(&self, root: &Path, index: u64) -> Option<SceneRecord> {
         let r = SceneRecord::read(&root.join(scene_dir(index)).join("scene.json"))?;
@@ -138,6 +144,7 @@ impl Expected<'_> {
             && &r.scenario == self.scenario
             && r.image_ext == self.image_ext
             && r.requested_level == level.name()
+            && r.conditions == self.conditions(index)
             && r.split == split_of(index);
         (matches && r.files_verify(root)).then_some(r)
     }
@@ -166,7 +173,7 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
     let scenario = scenario_id(&ctx.scenario)?;
     let levels = ctx.scenario.requested_levels();
     let image_ext = if opts.jpeg { "jpg" } else { "png" };
-    let expected = Expected { run_seed: opts.run_seed, scenario: &scenario, image_ext, levels: &levels };
+    let expected = Expected { scenario_full: &ctx.scenario, run_seed: opts.run_seed, scenario: &scenario, image_ext, levels: &levels };
     let indices = opts.shard.indices(opts.count);
 
     let existing: Vec<(u64, Option<SceneRecord>)> =
@@ -192,6 +199,18 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
         if estimates.is_empty() {
             bail!("the scenario runs no hand-eye calibration");
         }
+        // One context per `[mix]` combination (the run's hand-eye estimates serve them all: the arm is
+        // calibrated once, whatever the orchard's conditions).
+        let mut contexts: BTreeMap<crate::scenario::Conditions, EvalContext> = BTreeMap::new();
+        if ctx.scenario.mix.is_some() {
+            for &index in &todo {
+                let c = ctx.scenario.scene_conditions(opts.run_seed, index);
+                if !contexts.contains_key(&c) {
+                    let scenario = ctx.scenario.with_conditions(&c)?;
+                    contexts.insert(c, EvalContext::new(scenario)?);
+                }
+            }
+        }
         let bar = crate::progress::bar(opts.progress, todo.len(), "scenes", "generate");
         // `threads` scenes in flight at a time: bounded memory, every core busy.
         for chunk in todo.chunks(threads.max(1)) {
@@ -200,7 +219,9 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
                 .map(|&index| {
                     let x_hat = &estimates[(index % estimates.len() as u64) as usize];
                     let level = scene_level(&levels, index)?;
-                    let r = write_scene(ctx, root, index, opts.run_seed, level, x_hat, &scenario, opts.jpeg)
+                    let conditions = ctx.scenario.scene_conditions(opts.run_seed, index);
+                    let scene_ctx = contexts.get(&conditions).unwrap_or(ctx);
+                    let r = write_scene(scene_ctx, root, index, opts.run_seed, level, x_hat, &scenario, opts.jpeg, ctx.scenario.mix.is_some())
                         .with_context(|| format!("scene {index} (seed {})", scene_seed(opts.run_seed, index)));
                     bar.inc(1);
                     r
@@ -347,6 +368,27 @@ property int label\nproperty int instance\nend_header\n"
     Ok(bytes)
 }
 
+/// Sets `cloud.labels` to each point's organ code (−1 where it hit nothing) from its instance id, which the
+/// capture's instance image carries through the pipeline (an instance has one organ in the scene mesh); a cloud
+/// without instances gets −1 everywhere, and keeps an instance array of −1.
+pub fn label_organs(mesh: &scenes::SceneMesh, cloud: &mut detector::PointCloud) -> Result<()> {
+    let mut organ_of: HashMap<u32, i32> = HashMap::new();
+    for (&i, o) in mesh.face_instance.iter().zip(&mesh.face_organ) {
+        if *organ_of.entry(i).or_insert(o.code()) != o.code() {
+            bail!("instance {i} has faces of two organs: per-point labels would be ambiguous");
+        }
+    }
+    let n = cloud.len();
+    let instances = cloud.instances.take().unwrap_or_else(|| vec![-1; n]);
+    let labels: Vec<i32> = instances
+        .iter()
+        .map(|&i| u32::try_from(i).ok().and_then(|i| organ_of.get(&i).copied()).unwrap_or(-1))
+        .collect();
+    cloud.labels = Some(labels);
+    cloud.instances = Some(instances);
+    Ok(())
+}
+
 /// Makes scene `index` and writes its files under `root`; returns its record (already written, last).
 #[allow(clippy::too_many_arguments)]
 fn write_scene(
@@ -358,6 +400,7 @@ fn write_scene(
     x_hat: &Isometry3<f64>,
     scenario: &ScenarioId,
     jpeg: bool,
+    mixed: bool,
 ) -> Result<SceneRecord> {
     let seed = scene_seed(run_seed, index);
     let split = split_of(index);
@@ -432,24 +475,11 @@ fn write_scene(
         });
     }
 
-    // The stitched, filtered cloud with each point's organ and instance from the exact ray hits: the capture's
-    // instance image travels through the pipeline, and an instance has one organ in the scene mesh.
-    let mut organ_of: HashMap<u32, i32> = HashMap::new();
-    for (&i, o) in scene.mesh.face_instance.iter().zip(&scene.mesh.face_organ) {
-        if *organ_of.entry(i).or_insert(o.code()) != o.code() {
-            bail!("instance {i} has faces of two organs: per-point labels would be ambiguous");
-        }
-    }
+    // The stitched, filtered cloud with each point's organ and instance from the exact ray hits.
     let mut cloud = out.stitched_in_base;
     let n = cloud.len();
-    let instances = cloud.instances.take().unwrap_or_else(|| vec![-1; n]);
-    let labels: Vec<i32> = instances
-        .iter()
-        .map(|&i| u32::try_from(i).ok().and_then(|i| organ_of.get(&i).copied()).unwrap_or(-1))
-        .collect();
+    label_organs(&scene.mesh, &mut cloud)?;
     cloud.normals = None;
-    cloud.labels = Some(labels);
-    cloud.instances = Some(instances);
     files.put(format!("{dir_rel}/cloud.ply"), &cloud_ply(&cloud)?)?;
     files.put(mmdet3d::points_path(index), &mmdet3d::points_bin(&cloud.positions, &cloud.colors))?;
 
@@ -483,6 +513,7 @@ fn write_scene(
         measured_level: measured.name().into(),
         split: split.into(),
         image_ext: ext.into(),
+        conditions: mixed.then(|| ctx.scenario.conditions()),
         points: n,
         boxes_3d,
         views,

@@ -43,9 +43,22 @@ pub fn rows(base: &Fcaf3dConfig) -> Vec<AblationRow> {
         AblationRow { name: "no-se", change: "squeeze-excitation off", model: Fcaf3dConfig { se: false, ..base.clone() }, input: CloudInput::Voxelised },
         AblationRow { name: "layer4-2x", change: "layer 4 at 2× layer 3 (the paper's 512 vs 256)", model: wide4(base), input: CloudInput::Voxelised },
         AblationRow {
+            name: "no-aux-seg",
+            change: "no auxiliary organ segmentation head (the simulator's labels unused)",
+            model: Fcaf3dConfig { seg_classes: 0, ..base.clone() },
+            input: CloudInput::Voxelised,
+        },
+        AblationRow {
             name: "fcaf3d-plain",
-            change: "plain FCAF3D: no SE, layer 4 at 2×, head from stride 8, assigner 27 locations",
-            model: Fcaf3dConfig { se: false, head_min_stride: 8, assigner_min_locations: 27, ..wide4(base) },
+            change: "plain FCAF3D: no SE, layer 4 at 2×, head from stride 8, box targets with the 27-location assigner, no segmentation",
+            model: Fcaf3dConfig {
+                se: false,
+                head_min_stride: 8,
+                assigner_min_locations: 27,
+                target: detector::fcaf3d::Target::Box,
+                seg_classes: 0,
+                ..wide4(base)
+            },
             input: CloudInput::Voxelised,
         },
     ]

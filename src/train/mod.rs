@@ -83,8 +83,11 @@ pub struct EpochRecord {
     pub focal: f32,
     /// Mean centerness loss.
     pub centerness: f32,
-    /// Mean box loss.
+    /// Mean regression loss (box IoU or picking-point offset).
     pub bbox: f32,
+    /// Mean auxiliary segmentation loss (0 without the segmentation head).
+    #[serde(default)]
+    pub seg: f32,
     /// Positive locations per ground-truth box (mean over steps with boxes).
     pub positives_per_box: f32,
     /// Validation at the best threshold: the threshold, overall F1 and per-level F1.
@@ -259,7 +262,8 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     };
     // The network lives in its detector (min_score 0: validation tries every threshold); training updates its
     // variables in place.
-    let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+    let inference = InferenceConfig::for_target(&opts.model.target);
+    let det = Fcaf3dDetector { model, inference: inference.clone(), min_score: 0.0 };
     let model = &det.model;
     eprintln!("train: model {} parameters", model.num_parameters());
 
@@ -272,7 +276,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, epoch as u64, "train/order")));
         let bar = crate::progress::bar(opts.progress, steps_per_epoch, "steps", &format!("epoch {}/{}", epoch + 1, opts.recipe.epochs));
         let te = Instant::now();
-        let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 4], 0usize, 0f64, 0usize);
+        let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 5], 0usize, 0f64, 0usize);
         for (step, chunk) in order.chunks(batch).enumerate() {
             let augmented: Vec<_> = chunk
                 .iter()
@@ -283,7 +287,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
                 .collect();
             let refs: Vec<_> = augmented.iter().collect();
             let st = train_step(model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
-            for (s, v) in sums.iter_mut().zip([st.loss, st.focal, st.centerness, st.bbox]) {
+            for (s, v) in sums.iter_mut().zip([st.loss, st.focal, st.centerness, st.bbox, st.seg]) {
                 *s += f64::from(v);
             }
             n += 1;
@@ -306,6 +310,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
             focal: mean(1),
             centerness: mean(2),
             bbox: mean(3),
+            seg: mean(4),
             positives_per_box: (pos_per_box / n_pb.max(1) as f64) as f32,
             val_threshold: threshold,
             val_f1: f1,
@@ -314,13 +319,14 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
             val_s: tv.elapsed().as_secs_f64(),
         };
         eprintln!(
-            "epoch {}/{}: loss {:.3} (focal {:.3}, centerness {:.3}, box {:.3}), {:.1} positives/box, val F1 {:.3} at score ≥ {:.2} ({}), {:.2} scenes/s",
+            "epoch {}/{}: loss {:.3} (focal {:.3}, centerness {:.3}, regression {:.3}, segmentation {:.3}), {:.1} positives/box, val F1 {:.3} at score ≥ {:.2} ({}), {:.2} scenes/s",
             rec.epoch,
             opts.recipe.epochs,
             rec.loss,
             rec.focal,
             rec.centerness,
             rec.bbox,
+            rec.seg,
             rec.positives_per_box,
             rec.val_f1,
             rec.val_threshold,
@@ -333,7 +339,7 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         if is_best {
             state.best_epoch = epoch + 1;
             save_weights(model, &best_path, false)?;
-            let settings = DetectorSettings { inference: InferenceConfig::default(), min_score: rec.val_threshold };
+            let settings = DetectorSettings { inference: inference.clone(), min_score: rec.val_threshold };
             scenes::export::write_atomic(&DetectorSettings::path(&best_path), (serde_json::to_string_pretty(&settings)? + "\n").as_bytes())?;
         }
         // The state on disk names its checkpoint by SHA-256 and that checkpoint survives until the next state

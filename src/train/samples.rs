@@ -183,7 +183,10 @@ pub fn load_or_generate(
             }
             let requested = levels[index % levels.len()];
             let x_hat = &estimates[index % estimates.len()];
-            let captured = capture_scene(ctx, seed, requested, x_hat)?;
+            let mut captured = capture_scene(ctx, seed, requested, x_hat)?;
+            // Organ labels for the auxiliary segmentation, as a generated set's cloud.ply has them.
+            crate::generate::label_organs(&captured.scene.mesh, &mut captured.out.cloud_in_base)?;
+            crate::generate::label_organs(&captured.scene.mesh, &mut captured.out.stitched_in_base)?;
             let targets = captured
                 .scene
                 .targets
@@ -351,38 +354,58 @@ mod tests {
         assert_eq!(from_set[0].train_sample().boxes.len(), want.iter().filter(|t| t.level.is_some()).count());
     }
 
-    /// Issue 7's assigner test on the scenes `train` really uses: every picking-point box of a generated
-    /// training set (stitched, voxelised clouds of the simulator) gets at least one positive location of the
-    /// shipped CPU configuration's head.
+    /// The picking-point assigner on the scenes `train --from-set` really uses: every box of a generated
+    /// training set (stitched clouds of the simulator, voxelised as `train` does) gets at least
+    /// [`MIN_POSITIVES_PER_BOX`] positive locations on the finest head level of the shipped configuration, and
+    /// its organ labels reach the segmentation targets.
     #[test]
-    fn every_box_of_a_generated_training_set_gets_a_positive_location() {
-        use detector::fcaf3d::{assign, voxelize, Fcaf3d, Fcaf3dConfig};
+    fn every_box_of_a_generated_training_set_gets_enough_positives() {
+        use detector::fcaf3d::assigner::seg_labels;
+        use detector::fcaf3d::{assign_for, voxelize_kept, Fcaf3d, Fcaf3dConfig};
+        const MIN_POSITIVES_PER_BOX: usize = 8;
         let scenario = crate::scenario::Scenario::from_toml_str(&SCENARIO.replace("[\"slight\"]", "[\"unobstructed\", \"slight\", \"severe\"]"), "test").expect("scenario");
         let ctx = EvalContext::new(scenario).expect("context");
         let dir = tempfile::tempdir().expect("temp dir");
-        let samples = load_or_generate(&ctx, 17, Split::Train, 6, CloudInput::Voxelised, dir.path(), &|| {}).expect("samples");
+        let opts = GenerateOptions {
+            count: 6,
+            run_seed: 17,
+            shard: Shard::new(0, 1).expect("shard"),
+            jpeg: true,
+            threads: None,
+            out: dir.path().to_path_buf(),
+            progress: false,
+        };
+        generate(&ctx, &opts).expect("generate");
+        let samples = load_set(&ctx, dir.path(), CloudInput::Voxelised, &|| {}).expect("load set");
         let config = Fcaf3dConfig::cpu();
         let model = Fcaf3d::new(config.clone()).expect("model");
-        let mut n_boxes = 0;
+        let mut per_box_all = Vec::new();
         for sample in &samples {
             let ts = sample.train_sample();
+            assert_eq!(ts.labels.len(), ts.points.len(), "scene seed {}: the set's cloud must carry organ labels", sample.record.seed);
             if ts.boxes.is_empty() {
                 continue;
             }
             let points: Vec<(u32, [f32; 3])> = ts.points.iter().map(|p| (0, *p)).collect();
-            let xs = voxelize(&points, &ts.colors, config.voxel_m).expect("voxels");
+            let (xs, kept) = voxelize_kept(&points, &ts.colors, config.voxel_m).expect("voxels");
             let levels = model.forward(&xs, &detector::sparse::CoordinateManager::new(), false).expect("forward");
-            let targets = assign(&levels, std::slice::from_ref(&ts.boxes), config.voxel_m, config.assigner_min_locations, config.assigner_top_k)
-                .expect("assign");
+            let targets = assign_for(&config, &levels, std::slice::from_ref(&ts.boxes)).expect("assign");
             let mut per_box = vec![0usize; ts.boxes.len()];
-            for t in &targets {
-                for b in t.box_index.iter().flatten() {
-                    per_box[*b as usize] += 1;
-                }
+            for b in targets[0].box_index.iter().flatten() {
+                per_box[*b as usize] += 1;
             }
-            assert!(per_box.iter().all(|&n| n >= 1), "scene seed {}: positives per box {per_box:?}", sample.record.seed);
-            n_boxes += per_box.len();
+            eprintln!("scene seed {}: finest-level positives per box {per_box:?}", sample.record.seed);
+            assert!(
+                per_box.iter().all(|&n| n >= MIN_POSITIVES_PER_BOX),
+                "scene seed {}: finest-level positives per box {per_box:?}",
+                sample.record.seed
+            );
+            let voxel_labels: Vec<i32> = kept.iter().map(|&i| ts.labels[i]).collect();
+            let seg = seg_labels(&levels[0], xs.coords.coords(), &voxel_labels, config.seg_classes);
+            let mfbb = scenes::Organ::Mfbb.code();
+            assert!(seg.contains(&mfbb), "scene seed {}: no finest-level cell is labelled MFBB", sample.record.seed);
+            per_box_all.extend(per_box);
         }
-        assert!(n_boxes >= 6, "only {n_boxes} boxes");
+        assert!(per_box_all.len() >= 6, "only {} boxes", per_box_all.len());
     }
 }

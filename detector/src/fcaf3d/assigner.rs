@@ -14,18 +14,26 @@
 //! likely: every stride-2 child of an occupied stride-4 cell is a location.
 
 use super::boxes::{centerness, Aabb};
+use super::config::{Fcaf3dConfig, Target};
 use super::neck_head::{location_m, LevelOutput};
 use crate::error::DetectorError;
 
 /// The targets of one head level, per row of its coordinates.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LevelTargets {
-    /// The assigned box, as an index into its sample's box list; `None` for background.
+    /// The assigned box or picking point, as an index into its sample's list; `None` for background.
     pub box_index: Vec<Option<u32>>,
     /// Centerness targets in (0, 1] for positives, 0 for background.
     pub center_targets: Vec<f32>,
-    /// Target face distances `[x−, x+, y−, y+, z−, z+]`, metres (> 0 for positives, 0 for background).
+    /// Box targets ([`assign`]): face distances `[x−, x+, y−, y+, z−, z+]`, metres (> 0 for positives, 0 for
+    /// background); empty for picking-point targets.
     pub face_targets_m: Vec<[f32; 6]>,
+    /// Picking-point targets ([`assign_points`]): the offset from the location to the point, metres (0 for
+    /// background); empty for box targets.
+    pub offset_targets_m: Vec<[f32; 3]>,
+    /// Organ class per row for the auxiliary segmentation (the majority label of the input voxels in the
+    /// row's cell; −1: unlabelled or no input voxel, ignored); empty when not supervised.
+    pub seg_labels: Vec<i32>,
 }
 
 impl LevelTargets {
@@ -61,7 +69,12 @@ pub fn assign(
     }
     let mut targets: Vec<LevelTargets> = levels
         .iter()
-        .map(|l| LevelTargets { box_index: vec![None; l.coords.len()], center_targets: vec![0.0; l.coords.len()], face_targets_m: vec![[0.0; 6]; l.coords.len()] })
+        .map(|l| LevelTargets {
+            box_index: vec![None; l.coords.len()],
+            center_targets: vec![0.0; l.coords.len()],
+            face_targets_m: vec![[0.0; 6]; l.coords.len()],
+            ..LevelTargets::default()
+        })
         .collect();
     // Per location, the volume of the box that holds it (for the smallest-box rule).
     let mut held_volume: Vec<Vec<f32>> = levels.iter().map(|l| vec![f32::INFINITY; l.coords.len()]).collect();
@@ -93,6 +106,87 @@ pub fn assign(
         }
     }
     Ok(targets)
+}
+
+/// The targets of `config`'s supervision for `boxes[b]` (the boxes of sample `b`): [`assign`] for
+/// [`Target::Box`], [`assign_points`] on the boxes' centres (the picking points) for [`Target::Point`].
+pub fn assign_for(config: &Fcaf3dConfig, levels: &[LevelOutput], boxes: &[Vec<Aabb>]) -> Result<Vec<LevelTargets>, DetectorError> {
+    match config.target {
+        Target::Box => assign(levels, boxes, config.voxel_m, config.assigner_min_locations, config.assigner_top_k),
+        Target::Point { positive_radius_m, sigma_m } => {
+            let points: Vec<Vec<[f32; 3]>> = boxes.iter().map(|bs| bs.iter().map(|b| b.center_m).collect()).collect();
+            assign_points(levels, &points, config.voxel_m, positive_radius_m, sigma_m)
+        }
+    }
+}
+
+/// Picking-point assignment: on every level, the locations within `max(radius_m, stride · voxel_m)` of one of
+/// sample `b`'s picking points `points[b]` (metres) are its positives, the nearest point winning (ties: the
+/// lower index); the centerness target is `exp(−d² / 2σ²)` of the distance `d` and the regression target the
+/// offset to the point. The finest level gives the detections' precision; the coarser levels' positives train
+/// the class scores by which the neck prunes generated voxels ([`super::neck_head`]).
+pub fn assign_points(levels: &[LevelOutput], points: &[Vec<[f32; 3]>], voxel_m: f32, radius_m: f32, sigma_m: f32) -> Result<Vec<LevelTargets>, DetectorError> {
+    let inv_two_sigma2 = 1.0 / (2.0 * sigma_m * sigma_m);
+    levels
+        .iter()
+        .map(|level| {
+            let n = level.coords.len();
+            let mut t = LevelTargets {
+                box_index: vec![None; n],
+                center_targets: vec![0.0; n],
+                offset_targets_m: vec![[0.0; 3]; n],
+                ..LevelTargets::default()
+            };
+            let r = radius_m.max(level.stride as f32 * voxel_m);
+            let r2 = r * r;
+            for (row, c) in level.coords.coords().iter().enumerate() {
+                let Some(sample) = points.get(c[0] as usize) else {
+                    return Err(DetectorError::Sparse { operation: "assign_points", reason: format!("sample {} has no point list ({} given)", c[0], points.len()) });
+                };
+                let p = location_m(c, level.stride, voxel_m);
+                let mut best: Option<(f32, usize)> = None;
+                for (j, q) in sample.iter().enumerate() {
+                    let d2: f32 = (0..3).map(|a| (q[a] - p[a]) * (q[a] - p[a])).sum();
+                    if d2 <= r2 && best.is_none_or(|(b, _)| d2 < b) {
+                        best = Some((d2, j));
+                    }
+                }
+                if let Some((d2, j)) = best {
+                    let q = sample[j];
+                    t.box_index[row] = Some(j as u32);
+                    t.center_targets[row] = (-d2 * inv_two_sigma2).exp().max(1e-6);
+                    t.offset_targets_m[row] = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+                }
+            }
+            Ok(t)
+        })
+        .collect()
+}
+
+/// The segmentation labels of a level's rows: per row the majority organ label (ties to the smaller) of the
+/// input voxels (stride 1, `input_coords`, labels `input_labels`, −1 unlabelled) inside its cell; −1 where
+/// none is labelled.
+pub fn seg_labels(level: &LevelOutput, input_coords: &[[i32; 4]], input_labels: &[i32], classes: usize) -> Vec<i32> {
+    let s = level.stride;
+    let mut votes: std::collections::HashMap<[i32; 4], Vec<u32>> = std::collections::HashMap::new();
+    for (c, &l) in input_coords.iter().zip(input_labels) {
+        if l < 0 || l as usize >= classes {
+            continue;
+        }
+        let cell = [c[0], c[1].div_euclid(s) * s, c[2].div_euclid(s) * s, c[3].div_euclid(s) * s];
+        votes.entry(cell).or_insert_with(|| vec![0; classes])[l as usize] += 1;
+    }
+    level
+        .coords
+        .coords()
+        .iter()
+        .map(|c| {
+            votes.get(c).map_or(-1, |v| {
+                let best = v.iter().enumerate().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0))).map_or(0, |(k, _)| k);
+                best as i32
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -140,7 +140,7 @@ pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fcaf3d::{assign, fcaf3d_loss, voxelize};
+    use crate::fcaf3d::{assign_for, fcaf3d_loss, voxelize};
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
     use crate::sparse::CoordinateManager;
 
@@ -157,7 +157,7 @@ mod tests {
         let pts: Vec<(u32, [f32; 3])> = s.points.iter().map(|p| (0, *p)).collect();
         let xs = voxelize(&pts, &s.colors, 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), true).expect("fwd");
-        let t = assign(&levels, &[s.boxes.clone()], 0.01, 4, 18).expect("assign");
+        let t = assign_for(&model.config, &levels, &[s.boxes.clone()]).expect("assign");
         let mut opt = AdamW::new(model.vars(), 1e-3, 1e-4, 10.0);
         opt.backward_step(&fcaf3d_loss(&levels, &t).expect("loss").total).expect("step");
 

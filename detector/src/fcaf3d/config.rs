@@ -38,9 +38,62 @@ pub struct Fcaf3dConfig {
     pub assigner_min_locations: usize,
     /// Assigner: positives per box, the best by centerness (FCAF3D: 18).
     pub assigner_top_k: usize,
+    /// What the head is trained to find: FCAF3D's boxes, or picking points ([`Target`]). Configs written
+    /// before picking-point supervision existed are box configs.
+    #[serde(default = "Target::boxes")]
+    pub target: Target,
+    /// Auxiliary per-voxel segmentation of the finest head level into this many organ classes (the codes of a
+    /// generated `cloud.ply`'s `label`, 0..n); 0: no segmentation head. Only a simulator can supervise it.
+    #[serde(default)]
+    pub seg_classes: usize,
     /// Seed of the weight initialisation.
     pub seed: u64,
 }
+
+/// The supervision of the head.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// FCAF3D's: locations strictly inside a box ([`crate::fcaf3d::assigner`]), centerness of the box, six
+    /// face distances with an IoU loss.
+    Box,
+    /// A picking point: on every head level the locations within `max(positive_radius_m, stride · voxel)` of
+    /// the point are positives, their centerness target is the Gaussian `exp(−d² / 2σ²)` of their distance d,
+    /// and the head regresses the offset from the location to the point (L1, weighted by that Gaussian).
+    Point {
+        /// Radius of the positives on the finest level, metres.
+        positive_radius_m: f32,
+        /// σ of the Gaussian centerness target, metres.
+        sigma_m: f32,
+    },
+}
+
+impl Target {
+    /// FCAF3D's box supervision.
+    #[must_use]
+    pub fn boxes() -> Self {
+        Self::Box
+    }
+
+    /// The picking-point supervision of the presets: positives within 4 cm, σ 1.5 cm.
+    #[must_use]
+    pub fn picking_point() -> Self {
+        Self::Point { positive_radius_m: 0.04, sigma_m: 0.015 }
+    }
+
+    /// Outputs of the regression head: 6 face distances or a 3-D offset.
+    #[must_use]
+    pub fn regression_outputs(&self) -> usize {
+        match self {
+            Self::Box => 6,
+            Self::Point { .. } => 3,
+        }
+    }
+}
+
+/// Organ classes of the auxiliary segmentation in the presets: the seven organ codes of a generated set
+/// (background, ground, branch, MFBB, fruit stalk, fruit, leaf).
+pub const ORGAN_CLASSES: usize = 7;
 
 impl Fcaf3dConfig {
     /// The paper's Fcaf3d-lychee: residual channels (64, 128, 256, 256), MinkResNet34 depths, SE on, head 128.
@@ -59,6 +112,8 @@ impl Fcaf3dConfig {
             prune_count: 100_000,
             assigner_min_locations: 4,
             assigner_top_k: 18,
+            target: Target::picking_point(),
+            seg_classes: ORGAN_CLASSES,
             seed: 0,
         }
     }
@@ -130,6 +185,14 @@ impl Fcaf3dConfig {
         if self.prune_count == 0 || self.assigner_top_k == 0 {
             return bad("prune_count / assigner_top_k", format!("{} / {}", self.prune_count, self.assigner_top_k), "must be at least 1");
         }
+        if let Target::Point { positive_radius_m, sigma_m } = self.target {
+            if !(positive_radius_m.is_finite() && positive_radius_m > 0.0 && sigma_m.is_finite() && sigma_m > 0.0) {
+                return bad("target", format!("{:?}", self.target), "radius and σ must be finite and > 0");
+            }
+        }
+        if self.seg_classes == 1 || self.seg_classes > 64 {
+            return bad("seg_classes", self.seg_classes.to_string(), "must be 0 (off) or 2..=64");
+        }
         self.first_head_level().map(|_| ())
     }
 }
@@ -143,11 +206,33 @@ pub struct InferenceConfig {
     pub nms_iou: f32,
     /// Minimum score `sigmoid(cls) · sigmoid(centerness)` (FCAF3D: 0.01).
     pub score_threshold: f32,
+    /// Picking-point NMS: a detection within this distance of a better one is suppressed (metres), instead
+    /// of the box IoU rule; absent: the IoU rule. Two boxes of 2 × 2 × 4 cm overlap by IoU 0.5 only within
+    /// 0.7 cm, so the IoU rule keeps near-duplicates of one picking point.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nms_radius_m: Option<f32>,
 }
 
 impl Default for InferenceConfig {
     fn default() -> Self {
-        Self { top_k_per_level: 1000, nms_iou: 0.5, score_threshold: 0.01 }
+        Self { top_k_per_level: 1000, nms_iou: 0.5, score_threshold: 0.01, nms_radius_m: None }
+    }
+}
+
+impl InferenceConfig {
+    /// The inference of a picking-point network: NMS by distance, twice the default match radius (4 cm).
+    #[must_use]
+    pub fn picking_point() -> Self {
+        Self { nms_radius_m: Some(0.04), ..Self::default() }
+    }
+
+    /// The inference that suits a network trained for `target`.
+    #[must_use]
+    pub fn for_target(target: &Target) -> Self {
+        match target {
+            Target::Box => Self::default(),
+            Target::Point { .. } => Self::picking_point(),
+        }
     }
 }
 

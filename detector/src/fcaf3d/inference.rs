@@ -1,11 +1,14 @@
 //! Inference: FCAF3D's test procedure with a 3D NMS. Per level and sample the score of a location is
 //! `sigmoid(cls) · sigmoid(centerness)`; the `top_k_per_level` best above the threshold become boxes
 //! (location ± predicted face distances), then greedy axis-aligned 3D NMS (not mmdet3d's bird's-eye one:
-//! picking points stack vertically) at `nms_iou`. The picking point is the box centre.
+//! picking points stack vertically) at `nms_iou`. The picking point is the box centre. A picking-point network
+//! ([`super::Target::Point`]) predicts the point itself (location + offset); its box is the DESIGN box
+//! ([`crate::DEFAULT_BOX_SIZE_M`]) around it, and its NMS may suppress by distance (`nms_radius_m`).
 
 use super::boxes::Aabb;
 use super::config::InferenceConfig;
-use super::neck_head::{level_to_host, location_m, LevelOutput};
+use super::neck_head::{level_to_host, location_m, LevelOutput, Regression};
+use crate::detection::DEFAULT_BOX_SIZE_M;
 use crate::detection::Detection;
 use crate::error::DetectorError;
 
@@ -22,6 +25,22 @@ pub fn nms_3d(boxes: &[Aabb], scores: &[f32], iou: f32) -> Vec<usize> {
     let mut kept: Vec<usize> = Vec::new();
     for i in order {
         if kept.iter().all(|&k| boxes[k].iou(&boxes[i]) <= iou) {
+            kept.push(i);
+        }
+    }
+    kept
+}
+
+/// Greedy NMS by distance: indices of `points` kept, by descending `scores` (ties: lower index first),
+/// dropping every point within `radius_m` of a kept one.
+pub fn nms_radius(points: &[[f32; 3]], scores: &[f32], radius_m: f32) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..points.len().min(scores.len())).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    let r2 = radius_m * radius_m;
+    let d2 = |p: [f32; 3], q: [f32; 3]| (0..3).map(|i| (p[i] - q[i]) * (p[i] - q[i])).sum::<f32>();
+    let mut kept: Vec<usize> = Vec::new();
+    for i in order {
+        if kept.iter().all(|&k| d2(points[k], points[i]) > r2) {
             kept.push(i);
         }
     }
@@ -51,10 +70,14 @@ pub fn detect(levels: &[LevelOutput], config: &InferenceConfig, voxel_m: f32, ba
             rows.truncate(config.top_k_per_level);
             for (s, r) in rows {
                 let p = location_m(&level.coords.coords()[r], level.stride, voxel_m);
-                let d = dist[r];
-                let min = [p[0] - d[0], p[1] - d[2], p[2] - d[4]];
-                let max = [p[0] + d[1], p[1] + d[3], p[2] + d[5]];
-                cands[b].0.push(Aabb::from_min_max(min, max));
+                let d = &dist[r];
+                let bx = match &level.regression {
+                    Regression::FaceDistances(_) => {
+                        Aabb::from_min_max([p[0] - d[0], p[1] - d[2], p[2] - d[4]], [p[0] + d[1], p[1] + d[3], p[2] + d[5]])
+                    }
+                    Regression::Offsets(_) => Aabb { center_m: [p[0] + d[0], p[1] + d[1], p[2] + d[2]], size_m: DEFAULT_BOX_SIZE_M },
+                };
+                cands[b].0.push(bx);
                 cands[b].1.push(s);
             }
         }
@@ -62,8 +85,11 @@ pub fn detect(levels: &[LevelOutput], config: &InferenceConfig, voxel_m: f32, ba
     Ok(cands
         .into_iter()
         .map(|(boxes, scores)| {
-            nms_3d(&boxes, &scores, config.nms_iou)
-                .into_iter()
+            let kept = match config.nms_radius_m {
+                Some(radius) => nms_radius(&boxes.iter().map(|b| b.center_m).collect::<Vec<_>>(), &scores, radius),
+                None => nms_3d(&boxes, &scores, config.nms_iou),
+            };
+            kept.into_iter()
                 .map(|i| Detection {
                     picking_point_in_base: boxes[i].center_m,
                     box_center_in_base: boxes[i].center_m,
@@ -99,7 +125,7 @@ mod tests {
         let xs = voxelize(&points, &vec![[150, 60, 60]; points.len()], 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
         // The untrained class prior is 0.01 and centerness 0.5: a threshold of 0 keeps everything.
-        let inf = InferenceConfig { score_threshold: 0.0, top_k_per_level: 50, nms_iou: 0.5 };
+        let inf = InferenceConfig { score_threshold: 0.0, top_k_per_level: 50, nms_iou: 0.5, nms_radius_m: None };
         let dets = detect(&levels, &inf, 0.01, 2).expect("detect");
         assert_eq!(dets.len(), 2);
         for d in &dets {

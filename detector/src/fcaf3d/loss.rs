@@ -1,12 +1,15 @@
 //! FCAF3D's losses as candle ops (gradients flow to every head output): sigmoid focal loss over all
 //! locations (Lin et al., ICCV 2017; γ 2, α 0.25) normalised by `max(n_pos, 1)`; centerness BCE on the
 //! positives (mean); axis-aligned `1 − IoU` of the predicted and target boxes on the positives, weighted by the
-//! centerness targets (normalised by their sum).
+//! centerness targets (normalised by their sum). For picking-point targets the regression loss is instead the
+//! L1 distance of the predicted and target offsets in units of [`OFFSET_LOSS_UNIT_M`], weighted the same way;
+//! with segmentation labels, the auxiliary segmentation's mean cross-entropy over the labelled rows, times
+//! [`SEG_LOSS_WEIGHT`], is added.
 
 use candle_core::{Device, Tensor};
 
 use super::assigner::LevelTargets;
-use super::neck_head::LevelOutput;
+use super::neck_head::{LevelOutput, Regression};
 use super::{sigmoid, tensor_err};
 use crate::error::DetectorError;
 
@@ -14,6 +17,13 @@ use crate::error::DetectorError;
 pub const FOCAL_GAMMA: f64 = 2.0;
 /// Focal-loss weight α of the positives (FCAF3D: 0.25).
 pub const FOCAL_ALPHA: f64 = 0.25;
+
+/// Unit of the offset regression's L1 loss, metres: 1 cm, so that a typical error weighs about as much as
+/// the focal loss does.
+pub const OFFSET_LOSS_UNIT_M: f64 = 0.01;
+
+/// Weight of the auxiliary segmentation's cross-entropy in the total loss.
+pub const SEG_LOSS_WEIGHT: f64 = 0.5;
 
 /// The total loss and its parts.
 #[derive(Clone, Debug)]
@@ -24,8 +34,10 @@ pub struct LossParts {
     pub focal: f32,
     /// Centerness BCE value (0 without positives).
     pub centerness: f32,
-    /// IoU loss value (0 without positives).
+    /// Regression loss value: `1 − IoU` for boxes, offset L1 for picking points (0 without positives).
     pub bbox: f32,
+    /// Segmentation cross-entropy, before its weight (0 without segmentation labels).
+    pub seg: f32,
     /// Number of positive locations.
     pub n_pos: usize,
 }
@@ -46,20 +58,33 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     let cat = |f: &dyn Fn(&LevelOutput) -> &Tensor| Tensor::cat(&levels.iter().map(f).collect::<Vec<_>>(), 0).map_err(&t);
     let cls = cat(&|l| &l.cls_logits)?.flatten_all().map_err(&t)?;
     let ctr = cat(&|l| &l.centerness_logits)?.flatten_all().map_err(&t)?;
-    let dist = cat(&|l| &l.face_distances_m)?;
+    let dist = cat(&|l| l.regression.tensor())?;
+    let points = levels.iter().all(|l| matches!(l.regression, Regression::Offsets(_)));
+    if !points && levels.iter().any(|l| matches!(l.regression, Regression::Offsets(_))) {
+        return Err(DetectorError::Sparse { operation: OP, reason: "levels mix box and point regressions".into() });
+    }
     let n: usize = targets.iter().map(|tg| tg.box_index.len()).sum();
     let mut labels = Vec::with_capacity(n);
     let (mut pos, mut ctr_t, mut face_t) = (Vec::new(), Vec::new(), Vec::new());
     for tg in targets {
+        let (want, have) = if points { (tg.box_index.len(), tg.offset_targets_m.len()) } else { (tg.box_index.len(), tg.face_targets_m.len()) };
+        if want != have {
+            return Err(DetectorError::Sparse { operation: OP, reason: "the targets are not of the head's regression kind".into() });
+        }
         for (r, b) in tg.box_index.iter().enumerate() {
             if b.is_some() {
                 pos.push(labels.len() as u32);
                 ctr_t.push(tg.center_targets[r]);
-                face_t.extend_from_slice(&tg.face_targets_m[r]);
+                if points {
+                    face_t.extend_from_slice(&tg.offset_targets_m[r]);
+                } else {
+                    face_t.extend_from_slice(&tg.face_targets_m[r]);
+                }
             }
             labels.push(if b.is_some() { 1f32 } else { 0.0 });
         }
     }
+    let seg = seg_loss(levels, targets)?;
     let n_pos = pos.len();
     let dev = Device::Cpu;
     // Focal loss.
@@ -71,16 +96,33 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
         .and_then(|ce| ce.mul(&alpha_t)?.mul(&one_minus_pt.powf(FOCAL_GAMMA)?))
         .and_then(|l| l.sum_all()?.affine(1.0 / n_pos.max(1) as f64, 0.0))
         .map_err(&t)?;
+    let (focal, seg_v) = match &seg {
+        Some(s) => ((&focal + s.affine(SEG_LOSS_WEIGHT, 0.0).map_err(&t)?).map_err(&t)?, s.to_scalar::<f32>().map_err(&t)?),
+        None => (focal, 0.0),
+    };
     if n_pos == 0 {
         let focal_v = focal.to_scalar::<f32>().map_err(&t)?;
-        return Ok(LossParts { total: focal, focal: focal_v, centerness: 0.0, bbox: 0.0, n_pos });
+        return Ok(LossParts { total: focal, focal: focal_v - SEG_LOSS_WEIGHT as f32 * seg_v, centerness: 0.0, bbox: 0.0, seg: seg_v, n_pos });
     }
     let idx = Tensor::from_vec(pos, n_pos, &dev).map_err(&t)?;
     // Centerness BCE on the positives.
     let ctr_targets = Tensor::from_vec(ctr_t.clone(), n_pos, &dev).map_err(&t)?;
     let ctr_loss = ctr.index_select(&idx, 0).and_then(|c| bce_with_logits(&c, &ctr_targets)?.mean_all()).map_err(&t)?;
-    // 1 − IoU, weighted by the centerness targets.
     let pd = dist.index_select(&idx, 0).map_err(&t)?;
+    let weight_sum: f32 = ctr_t.iter().sum();
+    let weighted_mean = |per_row: Tensor| -> candle_core::Result<Tensor> {
+        per_row.mul(&ctr_targets)?.sum_all()?.affine(1.0 / f64::from(weight_sum.max(1e-6)), 0.0)
+    };
+    if points {
+        // Offset L1, weighted by the Gaussian centerness targets.
+        let td = Tensor::from_vec(face_t, (n_pos, 3), &dev).map_err(&t)?;
+        let l1 = (&pd - &td).and_then(|d| d.abs()?.sum(1)?.affine(1.0 / OFFSET_LOSS_UNIT_M, 0.0)).and_then(weighted_mean).map_err(&t)?;
+        let total = ((&focal + &ctr_loss).and_then(|s| s + &l1)).map_err(&t)?;
+        let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
+        let focal_v = v(&focal)? - SEG_LOSS_WEIGHT as f32 * seg_v;
+        return Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&l1)?, seg: seg_v, total, n_pos });
+    }
+    // 1 − IoU, weighted by the centerness targets.
     let td = Tensor::from_vec(face_t, (n_pos, 6), &dev).map_err(&t)?;
     let col = |x: &Tensor, k: usize| x.narrow(1, k, 1);
     let extent = |x: &Tensor, axis: usize| -> candle_core::Result<Tensor> { col(x, 2 * axis)? + col(x, 2 * axis + 1)? };
@@ -94,26 +136,72 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
         inter.div(&union)?.flatten_all()
     })()
     .map_err(&t)?;
-    let weight_sum: f32 = ctr_t.iter().sum();
-    let bbox = iou
-        .affine(-1.0, 1.0)
-        .and_then(|l| l.mul(&ctr_targets)?.sum_all()?.affine(1.0 / f64::from(weight_sum.max(1e-6)), 0.0))
-        .map_err(&t)?;
+    let bbox = iou.affine(-1.0, 1.0).and_then(weighted_mean).map_err(&t)?;
     let total = ((&focal + &ctr_loss).and_then(|s| s + &bbox)).map_err(&t)?;
     let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
-    Ok(LossParts { focal: v(&focal)?, centerness: v(&ctr_loss)?, bbox: v(&bbox)?, total, n_pos })
+    let focal_v = v(&focal)? - SEG_LOSS_WEIGHT as f32 * seg_v;
+    Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&bbox)?, seg: seg_v, total, n_pos })
+}
+
+/// The auxiliary segmentation's mean cross-entropy over the labelled rows of the levels that have both
+/// segmentation logits and labels; `None` when no row is labelled.
+fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<Tensor>, DetectorError> {
+    let t = tensor_err("fcaf3d_loss (segmentation)");
+    let mut parts = Vec::new();
+    let mut count = 0usize;
+    for (l, tg) in levels.iter().zip(targets) {
+        let (Some(logits), false) = (&l.seg_logits, tg.seg_labels.is_empty()) else { continue };
+        if tg.seg_labels.len() != l.coords.len() {
+            return Err(DetectorError::Sparse { operation: "fcaf3d_loss", reason: "segmentation labels do not match the level".into() });
+        }
+        let classes = logits.dims().get(1).copied().unwrap_or(0);
+        let rows: Vec<u32> = (0..tg.seg_labels.len() as u32).filter(|&r| tg.seg_labels[r as usize] >= 0).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        if rows.iter().any(|&r| tg.seg_labels[r as usize] as usize >= classes) {
+            return Err(DetectorError::Sparse { operation: "fcaf3d_loss", reason: format!("a segmentation label ≥ {classes} classes") });
+        }
+        let k = rows.len();
+        let mut one_hot = vec![0f32; k * classes];
+        for (i, &r) in rows.iter().enumerate() {
+            one_hot[i * classes + tg.seg_labels[r as usize] as usize] = 1.0;
+        }
+        let idx = Tensor::from_vec(rows, k, &Device::Cpu).map_err(&t)?;
+        let x = logits.index_select(&idx, 0).map_err(&t)?;
+        let y = Tensor::from_vec(one_hot, (k, classes), &Device::Cpu).map_err(&t)?;
+        // −Σ y · log_softmax(x), with the row maximum taken out for stability.
+        let ce = (|| -> candle_core::Result<Tensor> {
+            let m = x.detach().max_keepdim(1)?;
+            let z = x.broadcast_sub(&m)?;
+            let lse = z.exp()?.sum_keepdim(1)?.log()?;
+            let log_p = z.broadcast_sub(&lse)?;
+            log_p.mul(&y)?.sum_all()?.neg()
+        })()
+        .map_err(&t)?;
+        parts.push(ce);
+        count += k;
+    }
+    let mut parts = parts.into_iter();
+    let Some(mut sum) = parts.next() else { return Ok(None) };
+    for p in parts {
+        sum = (sum + p).map_err(&t)?;
+    }
+    Ok(Some(sum.affine(1.0 / count as f64, 0.0).map_err(&t)?))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fcaf3d::assigner::assign;
+    use crate::fcaf3d::assigner::assign_for;
     use crate::fcaf3d::optim::AdamW;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
     use crate::fcaf3d::{voxelize, Fcaf3d, Fcaf3dConfig};
     use crate::sparse::{CoordinateManager, SparseTensor};
 
-    fn tiny() -> (Fcaf3d, SparseTensor, Vec<Vec<crate::fcaf3d::Aabb>>) {
+    /// A tiny network for `target` and one synthetic scene: its voxels, boxes, and per-voxel organ labels
+    /// (fruit where red dominates, leaf elsewhere).
+    fn tiny(target: crate::fcaf3d::Target) -> (Fcaf3d, SparseTensor, Vec<Vec<crate::fcaf3d::Aabb>>, Vec<i32>) {
         let config = Fcaf3dConfig {
             stem_channels: 8,
             channels: [8, 16, 16, 16],
@@ -121,60 +209,69 @@ mod tests {
             head_channels: 16,
             se_reduction: 4,
             prune_count: 2000,
+            target,
             ..Fcaf3dConfig::cpu()
         };
         let model = Fcaf3d::new(config).expect("model");
         let scene = synthetic_scene(&SceneConfig { n_clusters: 3, extent_m: 1.2, leaves_per_cluster: 2, ..SceneConfig::default() }, 3).expect("scene");
         let points: Vec<(u32, [f32; 3])> = scene.points.iter().map(|p| (0, *p)).collect();
-        let xs = voxelize(&points, &scene.colors, 0.01).expect("voxels");
-        (model, xs, vec![scene.boxes])
+        let (xs, kept) = crate::fcaf3d::voxelize_kept(&points, &scene.colors, 0.01).expect("voxels");
+        let labels = kept.iter().map(|&i| if scene.colors[i][0] > scene.colors[i][1] { 5 } else { 6 }).collect();
+        (model, xs, vec![scene.boxes], labels)
     }
 
-    fn loss_of(model: &Fcaf3d, xs: &SparseTensor, boxes: &[Vec<crate::fcaf3d::Aabb>]) -> LossParts {
+    fn loss_of(model: &Fcaf3d, xs: &SparseTensor, boxes: &[Vec<crate::fcaf3d::Aabb>], labels: &[i32]) -> LossParts {
         let cm = CoordinateManager::new();
         let levels = model.forward(xs, &cm, true).expect("forward");
         let c = &model.config;
-        let targets = assign(&levels, boxes, c.voxel_m, c.assigner_min_locations, c.assigner_top_k).expect("assign");
+        let mut targets = assign_for(c, &levels, boxes).expect("assign");
+        targets[0].seg_labels = crate::fcaf3d::assigner::seg_labels(&levels[0], xs.coords.coords(), labels, c.seg_classes);
         fcaf3d_loss(&levels, &targets).expect("loss")
     }
 
     #[test]
     fn fcaf3d_loss_gradients_are_finite_and_nonzero_for_every_parameter() {
-        let (model, xs, boxes) = tiny();
-        let parts = loss_of(&model, &xs, &boxes);
-        assert!(parts.n_pos >= boxes[0].len(), "{} positives", parts.n_pos);
-        for v in [parts.focal, parts.centerness, parts.bbox] {
-            assert!(v.is_finite() && v > 0.0, "{parts:?}");
-        }
-        let grads = parts.total.backward().expect("backward");
-        // The regression scale of a level without positives gets no gradient (only the IoU loss reaches it):
-        // picking-point boxes all sit on the finest level.
-        let n_levels = model.neck_head.scales.len();
-        let exempt: Vec<String> = (1..n_levels).map(|k| format!("head.scale{}", k + model.neck_head.first_level)).collect();
-        for (name, var) in model.named_vars() {
-            if exempt.contains(&name) {
-                continue;
+        for target in [crate::fcaf3d::Target::picking_point(), crate::fcaf3d::Target::Box] {
+            let (model, xs, boxes, labels) = tiny(target);
+            let parts = loss_of(&model, &xs, &boxes, &labels);
+            assert!(parts.n_pos >= boxes[0].len(), "{} positives", parts.n_pos);
+            for v in [parts.focal, parts.centerness, parts.bbox, parts.seg] {
+                assert!(v.is_finite() && v > 0.0, "{parts:?}");
             }
-            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}"));
-            let g = g.flatten_all().and_then(|g| g.to_vec1::<f32>()).expect("vec");
-            assert!(g.iter().all(|x| x.is_finite()), "{name}: non-finite gradient");
-            assert!(g.iter().any(|x| *x != 0.0), "{name}: all-zero gradient");
+            let grads = parts.total.backward().expect("backward");
+            // Box targets: the regression scale of a level without positives gets no gradient (only the IoU
+            // loss reaches it), and picking-point boxes all sit on the finest level. Point targets have
+            // positives on every level.
+            let n_levels = model.neck_head.scales.len();
+            let exempt: Vec<String> = match target {
+                crate::fcaf3d::Target::Box => (1..n_levels).map(|k| format!("head.scale{}", k + model.neck_head.first_level)).collect(),
+                crate::fcaf3d::Target::Point { .. } => Vec::new(),
+            };
+            for (name, var) in model.named_vars() {
+                if exempt.contains(&name) {
+                    continue;
+                }
+                let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{target:?}: no gradient for {name}"));
+                let g = g.flatten_all().and_then(|g| g.to_vec1::<f32>()).expect("vec");
+                assert!(g.iter().all(|x| x.is_finite()), "{name}: non-finite gradient");
+                assert!(g.iter().any(|x| *x != 0.0), "{target:?}: {name}: all-zero gradient");
+            }
         }
     }
 
     #[test]
-    /// 30 AdamW steps (lr 1e-3, wd 1e-4, clip 10) on one fixed scene cut its loss by ≥ 20 %.
+    /// 40 AdamW steps (lr 1e-3, wd 1e-4, clip 10) on one fixed scene cut its loss by ≥ 20 %.
     fn fcaf3d_adamw_overfits_one_scene() {
-        let (model, xs, boxes) = tiny();
+        let (model, xs, boxes, labels) = tiny(crate::fcaf3d::Target::picking_point());
         let mut opt = AdamW::new(model.vars(), 1e-3, 1e-4, 10.0);
-        let first = loss_of(&model, &xs, &boxes);
+        let first = loss_of(&model, &xs, &boxes, &labels);
         let mut last = first.clone();
-        for _ in 0..30 {
-            let parts = loss_of(&model, &xs, &boxes);
+        for _ in 0..40 {
+            let parts = loss_of(&model, &xs, &boxes, &labels);
             opt.backward_step(&parts.total).expect("step");
             last = parts;
         }
-        let end = loss_of(&model, &xs, &boxes);
+        let end = loss_of(&model, &xs, &boxes, &labels);
         let (a, b) = (first.total.to_scalar::<f32>().expect("s"), end.total.to_scalar::<f32>().expect("s"));
         assert!(b.is_finite() && b < 0.8 * a, "loss {a} → {b} (last step {:?})", last.total.to_scalar::<f32>());
     }

@@ -7,7 +7,7 @@
 //! - [`backbone`]: stem + four stages of [`crate::sparse::SeResBlock`]s (MinkResNet).
 //! - [`neck_head`]: the generative neck with pruning and the shared anchor-free head.
 //! - [`model`]: [`Fcaf3d`], the whole network, and the voxelisation of its input.
-//! - [`assigner`]: FCAF3D's target assignment for tiny boxes.
+//! - [`assigner`]: FCAF3D's target assignment for tiny boxes, and the picking-point assignment by distance.
 //! - [`loss`]: focal + centerness BCE + IoU losses as candle ops.
 //! - [`optim`]: a minimal AdamW with global-norm clipping.
 //! - [`inference`]: scores, top-k, axis-aligned 3D NMS → [`crate::Detection`]s.
@@ -30,14 +30,14 @@ pub mod optim;
 pub mod scene;
 pub mod train;
 
-pub use assigner::{assign, LevelTargets};
+pub use assigner::{assign, assign_for, assign_points, LevelTargets};
 pub use backbone::Backbone;
 pub use boxes::Aabb;
-pub use config::{Fcaf3dConfig, InferenceConfig};
+pub use config::{Fcaf3dConfig, InferenceConfig, Target};
 pub use inference::detect;
 pub use loss::{fcaf3d_loss, LossParts};
-pub use model::{voxelize, Fcaf3d};
-pub use neck_head::{LevelOutput, NeckHead};
+pub use model::{voxelize, voxelize_kept, Fcaf3d};
+pub use neck_head::{LevelOutput, NeckHead, Regression};
 pub use optim::AdamW;
 pub use train::{Augmentation, DetectorSettings, Fcaf3dDetector, StepStats, TrainConfig, TrainSample};
 

@@ -84,19 +84,23 @@ impl Fcaf3d {
 /// Voxelises points `(batch, [x, y, z] metres)` with colours (`colors[i]` for point `i`) at `voxel_m`: one
 /// point per voxel (the first), features RGB / 255, `(n_voxels, 3)` at stride 1 (FCAF3D's input).
 pub fn voxelize(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) -> Result<SparseTensor, DetectorError> {
+    Ok(voxelize_kept(points, colors, voxel_m)?.0)
+}
+
+/// [`voxelize`], also returning per voxel the index of the point it kept (to carry per-point labels).
+pub fn voxelize_kept(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) -> Result<(SparseTensor, Vec<usize>), DetectorError> {
     if colors.len() != points.len() {
         return Err(DetectorError::Sparse { operation: "voxelize", reason: format!("{} colours for {} points", colors.len(), points.len()) });
     }
     let (coords, kept) = SparseCoords::from_points(points, voxel_m)?;
     let feats: Vec<f32> = kept.iter().flat_map(|&i| colors[i].map(|c| f32::from(c) / 255.0)).collect();
     let features = Tensor::from_vec(feats, (kept.len(), 3), &Device::Cpu).map_err(tensor_err("voxelize"))?;
-    SparseTensor::new(features, Arc::new(coords))
+    Ok((SparseTensor::new(features, Arc::new(coords))?, kept))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fcaf3d::assigner::assign;
     use crate::fcaf3d::loss::fcaf3d_loss;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
     use std::time::Instant;
@@ -165,7 +169,7 @@ mod tests {
                     let boxes = vec![vec![crate::fcaf3d::Aabb { center_m: [0.0; 3], size_m: [0.02, 0.02, 0.04] }]];
                     let fb = median_ms(3, || {
                         let levels = model.forward(&xs, &CoordinateManager::new(), true).expect("fwd");
-                        let t = assign(&levels, &boxes, 0.01, 4, 18).expect("assign");
+                        let t = crate::fcaf3d::assigner::assign_for(&model.config, &levels, &boxes).expect("assign");
                         let _ = fcaf3d_loss(&levels, &t).expect("loss").total.backward().expect("bwd");
                     });
                     let bb = median_ms(3, || {

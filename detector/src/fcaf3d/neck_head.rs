@@ -19,7 +19,7 @@ use std::sync::Arc;
 
 use candle_core::{Tensor, Var};
 
-use super::config::Fcaf3dConfig;
+use super::config::{Fcaf3dConfig, Target};
 use super::{const_var, kaiming_var, normal_var, tensor_err};
 use crate::error::DetectorError;
 use crate::sparse::{
@@ -51,6 +51,24 @@ pub struct OutBlock {
     pub bn: SparseBatchNorm,
 }
 
+/// What the regression head predicts on a level, by the network's [`Target`].
+#[derive(Clone, Debug)]
+pub enum Regression {
+    /// Face distances `[x−, x+, y−, y+, z−, z+]`, metres, `(n, 6)`, all > 0 (boxes).
+    FaceDistances(Tensor),
+    /// Offsets from the location to the picking point, metres, `(n, 3)` (picking points).
+    Offsets(Tensor),
+}
+
+impl Regression {
+    /// The tensor, whichever kind.
+    pub fn tensor(&self) -> &Tensor {
+        match self {
+            Self::FaceDistances(t) | Self::Offsets(t) => t,
+        }
+    }
+}
+
 /// What the head predicts on one level, for every voxel of that level.
 #[derive(Clone, Debug)]
 pub struct LevelOutput {
@@ -62,8 +80,11 @@ pub struct LevelOutput {
     pub cls_logits: Tensor,
     /// Centerness logits, `(n, 1)`.
     pub centerness_logits: Tensor,
-    /// Predicted face distances `[x−, x+, y−, y+, z−, z+]`, metres, `(n, 6)`, all > 0.
-    pub face_distances_m: Tensor,
+    /// The regression: face distances or offsets.
+    pub regression: Regression,
+    /// Organ-class logits of the auxiliary segmentation, `(n, seg_classes)`: on the finest level only, and
+    /// only when the network has the segmentation head.
+    pub seg_logits: Option<Tensor>,
 }
 
 /// The location of a voxel `c` at tensor stride `stride`: its cell's centre `(c + stride / 2) · voxel_m`,
@@ -88,8 +109,12 @@ pub struct NeckHead {
     pub cls: (Var, Var),
     /// Centerness head, `(head_channels, 1)`, and bias `(1,)`.
     pub centerness: (Var, Var),
-    /// Regression head, `(head_channels, 6)`, and bias `(6,)`.
+    /// Regression head, `(head_channels, k)`, and bias `(k,)`: k = 6 face distances or 3 offset components.
     pub regression: (Var, Var),
+    /// What the head is trained to find.
+    pub target: Target,
+    /// Auxiliary segmentation head on the finest level, `(head_channels, seg_classes)` and `(seg_classes,)`.
+    pub seg: Option<(Var, Var)>,
     /// Per head level the learned scale of the regression, `(1,)`, initialised to 1.
     pub scales: Vec<Var>,
     /// Voxels kept per sample when pruning.
@@ -127,7 +152,15 @@ impl NeckHead {
             out_blocks,
             cls: (normal_var(&[h, 1], 0.01, seed + 1001)?, const_var(&[1], CLASS_BIAS_INIT)?),
             centerness: (normal_var(&[h, 1], 0.01, seed + 1002)?, const_var(&[1], 0.0)?),
-            regression: (normal_var(&[h, 6], 0.01, seed + 1003)?, const_var(&[6], 0.0)?),
+            regression: {
+                let k = config.target.regression_outputs();
+                (normal_var(&[h, k], 0.01, seed + 1003)?, const_var(&[k], 0.0)?)
+            },
+            target: config.target,
+            seg: match config.seg_classes {
+                0 => None,
+                k => Some((normal_var(&[h, k], 0.01, seed + 1004)?, const_var(&[k], 0.0)?)),
+            },
             scales: (0..n_levels).map(|_| const_var(&[1], 1.0)).collect::<Result<_, _>>()?,
             prune_count: config.prune_count,
             voxel_m: config.voxel_m,
@@ -166,7 +199,13 @@ impl NeckHead {
             let ob = &self.out_blocks[k];
             let o = conv(&x, ob.conv.as_tensor(), KernelShape::K3, ConvStride::One, cm)?;
             let f = ob.bn.forward(&o.features, train)?.elu(1.0).map_err(&t)?;
-            outputs.push(self.head(&f, o.coords.clone(), self.strides[i], &self.scales[k])?);
+            let mut out = self.head(&f, o.coords.clone(), self.strides[i], &self.scales[k])?;
+            if i == self.first_level {
+                if let Some((w, b)) = &self.seg {
+                    out.seg_logits = Some(f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor())).map_err(&t)?);
+                }
+            }
+            outputs.push(out);
         }
         outputs.reverse();
         Ok(outputs)
@@ -179,9 +218,13 @@ impl NeckHead {
         let cls_logits = lin(&self.cls).map_err(&t)?;
         let centerness_logits = lin(&self.centerness).map_err(&t)?;
         let unit = f64::from(stride) * f64::from(self.voxel_m);
-        let face_distances_m =
-            lin(&self.regression).and_then(|r| r.broadcast_mul(scale.as_tensor())).and_then(|r| r.exp()).and_then(|d| d.affine(unit, 0.0)).map_err(&t)?;
-        Ok(LevelOutput { stride, coords, cls_logits, centerness_logits, face_distances_m })
+        let scaled = lin(&self.regression).and_then(|r| r.broadcast_mul(scale.as_tensor())).map_err(&t)?;
+        let regression = match self.target {
+            Target::Box => Regression::FaceDistances(scaled.exp().and_then(|d| d.affine(unit, 0.0)).map_err(&t)?),
+            // Offsets are signed: linear in the level's cell size.
+            Target::Point { .. } => Regression::Offsets(scaled.affine(unit, 0.0).map_err(&t)?),
+        };
+        Ok(LevelOutput { stride, coords, cls_logits, centerness_logits, regression, seg_logits: None })
     }
 
     /// FCAF3D's pruning, keeping observed voxels, applied to the generative transposed conv's output `u`
@@ -249,6 +292,10 @@ impl NeckHead {
             v.push((format!("head.{name}.weight"), w));
             v.push((format!("head.{name}.bias"), b));
         }
+        if let Some((w, b)) = &self.seg {
+            v.push(("head.seg.weight".to_string(), w));
+            v.push(("head.seg.bias".to_string(), b));
+        }
         for (k, s) in self.scales.iter().enumerate() {
             v.push((format!("head.scale{}", k + self.first_level), s));
         }
@@ -269,15 +316,17 @@ impl NeckHead {
     }
 }
 
-/// Class logits `(n,)`, centerness logits `(n,)` and face distances `(n, 6)` of a level, on the host.
-pub(crate) type HostLevel = (Vec<f32>, Vec<f32>, Vec<[f32; 6]>);
+/// Class logits `(n,)`, centerness logits `(n,)` and the regression `(n, k)` of a level, on the host.
+pub(crate) type HostLevel = (Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
 
-/// Host copies of a level's predictions: class and centerness logits `(n,)` and face distances `(n, 6)`.
+/// Host copies of a level's predictions: class and centerness logits `(n,)` and the regression rows (6 face
+/// distances or 3 offset components, metres).
 pub(crate) fn level_to_host(l: &LevelOutput) -> Result<HostLevel, DetectorError> {
     let t = tensor_err("LevelOutput::to_host");
     let cls = l.cls_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
     let ctr = l.centerness_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
-    let d = l.face_distances_m.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
-    let d = d.chunks_exact(6).map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]]).collect();
-    Ok((cls, ctr, d))
+    let r = l.regression.tensor();
+    let k = r.dims().get(1).copied().unwrap_or(1).max(1);
+    let d = r.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
+    Ok((cls, ctr, d.chunks_exact(k).map(<[f32]>::to_vec).collect()))
 }

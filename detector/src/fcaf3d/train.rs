@@ -9,12 +9,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::assigner::assign;
+use super::assigner::{assign_for, seg_labels};
 use super::boxes::Aabb;
 use super::config::InferenceConfig;
 use super::inference::detect;
 use super::loss::fcaf3d_loss;
-use super::model::{voxelize, Fcaf3d};
+use super::model::{voxelize, voxelize_kept, Fcaf3d};
 use super::optim::AdamW;
 use crate::detection::Detection;
 use crate::error::DetectorError;
@@ -30,16 +30,21 @@ pub struct TrainSample {
     pub colors: Vec<[u8; 3]>,
     /// Ground-truth boxes, metres, centred on the visible targets' picking points.
     pub boxes: Vec<Aabb>,
+    /// Organ label per point (the simulator's codes, −1 unlabelled) for the auxiliary segmentation; empty
+    /// when the cloud is unlabelled.
+    pub labels: Vec<i32>,
 }
 
 impl TrainSample {
-    /// A sample from a cloud and the picking points of its targets, each given a box of `box_size_m`.
+    /// A sample from a cloud (with its organ labels, if it has them) and the picking points of its targets,
+    /// each given a box of `box_size_m`.
     #[must_use]
     pub fn from_cloud(cloud: &PointCloud, picking_points_m: &[[f32; 3]], box_size_m: [f32; 3]) -> Self {
         Self {
             points: cloud.positions.iter().map(|p| p.to_array()).collect(),
             colors: cloud.colors.clone(),
             boxes: picking_points_m.iter().map(|&c| Aabb { center_m: c, size_m: box_size_m }).collect(),
+            labels: cloud.labels.clone().unwrap_or_default(),
         }
     }
 }
@@ -107,6 +112,7 @@ impl Augmentation {
             points: sample.points.iter().map(|&p| map(p)).collect(),
             colors: sample.colors.clone(),
             boxes: sample.boxes.iter().map(|b| Aabb { center_m: map(b.center_m), size_m: b.size_m }).collect(),
+            labels: sample.labels.clone(),
         }
     }
 }
@@ -199,8 +205,11 @@ pub struct StepStats {
     pub focal: f32,
     /// Centerness BCE.
     pub centerness: f32,
-    /// 1 − IoU box loss.
+    /// Regression loss: 1 − IoU (boxes) or offset L1 (picking points).
     pub bbox: f32,
+    /// Auxiliary segmentation cross-entropy (0 without the segmentation head or labels).
+    #[serde(default)]
+    pub seg: f32,
     /// Positive locations in the batch.
     pub n_pos: usize,
     /// Ground-truth boxes in the batch.
@@ -227,10 +236,15 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
         return Err(DetectorError::EmptyCloud { operation: "train_step", input: "sample" });
     }
     let (pts, cols) = batch_points(batch);
-    let xs = voxelize(&pts, &cols, model.config.voxel_m)?;
+    let (xs, kept) = voxelize_kept(&pts, &cols, model.config.voxel_m)?;
     let levels = model.forward(&xs, &CoordinateManager::new(), true)?;
     let boxes: Vec<Vec<Aabb>> = batch.iter().map(|s| s.boxes.clone()).collect();
-    let targets = assign(&levels, &boxes, model.config.voxel_m, model.config.assigner_min_locations, model.config.assigner_top_k)?;
+    let mut targets = assign_for(&model.config, &levels, &boxes)?;
+    if model.config.seg_classes > 0 && batch.iter().all(|s| s.labels.len() == s.points.len()) {
+        let labels: Vec<i32> = batch.iter().flat_map(|s| s.labels.iter().copied()).collect();
+        let voxel_labels: Vec<i32> = kept.iter().map(|&i| labels[i]).collect();
+        targets[0].seg_labels = seg_labels(&levels[0], xs.coords.coords(), &voxel_labels, model.config.seg_classes);
+    }
     let parts = fcaf3d_loss(&levels, &targets)?;
     let loss = parts.total.to_scalar::<f32>().map_err(super::tensor_err("train_step"))?;
     if !loss.is_finite() {
@@ -242,6 +256,7 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
         focal: parts.focal,
         centerness: parts.centerness,
         bbox: parts.bbox,
+        seg: parts.seg,
         n_pos: parts.n_pos,
         n_boxes: boxes.iter().map(Vec::len).sum(),
         grad_norm,
@@ -340,7 +355,7 @@ mod tests {
     #[test]
     fn fcaf3d_augmentation_is_seeded_rigid_up_to_scale_and_moves_boxes_with_points() {
         let s = synthetic_scene(&SceneConfig::default(), 5).expect("scene");
-        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone() };
+        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone(), labels: Vec::new() };
         let aug = Augmentation::paper();
         let a = aug.apply(&sample, 9);
         assert_eq!(a, aug.apply(&sample, 9));
@@ -362,7 +377,7 @@ mod tests {
         let config = Fcaf3dConfig { channels: [8, 16, 16, 16], stem_channels: 8, head_channels: 16, blocks: [1, 1, 1, 1], ..Fcaf3dConfig::cpu() };
         let model = Fcaf3d::new(config).expect("model");
         let s = synthetic_scene(&SceneConfig::default(), 2).expect("scene");
-        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone() };
+        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone(), labels: Vec::new() };
         let mut opt = AdamW::new(model.vars(), 3e-3, 1e-4, 10.0);
         let first = train_step(&model, &mut opt, &[&sample]).expect("step");
         assert!(first.n_pos > 0 && first.n_boxes == s.boxes.len());
