@@ -620,6 +620,36 @@ mod tests {
     use super::*;
 
     #[test]
+    fn mix_draws_each_scene_its_conditions_and_builds_their_scenarios() {
+        let mixed = Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenarios/paper-mix.toml")).expect("paper-mix");
+        let mix = mixed.mix.clone().expect("[mix]");
+        let draws: Vec<Conditions> = (0..300).map(|i| mixed.scene_conditions(101, i)).collect();
+        assert_eq!(draws, (0..300).map(|i| mixed.scene_conditions(101, i)).collect::<Vec<_>>(), "not deterministic");
+        for (list, pick) in [(&mix.cultivars, 0), (&mix.winds, 1), (&mix.ambients, 2)] {
+            for value in list {
+                let n = draws.iter().filter(|c| [&c.cultivar, &c.wind, &c.ambient][pick] == value).count();
+                assert!(n * list.len() > 300 / 2, "`{value}` drawn {n} times of 300");
+            }
+        }
+        // Another cultivar's preset, under the scenario's own [scene] keys.
+        let fz = mixed.with_conditions(&Conditions { cultivar: "feizixiao".into(), wind: "gusty".into(), ambient: "sunlight".into() }).expect("variant");
+        assert_eq!((fz.cultivar.as_str(), fz.physics.wind.as_str(), fz.sensor.ambient.as_str()), ("feizixiao", "gusty", "sunlight"));
+        assert!(fz.mix.is_none());
+        let direct = Scenario::from_toml_str(&PAPER_TOML.replace("cultivar = \"huaizhi\"", "cultivar = \"feizixiao\""), "t").expect("feizixiao");
+        assert_eq!(fz.scene, direct.scene, "the variant's [scene] differs from the same scenario written for feizixiao");
+        assert_ne!(fz.scene, mixed.scene);
+        // A bad list entry is refused when the scenario loads, naming the mix.
+        let bad = PAPER_TOML.to_string() + "\n[mix]\nwinds = [\"storm\"]\n";
+        let e = Scenario::from_toml_str(&bad, "t").expect_err("must be refused").to_string();
+        assert!(e.contains("mix") && e.contains("wind"), "{e}");
+        // Without [mix], a scene's conditions are the scenario's own.
+        let paper = Scenario::load("paper").expect("paper");
+        assert_eq!(paper.scene_conditions(1, 5), paper.conditions());
+        let e = Scenario::from_toml_str(&PAPER_TOML.replace("aim_error_m = 0.03", "aim_error_m = 0.5"), "t").expect_err("refused").to_string();
+        assert!(e.contains("capture.aim_error_m"), "{e}");
+    }
+
+    #[test]
     fn cultivar_presets_apply_and_scenario_keys_override() {
         let s = Scenario::from_toml_str("name = \"x\"\n[scene]\ncultivar = \"feizixiao\"\nfruits_max = 12\n", "t.toml")
             .expect("feizixiao");

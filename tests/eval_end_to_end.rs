@@ -54,6 +54,24 @@ fn quick_eval_report_is_complete_and_deterministic() {
     assert!(html(&a) == html(&c), "report.html differs when X̂ comes from the hand-eye cache");
     let md = |d: &Path| std::fs::read(d.join("report.md")).expect("report.md");
     assert!(md(&a) == md(&b), "report.md differs between 1 and 2 threads");
+    for name in ["targets.jsonl", "detections.jsonl"] {
+        let f = |d: &Path| std::fs::read(d.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(f(&a) == f(&b), "{name} differs between 1 and 2 threads");
+        let text = String::from_utf8(f(&a)).expect("UTF-8");
+        for line in text.lines() {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("{name}: {e}: {line}"));
+            assert!(v["scene_seed"].is_u64(), "{name}: {line}");
+        }
+        assert!(!text.is_empty(), "{name} is empty");
+    }
+    // Every target of the run is a line of targets.jsonl; every FN of the report has a reason.
+    let report: serde_json::Value = serde_json::from_slice(&bytes_a).expect("valid JSON");
+    let targets = std::fs::read_to_string(a.join("targets.jsonl")).expect("targets.jsonl");
+    assert_eq!(targets.lines().count() as u64, report["targets"]["total"].as_u64().expect("targets.total"));
+    let reasons: u64 = report["breakdown"]["fn_reasons"].as_object().expect("fn_reasons").values().flat_map(|m| m.as_object().expect("map").values()).map(|v| v.as_u64().expect("count")).sum();
+    assert_eq!(reasons, report["overall"]["fn"].as_u64().expect("overall.fn"));
+    let kinds: u64 = report["breakdown"]["fp_kinds"].as_object().expect("fp_kinds").values().flat_map(|m| m.as_object().expect("map").values()).map(|v| v.as_u64().expect("count")).sum();
+    assert_eq!(kinds, report["overall"]["fp"].as_u64().expect("overall.fp"));
     let he = |d: &Path| std::fs::read(d.join("handeye").join("calibration_0.json")).expect("handeye/calibration_0.json");
     assert!(he(&a) == he(&b) && he(&a) == he(&c), "hand-eye reports differ");
 

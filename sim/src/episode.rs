@@ -279,6 +279,27 @@ pub fn capture(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn aim_points_scatter_by_their_sigma_and_zero_aims_at_the_target() {
+        use rand::SeedableRng;
+        let target = Vec3::new(0.97, 0.0, 0.3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        assert_eq!(aim_point(target, 0.0, &mut rng), target);
+        let errors: Vec<Vec3> = (0..4000).map(|_| aim_point(target, 0.03, &mut rng) - target).collect();
+        for axis in 0..3 {
+            let v: Vec<f64> = errors.iter().map(|e| f64::from(e[axis])).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+            assert!(mean.abs() < 0.002 && (sd - 0.03).abs() < 0.002, "axis {axis}: mean {mean}, σ {sd}");
+        }
+        let again: Vec<Vec3> = {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let _ = aim_point(target, 0.0, &mut rng);
+            (0..4000).map(|_| aim_point(target, 0.03, &mut rng) - target).collect()
+        };
+        assert_eq!(errors, again, "same seed, same aim points");
+    }
     use crate::physics::simulate_sway;
     use scenes::SceneConfig;
 

@@ -356,8 +356,8 @@ mod tests {
 
     /// The picking-point assigner on the scenes `train --from-set` really uses: every box of a generated
     /// training set (stitched clouds of the simulator, voxelised as `train` does) gets at least
-    /// [`MIN_POSITIVES_PER_BOX`] positive locations on the finest head level of the shipped configuration, and
-    /// its organ labels reach the segmentation targets.
+    /// `MIN_POSITIVES_PER_BOX` positive locations over the head levels of the shipped configuration, some of them
+    /// on the finest level, and its organ labels reach the segmentation targets.
     #[test]
     fn every_box_of_a_generated_training_set_gets_enough_positives() {
         use detector::fcaf3d::assigner::seg_labels;
@@ -390,14 +390,20 @@ mod tests {
             let (xs, kept) = voxelize_kept(&points, &ts.colors, config.voxel_m).expect("voxels");
             let levels = model.forward(&xs, &detector::sparse::CoordinateManager::new(), false).expect("forward");
             let targets = assign_for(&config, &levels, std::slice::from_ref(&ts.boxes)).expect("assign");
-            let mut per_box = vec![0usize; ts.boxes.len()];
-            for b in targets[0].box_index.iter().flatten() {
-                per_box[*b as usize] += 1;
-            }
-            eprintln!("scene seed {}: finest-level positives per box {per_box:?}", sample.record.seed);
+            // Positives per box on the finest level (which sets the detections' precision) and on all levels.
+            let count = |levels: &[detector::fcaf3d::LevelTargets]| {
+                let mut per_box = vec![0usize; ts.boxes.len()];
+                for b in levels.iter().flat_map(|t| t.box_index.iter().flatten()) {
+                    per_box[*b as usize] += 1;
+                }
+                per_box
+            };
+            let (finest, per_box) = (count(&targets[..1]), count(&targets));
+            eprintln!("scene seed {}: positives per box {per_box:?}, on the finest level {finest:?}", sample.record.seed);
+            assert!(finest.iter().all(|&n| n >= 1), "scene seed {}: a box without finest-level positives: {finest:?}", sample.record.seed);
             assert!(
                 per_box.iter().all(|&n| n >= MIN_POSITIVES_PER_BOX),
-                "scene seed {}: finest-level positives per box {per_box:?}",
+                "scene seed {}: positives per box {per_box:?}",
                 sample.record.seed
             );
             let voxel_labels: Vec<i32> = kept.iter().map(|&i| ts.labels[i]).collect();

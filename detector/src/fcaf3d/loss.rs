@@ -196,7 +196,7 @@ mod tests {
     use crate::fcaf3d::assigner::assign_for;
     use crate::fcaf3d::optim::AdamW;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
-    use crate::fcaf3d::{voxelize, Fcaf3d, Fcaf3dConfig};
+    use crate::fcaf3d::{Fcaf3d, Fcaf3dConfig};
     use crate::sparse::{CoordinateManager, SparseTensor};
 
     /// A tiny network for `target` and one synthetic scene: its voxels, boxes, and per-voxel organ labels

@@ -1,0 +1,45 @@
+//! The shipped fcaf3d-lychee weights keep their quality: the whole chain (scenes, captures, the paper's
+//! pipeline, the network with its shipped threshold, eval's matching) on a few fixed scenes must reach an
+//! overall F1 of at least [`F1_FLOOR`]. A broken or replaced checkpoint, or a change of the simulator or the
+//! pipeline that quietly degrades what the network sees, fails here.
+
+use std::process::Command;
+
+/// The floor on the overall F1 of the fixed scenes (issue 17: 0.7).
+const F1_FLOOR: f64 = 0.7;
+
+/// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the
+/// README's figures come from.
+const SEED: &str = "4242";
+
+#[test]
+fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let paper = std::fs::read_to_string(format!("{root}/assets/scenarios/paper.toml")).expect("paper.toml");
+    // The paper scenario, four scenes per level, one hand-eye calibration (the cost of a cold cache).
+    let scenario = paper.replace("scenes_per_level = 30", "scenes_per_level = 4").replace("calibrations = 3", "calibrations = 1");
+    assert!(scenario.contains("scenes_per_level = 4") && scenario.contains("calibrations = 1"), "paper.toml changed shape");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join("floor.toml");
+    std::fs::write(&file, scenario).expect("write scenario");
+    let out = dir.path().join("out");
+    let run = Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
+        .args(["eval", "--detector", "fcaf3d-lychee", "--no-progress", "--seed", SEED, "--scenario"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .env("LYCHEE_SIM_CACHE_DIR", dir.path().join("cache"))
+        .output()
+        .expect("run lychee-sim");
+    assert!(run.status.success(), "eval failed: {}", String::from_utf8_lossy(&run.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report.json")).expect("JSON");
+    let overall = &report["overall"];
+    let f1 = overall["f1"].as_f64().expect("overall.f1");
+    let targets = overall["targets"].as_u64().expect("overall.targets");
+    eprintln!(
+        "fcaf3d-lychee on {} fixed scenes: {targets} targets, TP {} FP {} FN {}, F1 {f1:.3}",
+        report["scenes"], overall["tp"], overall["fp"], overall["fn"]
+    );
+    assert!(targets >= 20, "only {targets} scored targets: too few to hold a floor");
+    assert!(f1 >= F1_FLOOR, "overall F1 {f1:.3} fell below the floor {F1_FLOOR} (TP {} FP {} FN {})", overall["tp"], overall["fp"], overall["fn"]);
+}

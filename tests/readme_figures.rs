@@ -1,0 +1,87 @@
+//! The README's result tables are the `report.json` files kept in `docs/results/`: every block between
+//! `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->` must be the table this test renders from
+//! that file, and every file there must be shown. `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures`
+//! rewrites the blocks from the files (after a new measurement is copied into `docs/results/`).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+const OPEN: &str = "<!-- results: ";
+const CLOSE: &str = "<!-- /results -->";
+
+/// The table of one `report.json`: per level and overall, counts, rates, the ±15 mm share and cut success.
+fn table(report: &serde_json::Value) -> String {
+    let mut s = String::from("| detector | seed | level | targets | TP | FP | FN | precision | recall | F1 | TPs within ±15 mm | cut success |\n");
+    s.push_str("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    let detector = report["detector"].as_str().unwrap_or("?");
+    let seed = &report["seed"];
+    for level in ["unobstructed", "slight", "severe", "overall"] {
+        let l = if level == "overall" { &report["overall"] } else { &report["levels"][level] };
+        let f = |k: &str| l[k].as_f64().unwrap_or(f64::NAN);
+        let name = if level == "overall" { "**overall**".to_string() } else { level.to_string() };
+        let _ = writeln!(
+            s,
+            "| {detector} | {seed} | {name} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} % | {:.3} |",
+            l["targets"],
+            l["tp"],
+            l["fp"],
+            l["fn"],
+            f("precision"),
+            f("recall"),
+            f("f1"),
+            100.0 * l["loc_error_m"]["within_15mm"].as_f64().unwrap_or(f64::NAN),
+            f("cut_success"),
+        );
+    }
+    s
+}
+
+/// The README with every results block rendered from its file, and the files it shows.
+fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
+    let mut out = String::new();
+    let mut shown = Vec::new();
+    let mut rest = readme;
+    while let Some(start) = rest.find(OPEN) {
+        let after = &rest[start + OPEN.len()..];
+        let name_end = after.find(" -->").expect("a results marker ends with ` -->`");
+        let name = after[..name_end].trim().to_string();
+        let body_start = start + OPEN.len() + name_end + " -->".len();
+        let close = rest[body_start..].find(CLOSE).unwrap_or_else(|| panic!("results block {name} is not closed"));
+        let bytes = std::fs::read(root.join(&name)).unwrap_or_else(|e| panic!("README shows {name}, which cannot be read: {e}"));
+        let report: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+        out.push_str(&rest[..body_start]);
+        out.push('\n');
+        out.push_str(&table(&report));
+        out.push_str(CLOSE);
+        rest = &rest[body_start + close + CLOSE.len()..];
+        shown.push(name);
+    }
+    out.push_str(rest);
+    (out, shown)
+}
+
+#[test]
+fn readme_tables_are_the_kept_reports() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).expect("README.md");
+    let (want, shown) = rendered(root, &readme);
+    if std::env::var("LYCHEE_SIM_BLESS").is_ok_and(|v| v == "1") {
+        std::fs::write(root.join("README.md"), &want).expect("rewrite README.md");
+        return;
+    }
+    let mut kept: Vec<String> = std::fs::read_dir(root.join("docs/results"))
+        .expect("docs/results")
+        .filter_map(|e| e.ok())
+        .map(|e| format!("docs/results/{}", e.file_name().to_string_lossy()))
+        .filter(|n| n.ends_with(".json"))
+        .collect();
+    kept.sort();
+    for k in &kept {
+        assert!(shown.contains(k), "{k} is kept but no README table shows it");
+    }
+    assert!(shown.len() >= 4, "the README shows {} result tables; both detectors on two seeds make 4", shown.len());
+    if want != readme {
+        let line = want.lines().zip(readme.lines()).position(|(a, b)| a != b).map_or(0, |i| i + 1);
+        panic!("README.md's result tables differ from docs/results/ (first at line {line}); re-measure, or bless with LYCHEE_SIM_BLESS=1");
+    }
+}
