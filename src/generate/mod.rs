@@ -205,9 +205,9 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
         if ctx.scenario.mix.is_some() {
             for &index in &todo {
                 let c = ctx.scenario.scene_conditions(opts.run_seed, index);
-                if !contexts.contains_key(&c) {
-                    let scenario = ctx.scenario.with_conditions(&c)?;
-                    contexts.insert(c, EvalContext::new(scenario)?);
+                if let std::collections::btree_map::Entry::Vacant(slot) = contexts.entry(c) {
+                    let scenario = ctx.scenario.with_conditions(slot.key())?;
+                    slot.insert(EvalContext::new(scenario)?);
                 }
             }
         }

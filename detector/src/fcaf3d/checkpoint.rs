@@ -157,7 +157,7 @@ mod tests {
         let pts: Vec<(u32, [f32; 3])> = s.points.iter().map(|p| (0, *p)).collect();
         let xs = voxelize(&pts, &s.colors, 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), true).expect("fwd");
-        let t = assign_for(&model.config, &levels, &[s.boxes.clone()]).expect("assign");
+        let t = assign_for(&model.config, &levels, std::slice::from_ref(&s.boxes)).expect("assign");
         let mut opt = AdamW::new(model.vars(), 1e-3, 1e-4, 10.0);
         opt.backward_step(&fcaf3d_loss(&levels, &t).expect("loss").total).expect("step");
 
