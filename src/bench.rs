@@ -425,6 +425,33 @@ pub fn bench_sparse_conv(voxels: usize, channels: usize, runs: usize, threads: O
     })
 }
 
+/// `bench fcaf3d`: the learned detector (`fcaf3d-lychee`, weights `weights` or the shipped ones) on one
+/// stitched cloud: `input` (a PLY in `base`) or, by default, the first scene of the default eval (captured
+/// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
+/// NMS; `n_out` is the number of input points.
+pub fn bench_fcaf3d(ctx: &EvalContext, input: Option<&std::path::Path>, weights: Option<&std::path::Path>, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
+    let det = match crate::detectors::SceneDetector::from_name(crate::detectors::LEARNED_NAME, ctx.scenario.detector.timeout(), weights)? {
+        crate::detectors::SceneDetector::Learned(d) => d,
+        _ => anyhow::bail!("bench fcaf3d: not the learned detector"),
+    };
+    let cloud = match input {
+        Some(path) => detector::ply::read_ply(path)?,
+        None => {
+            let estimates = crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?;
+            let x_hat = estimates.first().map(sim::calibration::CalibrationReport::flange_from_depth).context("no hand-eye calibration")?;
+            crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?.out.cloud_in_base
+        }
+    };
+    let cloud = detector::ObservedCloud::from_cloud(&cloud)?;
+    let n = cloud.len();
+    let (r, threads) = with_threads(threads, || time_median(runs, || {
+        det.detect(&cloud)?;
+        Ok(n)
+    }))?;
+    let (median_s, min_s, n_out) = r?;
+    Ok(BenchLine { name: "fcaf3d_lychee_detect".into(), median_s, min_s, runs, n_out, threads })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -443,30 +470,4 @@ mod tests {
         assert_eq!(r[0], glam::Vec3::new((x / n) as f32, (y / n) as f32, (1.0 / n) as f32));
         assert_eq!(r[7], glam::Vec3::new((-x / n) as f32, (-y / n) as f32, (1.0 / n) as f32));
     }
-}
-
-/// `bench fcaf3d`: the learned detector (`fcaf3d-lychee`, weights `weights` or the shipped ones) on one
-/// stitched cloud: `input` (a PLY in `base`) or, by default, the first scene of the default eval (captured
-/// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
-/// NMS; `n_out` is the number of input points.
-pub fn bench_fcaf3d(ctx: &EvalContext, input: Option<&std::path::Path>, weights: Option<&std::path::Path>, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
-    let det = match crate::detectors::SceneDetector::from_name(crate::detectors::LEARNED_NAME, ctx.scenario.detector.timeout(), weights)? {
-        crate::detectors::SceneDetector::Learned(d) => d,
-        _ => anyhow::bail!("bench fcaf3d: not the learned detector"),
-    };
-    let cloud = match input {
-        Some(path) => detector::ply::read_ply(path)?,
-        None => {
-            let estimates = crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?;
-            let x_hat = estimates.first().map(sim::calibration::CalibrationReport::flange_from_depth).context("no hand-eye calibration")?;
-            crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?.out.cloud_in_base
-        }
-    };
-    let n = cloud.len();
-    let (r, threads) = with_threads(threads, || time_median(runs, || {
-        det.detect(&cloud)?;
-        Ok(n)
-    }))?;
-    let (median_s, min_s, n_out) = r?;
-    Ok(BenchLine { name: "fcaf3d_lychee_detect".into(), median_s, min_s, runs, n_out, threads })
 }

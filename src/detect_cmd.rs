@@ -61,7 +61,7 @@ pub fn detect(
         }
         let filtered = detector::filter_view(&cloud, pipeline)?;
         let voxels = detector::voxel_down_sample(&filtered, pipeline.voxel_size_m)?;
-        return Ok((detector.detect(&voxels, 0)?, OutputFrame::InputCloud));
+        return Ok((detector.detect(&detector::ObservedCloud::from_cloud(&voxels)?, 0)?, OutputFrame::InputCloud));
     }
     let poses: Vec<Option<Isometry3<f64>>> = inputs
         .iter()
@@ -84,5 +84,5 @@ pub fn detect(
         .map(|(d, p)| detector::capture_io::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
         .collect::<Result<Vec<_>, _>>()?;
     let out = detector::run_pipeline(&frames, &flange_from_depth, pipeline)?;
-    Ok((detector.detect(&out.cloud_in_base, 0)?, frame))
+    Ok((detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?, frame))
 }

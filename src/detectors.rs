@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 
 use detector::fcaf3d::Fcaf3dDetector;
-use detector::{Detection, GeometricDetector, PointCloud};
+use detector::{Detection, GeometricDetector, ObservedCloud};
 
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
@@ -66,8 +66,9 @@ impl SceneDetector {
         }
     }
 
-    /// The detections of scene `scene_seed`'s cloud.
-    pub fn detect(&self, cloud_in_base: &PointCloud, scene_seed: u64) -> Result<Vec<Detection>> {
+    /// The detections of scene `scene_seed`'s cloud. The seed names the scene in error messages; no detector
+    /// is given it.
+    pub fn detect(&self, cloud_in_base: &ObservedCloud, scene_seed: u64) -> Result<Vec<Detection>> {
         match self {
             Self::Geometric(d) => Ok(d.detect(cloud_in_base)),
             Self::Learned(d) => d.detect(cloud_in_base).with_context(|| format!("scene seed {scene_seed}: {LEARNED_NAME}")),
@@ -85,7 +86,7 @@ mod tests {
         let d = SceneDetector::from_name(LEARNED_NAME, Duration::from_secs(1), None).expect("the shipped weights load");
         let SceneDetector::Learned(d) = d else { panic!("not the learned detector") };
         assert!((0.0..=1.0).contains(&d.min_score));
-        assert!(d.detect(&PointCloud::new()).expect("empty cloud").is_empty());
+        assert!(d.detect(&ObservedCloud::default()).expect("empty cloud").is_empty());
         let err = SceneDetector::from_name("geometric", Duration::from_secs(1), Some(&shipped_weights())).expect_err("weights refused");
         assert!(err.to_string().contains("takes none"));
         assert!(SceneDetector::from_name("fcaf3d", Duration::from_secs(1), None).is_err());

@@ -336,7 +336,8 @@ pub fn score_captured_scene(
         .filter(|c| (c.capture.valid_depth_pixels() as f64) < BLIND_VIEW_VALID_SHARE * c.capture.depth_mm.len() as f64)
         .count();
     let t3 = Instant::now();
-    let dets = ctx.detector.detect(&out.cloud_in_base, seed)?;
+    // The detector sees what the sensor observed; the cloud's truth labels stay here, for the scoring.
+    let dets = ctx.detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, seed)?;
     let t4 = Instant::now();
 
     // Ground truth for scoring is the scene as it is at the cut (the clusters may have swayed since the

@@ -1,14 +1,19 @@
 //! External detectors: `eval --detector cmd:"PROGRAM ARGS"` runs any program once per scene on the
 //! stitched, voxelised cloud and reads its picking points back (README, "External detectors").
 //!
-//! The contract, per scene:
-//! - a fresh temporary folder holds `cloud.ply` (binary little-endian PLY: `x y z` float metres in the arm base
-//!   frame, `red green blue` uchar) and is where the program writes `detections.json`;
+//! The contract, per scene (README, "External detectors", says what a program may rely on):
+//! - a fresh temporary folder holds `cloud.ply` (binary little-endian PLY with exactly `x y z` float metres in
+//!   the arm base frame and `red green blue` uchar: an [`ObservedCloud`], which has no truth to leak) and is
+//!   where the program writes `detections.json`;
 //! - the command line is split like a POSIX shell does (quotes, backslashes; no variables, globs or pipes);
-//!   the placeholders `{input}` and `{output}` are replaced by the two paths, and when neither appears the two
-//!   paths are appended as the last two arguments;
-//! - the environment also carries `LYCHEE_SIM_INPUT`, `LYCHEE_SIM_OUTPUT`, `LYCHEE_SIM_SCENE_SEED` and
-//!   `LYCHEE_SIM_FRAME=base`; stdout and stderr are captured (not shown) and the working folder is ours;
+//!   arguments naming an existing path relative to the caller's working folder are made absolute, since the
+//!   program runs elsewhere; the placeholders `{input}` and `{output}` are replaced by the two paths, and when
+//!   neither appears the two paths are appended as the last two arguments;
+//! - the program's working folder is a second, empty temporary folder;
+//! - its environment is the caller's without any `LYCHEE_SIM_*` variable, plus `LYCHEE_SIM_INPUT`,
+//!   `LYCHEE_SIM_OUTPUT`, `LYCHEE_SIM_FRAME=base` and `LYCHEE_SIM_SCENE_ID`, an opaque per-scene name keyed
+//!   by a secret drawn per run: it tells scenes apart but cannot rebuild one (the scene seed would);
+//! - stdout and stderr are captured into unnamed files (not shown);
 //! - the program must exit 0 within the time-out and leave a `detections.json` in the schema of
 //!   [`detector::write_detections_json`] (an array of objects with `picking_point_in_base`,
 //!   `box_center_in_base`, `box_size_m`, `score`, optional `stem_axis_in_base`); finite values, scores in (0, 1].
@@ -17,13 +22,15 @@
 //! file, or a malformed one — stops the eval with one line naming the scene seed, the command and the cause
 //! (with the last lines of its stderr), and no report is written: a run never scores a silently broken detector.
 
+use std::io::{Read, Seek};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use sha2::{Digest, Sha256};
 
-use detector::{Detection, PointCloud};
+use detector::{Detection, ObservedCloud};
 
 /// The prefix that names an external detector in `--detector` and `[detector] name`.
 pub const COMMAND_PREFIX: &str = "cmd:";
@@ -37,6 +44,24 @@ pub struct ExternalDetector {
     pub argv: Vec<String>,
     /// Wall-clock limit per scene.
     pub timeout: Duration,
+    /// The secret of this run's scene ids ([`ExternalDetector::scene_id`]), drawn from the OS at parse time.
+    scene_id_key: [u8; 32],
+}
+
+/// The environment variables an external program gets from us; every other `LYCHEE_SIM_*` is removed.
+pub const PROGRAM_ENV: [&str; 4] = ["LYCHEE_SIM_INPUT", "LYCHEE_SIM_OUTPUT", "LYCHEE_SIM_FRAME", "LYCHEE_SIM_SCENE_ID"];
+
+/// `arg` made absolute against `cwd` when it is a relative path to something that exists there (`argv[0]`
+/// only when it has a `/`: a bare program name is looked up on `PATH`).
+fn absolute_if_path(arg: String, is_program: bool, cwd: &Path) -> String {
+    let p = Path::new(&arg);
+    let looks_like_path = !is_program || arg.contains('/');
+    if looks_like_path && p.is_relative() && !arg.is_empty() && cwd.join(p).exists() {
+        if let Some(s) = cwd.join(p).to_str() {
+            return s.to_string();
+        }
+    }
+    arg
 }
 
 impl ExternalDetector {
@@ -50,20 +75,33 @@ impl ExternalDetector {
         if timeout.is_zero() {
             bail!("detector `cmd:{command_line}`: the time-out must be positive");
         }
-        Ok(Self { command_line: command_line.to_string(), argv, timeout })
+        let cwd = std::env::current_dir().context("the current folder cannot be read")?;
+        let argv = argv.into_iter().enumerate().map(|(i, a)| absolute_if_path(a, i == 0, &cwd)).collect();
+        Ok(Self { command_line: command_line.to_string(), argv, timeout, scene_id_key: rand::random() })
     }
 
-    /// Runs the program on `cloud_in_base` (scene `scene_seed`) and returns its detections.
-    pub fn detect(&self, cloud_in_base: &PointCloud, scene_seed: u64) -> Result<Vec<Detection>> {
+    /// The opaque id of scene `scene_seed` in this run: 16 hex digits of SHA-256(run secret ‖ seed). Distinct
+    /// scenes get distinct ids; without the secret, which never leaves this process, an id names no seed.
+    pub fn scene_id(&self, scene_seed: u64) -> String {
+        let digest = Sha256::new().chain_update(self.scene_id_key).chain_update(scene_seed.to_le_bytes()).finalize();
+        digest[..8].iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Runs the program on `cloud_in_base` (scene `scene_seed`, which names the scene in our error messages
+    /// only) and returns its detections.
+    pub fn detect(&self, cloud_in_base: &ObservedCloud, scene_seed: u64) -> Result<Vec<Detection>> {
         let what = || format!("scene seed {scene_seed}: detector `cmd:{}`", self.command_line);
-        let dir = tempfile::Builder::new()
-            .prefix("lychee-sim-detector-")
-            .tempdir()
-            .with_context(|| format!("{}: cannot create a temporary folder", what()))?;
+        let temp_dir = |prefix: &str| {
+            tempfile::Builder::new()
+                .prefix(prefix)
+                .tempdir()
+                .with_context(|| format!("{}: cannot create a temporary folder", what()))
+        };
+        let dir = temp_dir("lychee-sim-detector-")?;
+        let work_dir = temp_dir("lychee-sim-detector-cwd-")?;
         let input = dir.path().join("cloud.ply");
         let output = dir.path().join("detections.json");
-        detector::ply::write_ply(cloud_in_base, &input, detector::ply::PlyFormat::BinaryLittleEndian)
-            .with_context(what)?;
+        cloud_in_base.write_ply(&input).with_context(what)?;
         let (input_s, output_s) = (path_str(&input)?, path_str(&output)?);
         let mut argv = self.argv.clone();
         let placeholders = argv.iter().any(|a| a.contains("{input}") || a.contains("{output}"));
@@ -75,18 +113,26 @@ impl ExternalDetector {
             argv.push(input_s.to_string());
             argv.push(output_s.to_string());
         }
-        let stdout_path = dir.path().join("stdout.txt");
-        let stderr_path = dir.path().join("stderr.txt");
-        let mut child = Command::new(&argv[0])
+        // Unnamed files, not pipes: a chatty program cannot block on a full pipe while we wait for it, and
+        // nothing of them shows in a folder the program can list.
+        let stdout = tempfile::tempfile().with_context(what)?;
+        let mut stderr = tempfile::tempfile().with_context(what)?;
+        let mut command = Command::new(&argv[0]);
+        for (key, _) in std::env::vars_os() {
+            if key.to_str().is_some_and(|k| k.starts_with("LYCHEE_SIM_")) {
+                command.env_remove(key);
+            }
+        }
+        let mut child = command
             .args(&argv[1..])
-            .env("LYCHEE_SIM_INPUT", input_s)
-            .env("LYCHEE_SIM_OUTPUT", output_s)
-            .env("LYCHEE_SIM_SCENE_SEED", scene_seed.to_string())
-            .env("LYCHEE_SIM_FRAME", "base")
+            .current_dir(work_dir.path())
+            .env(PROGRAM_ENV[0], input_s)
+            .env(PROGRAM_ENV[1], output_s)
+            .env(PROGRAM_ENV[2], "base")
+            .env(PROGRAM_ENV[3], self.scene_id(scene_seed))
             .stdin(Stdio::null())
-            // Files, not pipes: a chatty program cannot block on a full pipe while we wait for it.
-            .stdout(std::fs::File::create(&stdout_path).with_context(what)?)
-            .stderr(std::fs::File::create(&stderr_path).with_context(what)?)
+            .stdout(stdout)
+            .stderr(stderr.try_clone().with_context(what)?)
             .spawn()
             .with_context(|| format!("{}: cannot start `{}`", what(), argv[0]))?;
         let start = Instant::now();
@@ -98,15 +144,15 @@ impl ExternalDetector {
                 // Best effort: the process may have exited between the poll and the kill.
                 let _ = child.kill();
                 let _ = child.wait();
-                bail!("{}: no result within the time-out of {:.1} s (killed){}", what(), self.timeout.as_secs_f64(), stderr_tail(&stderr_path));
+                bail!("{}: no result within the time-out of {:.1} s (killed){}", what(), self.timeout.as_secs_f64(), stderr_tail(&mut stderr));
             }
             std::thread::sleep(Duration::from_millis(5).max(start.elapsed() / 50).min(Duration::from_millis(50)));
         };
         if !status.success() {
-            bail!("{}: exited with {status}{}", what(), stderr_tail(&stderr_path));
+            bail!("{}: exited with {status}{}", what(), stderr_tail(&mut stderr));
         }
         let file = std::fs::File::open(&output)
-            .with_context(|| format!("{}: exited 0 but wrote no {}{}", what(), output.display(), stderr_tail(&stderr_path)))?;
+            .with_context(|| format!("{}: exited 0 but wrote no {}{}", what(), output.display(), stderr_tail(&mut stderr)))?;
         read_detections(std::io::BufReader::new(file)).with_context(what)
     }
 }
@@ -125,8 +171,11 @@ fn path_str(p: &Path) -> Result<&str> {
 }
 
 /// The last lines of the program's stderr, as a message suffix (empty when it wrote nothing).
-fn stderr_tail(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+fn stderr_tail(file: &mut std::fs::File) -> String {
+    let mut bytes = Vec::new();
+    // Best effort: a message without the tail beats no message.
+    let _ = file.rewind().and_then(|()| file.read_to_end(&mut bytes));
+    let text = String::from_utf8_lossy(&bytes);
     let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
     if lines.is_empty() {
         return String::new();
@@ -163,7 +212,7 @@ mod tests {
 
     #[test]
     fn parse_splits_like_a_shell_and_rejects_empty_commands() {
-        let d = ExternalDetector::parse(r#"python3 "my det.py" --radius 0.02"#, Duration::from_secs(5)).unwrap();
+        let d = ExternalDetector::parse(r#"python3 "my det.py" --radius 0.02"#, Duration::from_secs(5)).expect("parse");
         assert_eq!(d.argv, ["python3", "my det.py", "--radius", "0.02"]);
         assert!(ExternalDetector::parse("  ", Duration::from_secs(5)).is_err());
         assert!(ExternalDetector::parse("python3 'unclosed", Duration::from_secs(5)).is_err());
@@ -171,9 +220,29 @@ mod tests {
     }
 
     #[test]
+    fn scene_ids_tell_scenes_apart_and_change_with_the_run() {
+        let a = ExternalDetector::parse("true", Duration::from_secs(5)).expect("parse");
+        let b = ExternalDetector::parse("true", Duration::from_secs(5)).expect("parse");
+        let ids: std::collections::BTreeSet<String> = (0..100).map(|s| a.scene_id(s)).collect();
+        assert_eq!(ids.len(), 100);
+        assert!(ids.iter().all(|id| id.len() == 16 && id.chars().all(|c| c.is_ascii_hexdigit())));
+        assert_eq!(a.scene_id(7), a.scene_id(7));
+        assert_ne!(a.scene_id(7), b.scene_id(7), "the secret is drawn per run");
+    }
+
+    #[test]
+    fn relative_paths_that_exist_are_made_absolute_and_names_are_not() {
+        let d = ExternalDetector::parse("python3 assets/detectors/centroid.py --lift 0.05 ./no/such", Duration::from_secs(5)).expect("parse");
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        assert_eq!(d.argv[0], "python3");
+        assert_eq!(Path::new(&d.argv[1]), root.join("assets/detectors/centroid.py"));
+        assert_eq!(d.argv[2..], ["--lift", "0.05", "./no/such"]);
+    }
+
+    #[test]
     fn validate_rejects_unusable_detections() {
         let good = Detection::with_default_box([0.1, 0.2, 0.3], 0.5);
-        assert!(validate(&[good.clone()]).is_ok());
+        assert!(validate(std::slice::from_ref(&good)).is_ok());
         let mut d = good.clone();
         d.score = 0.0;
         assert!(validate(&[d]).is_err());

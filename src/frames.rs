@@ -22,8 +22,9 @@ pub fn detector_lens(l: &sensor_model::RationalLens) -> detector::RationalLens {
 /// A simulated capture as a `detector::CaptureFrame`, with the flange pose the controller reports.
 ///
 /// The capture's ground-truth instance image goes along as the frame's `instance_labels` (the same `u32`s,
-/// `u32::MAX` = nothing hit on both sides), so the stitched cloud says which object each point came from; the
-/// pipeline only carries them.
+/// `u32::MAX` = nothing hit on both sides), so the stitched cloud says which object each point came from, for
+/// the simulator's scoring and labelled sets; the pipeline only carries them, and a detector is given a
+/// `detector::ObservedCloud`, which cannot hold them.
 pub fn capture_frame(capture: &sensor_model::Capture, base_from_flange_measured: Isometry3<f64>) -> detector::CaptureFrame {
     // The two crates spell "no object" the same way; keep it so if either changes.
     const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture::NO_INSTANCE_LABEL);

@@ -349,7 +349,7 @@ pub fn top_view_svg(preview: &ScenePreview, match_radius_m: f32) -> Result<Strin
             *e = (p.z, *c);
         }
     }
-    let mut cells: Vec<((i64, i64), (f32, [u8; 3]))> = top.into_iter().collect();
+    let mut cells: Vec<_> = top.into_iter().collect();
     cells.sort_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
 
     let mut svg = String::new();

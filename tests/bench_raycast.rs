@@ -1,6 +1,6 @@
 //! `lychee-sim bench raycast` on the shared Open3D benchmark files (`../shared/bench/data/` from the repository
 //! root): the JSON line of each camera and its hit count against Open3D's; plus the one-line errors of bad
-//! camera files. Skipped, with a message, where the shared folder is absent.
+//! camera files. Skipped, with a message, where the bench data is absent; under `CI` that fails instead.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -8,14 +8,24 @@ use std::process::{Command, Output};
 /// Open3D 0.20's `cast_rays` hit counts on `mesh200k.ply` (shared/bench/README.md).
 const OPEN3D_HITS: [(&str, usize, u64); 2] = [("kinect_nfov_640x576", 368_640, 114_777), ("hd_1280x720", 921_600, 233_856)];
 
+/// The bench data folder (`$LYCHEE_SIM_BENCH_DATA`, else `../shared/bench/data`), by the rule of the detector
+/// crate's reference tests: absent, the test skips with the reason, and under `CI` fails unless the run
+/// declares it has none (`LYCHEE_SIM_BENCH_DATA=none`, set and printed by `.ci/run`).
 fn data_dir() -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench/data");
+    let d = match std::env::var_os("LYCHEE_SIM_BENCH_DATA") {
+        Some(d) if d == "none" => {
+            println!("skipped: this run declares no Open3D bench data (LYCHEE_SIM_BENCH_DATA=none)");
+            return None;
+        }
+        Some(d) => PathBuf::from(d),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench/data"),
+    };
     if d.join("mesh200k.ply").is_file() && d.join("camera.json").is_file() {
-        Some(d)
-    } else {
-        println!("skipped: {} (mesh200k.ply, camera.json) is absent", d.display());
-        None
+        return Some(d);
     }
+    assert!(std::env::var_os("CI").is_none(), "{} (mesh200k.ply, camera.json) is missing under CI", d.display());
+    println!("skipped: {} (mesh200k.ply, camera.json) is absent", d.display());
+    None
 }
 
 fn run(args: &[&str]) -> Output {

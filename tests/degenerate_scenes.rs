@@ -76,7 +76,7 @@ fn a_scene_with_every_target_hidden_has_no_scored_target() {
         }
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
         let raycaster = scenes::SceneRaycaster::new(&scene.mesh).expect("raycaster");
-        let thresholds = ctx.scenario.scene.occlusion.clone();
+        let thresholds = ctx.scenario.scene.occlusion;
         for t in &mut scene.targets {
             t.occlusion = Some(scenes::occlusion::measure_target(&scene.mesh, &raycaster, &views, t, &thresholds));
         }

@@ -1,5 +1,6 @@
 //! `eval --detector cmd:"PROGRAM ARGS"`: the example script detector is run per scene and scored; a program
-//! that fails, hangs or writes a malformed file stops the eval with a clear error and writes no report.
+//! that fails, hangs or writes a malformed file stops the eval with a clear error and writes no report; and an
+//! adversarial program (`tests/adversarial_detector.py`) finds no scene truth within its reach.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -55,6 +56,75 @@ fn script_detector_is_run_per_scene_and_scored() {
     let overall = &report["overall"];
     let detections = overall["tp"].as_u64().expect("tp") + overall["fp"].as_u64().expect("fp");
     assert_eq!(detections, 6, "one detection per scene expected: {overall}");
+}
+
+/// The scene seeds of an eval's `targets.jsonl`.
+fn scene_seeds(out: &Path) -> std::collections::BTreeSet<u64> {
+    let text = std::fs::read_to_string(out.join("targets.jsonl")).expect("targets.jsonl");
+    text.lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("JSON line")["scene_seed"].as_u64().expect("seed"))
+        .collect()
+}
+
+#[test]
+fn adversarial_detector_finds_no_scene_truth() {
+    let out = out_dir("ext-adversary");
+    let log = out_dir("ext-adversary-log");
+    std::fs::create_dir_all(&log).expect("mkdir");
+    let name = format!("cmd:python3 tests/adversarial_detector.py --log {}", log.display());
+    // The caller's own LYCHEE_SIM_* variables (here the cache folder, which holds the hand-eye reports) must
+    // not reach the program either.
+    let o = eval(&out, &["--detector", &name]);
+    assert!(o.status.success(), "the adversarial detector found scene truth, or the eval failed: {}", stderr(&o));
+    let seeds = scene_seeds(&out);
+    assert_eq!(seeds.len(), 6, "2 quick scenes × 3 levels");
+    let mut ids = std::collections::BTreeSet::new();
+    for entry in std::fs::read_dir(&log).expect("log folder") {
+        let seen: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.expect("entry").path()).expect("log")).expect("JSON");
+        let id = seen["scene_id"].as_str().expect("scene id").to_string();
+        for key in ["environment_numbers", "argument_numbers"] {
+            for n in seen[key].as_array().expect("numbers").iter().filter_map(serde_json::Value::as_u64) {
+                assert!(!seeds.contains(&n), "scene {id}: a scene seed ({n}) is in the program's {key}");
+            }
+        }
+        assert_eq!(seen["properties"], serde_json::json!(["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue"]));
+        assert!(ids.insert(id), "two scenes got the same id");
+    }
+    assert_eq!(ids.len(), 6, "one log per scene, each its own id");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report.json")).expect("JSON");
+    assert!(report["overall"]["tp"].as_u64().expect("tp") + report["overall"]["fp"].as_u64().expect("fp") > 0, "it was scored");
+}
+
+/// The adversary is no test that cannot fail: handed each leak it hunts for, it names it and exits 1.
+#[test]
+fn adversarial_detector_names_every_leak_it_is_handed() {
+    let dir = out_dir("ext-adversary-leaks");
+    let (input_dir, cwd) = (dir.join("in"), dir.join("cwd"));
+    std::fs::create_dir_all(&input_dir).expect("mkdir");
+    std::fs::create_dir_all(&cwd).expect("mkdir");
+    let cloud = detector::PointCloud::from_parts(vec![glam::Vec3::Z], vec![[200, 40, 50]])
+        .and_then(|c| c.with_instances(vec![3]))
+        .expect("cloud");
+    let input = input_dir.join("cloud.ply");
+    detector::write_ply(&cloud, &input, detector::PlyFormat::BinaryLittleEndian).expect("ply");
+    std::fs::write(input_dir.join("targets.json"), "[]").expect("targets");
+    std::fs::write(cwd.join("scene.json"), "{}").expect("scene");
+    let o = Command::new("python3")
+        .arg(root().join("tests/adversarial_detector.py"))
+        .arg(&input)
+        .arg(input_dir.join("detections.json"))
+        .current_dir(&cwd)
+        .env("LYCHEE_SIM_SCENE_SEED", "1234")
+        .env("LYCHEE_SIM_SCENE_ID", "1234")
+        .output()
+        .expect("run python3");
+    assert!(!o.status.success(), "the adversary missed every leak");
+    let e = stderr(&o);
+    for leak in ["int instance", "names a seed", "not in the contract", "plain number", "working folder", "targets.json"] {
+        assert!(e.contains(leak), "the adversary missed `{leak}`: {e}");
+    }
+    assert!(!input_dir.join("detections.json").exists());
 }
 
 #[test]

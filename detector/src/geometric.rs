@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cluster::euclidean_clusters;
 use crate::detection::{Detection, DEFAULT_BOX_SIZE_M};
-use crate::point_cloud::PointCloud;
+use crate::observed_cloud::ObservedCloud;
 
 /// Most stem candidates one line fit looks at (the nearest to the cluster axis); bounds the pair search at ~20k.
 const MAX_STEM_CANDIDATES: usize = 200;
@@ -131,9 +131,9 @@ impl GeometricConfig {
 /// The geometric baseline detector.
 ///
 /// ```
-/// use detector::{GeometricDetector, PointCloud};
+/// use detector::{GeometricDetector, ObservedCloud};
 /// let detector = GeometricDetector::default();
-/// assert!(detector.detect(&PointCloud::new()).is_empty());
+/// assert!(detector.detect(&ObservedCloud::default()).is_empty());
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct GeometricDetector {
@@ -181,14 +181,11 @@ impl GeometricDetector {
     /// fruit points and `stem = m / (m + score_stem_half_points) · (1 − 0.5 · rms / stem_inlier_distance_m)` for
     /// `m` stem inliers at RMS distance `rms`. So it lies in (0, 1), grows with the evidence, and a stem-backed
     /// detection outranks a fallback one of the same cluster size.
-    pub fn detect(&self, cloud_in_base: &PointCloud) -> Vec<Detection> {
+    pub fn detect(&self, cloud_in_base: &ObservedCloud) -> Vec<Detection> {
         let cfg = &self.config;
-        let n = cloud_in_base
-            .positions
-            .len()
-            .min(cloud_in_base.colors.len());
-        let positions = &cloud_in_base.positions[..n];
-        let colors = &cloud_in_base.colors[..n];
+        let n = cloud_in_base.len();
+        let positions = cloud_in_base.positions();
+        let colors = cloud_in_base.colors();
         let mut fruit = Vec::new();
         let mut other = Vec::new();
         for i in 0..n {
@@ -508,6 +505,7 @@ fn sort_detections(detections: &mut [Detection]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::point_cloud::PointCloud;
     use crate::voxel::voxel_down_sample;
 
     const FRUIT_RGB: [f32; 3] = [180.0, 40.0, 50.0];
@@ -582,7 +580,7 @@ mod tests {
 
     fn detect(cloud: &PointCloud) -> Vec<Detection> {
         let voxelised = voxel_down_sample(cloud, 0.01).expect("voxels");
-        GeometricDetector::default().detect(&voxelised)
+        GeometricDetector::default().detect(&ObservedCloud::from_cloud(&voxelised).expect("observed"))
     }
 
     #[test]
@@ -673,7 +671,7 @@ mod tests {
     #[test]
     fn nothing_from_empty_or_green_clouds() {
         assert!(GeometricDetector::default()
-            .detect(&PointCloud::new())
+            .detect(&ObservedCloud::default())
             .is_empty());
         let mut green = PointCloud::new();
         for i in 0..2000 {
@@ -689,12 +687,8 @@ mod tests {
         let mut stems = PointCloud::new();
         add_stem(&mut stems, Vec3::ZERO, Vec3::Z, 0.2);
         assert!(detect(&stems).is_empty());
-        // A malformed cloud (lengths differ, NaN points) does not panic.
-        let bad = PointCloud {
-            positions: vec![Vec3::NAN, Vec3::ZERO],
-            colors: vec![[200, 40, 50]],
-            ..PointCloud::default()
-        };
+        // NaN points do not panic (a cloud whose arrays differ in length cannot be observed at all).
+        let bad = ObservedCloud::new(vec![Vec3::NAN, Vec3::ZERO], vec![[200, 40, 50], [30, 120, 40]]).expect("observed");
         assert!(GeometricDetector::default().detect(&bad).is_empty());
     }
 

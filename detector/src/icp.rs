@@ -891,11 +891,6 @@ mod tests {
     // ---------------------------------------------------------------------------------------------------
     // The Open3D reference (shared/bench): point-to-point, 50k vs 50k, exactly 30 iterations.
 
-    /// `shared/bench/data`, beside the workspace (…/main/detector → …/shared).
-    fn bench_dir() -> std::path::PathBuf {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/bench")
-    }
-
     /// Test-only reader for the bench's binary little-endian PLY vertices: float `x y z`, any other scalar
     /// properties (the ICP pair has none, cloud300k has `red green blue` uchar) skipped.
     fn read_bench_positions(path: &std::path::Path) -> Option<Vec<Vec3>> {
@@ -962,14 +957,20 @@ mod tests {
         manifest: serde_json::Value,
     }
 
+    /// The bench ICP pair, or `None` where the bench data is absent ([`crate::bench_data_file`]); a file that is
+    /// there but unreadable fails the test.
     fn load_bench() -> Option<Bench> {
-        let data = bench_dir().join("data");
+        let manifest_path = crate::bench_data_file("manifest.json")?;
         let manifest: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(data.join("manifest.json")).ok()?)
-                .ok()?;
+            serde_json::from_str(&std::fs::read_to_string(&manifest_path).expect("manifest.json"))
+                .expect("manifest.json is JSON");
         let icp = &manifest["icp"];
-        let source = read_bench_positions(&data.join(icp["source"].as_str()?))?;
-        let target = read_bench_positions(&data.join(icp["target"].as_str()?))?;
+        let pair = |key: &str| {
+            let name = icp[key].as_str().expect("manifest names the ICP pair");
+            let path = crate::bench_data_file(name)?;
+            Some(read_bench_positions(&path).unwrap_or_else(|| panic!("{name} reads")))
+        };
+        let (source, target) = (pair("source")?, pair("target")?);
         // The source was moved by T_offset, so target_from_source is its inverse.
         let offset = isometry_from_rows(&icp["T_offset"]);
         let expected = offset.inverse();
@@ -1001,9 +1002,12 @@ mod tests {
         }
     }
 
-    /// Open3D's own 30-iteration transform, when the bench results sit beside the data.
+    /// Open3D's own 30-iteration transform, when its results file sits beside the data folder (the bench's
+    /// layout; an extra check, so its absence is no skip).
     fn open3d_transform() -> Option<Isometry3<f64>> {
-        let text = std::fs::read_to_string(bench_dir().join("open3d_results_1thread.json")).ok()?;
+        let manifest = crate::bench_data_file("manifest.json")?;
+        let results = manifest.parent()?.join("../open3d_results_1thread.json");
+        let text = std::fs::read_to_string(results).ok()?;
         let json: serde_json::Value = serde_json::from_str(&text).ok()?;
         let row = json["results"]
             .as_array()?
@@ -1015,7 +1019,6 @@ mod tests {
     #[test]
     fn matches_open3d_icp_on_the_bench_pair() {
         let Some(bench) = load_bench() else {
-            eprintln!("shared/bench/data not found; skipped");
             return;
         };
         assert_eq!((bench.source.len(), bench.target.len()), (50_000, 50_000));
@@ -1106,7 +1109,6 @@ mod tests {
     #[ignore = "timing; run by hand"]
     fn icp_bench_timing() {
         let Some(bench) = load_bench() else {
-            eprintln!("shared/bench/data not found; skipped");
             return;
         };
         let config = bench_config(&bench.manifest);

@@ -20,6 +20,7 @@ pub mod geometric;
 pub mod icp;
 pub mod lens;
 pub mod normals;
+pub mod observed_cloud;
 pub mod outlier;
 pub mod pipeline;
 pub mod ply;
@@ -44,6 +45,7 @@ pub use geometric::{GeometricConfig, GeometricDetector};
 pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
 pub use lens::RationalLens;
 pub use normals::{estimate_normals, orient_normals_towards_camera_location, NormalSearch};
+pub use observed_cloud::ObservedCloud;
 pub use outlier::remove_statistical_outlier;
 pub use pipeline::{filter_view, run_pipeline, PipelineConfig, PipelineOutput};
 pub use ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
@@ -70,23 +72,45 @@ mod tests {
     }
 }
 
-/// Checks against the Open3D reference figures of `shared/bench/README.md` (skipped when the data is absent).
+/// The Open3D benchmark files the reference tests compare against (not part of the repository): `name` in
+/// `$LYCHEE_SIM_BENCH_DATA`, else in the team's `shared/bench/data` beside the workspace. Where the file is
+/// missing a test skips with the reason, except under `CI`, where it fails: a test whose input vanished must
+/// not pass quietly. The one way out under CI is a run that declares it has no bench data
+/// (`LYCHEE_SIM_BENCH_DATA=none`, which `.ci/run` sets, and prints, when the folder is absent).
+#[cfg(test)]
+pub(crate) fn bench_data_file(name: &str) -> Option<std::path::PathBuf> {
+    let dir = match std::env::var_os("LYCHEE_SIM_BENCH_DATA") {
+        Some(d) if d == "none" => {
+            eprintln!("skipped: this run declares no Open3D bench data (LYCHEE_SIM_BENCH_DATA=none)");
+            return None;
+        }
+        Some(d) => std::path::PathBuf::from(d),
+        None => std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/bench/data"),
+    };
+    let path = dir.join(name);
+    if path.is_file() {
+        return Some(path);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{} is missing under CI (set LYCHEE_SIM_BENCH_DATA to the Open3D bench data, or to `none` to declare there is none)",
+        path.display()
+    );
+    eprintln!("skipped: {} is absent (the Open3D bench data is not part of the repository)", path.display());
+    None
+}
+
+/// Checks against the Open3D reference figures of `shared/bench/README.md` (see [`bench_data_file`]).
 #[cfg(test)]
 mod open3d_reference {
     use crate::{read_ply, remove_statistical_outlier, voxel_down_sample, ColorFilter};
 
     #[test]
     fn matches_open3d_counts_on_cloud300k() {
-        // The workspace sits beside shared/ (…/main/detector → …/shared).
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/bench/data/cloud300k.ply"
-        );
-        if !std::path::Path::new(path).exists() {
-            eprintln!("bench data not found; skipped");
+        let Some(path) = crate::bench_data_file("cloud300k.ply") else {
             return;
-        }
-        let cloud = read_ply(std::path::Path::new(path)).expect("cloud300k.ply reads");
+        };
+        let cloud = read_ply(&path).expect("cloud300k.ply reads");
         assert_eq!(cloud.len(), 300_000);
         assert_eq!(ColorFilter::default().apply(&cloud).1.len(), 83_080);
         let voxels = voxel_down_sample(&cloud, 0.01).expect("voxels");

@@ -36,6 +36,9 @@ const COORD_BITS: u32 = 21;
 /// The largest cell coordinate: coordinates run 1 ..= `MAX_COORD` so that a block (±1) never leaves the key.
 const MAX_COORD: u32 = (1 << COORD_BITS) - 2;
 
+/// One task's answers: (point, mean distance) pairs and the points left for the k-d tree.
+type CellAnswers = (Vec<(u32, f64)>, Vec<usize>);
+
 /// The mean distance (m, f64) from each point of `positions` to its `k` nearest points, itself included (fewer
 /// when the cloud has fewer than `k` points), in `positions` order; one point's distances are summed in
 /// ascending order, as Open3D does. `index` must be a [`PointIndex`] over `positions`. Exact: the same values
@@ -48,7 +51,7 @@ pub(crate) fn knn_mean_distances(positions: &[Vec3], index: &PointIndex, k: NonZ
     };
     let cells: Vec<usize> = (0..grid.cell_keys.len()).collect();
     // Each task answers the points of its cells as (point, value) pairs and lists the ones left for the tree.
-    let parts: Vec<(Vec<(u32, f64)>, Vec<usize>)> = cells
+    let parts: Vec<CellAnswers> = cells
         .par_chunks(CELL_CHUNK)
         .map(|chunk| {
             let mut scratch = Scratch::default();
@@ -324,7 +327,7 @@ mod tests {
             })
             .collect();
         pts.extend((0..n / 50).map(|i| Vec3::new(unit(7 * i), unit(7 * i + 1) + 1.0, unit(7 * i + 2)) * 0.6));
-        pts.extend(std::iter::repeat(Vec3::new(0.0, 1.1, 0.7)).take(30));
+        pts.extend(std::iter::repeat_n(Vec3::new(0.0, 1.1, 0.7), 30));
         if let Some(step) = lattice_m {
             for p in &mut pts {
                 *p = (*p / step).round() * step;

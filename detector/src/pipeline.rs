@@ -404,7 +404,7 @@ mod synthetic_scene {
             .positions
             .iter()
             .all(|p| p.y < (top.y + 0.3) as f32));
-        let dets = GeometricDetector::default().detect(&out.cloud_in_base);
+        let dets = GeometricDetector::default().detect(&crate::ObservedCloud::from_cloud(&out.cloud_in_base).expect("observed"));
         assert_eq!(dets.len(), 1, "{dets:?}");
         // The stem's axis is at the top's xy; the picking point is 0.05 m above the top.
         let expected = (top + DVec3::Z * 0.05).as_vec3();

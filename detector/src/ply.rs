@@ -904,22 +904,6 @@ mod tests {
         dir
     }
 
-    /// Where the bench data lives: the workspace sits beside shared/ (…/main/detector → …/shared).
-    fn bench_file(name: &str) -> Option<PathBuf> {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/bench/data")
-            .join(name);
-        if path.exists() {
-            Some(path)
-        } else {
-            eprintln!(
-                "{} not found: skipped (bench data is not part of the repository)",
-                path.display()
-            );
-            None
-        }
-    }
-
     #[test]
     fn round_trips_both_formats_with_all_attributes() {
         let cloud = full_cloud();
@@ -1307,7 +1291,7 @@ mod tests {
 
     #[test]
     fn reads_the_bench_clouds() {
-        let Some(path) = bench_file("cloud300k.ply") else {
+        let Some(path) = crate::bench_data_file("cloud300k.ply") else {
             return;
         };
         let cloud = read_ply(&path).expect("cloud300k.ply");
@@ -1334,10 +1318,10 @@ mod tests {
             [bytes[end + 12], bytes[end + 13], bytes[end + 14]]
         );
         // The mesh's 200,000 faces are skipped; the ICP clouds have no colour.
-        if let Some(path) = bench_file("mesh200k.ply") {
+        if let Some(path) = crate::bench_data_file("mesh200k.ply") {
             assert_eq!(read_ply(&path).expect("mesh200k.ply").len(), 102_650);
         }
-        if let Some(path) = bench_file("icp_source50k.ply") {
+        if let Some(path) = crate::bench_data_file("icp_source50k.ply") {
             let icp = read_ply(&path).expect("icp_source50k.ply");
             assert_eq!(icp.len(), 50_000);
             assert!(icp.colors.iter().all(|c| *c == [0; 3]));

@@ -176,18 +176,18 @@ mod tests {
     fn a_failed_file_leaves_none_of_the_set_written() {
         let dir = std::env::temp_dir().join(format!("lychee-write-all-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::create_dir_all(&dir).expect("test file I/O");
         let a = dir.join("a.json");
-        std::fs::write(&a, b"old").unwrap();
+        std::fs::write(&a, b"old").expect("test file I/O");
         let unwritable = dir.join("missing-folder").join("b.json");
-        let err = write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).unwrap_err();
+        let err = write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).expect_err("the unwritable file fails");
         assert!(err.to_string().contains("b.json"), "{err}");
-        assert_eq!(std::fs::read(&a).unwrap(), b"old", "the first file was replaced");
-        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(std::fs::read(&a).expect("test file I/O"), b"old", "the first file was replaced");
+        let left: Vec<_> = std::fs::read_dir(&dir).expect("test file I/O").map(|e| e.expect("entry").file_name()).collect();
         assert_eq!(left, vec![std::ffi::OsString::from("a.json")], "temporary files left behind");
-        write_all_atomic(&[(a.clone(), &b"new"[..]), (dir.join("c.json"), &b"c"[..])]).unwrap();
-        assert_eq!(std::fs::read(&a).unwrap(), b"new");
-        std::fs::remove_dir_all(&dir).unwrap();
+        write_all_atomic(&[(a.clone(), &b"new"[..]), (dir.join("c.json"), &b"c"[..])]).expect("test file I/O");
+        assert_eq!(std::fs::read(&a).expect("test file I/O"), b"new");
+        std::fs::remove_dir_all(&dir).expect("test file I/O");
     }
 
     #[test]

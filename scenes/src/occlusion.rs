@@ -97,7 +97,8 @@ pub fn view_boxes(
     }
     let clip = |x: f32, max: u32| x.clamp(-0.5, max as f32 - 0.5);
     let amodal = [clip(lo[0], w), clip(lo[1], h), clip(hi[0], w), clip(hi[1], h)];
-    if !(lo[0] <= hi[0]) || amodal[0] >= amodal[2] || amodal[1] >= amodal[3] {
+    // `partial_cmp`, not `<=`: a NaN bound must give no box.
+    if !matches!(lo[0].partial_cmp(&hi[0]), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)) || amodal[0] >= amodal[2] || amodal[1] >= amodal[3] {
         return ViewBoxes::default();
     }
     let origin = view.origin_in_base();

@@ -411,10 +411,11 @@ mod tests {
     }
 
     fn two_triangles() -> SceneMesh {
-        let mut mesh = SceneMesh::default();
-        mesh.vertices = vec![Vec3::new(1.0, -1.0, -1.0), Vec3::new(1.0, 1.0, -1.0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(1.0, -1.0, 1.0)];
-        mesh.triangles = vec![[0, 1, 2], [0, 2, 3]];
-        mesh
+        SceneMesh {
+            vertices: vec![Vec3::new(1.0, -1.0, -1.0), Vec3::new(1.0, 1.0, -1.0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(1.0, -1.0, 1.0)],
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            ..SceneMesh::default()
+        }
     }
 
     #[test]

@@ -176,9 +176,14 @@ mod tests {
     fn passive_ir_wgpu_agrees_with_the_ray_caster_or_skips_without_adapter() {
         let mesh = two_tone_wall(0.2, 0.7);
         let camera = passive_camera();
-        let Ok(gpu) = crate::WgpuRenderer::new(&mesh) else {
-            eprintln!("skipped: no wgpu adapter");
-            return;
+        let gpu = match crate::WgpuRenderer::new(&mesh) {
+            Ok(gpu) => gpu,
+            Err(crate::error::SensorError::NoGpuAdapter { reason }) => {
+                assert!(std::env::var_os("CI").is_none(), "no wgpu adapter on CI ({reason}): .ci/run installs lavapipe");
+                eprintln!("skipped: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
+                return;
+            }
+            Err(e) => panic!("wgpu renderer failed: {e}"),
         };
         let cpu = RaycastRenderer::new(&mesh).expect("renderer");
         let noise = NoiseConfig::indoor();

@@ -197,7 +197,7 @@ impl DispatchGrid {
         let items = u32::try_from(n)
             .map_err(|_| SensorError::InvalidParameter { field: what, reason: format!("{n} rays in one batch") })?;
         let groups = items.div_ceil(RESOLVE_WORKGROUP_SIZE);
-        let groups_x = groups.min(MAX_WORKGROUPS_PER_DIMENSION).max(1);
+        let groups_x = groups.clamp(1, MAX_WORKGROUPS_PER_DIMENSION);
         Ok(Self { items, groups_x, groups_y: groups.div_ceil(groups_x) })
     }
 

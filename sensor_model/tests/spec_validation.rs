@@ -192,7 +192,7 @@ fn sampled_devices_wall_errors_stay_within_spec_and_read_their_own_bias() {
             DeviceCalibration::sample(DepthMode::NfovUnbinned, ColorResolution::R720p, seed),
             Isometry3::identity(),
         );
-        let lens = cam.calibration.depth_lens.clone();
+        let lens = cam.calibration.depth_lens;
         let field = SystematicBias::sample(seed);
         let region = central_region(&lens, 32);
         let (w, h) = (lens.width as usize, lens.height as usize);

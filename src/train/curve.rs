@@ -58,7 +58,8 @@ where
             .build_cartesian_2d(0.5f64..epochs + 0.5, 0f64..max_loss)
             .map_err(plot_err)?;
         chart.configure_mesh().x_desc("epoch").y_desc("mean loss").label_style((FONT, 12)).draw().map_err(plot_err)?;
-        let parts: [(&str, RGBColor, fn(&EpochRecord) -> f32); 4] = [
+        type Part = (&'static str, RGBColor, fn(&EpochRecord) -> f32);
+        let parts: [Part; 4] = [
             ("total", RGBColor(0x22, 0x22, 0x22), |h| h.loss),
             ("focal", RGBColor(0x44, 0x77, 0xaa), |h| h.focal),
             ("centerness", RGBColor(0xee, 0x99, 0x33), |h| h.centerness),

@@ -160,7 +160,7 @@ fn fault_point(epoch: usize, step: &str) {
 /// `det`'s detections of `sample`'s cloud, as the scorer sees them.
 pub fn scored_detections(det: &Fcaf3dDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
     Ok(det
-        .detect(&sample.cloud)
+        .detect(&detector::ObservedCloud::from_cloud(&sample.cloud)?)
         .with_context(|| format!("scene seed {}", sample.record.seed))?
         .iter()
         .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })

@@ -18,6 +18,7 @@ use super::model::{voxelize, voxelize_kept, Fcaf3d};
 use super::optim::AdamW;
 use crate::detection::Detection;
 use crate::error::DetectorError;
+use crate::observed_cloud::ObservedCloud;
 use crate::point_cloud::PointCloud;
 use crate::sparse::CoordinateManager;
 
@@ -179,7 +180,7 @@ impl TrainConfig {
         if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
             return bad("weight_decay", self.weight_decay.to_string(), "must be ≥ 0 and finite");
         }
-        if !(self.max_grad_norm > 0.0) {
+        if self.max_grad_norm.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return bad("max_grad_norm", self.max_grad_norm.to_string(), "must be positive");
         }
         if !(self.lr_gamma > 0.0 && self.lr_gamma <= 1.0) {
@@ -218,8 +219,11 @@ pub struct StepStats {
     pub grad_norm: f64,
 }
 
+/// A point of a batch: its sample's index and position (metres).
+type BatchPoint = (u32, [f32; 3]);
+
 /// The points of `samples` as `(batch index, point)` and their colours, for [`voxelize`].
-fn batch_points(samples: &[&TrainSample]) -> (Vec<(u32, [f32; 3])>, Vec<[u8; 3]>) {
+fn batch_points(samples: &[&TrainSample]) -> (Vec<BatchPoint>, Vec<[u8; 3]>) {
     let mut pts = Vec::new();
     let mut cols = Vec::new();
     for (b, s) in samples.iter().enumerate() {
@@ -318,13 +322,13 @@ impl Fcaf3dDetector {
     }
 
     /// Detections in `cloud`'s frame (`base` for stitched clouds), best first. An empty cloud has none.
-    pub fn detect(&self, cloud: &PointCloud) -> Result<Vec<Detection>, DetectorError> {
+    pub fn detect(&self, cloud: &ObservedCloud) -> Result<Vec<Detection>, DetectorError> {
         cloud.validate()?;
         if cloud.is_empty() {
             return Ok(Vec::new());
         }
-        let pts: Vec<(u32, [f32; 3])> = cloud.positions.iter().map(|p| (0, p.to_array())).collect();
-        let xs = voxelize(&pts, &cloud.colors, self.model.config.voxel_m)?;
+        let pts: Vec<(u32, [f32; 3])> = cloud.positions().iter().map(|p| (0, p.to_array())).collect();
+        let xs = voxelize(&pts, cloud.colors(), self.model.config.voxel_m)?;
         let levels = self.model.forward(&xs, &CoordinateManager::new(), false)?;
         let mut dets = detect(&levels, &self.inference, self.model.config.voxel_m, 1)?.pop().unwrap_or_default();
         dets.retain(|d| d.score >= self.min_score);
@@ -386,14 +390,12 @@ mod tests {
             last = train_step(&model, &mut opt, &[&sample]).expect("step");
         }
         assert!(last.loss < 0.8 * first.loss, "{} → {}", first.loss, last.loss);
-        let mut cloud = PointCloud::new();
-        for (p, c) in sample.points.iter().zip(&sample.colors) {
-            cloud.push(glam::Vec3::from_array(*p), *c);
-        }
+        let positions = sample.points.iter().map(|p| glam::Vec3::from_array(*p)).collect();
+        let cloud = ObservedCloud::new(positions, sample.colors.clone()).expect("cloud");
         let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
         let dets = det.detect(&cloud).expect("detect");
         assert!(!dets.is_empty());
-        assert!(det.detect(&PointCloud::new()).expect("empty").is_empty());
+        assert!(det.detect(&ObservedCloud::default()).expect("empty").is_empty());
         let empty = TrainSample::default();
         assert!(train_step(&det.model, &mut opt, &[&empty]).is_err());
     }
