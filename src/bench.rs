@@ -77,7 +77,14 @@ pub fn bench_capture(ctx: &EvalContext, runs: usize, threads: Option<usize>) -> 
     let (r, threads) = with_threads(threads, || {
         time_median(runs, || {
             // X̂ only travels with the episode; rendering does not depend on it, so the true X serves.
-            let e = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, &ctx.episode.flange_from_depth_true, seed)?;
+            let e = sim::episode::capture(
+                &ctx.arm,
+                &scene,
+                &poses,
+                &ctx.episode,
+                &ctx.episode.flange_from_depth_true,
+                seed,
+            )?;
             Ok(e.captures.iter().map(|c| c.capture.depth_mm.iter().filter(|&&d| d > 0).count()).sum())
         })
     })?;
@@ -94,15 +101,17 @@ fn cloud_line(name: &str, r: (f64, f64, usize), runs: usize, threads: usize) -> 
 /// `bench voxel --input FILE`: `voxel_down_sample(0.01)` (Open3D semantics) on a PLY cloud.
 pub fn bench_voxel(input: &std::path::Path, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
     let cloud = detector::ply::read_ply(input)?;
-    let (r, threads) = with_threads(threads, || time_median(runs, || Ok(detector::voxel_down_sample(&cloud, 0.01)?.len())))?;
+    let (r, threads) =
+        with_threads(threads, || time_median(runs, || Ok(detector::voxel_down_sample(&cloud, 0.01)?.len())))?;
     Ok(cloud_line("voxel_down_sample_0.01", r?, runs, threads))
 }
 
 /// `bench sor --input FILE`: `remove_statistical_outlier(20, 2.0)` (Open3D semantics) on a PLY cloud.
 pub fn bench_sor(input: &std::path::Path, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
     let cloud = detector::ply::read_ply(input)?;
-    let (r, threads) =
-        with_threads(threads, || time_median(runs, || Ok(detector::remove_statistical_outlier(&cloud, 20, 2.0)?.0.len())))?;
+    let (r, threads) = with_threads(threads, || {
+        time_median(runs, || Ok(detector::remove_statistical_outlier(&cloud, 20, 2.0)?.0.len()))
+    })?;
     Ok(cloud_line("remove_statistical_outlier_20_2.0", r?, runs, threads))
 }
 
@@ -131,7 +140,12 @@ pub struct IcpBenchLine {
 
 /// `bench icp --source FILE --target FILE`: point-to-point ICP from identity, exactly 30 iterations,
 /// maximum correspondence distance 0.02 m (as `shared/bench/bench_open3d.py`).
-pub fn bench_icp(source: &std::path::Path, target: &std::path::Path, runs: usize, threads: Option<usize>) -> Result<IcpBenchLine> {
+pub fn bench_icp(
+    source: &std::path::Path,
+    target: &std::path::Path,
+    runs: usize,
+    threads: Option<usize>,
+) -> Result<IcpBenchLine> {
     let src = detector::ply::read_ply(source)?;
     let tgt = detector::ply::read_ply(target)?;
     let config = detector::IcpConfig { relative_fitness: 0.0, relative_rmse: 0.0, ..detector::IcpConfig::default() };
@@ -207,14 +221,15 @@ impl BenchCamera {
 pub fn read_bench_cameras(path: &std::path::Path) -> Result<Vec<BenchCamera>> {
     let p = path.display();
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read camera file {p}"))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{p}: malformed JSON: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{p}: malformed JSON: {e}"))?;
     if let Some(pose) = v.get("pose_world_from_camera") {
         let m: [[f64; 4]; 4] = serde_json::from_value(pose.clone())
             .map_err(|e| anyhow::anyhow!("{p}: `pose_world_from_camera` is not a 4×4 matrix: {e}"))?;
         let identity = (0..4).all(|i| (0..4).all(|j| m[i][j] == if i == j { 1.0 } else { 0.0 }));
         if !identity {
-            anyhow::bail!("{p}: `pose_world_from_camera` is not the identity (bench raycast casts from the origin along +z)");
+            anyhow::bail!(
+                "{p}: `pose_world_from_camera` is not the identity (bench raycast casts from the origin along +z)"
+            );
         }
     }
     let cams = v.get("cameras").and_then(|c| c.as_object()).with_context(|| format!("{p}: no `cameras` object"))?;
@@ -371,7 +386,12 @@ pub struct SparseConvBenchLine {
 /// `bench sparse-conv`: one 3×3×3 submanifold sparse convolution `channels → channels`, forward + backward,
 /// on `voxels` seeded surface-like voxels at 1 cm; fused custom op against the composed-ops oracle. The
 /// kernel map is built once, outside the timing (a network pass caches it per level).
-pub fn bench_sparse_conv(voxels: usize, channels: usize, runs: usize, threads: Option<usize>) -> Result<SparseConvBenchLine> {
+pub fn bench_sparse_conv(
+    voxels: usize,
+    channels: usize,
+    runs: usize,
+    threads: Option<usize>,
+) -> Result<SparseConvBenchLine> {
     if voxels == 0 || channels == 0 {
         anyhow::bail!("--voxels and --channels must be at least 1");
     }
@@ -429,8 +449,18 @@ pub fn bench_sparse_conv(voxels: usize, channels: usize, runs: usize, threads: O
 /// stitched cloud: `input` (a PLY in `base`) or, by default, the first scene of the default eval (captured
 /// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
 /// NMS; `n_out` is the number of input points.
-pub fn bench_fcaf3d(ctx: &EvalContext, input: Option<&std::path::Path>, weights: Option<&std::path::Path>, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
-    let det = match crate::detectors::SceneDetector::from_name(crate::detectors::LEARNED_NAME, ctx.scenario.detector.timeout(), weights)? {
+pub fn bench_fcaf3d(
+    ctx: &EvalContext,
+    input: Option<&std::path::Path>,
+    weights: Option<&std::path::Path>,
+    runs: usize,
+    threads: Option<usize>,
+) -> Result<BenchLine> {
+    let det = match crate::detectors::SceneDetector::from_name(
+        crate::detectors::LEARNED_NAME,
+        ctx.scenario.detector.timeout(),
+        weights,
+    )? {
         crate::detectors::SceneDetector::Learned(d) => d,
         _ => anyhow::bail!("bench fcaf3d: not the learned detector"),
     };
@@ -438,16 +468,23 @@ pub fn bench_fcaf3d(ctx: &EvalContext, input: Option<&std::path::Path>, weights:
         Some(path) => detector::ply::read_ply(path)?,
         None => {
             let estimates = crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?;
-            let x_hat = estimates.first().map(sim::calibration::CalibrationReport::flange_from_depth).context("no hand-eye calibration")?;
-            crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?.out.cloud_in_base
+            let x_hat = estimates
+                .first()
+                .map(sim::calibration::CalibrationReport::flange_from_depth)
+                .context("no hand-eye calibration")?;
+            crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?
+                .out
+                .cloud_in_base
         }
     };
     let cloud = detector::ObservedCloud::from_cloud(&cloud)?;
     let n = cloud.len();
-    let (r, threads) = with_threads(threads, || time_median(runs, || {
-        det.detect(&cloud)?;
-        Ok(n)
-    }))?;
+    let (r, threads) = with_threads(threads, || {
+        time_median(runs, || {
+            det.detect(&cloud)?;
+            Ok(n)
+        })
+    })?;
     let (median_s, min_s, n_out) = r?;
     Ok(BenchLine { name: "fcaf3d_lychee_detect".into(), median_s, min_s, runs, n_out, threads })
 }

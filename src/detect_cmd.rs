@@ -28,7 +28,8 @@ pub enum OutputFrame {
 /// the `handeye_report.json` of `lychee-sim calibrate` (`flange_from_depth_estimate`).
 pub fn read_hand_eye(path: &Path) -> Result<Isometry3<f64>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))?;
     let rows = v
         .get("flange_from_depth")
         .or_else(|| v.get("flange_from_depth_estimate"))
@@ -70,7 +71,9 @@ pub fn detect(
     let all_posed = poses.iter().all(Option::is_some);
     let (flange_from_depth, frame) = match (all_posed, hand_eye) {
         (true, Some(path)) => (read_hand_eye(path)?, OutputFrame::Base),
-        (true, None) => bail!("capture folders with flange poses need --hand-eye FILE (the flange_from_depth estimate)"),
+        (true, None) => {
+            bail!("capture folders with flange poses need --hand-eye FILE (the flange_from_depth estimate)")
+        }
         (false, _) if inputs.len() == 1 => (Isometry3::identity(), OutputFrame::Depth),
         (false, _) => bail!(
             "stitching {} capture folders needs {} in each (the controller's base_from_flange)",

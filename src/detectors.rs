@@ -43,7 +43,10 @@ impl SceneDetector {
     pub fn from_name(name: &str, timeout: Duration, weights: Option<&Path>) -> Result<Self> {
         if name != LEARNED_NAME {
             if let Some(w) = weights {
-                anyhow::bail!("weights {} given, but detector `{name}` takes none (only `{LEARNED_NAME}` does)", w.display());
+                anyhow::bail!(
+                    "weights {} given, but detector `{name}` takes none (only `{LEARNED_NAME}` does)",
+                    w.display()
+                );
             }
         }
         if name == "geometric" {
@@ -71,7 +74,9 @@ impl SceneDetector {
     pub fn detect(&self, cloud_in_base: &ObservedCloud, scene_seed: u64) -> Result<Vec<Detection>> {
         match self {
             Self::Geometric(d) => Ok(d.detect(cloud_in_base)),
-            Self::Learned(d) => d.detect(cloud_in_base).with_context(|| format!("scene seed {scene_seed}: {LEARNED_NAME}")),
+            Self::Learned(d) => {
+                d.detect(cloud_in_base).with_context(|| format!("scene seed {scene_seed}: {LEARNED_NAME}"))
+            }
             Self::External(d) => d.detect(cloud_in_base, scene_seed),
         }
     }
@@ -87,7 +92,8 @@ mod tests {
         let SceneDetector::Learned(d) = d else { panic!("not the learned detector") };
         assert!((0.0..=1.0).contains(&d.min_score));
         assert!(d.detect(&ObservedCloud::default()).expect("empty cloud").is_empty());
-        let err = SceneDetector::from_name("geometric", Duration::from_secs(1), Some(&shipped_weights())).expect_err("weights refused");
+        let err = SceneDetector::from_name("geometric", Duration::from_secs(1), Some(&shipped_weights()))
+            .expect_err("weights refused");
         assert!(err.to_string().contains("takes none"));
         assert!(SceneDetector::from_name("fcaf3d", Duration::from_secs(1), None).is_err());
     }

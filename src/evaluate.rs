@@ -14,10 +14,13 @@ use scenes::{OcclusionLevel, Scene};
 
 use crate::frames::capture_frame;
 use crate::metrics::{match_scene, score, SceneMatch, ScoredDetection, ScoredTarget};
+use crate::report::{
+    radius_map, ArmPlanSummary, HandEyeCalibration, HandEyeSummary, Report, StitchSummary, TargetCounts,
+    ACCURACY_DEFINITION,
+};
 use crate::report_plots::ReportFigures;
-use crate::report::{radius_map, ArmPlanSummary, HandEyeCalibration, HandEyeSummary, Report, StitchSummary, TargetCounts, ACCURACY_DEFINITION};
-use sim::calibration::CalibrationReport;
 use crate::scenario::Scenario;
+use sim::calibration::CalibrationReport;
 
 /// Match radii reported besides the scenario's own (DESIGN.md: 0.01, 0.02, 0.03 m).
 pub const REPORTED_RADII_M: [f32; 3] = [0.01, 0.02, 0.03];
@@ -52,13 +55,12 @@ impl EvalContext {
             sim::wind::WindPreset::from_name(&scenario.physics.wind)
                 .with_context(|| format!("unknown wind `{}` (calm, breeze, gusty)", scenario.physics.wind))?,
         )
-        .with_raycast_backend(
-            sensor_model::RaycastBackend::from_name(&scenario.sensor.raycaster)
-                .with_context(|| {
-                    format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES)
-                })?,
-        )
-        .with_calibration(scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?);
+        .with_raycast_backend(sensor_model::RaycastBackend::from_name(&scenario.sensor.raycaster).with_context(
+            || format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES),
+        )?)
+        .with_calibration(
+            scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?,
+        );
         let p = &scenario.pipeline;
         let pipeline = detector::PipelineConfig {
             color_filter: detector::ColorFilter { sigma1_red: p.color_sigma1_red, sigma2_green: p.color_sigma2_green },
@@ -73,15 +75,12 @@ impl EvalContext {
         // The checkerboard is seen by the same device's colour camera as the captures.
         calibration.calibration = episode.calibration.clone();
         calibration.validate()?;
-        let detector = crate::detectors::SceneDetector::from_name(&scenario.detector.name, scenario.detector.timeout(), scenario.detector.weights.as_deref())?;
-        Ok(Self {
-            scenario,
-            arm: sim::arm::Arm::aubo_i5(),
-            episode,
-            calibration,
-            pipeline,
-            detector,
-        })
+        let detector = crate::detectors::SceneDetector::from_name(
+            &scenario.detector.name,
+            scenario.detector.timeout(),
+            scenario.detector.weights.as_deref(),
+        )?;
+        Ok(Self { scenario, arm: sim::arm::Arm::aubo_i5(), episode, calibration, pipeline, detector })
     }
 }
 
@@ -187,7 +186,11 @@ pub fn build_scene(
     }
     let (target, poses) = match (planned, last_error) {
         (Some(p), _) => p,
-        (None, Some(e)) => return Err(anyhow::Error::new(e).context(format!("scene seed {seed}: capture poses ({AIM_ATTEMPTS} aim points)"))),
+        (None, Some(e)) => {
+            return Err(
+                anyhow::Error::new(e).context(format!("scene seed {seed}: capture poses ({AIM_ATTEMPTS} aim points)"))
+            )
+        }
         (None, None) => anyhow::bail!("scene seed {seed}: no aim point tried"),
     };
     let generate = |poses: &[sim::capture_poses::CapturePose]| -> Result<Scene> {
@@ -224,7 +227,8 @@ pub fn calibrate(ctx: &EvalContext, run_seed: u64, progress: bool) -> Result<Vec
         .map(|k| {
             let seed = calibration_seed(run_seed, k);
             let t = Instant::now();
-            let (report, cached) = crate::handeye_cache::calibrate_cached(&ctx.arm, &ctx.calibration, seed, cache.as_deref())?;
+            let (report, cached) =
+                crate::handeye_cache::calibrate_cached(&ctx.arm, &ctx.calibration, seed, cache.as_deref())?;
             if progress {
                 eprintln!(
                     "hand-eye calibration {}/{}: {:.3}°, {:.2} mm, reprojection {:.3} px ({})",
@@ -367,17 +371,16 @@ pub fn score_captured_scene(
         let level = Some(thresholds.level(ratio)).filter(|&l| l != OcclusionLevel::Hidden);
         targets.push(ScoredTarget { picking_point: t.picking_point, level, cut_success: harvested.contains(&t.id) });
         if let (Some(level), false) = (level, instances.is_empty()) {
-            if let Some(st) = sim::stitch_error::mfbb_stitch_error(&out.stitched_in_base.positions, instances, &truth.mesh, t)
-                .with_context(|| format!("scene seed {seed}: stitching error"))?
+            if let Some(st) =
+                sim::stitch_error::mfbb_stitch_error(&out.stitched_in_base.positions, instances, &truth.mesh, t)
+                    .with_context(|| format!("scene seed {seed}: stitching error"))?
             {
                 stitch.push((level, st));
             }
         }
     }
-    let primary_measured = scene
-        .primary()
-        .and_then(|t| t.occlusion.as_ref())
-        .map_or(OcclusionLevel::Hidden, |o| o.level);
+    let primary_measured =
+        scene.primary().and_then(|t| t.occlusion.as_ref()).map_or(OcclusionLevel::Hidden, |o| o.level);
     let detections: Vec<ScoredDetection> = dets
         .iter()
         .map(|d| ScoredDetection { picking_point: Vec3::from_array(d.picking_point_in_base), score: d.score })
@@ -397,7 +400,13 @@ pub fn score_captured_scene(
             organ_codes: labelled.labels.as_deref().unwrap_or(&[]),
         };
         let radius = ctx.scenario.match_radius_m;
-        crate::records::scene_records(&facts, &targets, &detections, &match_scene(&targets, &detections, radius), radius)
+        crate::records::scene_records(
+            &facts,
+            &targets,
+            &detections,
+            &match_scene(&targets, &detections, radius),
+            radius,
+        )
     };
     let preview = if want_preview {
         let frontal = episode.captures.iter().find(|c| c.name == "frontal").or(episode.captures.first());
@@ -435,7 +444,12 @@ pub struct Timing {
 
 /// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level. Returns the
 /// report, the timing and the hand-eye calibration reports the episodes used.
-pub fn evaluate(ctx: &EvalContext, seed: u64, scenes_per_level: usize, progress: bool) -> Result<(Report, Timing, Vec<CalibrationReport>)> {
+pub fn evaluate(
+    ctx: &EvalContext,
+    seed: u64,
+    scenes_per_level: usize,
+    progress: bool,
+) -> Result<(Report, Timing, Vec<CalibrationReport>)> {
     let (report, timing, calibrations, _) = evaluate_with_figures(ctx, seed, scenes_per_level, progress)?;
     Ok((report, timing, calibrations))
 }
@@ -450,7 +464,8 @@ pub fn evaluate_with_figures(
 ) -> Result<(Report, Timing, Vec<CalibrationReport>, ReportFigures)> {
     let start = Instant::now();
     let calibrations = calibrate(ctx, seed, progress)?;
-    let estimates: Vec<nalgebra::Isometry3<f64>> = calibrations.iter().map(CalibrationReport::flange_from_depth).collect();
+    let estimates: Vec<nalgebra::Isometry3<f64>> =
+        calibrations.iter().map(CalibrationReport::flange_from_depth).collect();
     let levels = ctx.scenario.requested_levels();
     let jobs: Vec<(u64, OcclusionLevel)> = levels
         .iter()
@@ -472,7 +487,8 @@ pub fn evaluate_with_figures(
     bar.finish_and_clear();
 
     let radius = ctx.scenario.match_radius_m;
-    let matches_at = |r: f32| -> Vec<SceneMatch> { outcomes.iter().map(|o| match_scene(&o.targets, &o.detections, r)).collect() };
+    let matches_at =
+        |r: f32| -> Vec<SceneMatch> { outcomes.iter().map(|o| match_scene(&o.targets, &o.detections, r)).collect() };
     let headline = matches_at(radius);
     let scores = score(&headline);
     let mut radii: Vec<f32> = REPORTED_RADII_M.to_vec();
@@ -493,7 +509,8 @@ pub fn evaluate_with_figures(
     counts.detections_on_hidden = headline.iter().map(|m| m.matched_hidden).sum();
     let mut primary: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     for o in &outcomes {
-        *primary.entry(o.requested.name().into()).or_default().entry(o.primary_measured.name().into()).or_default() += 1;
+        *primary.entry(o.requested.name().into()).or_default().entry(o.primary_measured.name().into()).or_default() +=
+            1;
     }
     let n = outcomes.len().max(1) as f64;
     let hand_eye_error = HandEyeSummary {
@@ -530,7 +547,12 @@ pub fn evaluate_with_figures(
     for o in &outcomes {
         stages.add(&o.times);
     }
-    let timing = Timing { total_s: start.elapsed().as_secs_f64(), scenes: outcomes.len(), threads: rayon::current_num_threads(), stages_s: stages };
+    let timing = Timing {
+        total_s: start.elapsed().as_secs_f64(),
+        scenes: outcomes.len(),
+        threads: rayon::current_num_threads(),
+        stages_s: stages,
+    };
     Ok((report, timing, calibrations, figures))
 }
 
@@ -619,7 +641,10 @@ pub fn write_outputs_with_figures(
         files.push((dir.join("report.html"), rendered.html.into_bytes()));
         markdown.push_str(&rendered.markdown);
         files.push((dir.join("targets.jsonl"), crate::records::jsonl(&figures.records.0).context("targets.jsonl")?));
-        files.push((dir.join("detections.jsonl"), crate::records::jsonl(&figures.records.1).context("detections.jsonl")?));
+        files.push((
+            dir.join("detections.jsonl"),
+            crate::records::jsonl(&figures.records.1).context("detections.jsonl")?,
+        ));
     }
     files.push((dir.join("report.json"), report.to_json()));
     files.push((dir.join("report.md"), markdown.into_bytes()));
@@ -627,7 +652,8 @@ pub fn write_outputs_with_figures(
     let mut created = Vec::new();
     for folder in [dir.join("handeye"), dir.join("figures")] {
         if files.iter().any(|(p, _)| p.parent() == Some(folder.as_path())) && !folder.is_dir() {
-            std::fs::create_dir_all(&folder).with_context(|| format!("cannot create output folder {}", folder.display()))?;
+            std::fs::create_dir_all(&folder)
+                .with_context(|| format!("cannot create output folder {}", folder.display()))?;
             created.push(folder);
         }
     }

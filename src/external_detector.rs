@@ -144,15 +144,21 @@ impl ExternalDetector {
                 // Best effort: the process may have exited between the poll and the kill.
                 let _ = child.kill();
                 let _ = child.wait();
-                bail!("{}: no result within the time-out of {:.1} s (killed){}", what(), self.timeout.as_secs_f64(), stderr_tail(&mut stderr));
+                bail!(
+                    "{}: no result within the time-out of {:.1} s (killed){}",
+                    what(),
+                    self.timeout.as_secs_f64(),
+                    stderr_tail(&mut stderr)
+                );
             }
             std::thread::sleep(Duration::from_millis(5).max(start.elapsed() / 50).min(Duration::from_millis(50)));
         };
         if !status.success() {
             bail!("{}: exited with {status}{}", what(), stderr_tail(&mut stderr));
         }
-        let file = std::fs::File::open(&output)
-            .with_context(|| format!("{}: exited 0 but wrote no {}{}", what(), output.display(), stderr_tail(&mut stderr)))?;
+        let file = std::fs::File::open(&output).with_context(|| {
+            format!("{}: exited 0 but wrote no {}{}", what(), output.display(), stderr_tail(&mut stderr))
+        })?;
         read_detections(std::io::BufReader::new(file)).with_context(what)
     }
 }
@@ -232,7 +238,11 @@ mod tests {
 
     #[test]
     fn relative_paths_that_exist_are_made_absolute_and_names_are_not() {
-        let d = ExternalDetector::parse("python3 assets/detectors/centroid.py --lift 0.05 ./no/such", Duration::from_secs(5)).expect("parse");
+        let d = ExternalDetector::parse(
+            "python3 assets/detectors/centroid.py --lift 0.05 ./no/such",
+            Duration::from_secs(5),
+        )
+        .expect("parse");
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         assert_eq!(d.argv[0], "python3");
         assert_eq!(Path::new(&d.argv[1]), root.join("assets/detectors/centroid.py"));

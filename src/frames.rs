@@ -25,7 +25,10 @@ pub fn detector_lens(l: &sensor_model::RationalLens) -> detector::RationalLens {
 /// `u32::MAX` = nothing hit on both sides), so the stitched cloud says which object each point came from, for
 /// the simulator's scoring and labelled sets; the pipeline only carries them, and a detector is given a
 /// `detector::ObservedCloud`, which cannot hold them.
-pub fn capture_frame(capture: &sensor_model::Capture, base_from_flange_measured: Isometry3<f64>) -> detector::CaptureFrame {
+pub fn capture_frame(
+    capture: &sensor_model::Capture,
+    base_from_flange_measured: Isometry3<f64>,
+) -> detector::CaptureFrame {
     // The two crates spell "no object" the same way; keep it so if either changes.
     const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture::NO_INSTANCE_LABEL);
     detector::CaptureFrame {
@@ -48,7 +51,11 @@ mod tests {
 
     /// Three views of the primary target (frontal, ±45° about the vertical) through `capture_frame`, with the
     /// flange poses exact for the true hand-eye X.
-    fn frames(scene: &scenes::Scene, noise: &NoiseConfig, flange_from_depth: &Isometry3<f64>) -> Vec<detector::CaptureFrame> {
+    fn frames(
+        scene: &scenes::Scene,
+        noise: &NoiseConfig,
+        flange_from_depth: &Isometry3<f64>,
+    ) -> Vec<detector::CaptureFrame> {
         let target = scene.primary().expect("primary").picking_point.as_dvec3();
         let renderer = RaycastRenderer::new(&scene.mesh).expect("renderer");
         [0.0f64, 45.0, -45.0]
@@ -57,8 +64,13 @@ mod tests {
             .map(|(k, deg)| {
                 let yaw = deg.to_radians();
                 let eye = target - glam::DVec3::new(yaw.cos(), yaw.sin(), 0.0) * 0.6;
-                let camera = PosedCamera::looking_at(DeviceCalibration::reference(), eye.to_array(), target.to_array(), [0.0, 0.0, 1.0])
-                    .expect("pose");
+                let camera = PosedCamera::looking_at(
+                    DeviceCalibration::reference(),
+                    eye.to_array(),
+                    target.to_array(),
+                    [0.0, 0.0, 1.0],
+                )
+                .expect("pose");
                 let capture = renderer.render(&scene.mesh, &camera, noise, scene.sun_direction, 5, k as u32);
                 capture_frame(&capture, camera.base_from_depth * flange_from_depth.inverse())
             })
@@ -66,18 +78,23 @@ mod tests {
     }
 
     /// The stitched cloud before voxels (what the stitching error is about), and after (what detectors see).
-    fn clouds(frames: &[detector::CaptureFrame], flange_from_depth_estimate: &Isometry3<f64>) -> [detector::PointCloud; 2] {
+    fn clouds(
+        frames: &[detector::CaptureFrame],
+        flange_from_depth_estimate: &Isometry3<f64>,
+    ) -> [detector::PointCloud; 2] {
         let config = detector::PipelineConfig::default();
         let views: Vec<_> = frames
             .iter()
             .map(|f| {
                 let cloud = detector::depth_to_point_cloud(f).expect("cloud");
-                let near: Vec<usize> = (0..cloud.len()).filter(|&i| cloud.positions[i].z <= config.max_depth_m).collect();
+                let near: Vec<usize> =
+                    (0..cloud.len()).filter(|&i| cloud.positions[i].z <= config.max_depth_m).collect();
                 let filtered = detector::filter_view(&cloud.select(&near), &config).expect("filters");
                 (filtered, detector::base_from_depth(f, flange_from_depth_estimate))
             })
             .collect();
-        let voxels = detector::run_pipeline(frames, flange_from_depth_estimate, &config).expect("pipeline").cloud_in_base;
+        let voxels =
+            detector::run_pipeline(frames, flange_from_depth_estimate, &config).expect("pipeline").cloud_in_base;
         [detector::stitch(&views), voxels]
     }
 
@@ -92,7 +109,10 @@ mod tests {
     #[test]
     fn labels_reach_the_stitched_cloud_and_measure_the_stitching_error() {
         let scene = generate(&SceneConfig::default(), 11, None, &[]).expect("scene");
-        let x = Isometry3::from_parts(Translation3::new(0.03, -0.05, 0.08), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3));
+        let x = Isometry3::from_parts(
+            Translation3::new(0.03, -0.05, 0.08),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+        );
         let clean = NoiseConfig { mixed_pixels: false, ..NoiseConfig::none() };
         let frames_clean = frames(&scene, &clean, &x);
         assert!(frames_clean.iter().all(|f| f.instance_labels.as_ref().is_some_and(|l| l.len() == f.depth_mm.len())));

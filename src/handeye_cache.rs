@@ -39,7 +39,12 @@ pub fn cache_file(dir: &Path, cfg: &CalibrationConfig, seed: u64) -> PathBuf {
 
 /// Runs the calibration for `seed`, or reads its cached report. Returns the report and whether it came
 /// from the cache. A cache that cannot be read or written is skipped with a warning, never an error.
-pub fn calibrate_cached(arm: &Arm, cfg: &CalibrationConfig, seed: u64, cache: Option<&Path>) -> Result<(CalibrationReport, bool)> {
+pub fn calibrate_cached(
+    arm: &Arm,
+    cfg: &CalibrationConfig,
+    seed: u64,
+    cache: Option<&Path>,
+) -> Result<(CalibrationReport, bool)> {
     let file = cache.map(|d| cache_file(d, cfg, seed));
     if let Some(f) = file.as_deref().filter(|f| f.exists()) {
         match CalibrationReport::read(f) {

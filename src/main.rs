@@ -288,7 +288,13 @@ fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::Tra
         model.seg_classes = 0;
     }
     let epochs = args.epochs;
-    let mut recipe = detector::fcaf3d::TrainConfig { epochs, batch_size: args.batch_size, lr: args.lr, seed: args.seed.unwrap_or(scenario.seed), ..Default::default() };
+    let mut recipe = detector::fcaf3d::TrainConfig {
+        epochs,
+        batch_size: args.batch_size,
+        lr: args.lr,
+        seed: args.seed.unwrap_or(scenario.seed),
+        ..Default::default()
+    };
     // FCAF3D's milestones (after epochs 8 and 11 of 12), scaled to the requested length.
     recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
     if args.no_augment {
@@ -358,7 +364,13 @@ fn run(cli: Cli) -> Result<()> {
                 e.p95_abs[0] * 1e3, e.p95_abs[1] * 1e3, e.p95_abs[2] * 1e3,
                 e.within_15mm * 100.0
             );
-            println!("{} ({} scenes in {:.1} s); wrote {}/report.json, report.md, report.html, figures/, timing.json", report.accuracy_definition, timing.scenes, timing.total_s, out.display());
+            println!(
+                "{} ({} scenes in {:.1} s); wrote {}/report.json, report.md, report.html, figures/, timing.json",
+                report.accuracy_definition,
+                timing.scenes,
+                timing.total_s,
+                out.display()
+            );
             Ok(())
         }
         Command::Bench { what } => bench_command(what),
@@ -385,9 +397,22 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Render { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out } => {
+        Command::Render {
+            scene,
+            view,
+            mesh,
+            pose,
+            mode,
+            color_resolution,
+            device_seed,
+            noise,
+            seed,
+            renderer,
+            out,
+        } => {
             use lychee_sim::render_cmd::{device_calibration, output_files, render, RenderInput, RendererKind};
-            let kind = RendererKind::from_name(&renderer).with_context(|| format!("unknown --renderer `{renderer}` (raycast, wgpu)"))?;
+            let kind = RendererKind::from_name(&renderer)
+                .with_context(|| format!("unknown --renderer `{renderer}` (raycast, wgpu)"))?;
             let input = match (scene, mesh, pose) {
                 (Some(dir), None, _) => RenderInput::SceneView { dir, view },
                 (None, Some(mesh), Some(pose)) => RenderInput::MeshPose { mesh, pose },
@@ -402,10 +427,17 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Detect { input, hand_eye, detector, weights, scenario, out } => {
             if detector != "geometric" && detector != lychee_sim::detectors::LEARNED_NAME {
-                bail!("unknown detector `{detector}` (`detect` runs `geometric` or `{}`)", lychee_sim::detectors::LEARNED_NAME);
+                bail!(
+                    "unknown detector `{detector}` (`detect` runs `geometric` or `{}`)",
+                    lychee_sim::detectors::LEARNED_NAME
+                );
             }
             let ctx = EvalContext::new(Scenario::load(&scenario)?)?;
-            let chosen = lychee_sim::detectors::SceneDetector::from_name(&detector, ctx.scenario.detector.timeout(), weights.as_deref())?;
+            let chosen = lychee_sim::detectors::SceneDetector::from_name(
+                &detector,
+                ctx.scenario.detector.timeout(),
+                weights.as_deref(),
+            )?;
             let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
             let mut bytes = Vec::new();
             detector::write_detections_json(&dets, &mut bytes)?;
@@ -458,7 +490,9 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::SceneStats { per_level, seed, scenario, json } => scene_stats_command(per_level, seed, &scenario, json),
+        Command::SceneStats { per_level, seed, scenario, json } => {
+            scene_stats_command(per_level, seed, &scenario, json)
+        }
         Command::Scene { seed, occlusion, scenario, out, preview } => {
             let level = match occlusion.as_deref() {
                 None => None,
@@ -603,7 +637,9 @@ fn bench_command(what: BenchWhat) -> Result<()> {
             scenario.sensor.raycaster = backend;
             serde_json::to_string(&bench::bench_capture(&EvalContext::new(scenario)?, runs, threads)?)?
         }
-        BenchWhat::Voxel { input, runs, threads } => serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?,
+        BenchWhat::Voxel { input, runs, threads } => {
+            serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?
+        }
         BenchWhat::Sor { input, runs, threads } => serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?,
         BenchWhat::Fcaf3d { input, weights, runs, threads } => {
             let ctx = EvalContext::new(Scenario::load("paper")?)?;
@@ -728,7 +764,10 @@ fn main() -> ExitCode {
     // Only the long runs of many scenes: one-shot commands and `bench` keep glibc's defaults, whose dynamic mmap
     // threshold reuses a freed large buffer instead of mapping (and faulting in) a new one — the fixed 256 KiB
     // threshold made `voxel_down_sample` on 300k points 35 % slower (7.7 → 10.6 ms, 2 threads).
-    if matches!(cli.command, Command::Eval { .. } | Command::Generate { .. } | Command::Train { .. } | Command::Ablate { .. }) {
+    if matches!(
+        cli.command,
+        Command::Eval { .. } | Command::Generate { .. } | Command::Train { .. } | Command::Ablate { .. }
+    ) {
         tune_malloc();
     }
     match run(cli) {

@@ -202,7 +202,18 @@ impl LevelScore {
         let precision = ratio(tp, tp + fp);
         let recall = ratio(tp, tp + fn_);
         let f1 = if precision + recall > 0.0 { 2.0 * precision * recall / (precision + recall) } else { 0.0 };
-        Self { targets, tp, fp, fn_, precision, recall, f1, accuracy: precision, cut_success: 0.0, loc_error_m: LocError::from_errors(errors) }
+        Self {
+            targets,
+            tp,
+            fp,
+            fn_,
+            precision,
+            recall,
+            f1,
+            accuracy: precision,
+            cut_success: 0.0,
+            loc_error_m: LocError::from_errors(errors),
+        }
     }
 }
 
@@ -230,7 +241,10 @@ pub fn score(matches: &[SceneMatch]) -> Scores {
         all_err.extend_from_slice(&err);
         let cut: usize = matches.iter().map(|m| m.cut.get(&l).copied().unwrap_or(0)).sum();
         all_cut += cut;
-        levels.insert(l.name().to_string(), LevelScore { cut_success: ratio(cut, t), ..LevelScore::new(t, fp, fn_, &err) });
+        levels.insert(
+            l.name().to_string(),
+            LevelScore { cut_success: ratio(cut, t), ..LevelScore::new(t, fp, fn_, &err) },
+        );
     }
     all_fp += matches.iter().map(|m| m.fp_unattributed).sum::<usize>();
     let overall = LevelScore { cut_success: ratio(all_cut, all_t), ..LevelScore::new(all_t, all_fp, all_fn, &all_err) };
@@ -367,7 +381,10 @@ mod tests {
         let dets = [d(0.01, 0.5), d(0.005, 0.9), d(2.001, 0.8), d(1.5, 0.7)];
         let m = match_scene(&targets, &dets, 0.02);
         use DetectionOutcome::{Fp, Tp};
-        assert_eq!(m.outcomes, vec![Fp(Some(Unobstructed)), Tp(Unobstructed), DetectionOutcome::Hidden, Fp(Some(Severe))]);
+        assert_eq!(
+            m.outcomes,
+            vec![Fp(Some(Unobstructed)), Tp(Unobstructed), DetectionOutcome::Hidden, Fp(Some(Severe))]
+        );
         let none = match_scene(&[t(0.0, None)], &[d(5.0, 1.0)], 0.02);
         assert_eq!(none.outcomes, vec![Fp(None)]);
     }
@@ -410,10 +427,14 @@ mod proptests {
     /// mix of contested, shared and out-of-reach targets.
     fn scene() -> impl Strategy<Value = (Vec<ScoredTarget>, Vec<ScoredDetection>, f32)> {
         let p = || (0.0f32..0.1, 0.0f32..0.1, 0.0f32..0.1).prop_map(|(x, y, z)| Vec3::new(x, y, z));
-        let target = (p(), 0u8..4, any::<bool>())
-            .prop_map(|(picking_point, code, cut_success)| ScoredTarget { picking_point, level: level_of(code), cut_success });
+        let target = (p(), 0u8..4, any::<bool>()).prop_map(|(picking_point, code, cut_success)| ScoredTarget {
+            picking_point,
+            level: level_of(code),
+            cut_success,
+        });
         // Scores from a small set, so ties (kept in detector order) are common.
-        let detection = (p(), 1u8..6).prop_map(|(picking_point, s)| ScoredDetection { picking_point, score: f32::from(s) / 5.0 });
+        let detection =
+            (p(), 1u8..6).prop_map(|(picking_point, s)| ScoredDetection { picking_point, score: f32::from(s) / 5.0 });
         (prop::collection::vec(target, 0..8), prop::collection::vec(detection, 0..10), 0.005f32..0.06)
     }
 

@@ -8,9 +8,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub fn bar(show: bool, len: usize, unit: &str, prefix: &str) -> ProgressBar {
     let bar = if show { ProgressBar::new(len as u64) } else { ProgressBar::hidden() };
     bar.set_style(
-        ProgressStyle::with_template(&format!("{{prefix}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}} {{msg}}"))
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(&format!(
+            "{{prefix}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}} {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar.set_prefix(prefix.to_string());
     bar

@@ -219,7 +219,9 @@ pub fn scene_records(
                 target_id: rec.map_or(k as u32, |r| r.id),
                 primary: rec.is_some_and(|r| r.primary),
                 requested_level: facts.requested.name().to_string(),
-                measured_level: t.level.map_or_else(|| OcclusionLevel::Hidden.name().to_string(), |l| l.name().to_string()),
+                measured_level: t
+                    .level
+                    .map_or_else(|| OcclusionLevel::Hidden.name().to_string(), |l| l.name().to_string()),
                 occlusion_ratio: rec.map_or(1.0, |r| r.occlusion_ratio),
                 visible_fraction_per_view: rec.map(|r| r.visible_fraction_per_view.clone()).unwrap_or_default(),
                 cultivar: facts.cultivar.to_string(),
@@ -243,7 +245,8 @@ pub fn scene_records(
                 DetectionOutcome::Fp(l) => ("fp", l),
                 DetectionOutcome::Hidden => ("hidden_target", None),
             };
-            let fp_kind = matches!(outcome, DetectionOutcome::Fp(_)).then(|| fp_kind(facts, targets, &detection_of, d.picking_point, radius_m));
+            let fp_kind = matches!(outcome, DetectionOutcome::Fp(_))
+                .then(|| fp_kind(facts, targets, &detection_of, d.picking_point, radius_m));
             DetectionLine {
                 scene_seed: facts.seed,
                 detection: i,
@@ -259,7 +262,13 @@ pub fn scene_records(
     (target_lines, detection_lines)
 }
 
-fn fp_kind(facts: &SceneFacts<'_>, targets: &[ScoredTarget], detection_of: &[Option<usize>], p: Vec3, radius_m: f32) -> FpKind {
+fn fp_kind(
+    facts: &SceneFacts<'_>,
+    targets: &[ScoredTarget],
+    detection_of: &[Option<usize>],
+    p: Vec3,
+    radius_m: f32,
+) -> FpKind {
     let dist = |t: &ScoredTarget| t.picking_point.distance(p);
     if targets.iter().zip(detection_of).any(|(t, d)| d.is_some() && dist(t) <= radius_m) {
         return FpKind::Duplicate;
@@ -376,7 +385,14 @@ mod tests {
             t(4.0, None),
         ];
         let d = |x: f32, y: f32, score| ScoredDetection { picking_point: Vec3::new(x, y, 0.0), score };
-        let dets = [d(0.001, 0.0, 0.9), d(0.005, 0.0, 0.8), d(1.03, 0.0, 0.7), d(0.5, 0.0, 0.6), d(0.7, 0.0, 0.5), d(4.0, 0.0, 0.4)];
+        let dets = [
+            d(0.001, 0.0, 0.9),
+            d(0.005, 0.0, 0.8),
+            d(1.03, 0.0, 0.7),
+            d(0.5, 0.0, 0.6),
+            d(0.7, 0.0, 0.5),
+            d(4.0, 0.0, 0.4),
+        ];
         let cloud = [Vec3::ZERO, Vec3::new(1.0, 0.0, 0.0), Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.5, 0.005, 0.0)];
         let codes = [Organ::Mfbb.code(), Organ::Mfbb.code(), Organ::Mfbb.code(), Organ::Leaf.code()];
         let facts = SceneFacts {
@@ -397,7 +413,17 @@ mod tests {
         assert_eq!(tl[4].fn_reason, None);
         assert_eq!(tl[4].measured_level, "hidden");
         let kinds: Vec<Option<FpKind>> = dl.iter().map(|d| d.fp_kind).collect();
-        assert_eq!(kinds, vec![None, Some(FpKind::Duplicate), Some(FpKind::NearTarget), Some(FpKind::OnLeaf), Some(FpKind::OnNothing), None]);
+        assert_eq!(
+            kinds,
+            vec![
+                None,
+                Some(FpKind::Duplicate),
+                Some(FpKind::NearTarget),
+                Some(FpKind::OnLeaf),
+                Some(FpKind::OnNothing),
+                None
+            ]
+        );
         assert_eq!(dl[5].outcome, "hidden_target");
         let b = Breakdown::of(&tl, &dl);
         assert_eq!(b.fn_reasons["slight"]["no_detection"], 1);

@@ -15,7 +15,9 @@ use glam::Vec3;
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use serde::Serialize;
 
-use sensor_model::{ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer};
+use sensor_model::{
+    ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer,
+};
 
 use crate::frames::capture_frame;
 
@@ -45,9 +47,13 @@ pub fn isometry_from_rows(rows: &serde_json::Value, what: &str) -> Result<Isomet
     let arr = rows.as_array().filter(|a| a.len() == 4).with_context(|| format!("{what}: expected 4 rows"))?;
     let mut m = Matrix4::<f64>::zeros();
     for (r, row) in arr.iter().enumerate() {
-        let row = row.as_array().filter(|a| a.len() == 4).with_context(|| format!("{what}: row {r} needs 4 numbers"))?;
+        let row =
+            row.as_array().filter(|a| a.len() == 4).with_context(|| format!("{what}: row {r} needs 4 numbers"))?;
         for (c, v) in row.iter().enumerate() {
-            m[(r, c)] = v.as_f64().filter(|x| x.is_finite()).with_context(|| format!("{what}: [{r}][{c}] is not a finite number"))?;
+            m[(r, c)] = v
+                .as_f64()
+                .filter(|x| x.is_finite())
+                .with_context(|| format!("{what}: [{r}][{c}] is not a finite number"))?;
         }
     }
     let rot: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
@@ -147,9 +153,17 @@ pub fn render(
             let views = read_json(&views_path)?;
             let views = views.as_array().with_context(|| format!("{}: expected an array", views_path.display()))?;
             let v = views.get(*view).with_context(|| {
-                format!("--view {view}: {} has {} views (0..{})", views_path.display(), views.len(), views.len().saturating_sub(1))
+                format!(
+                    "--view {view}: {} has {} views (0..{})",
+                    views_path.display(),
+                    views.len(),
+                    views.len().saturating_sub(1)
+                )
             })?;
-            let pose = isometry_from_rows(&v["base_from_depth"], &format!("{} view {view} base_from_depth", views_path.display()))?;
+            let pose = isometry_from_rows(
+                &v["base_from_depth"],
+                &format!("{} view {view} base_from_depth", views_path.display()),
+            )?;
             let base_from_flange = pose * sim::hand_eye::nominal_flange_from_depth().inverse();
             (mesh, pose, Vec3::from_array(DEFAULT_SUN_DIRECTION).normalize(), Some(base_from_flange))
         }

@@ -9,7 +9,8 @@ use serde::Serialize;
 use crate::metrics::{LevelScore, LocError, Scores};
 
 /// What `accuracy` means in this report (the paper's Table 3 computes TP/(TP+FP)).
-pub const ACCURACY_DEFINITION: &str = "accuracy = TP / (TP + FP), as the paper's Table 3 computes it (equal to precision)";
+pub const ACCURACY_DEFINITION: &str =
+    "accuracy = TP / (TP + FP), as the paper's Table 3 computes it (equal to precision)";
 
 /// Scores at one match radius.
 #[derive(Clone, Debug, Serialize)]
@@ -205,13 +206,18 @@ impl Report {
         let _ = writeln!(s, "\n## Localisation error of the true positives (metres, arm base frame)\n");
         let _ = writeln!(s, "| axis | mean | std | p95 |e| | max |e| |\n|---|---:|---:|---:|---:|");
         for (i, a) in ["x", "y", "z"].iter().enumerate() {
-            let _ = writeln!(s, "| {a} | {:.4} | {:.4} | {:.4} | {:.4} |", e.mean[i], e.std[i], e.p95_abs[i], e.max_abs[i]);
+            let _ =
+                writeln!(s, "| {a} | {:.4} | {:.4} | {:.4} | {:.4} |", e.mean[i], e.std[i], e.p95_abs[i], e.max_abs[i]);
         }
         let _ = writeln!(s, "\nWithin ±0.015 m on all axes: {:.1} % of TPs.\n", e.within_15mm * 100.0);
         let _ = writeln!(s, "## By match radius (overall)\n\n| radius (m) | TP | FP | FN | precision | recall | F1 |\n|---|---:|---:|---:|---:|---:|---:|");
         for (r, sc) in &self.by_match_radius {
             let o = &sc.overall;
-            let _ = writeln!(s, "| {r} | {} | {} | {} | {:.3} | {:.3} | {:.3} |", o.tp, o.fp, o.fn_, o.precision, o.recall, o.f1);
+            let _ = writeln!(
+                s,
+                "| {r} | {} | {} | {} | {:.3} | {:.3} | {:.3} |",
+                o.tp, o.fp, o.fn_, o.precision, o.recall, o.f1
+            );
         }
         s.push_str(&self.breakdown.to_markdown());
         let t = &self.targets;
@@ -241,7 +247,13 @@ impl Report {
             let _ = writeln!(
                 s,
                 "| {} | {} | {:.3} | {:.2} | {:.3} | {:.3} | {:.2} |",
-                c.seed, c.views_used, c.rotation_error_deg, c.translation_error_mm, c.reprojection_rms_px, c.classic_rotation_error_deg, c.classic_translation_error_mm
+                c.seed,
+                c.views_used,
+                c.rotation_error_deg,
+                c.translation_error_mm,
+                c.reprojection_rms_px,
+                c.classic_rotation_error_deg,
+                c.classic_translation_error_mm
             );
         }
         s

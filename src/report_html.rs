@@ -223,7 +223,14 @@ fn page(
     let _ = writeln!(s, "<section id=\"pr-curve\">\n<h2>Precision–recall curves</h2>\n{pr}");
     let _ = writeln!(s, "<table><tr><th>curve</th><th>targets</th><th>detections</th><th>average precision</th></tr>");
     for c in curves {
-        let _ = writeln!(s, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td></tr>", c.name, c.targets, count_dets(figures, c.name), c.ap);
+        let _ = writeln!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td></tr>",
+            c.name,
+            c.targets,
+            count_dets(figures, c.name),
+            c.ap
+        );
     }
     let _ = writeln!(
         s,
@@ -240,7 +247,10 @@ fn page(
             escape(&p.stem),
             base64(&p.color_png)
         );
-        let range = p.depth_range_mm.map_or_else(|| "no valid pixel".to_string(), |(lo, hi)| format!("turbo from {lo} mm (blue) to {hi} mm (red)"));
+        let range = p.depth_range_mm.map_or_else(
+            || "no valid pixel".to_string(),
+            |(lo, hi)| format!("turbo from {lo} mm (blue) to {hi} mm (red)"),
+        );
         let _ = writeln!(
             s,
             "<figure><img alt=\"frontal depth image, {0}\" src=\"data:image/png;base64,{1}\"><figcaption>Frontal depth (DEPTH16), {range}; black: invalid.</figcaption></figure>",
@@ -275,8 +285,12 @@ fn markdown(report: &Report, figures: &ReportFigures, curves: &[NamedCurve], pre
     let _ = writeln!(s, "\n## Figures\n\nThe same figures, self-contained, are in `report.html`.\n");
     let _ = writeln!(s, "![Precision, recall and F1 per level](figures/prf_bars.svg)\n");
     let _ = writeln!(s, "### Localisation error per level (mm, arm base frame)\n");
-    let _ = writeln!(s, "| level | TPs | mean x / y / z | p95 \\|e\\| x / y / z | within ±15 mm |\n|---|---:|---|---|---:|");
-    let levels = scenes::OcclusionLevel::SCORED.iter().filter_map(|l| report.levels.get(l.name()).map(|v| (l.name(), v)));
+    let _ = writeln!(
+        s,
+        "| level | TPs | mean x / y / z | p95 \\|e\\| x / y / z | within ±15 mm |\n|---|---:|---|---|---:|"
+    );
+    let levels =
+        scenes::OcclusionLevel::SCORED.iter().filter_map(|l| report.levels.get(l.name()).map(|v| (l.name(), v)));
     for (name, l) in levels.chain(std::iter::once(("**overall**", &report.overall))) {
         let e = &l.loc_error_m;
         let _ = writeln!(
@@ -292,7 +306,10 @@ fn markdown(report: &Report, figures: &ReportFigures, curves: &[NamedCurve], pre
             e.within_15mm * 100.0
         );
     }
-    let _ = writeln!(s, "\n![Localisation error of the true positives, x, y, z with the ±15 mm band](figures/loc_error.svg)\n");
+    let _ = writeln!(
+        s,
+        "\n![Localisation error of the true positives, x, y, z with the ±15 mm band](figures/loc_error.svg)\n"
+    );
     let _ = writeln!(s, "### Precision–recall over the detection score\n\n| curve | targets | detections | average precision |\n|---|---:|---:|---:|");
     for c in curves {
         let _ = writeln!(s, "| {} | {} | {} | {:.3} |", c.name, c.targets, count_dets(figures, c.name), c.ap);
@@ -315,7 +332,15 @@ mod tests {
 
     #[test]
     fn base64_matches_rfc4648_vectors() {
-        for (raw, enc) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")] {
+        for (raw, enc) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
             assert_eq!(base64(raw.as_bytes()), enc, "{raw}");
         }
     }

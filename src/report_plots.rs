@@ -93,7 +93,8 @@ pub fn level_color(name: &str) -> RGBColor {
 }
 
 pub(crate) const FONT: &str = "sans-serif";
-const METRIC_COLORS: [RGBColor; 3] = [RGBColor(0x44, 0x77, 0xaa), RGBColor(0xee, 0x99, 0x33), RGBColor(0x66, 0xaa, 0x55)];
+const METRIC_COLORS: [RGBColor; 3] =
+    [RGBColor(0x44, 0x77, 0xaa), RGBColor(0xee, 0x99, 0x33), RGBColor(0x66, 0xaa, 0x55)];
 
 /// An axis label in metres with two decimals, never `-0.00`.
 fn metres(v: f64) -> String {
@@ -124,7 +125,10 @@ pub fn prf_bars_svg(report: &Report) -> Result<String> {
         let root = SVGBackend::with_string(&mut svg, (820, 380)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("Precision, recall and F1 at the {:.0} mm match radius", report.match_radius_m * 1e3), (FONT, 18))
+            .caption(
+                format!("Precision, recall and F1 at the {:.0} mm match radius", report.match_radius_m * 1e3),
+                (FONT, 18),
+            )
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(52)
@@ -158,7 +162,10 @@ pub fn prf_bars_svg(report: &Report) -> Result<String> {
                 .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 12, y + 6)], color.filled()));
             let style = TextStyle::from((FONT, 12).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
             chart
-                .draw_series(bars.iter().map(|&(x0, x1, v)| Text::new(format!("{v:.2}"), ((x0 + x1) / 2.0, v + 0.01), style.clone())))
+                .draw_series(
+                    bars.iter()
+                        .map(|&(x0, x1, v)| Text::new(format!("{v:.2}"), ((x0 + x1) / 2.0, v + 0.01), style.clone())),
+                )
                 .map_err(plot_err)?;
         }
         // Group names under their bars (a linear axis has no category labels).
@@ -230,7 +237,10 @@ pub fn loc_error_svg(figures: &ReportFigures) -> Result<String> {
                 .draw()
                 .map_err(plot_err)?;
             chart
-                .draw_series(std::iter::once(Rectangle::new([(0.0, -15.0), (x_max, 15.0)], RGBColor(0x66, 0xaa, 0x55).mix(0.15).filled())))
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(0.0, -15.0), (x_max, 15.0)],
+                    RGBColor(0x66, 0xaa, 0x55).mix(0.15).filled(),
+                )))
                 .map_err(plot_err)?;
             for y in [-15.0, 15.0] {
                 chart
@@ -262,7 +272,10 @@ pub fn pr_curve_svg(curves: &[NamedCurve], match_radius_m: f32) -> Result<String
         let root = SVGBackend::with_string(&mut svg, (620, 480)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("Precision–recall over the detection score ({:.0} mm radius)", match_radius_m * 1e3), (FONT, 18))
+            .caption(
+                format!("Precision–recall over the detection score ({:.0} mm radius)", match_radius_m * 1e3),
+                (FONT, 18),
+            )
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(52)
@@ -319,13 +332,20 @@ pub fn top_view_svg(preview: &ScenePreview, match_radius_m: f32) -> Result<Strin
     };
     let xs: Vec<f64> = preview.cloud_in_base.iter().map(|p| p.x as f64).collect();
     let ys: Vec<f64> = preview.cloud_in_base.iter().map(|p| p.y as f64).collect();
-    let mut bounds = match (percentile(xs.clone(), 0.01), percentile(xs, 0.99), percentile(ys.clone(), 0.01), percentile(ys, 0.99)) {
+    let mut bounds = match (
+        percentile(xs.clone(), 0.01),
+        percentile(xs, 0.99),
+        percentile(ys.clone(), 0.01),
+        percentile(ys, 0.99),
+    ) {
         (Some(x0), Some(x1), Some(y0), Some(y1)) => (x0, x1, y0, y1),
         _ => (f64::MAX, f64::MIN, f64::MAX, f64::MIN),
     };
-    let markers = preview.targets.iter().map(|t| t.picking_point).chain(preview.detections.iter().map(|d| d.0.picking_point));
+    let markers =
+        preview.targets.iter().map(|t| t.picking_point).chain(preview.detections.iter().map(|d| d.0.picking_point));
     for p in markers {
-        bounds = (bounds.0.min(p.x as f64), bounds.1.max(p.x as f64), bounds.2.min(p.y as f64), bounds.3.max(p.y as f64));
+        bounds =
+            (bounds.0.min(p.x as f64), bounds.1.max(p.x as f64), bounds.2.min(p.y as f64), bounds.3.max(p.y as f64));
     }
     if bounds.0 > bounds.1 {
         bounds = (-0.5, 0.5, -0.5, 0.5);
@@ -390,7 +410,9 @@ pub fn top_view_svg(preview: &ScenePreview, match_radius_m: f32) -> Result<Strin
         let xy = |p: Vec3| (p.x as f64, p.y as f64);
         for t in &preview.targets {
             let c = if t.level.is_some() { RGBColor(0, 0, 0) } else { grey };
-            chart.draw_series(std::iter::once(Circle::new(xy(t.picking_point), r_px, c.stroke_width(2)))).map_err(plot_err)?;
+            chart
+                .draw_series(std::iter::once(Circle::new(xy(t.picking_point), r_px, c.stroke_width(2))))
+                .map_err(plot_err)?;
         }
         for (d, o) in &preview.detections {
             let p = xy(d.picking_point);
@@ -443,7 +465,12 @@ enum Glyph {
     Cross,
 }
 
-fn draw_glyph(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, g: Glyph, c: RGBColor, (x, y): (i32, i32)) -> Result<()> {
+fn draw_glyph(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    g: Glyph,
+    c: RGBColor,
+    (x, y): (i32, i32),
+) -> Result<()> {
     match g {
         Glyph::Dot => area.draw(&Circle::new((x, y), 4, c.filled())),
         Glyph::Ring => area.draw(&Circle::new((x, y), 6, c.stroke_width(2))),
@@ -453,7 +480,11 @@ fn draw_glyph(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, g: Gly
 }
 
 /// A one-line legend from `(x, y)` (pixels of `area`), items side by side.
-fn legend_row(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, items: &[(String, Glyph, RGBColor)], (x, y): (i32, i32)) -> Result<()> {
+fn legend_row(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    items: &[(String, Glyph, RGBColor)],
+    (x, y): (i32, i32),
+) -> Result<()> {
     let style = TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
     let mut cx = x;
     for (label, g, c) in items {
@@ -466,7 +497,11 @@ fn legend_row(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, items:
 }
 
 /// A legend column from `(x, y)` (pixels of `area`), one item a line.
-fn legend_column(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, items: &[(String, Glyph, RGBColor)], (x, y): (i32, i32)) -> Result<()> {
+fn legend_column(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    items: &[(String, Glyph, RGBColor)],
+    (x, y): (i32, i32),
+) -> Result<()> {
     let style = TextStyle::from((FONT, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
     for (i, (label, g, c)) in items.iter().enumerate() {
         let cy = y + 22 * i as i32;

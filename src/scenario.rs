@@ -435,11 +435,9 @@ impl Scenario {
         if let Some(mix) = &s.mix {
             for c in s.mix_conditions(mix) {
                 s.with_conditions(&c).map_err(|e| match e {
-                    ScenarioError::Invalid { field, reason, .. } => ScenarioError::Invalid {
-                        path: origin.to_string(),
-                        field: format!("mix ({field})"),
-                        reason,
-                    },
+                    ScenarioError::Invalid { field, reason, .. } => {
+                        ScenarioError::Invalid { path: origin.to_string(), field: format!("mix ({field})"), reason }
+                    }
                     other => other,
                 })?;
             }
@@ -464,7 +462,11 @@ impl Scenario {
     /// The scenario's own conditions.
     #[must_use]
     pub fn conditions(&self) -> Conditions {
-        Conditions { cultivar: self.cultivar.clone(), wind: self.physics.wind.clone(), ambient: self.sensor.ambient.clone() }
+        Conditions {
+            cultivar: self.cultivar.clone(),
+            wind: self.physics.wind.clone(),
+            ambient: self.sensor.ambient.clone(),
+        }
     }
 
     /// The conditions of scene `index` of a `generate` run seeded `run_seed`: each `[mix]` list drawn from
@@ -492,14 +494,17 @@ impl Scenario {
     /// preset with this scenario's own `[scene]` keys over it, as [`Scenario::from_toml_str`] builds it.
     pub fn with_conditions(&self, c: &Conditions) -> Result<Scenario, ScenarioError> {
         let origin = format!("{} ({} / {} / {})", self.name, c.cultivar, c.wind, c.ambient);
-        let invalid = |field: &str, reason: String| ScenarioError::Invalid { path: origin.clone(), field: field.into(), reason };
+        let invalid =
+            |field: &str, reason: String| ScenarioError::Invalid { path: origin.clone(), field: field.into(), reason };
         let preset = CULTIVARS
             .iter()
             .find(|(n, _)| *n == c.cultivar)
             .map(|(_, t)| *t)
             .ok_or_else(|| invalid("cultivars", format!("unknown cultivar `{}`", c.cultivar)))?;
-        let mut merged: toml::Table = toml::from_str(preset)
-            .map_err(|e| ScenarioError::Parse { path: format!("cultivar preset {}", c.cultivar), message: e.to_string() })?;
+        let mut merged: toml::Table = toml::from_str(preset).map_err(|e| ScenarioError::Parse {
+            path: format!("cultivar preset {}", c.cultivar),
+            message: e.to_string(),
+        })?;
         merged.extend(self.scene_overrides.clone());
         let mut s = self.clone();
         s.scene = toml::Value::Table(merged)
@@ -603,12 +608,22 @@ impl Scenario {
             return Err(bad("pipeline.max_depth_m", "must be beyond the capture stand-off"));
         }
         if sensor_model::RaycastBackend::from_name(&self.sensor.raycaster).is_none() {
-            return Err(bad("sensor.raycaster", &format!("unknown backend `{}` ({})", self.sensor.raycaster, sensor_model::RaycastBackend::NAMES)));
+            return Err(bad(
+                "sensor.raycaster",
+                &format!("unknown backend `{}` ({})", self.sensor.raycaster, sensor_model::RaycastBackend::NAMES),
+            ));
         }
-        if !(self.detector.timeout_s.is_finite() && self.detector.timeout_s > 0.0 && self.detector.timeout_s <= 86_400.0) {
+        if !(self.detector.timeout_s.is_finite()
+            && self.detector.timeout_s > 0.0
+            && self.detector.timeout_s <= 86_400.0)
+        {
             return Err(bad("detector.timeout_s", "must be within (0, 86400] s"));
         }
-        if let Err(e) = crate::detectors::SceneDetector::from_name(&self.detector.name, self.detector.timeout(), self.detector.weights.as_deref()) {
+        if let Err(e) = crate::detectors::SceneDetector::from_name(
+            &self.detector.name,
+            self.detector.timeout(),
+            self.detector.weights.as_deref(),
+        ) {
             return Err(bad("detector.name", &e.to_string()));
         }
         Ok(())
@@ -621,7 +636,8 @@ mod tests {
 
     #[test]
     fn mix_draws_each_scene_its_conditions_and_builds_their_scenarios() {
-        let mixed = Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenarios/paper-mix.toml")).expect("paper-mix");
+        let mixed =
+            Scenario::load(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/scenarios/paper-mix.toml")).expect("paper-mix");
         let mix = mixed.mix.clone().expect("[mix]");
         let draws: Vec<Conditions> = (0..300).map(|i| mixed.scene_conditions(101, i)).collect();
         assert_eq!(draws, (0..300).map(|i| mixed.scene_conditions(101, i)).collect::<Vec<_>>(), "not deterministic");
@@ -632,11 +648,25 @@ mod tests {
             }
         }
         // Another cultivar's preset, under the scenario's own [scene] keys.
-        let fz = mixed.with_conditions(&Conditions { cultivar: "feizixiao".into(), wind: "gusty".into(), ambient: "sunlight".into() }).expect("variant");
-        assert_eq!((fz.cultivar.as_str(), fz.physics.wind.as_str(), fz.sensor.ambient.as_str()), ("feizixiao", "gusty", "sunlight"));
+        let fz = mixed
+            .with_conditions(&Conditions {
+                cultivar: "feizixiao".into(),
+                wind: "gusty".into(),
+                ambient: "sunlight".into(),
+            })
+            .expect("variant");
+        assert_eq!(
+            (fz.cultivar.as_str(), fz.physics.wind.as_str(), fz.sensor.ambient.as_str()),
+            ("feizixiao", "gusty", "sunlight")
+        );
         assert!(fz.mix.is_none());
-        let direct = Scenario::from_toml_str(&PAPER_TOML.replace("cultivar = \"huaizhi\"", "cultivar = \"feizixiao\""), "t").expect("feizixiao");
-        assert_eq!(fz.scene, direct.scene, "the variant's [scene] differs from the same scenario written for feizixiao");
+        let direct =
+            Scenario::from_toml_str(&PAPER_TOML.replace("cultivar = \"huaizhi\"", "cultivar = \"feizixiao\""), "t")
+                .expect("feizixiao");
+        assert_eq!(
+            fz.scene, direct.scene,
+            "the variant's [scene] differs from the same scenario written for feizixiao"
+        );
         assert_ne!(fz.scene, mixed.scene);
         // A bad list entry is refused when the scenario loads, naming the mix.
         let bad = PAPER_TOML.to_string() + "\n[mix]\nwinds = [\"storm\"]\n";
@@ -645,7 +675,9 @@ mod tests {
         // Without [mix], a scene's conditions are the scenario's own.
         let paper = Scenario::load("paper").expect("paper");
         assert_eq!(paper.scene_conditions(1, 5), paper.conditions());
-        let e = Scenario::from_toml_str(&PAPER_TOML.replace("aim_error_m = 0.03", "aim_error_m = 0.5"), "t").expect_err("refused").to_string();
+        let e = Scenario::from_toml_str(&PAPER_TOML.replace("aim_error_m = 0.03", "aim_error_m = 0.5"), "t")
+            .expect_err("refused")
+            .to_string();
         assert!(e.contains("capture.aim_error_m"), "{e}");
     }
 
@@ -702,8 +734,9 @@ mod tests {
         assert_eq!(ctx.episode.calibration, expected);
         assert_eq!(ctx.calibration.calibration, expected, "the checkerboard is seen by the same device");
         assert_eq!(ctx.episode.calibration.color_lens.width, 1920);
-        let d = crate::evaluate::EvalContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
-            .expect("context");
+        let d =
+            crate::evaluate::EvalContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
+                .expect("context");
         assert_eq!(d.episode.calibration, sensor_model::DeviceCalibration::reference());
     }
 
@@ -729,13 +762,17 @@ mod tests {
     fn unknown_keys_and_bad_values_are_named() {
         let e = Scenario::from_toml_str("name = \"x\"\nfoo = 1\n", "t.toml").expect_err("must be rejected").to_string();
         assert!(e.contains("t.toml") && e.contains("foo"), "{e}");
-        let e = Scenario::from_toml_str("name = \"x\"\n[capture]\nstandoff_m = 0.2\n", "t.toml").expect_err("must be rejected").to_string();
+        let e = Scenario::from_toml_str("name = \"x\"\n[capture]\nstandoff_m = 0.2\n", "t.toml")
+            .expect_err("must be rejected")
+            .to_string();
         assert!(e.contains("capture.standoff_m"), "{e}");
         let e = Scenario::from_toml_str("name = \"x\"\n[scene]\nfruit_diameter_min_m = -0.01\n", "t.toml")
             .expect_err("must be rejected")
             .to_string();
         assert!(e.contains("scene.fruit_diameter_min_m"), "{e}");
-        let e = Scenario::from_toml_str("name = \"x\"\nseed = \"abc\"\n", "t.toml").expect_err("must be rejected").to_string();
+        let e = Scenario::from_toml_str("name = \"x\"\nseed = \"abc\"\n", "t.toml")
+            .expect_err("must be rejected")
+            .to_string();
         assert!(e.contains("seed"), "{e}");
     }
 }

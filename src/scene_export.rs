@@ -65,7 +65,13 @@ pub fn row_major(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
 
 /// Generates scene `seed` at `level` and writes its three files into `dir`; with `preview`, also
 /// `preview.png`, the colour camera's image from the frontal capture pose (noise-free).
-pub fn write_scene(ctx: &EvalContext, seed: u64, level: Option<OcclusionLevel>, preview: bool, dir: &Path) -> Result<()> {
+pub fn write_scene(
+    ctx: &EvalContext,
+    seed: u64,
+    level: Option<OcclusionLevel>,
+    preview: bool,
+    dir: &Path,
+) -> Result<()> {
     let (scene, poses, _) = build_scene(ctx, seed, level)?;
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
     let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
@@ -116,7 +122,14 @@ pub fn write_scene(ctx: &EvalContext, seed: u64, level: Option<OcclusionLevel>, 
         let frontal = poses.first().context("no capture pose planned")?;
         let camera = sensor_model::PosedCamera::new(cal.clone(), frontal.base_from_depth);
         let renderer = sensor_model::RaycastRenderer::new(&scene.mesh)?;
-        let rgb = renderer.render_color(&scene.mesh, &camera, &sensor_model::NoiseConfig::none(), scene.sun_direction, seed, 0);
+        let rgb = renderer.render_color(
+            &scene.mesh,
+            &camera,
+            &sensor_model::NoiseConfig::none(),
+            scene.sun_direction,
+            seed,
+            0,
+        );
         let c = &cal.color_lens;
         sensor_model::write_rgb_png(&dir.join("preview.png"), c.width, c.height, &rgb)?;
     }

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Open3D 0.20's `cast_rays` hit counts on `mesh200k.ply` (shared/bench/README.md).
-const OPEN3D_HITS: [(&str, usize, u64); 2] = [("kinect_nfov_640x576", 368_640, 114_777), ("hd_1280x720", 921_600, 233_856)];
+const OPEN3D_HITS: [(&str, usize, u64); 2] =
+    [("kinect_nfov_640x576", 368_640, 114_777), ("hd_1280x720", 921_600, 233_856)];
 
 /// The bench data folder (`$LYCHEE_SIM_BENCH_DATA`, else `../shared/bench/data`), by the rule of the detector
 /// crate's reference tests: absent, the test skips with the reason, and under `CI` fails unless the run
@@ -39,7 +40,16 @@ fn s(p: &Path) -> &str {
 #[test]
 fn bench_raycast_matches_open3d_hit_counts() {
     let Some(d) = data_dir() else { return };
-    let o = run(&["bench", "raycast", "--mesh", s(&d.join("mesh200k.ply")), "--camera", s(&d.join("camera.json")), "--runs", "1"]);
+    let o = run(&[
+        "bench",
+        "raycast",
+        "--mesh",
+        s(&d.join("mesh200k.ply")),
+        "--camera",
+        s(&d.join("camera.json")),
+        "--runs",
+        "1",
+    ]);
     assert!(o.status.success(), "bench raycast failed: {}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8(o.stdout).expect("utf-8");
     let lines: Vec<serde_json::Value> =
@@ -65,7 +75,8 @@ fn bench_raycast_bad_camera_files_are_one_line_errors() {
     let Some(d) = data_dir() else { return };
     let dir = std::env::temp_dir().join(format!("lychee-sim-bench-raycast-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("tmp dir");
-    let kinect = r#""kinect_nfov_640x576": {"width": 640, "height": 576, "fx": 417.0, "fy": 452.0, "cx": 320.0, "cy": 288.0}"#;
+    let kinect =
+        r#""kinect_nfov_640x576": {"width": 640, "height": 576, "fx": 417.0, "fy": 452.0, "cx": 320.0, "cy": 288.0}"#;
     let no_fx = r#""kinect_nfov_640x576": {"width": 640, "height": 576, "fy": 452.0, "cx": 320.0, "cy": 288.0}"#;
     let cases = [
         ("malformed.json", "{\"cameras\": {".to_string(), "malformed JSON"),

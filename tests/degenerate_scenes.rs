@@ -10,7 +10,8 @@ use lychee_sim::metrics::{match_scene, score};
 use lychee_sim::scenario::Scenario;
 use scenes::{Material, OcclusionLevel, Organ, SceneMesh};
 
-const SCENARIO: &str = "name = \"degenerate\"\nlevels = [\"unobstructed\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
+const SCENARIO: &str =
+    "name = \"degenerate\"\nlevels = [\"unobstructed\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
 [scene]\nclusters_min = 2\nclusters_max = 2\n[hand_eye]\nposes = 8\ncalibrations = 1\n[physics]\nwind = \"calm\"\n";
 const SEED: u64 = 11;
 
@@ -23,7 +24,12 @@ fn add_square(mesh: &mut SceneMesh, centre: Vec3, normal: Vec3, half_m: f32, org
     let n = normal.normalize();
     let u = n.any_orthonormal_vector();
     let v = n.cross(u);
-    let corners = [centre - u * half_m - v * half_m, centre + u * half_m - v * half_m, centre + u * half_m + v * half_m, centre - u * half_m + v * half_m];
+    let corners = [
+        centre - u * half_m - v * half_m,
+        centre + u * half_m - v * half_m,
+        centre + u * half_m + v * half_m,
+        centre - u * half_m + v * half_m,
+    ];
     let m = mesh.add_material(material);
     let instance = mesh.face_instance.iter().copied().max().unwrap_or(0) + 1;
     mesh.add_part(&corners, &[[0, 1, 2], [0, 2, 3]], organ, instance, m);

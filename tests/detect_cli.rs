@@ -45,8 +45,22 @@ fn stitched_capture_folders_find_the_primary_picking_point() {
     let mut views = Vec::new();
     for k in 0..3 {
         let v = d.join(format!("view{k}"));
-        ok(&["render", "--scene", s(&scene), "--view", &k.to_string(), "--noise", "indoor", "--seed", "5", "--out", s(&v)]);
-        for f in ["depth.png", "color.png", "ir.png", "calibration.json", "intrinsic.json", "flange_pose.json", "points.ply"] {
+        ok(&[
+            "render",
+            "--scene",
+            s(&scene),
+            "--view",
+            &k.to_string(),
+            "--noise",
+            "indoor",
+            "--seed",
+            "5",
+            "--out",
+            s(&v),
+        ]);
+        for f in
+            ["depth.png", "color.png", "ir.png", "calibration.json", "intrinsic.json", "flange_pose.json", "points.ply"]
+        {
             assert!(v.join(f).exists(), "render did not write {f}");
         }
         views.push(v);
@@ -59,17 +73,28 @@ fn stitched_capture_folders_find_the_primary_picking_point() {
     args.extend(views.iter().map(|v| s(v)));
     ok(&args);
     let dets = detections(&out);
-    let targets: serde_json::Value = serde_json::from_slice(&std::fs::read(scene.join("targets.json")).expect("targets")).expect("JSON");
+    let targets: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(scene.join("targets.json")).expect("targets")).expect("JSON");
     let primary = targets.as_array().expect("array").iter().find(|t| t["primary"] == true).expect("a primary target");
-    let p: Vec<f64> = primary["picking_point"].as_array().expect("point").iter().map(|v| v.as_f64().expect("number")).collect();
+    let p: Vec<f64> =
+        primary["picking_point"].as_array().expect("point").iter().map(|v| v.as_f64().expect("number")).collect();
     let nearest = dets
         .iter()
         .map(|d| {
-            let q: Vec<f64> = d["picking_point_in_base"].as_array().expect("point").iter().map(|v| v.as_f64().expect("number")).collect();
+            let q: Vec<f64> = d["picking_point_in_base"]
+                .as_array()
+                .expect("point")
+                .iter()
+                .map(|v| v.as_f64().expect("number"))
+                .collect();
             ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt()
         })
         .fold(f64::INFINITY, f64::min);
-    assert!(nearest < 0.02, "no detection within 2 cm of the unobstructed primary picking point (nearest {nearest:.3} m, {} detections)", dets.len());
+    assert!(
+        nearest < 0.02,
+        "no detection within 2 cm of the unobstructed primary picking point (nearest {nearest:.3} m, {} detections)",
+        dets.len()
+    );
 
     // The same views without the hand-eye estimate: a clear error, no output.
     let out2 = d.join("no-hand-eye.json");

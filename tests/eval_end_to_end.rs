@@ -68,11 +68,24 @@ fn quick_eval_report_is_complete_and_deterministic() {
     let report: serde_json::Value = serde_json::from_slice(&bytes_a).expect("valid JSON");
     let targets = std::fs::read_to_string(a.join("targets.jsonl")).expect("targets.jsonl");
     assert_eq!(targets.lines().count() as u64, report["targets"]["total"].as_u64().expect("targets.total"));
-    let reasons: u64 = report["breakdown"]["fn_reasons"].as_object().expect("fn_reasons").values().flat_map(|m| m.as_object().expect("map").values()).map(|v| v.as_u64().expect("count")).sum();
+    let reasons: u64 = report["breakdown"]["fn_reasons"]
+        .as_object()
+        .expect("fn_reasons")
+        .values()
+        .flat_map(|m| m.as_object().expect("map").values())
+        .map(|v| v.as_u64().expect("count"))
+        .sum();
     assert_eq!(reasons, report["overall"]["fn"].as_u64().expect("overall.fn"));
-    let kinds: u64 = report["breakdown"]["fp_kinds"].as_object().expect("fp_kinds").values().flat_map(|m| m.as_object().expect("map").values()).map(|v| v.as_u64().expect("count")).sum();
+    let kinds: u64 = report["breakdown"]["fp_kinds"]
+        .as_object()
+        .expect("fp_kinds")
+        .values()
+        .flat_map(|m| m.as_object().expect("map").values())
+        .map(|v| v.as_u64().expect("count"))
+        .sum();
     assert_eq!(kinds, report["overall"]["fp"].as_u64().expect("overall.fp"));
-    let he = |d: &Path| std::fs::read(d.join("handeye").join("calibration_0.json")).expect("handeye/calibration_0.json");
+    let he =
+        |d: &Path| std::fs::read(d.join("handeye").join("calibration_0.json")).expect("handeye/calibration_0.json");
     assert!(he(&a) == he(&b) && he(&a) == he(&c), "hand-eye reports differ");
 
     let r: serde_json::Value = serde_json::from_slice(&bytes_a).expect("valid JSON");
@@ -125,10 +138,12 @@ fn check_report_html(dir: &Path) {
     let ids = ["prf-bars", "loc-error", "pr-curve", "previews"];
     let mut last = 0;
     for id in ids {
-        let at = html.find(&format!("<section id=\"{id}\">")).unwrap_or_else(|| panic!("report.html lacks section `{id}`"));
+        let at =
+            html.find(&format!("<section id=\"{id}\">")).unwrap_or_else(|| panic!("report.html lacks section `{id}`"));
         assert!(at >= last, "section `{id}` out of order");
         last = at;
-        let end = html[at..].find("</section>").map(|e| at + e).unwrap_or_else(|| panic!("section `{id}` is not closed"));
+        let end =
+            html[at..].find("</section>").map(|e| at + e).unwrap_or_else(|| panic!("section `{id}` is not closed"));
         assert!(html[at..end].contains("<svg"), "section `{id}` has no SVG plot");
     }
     for title in ["Precision, recall and F1", "Localisation error", "Precision–recall", "Top view"] {
@@ -142,7 +157,9 @@ fn check_report_html(dir: &Path) {
         assert!(html.contains(&format!("Top view of the stitched cloud: {level}")), "no top view of `{level}`");
     }
     let md = std::fs::read_to_string(dir.join("report.md")).expect("report.md");
-    for fig in ["figures/prf_bars.svg", "figures/loc_error.svg", "figures/pr_curve.svg", "figures/preview_severe_top.svg"] {
+    for fig in
+        ["figures/prf_bars.svg", "figures/loc_error.svg", "figures/pr_curve.svg", "figures/preview_severe_top.svg"]
+    {
         assert!(md.contains(fig), "report.md does not link {fig}");
         assert!(dir.join(fig).exists(), "{fig} missing");
     }

@@ -80,20 +80,27 @@ fn adversarial_detector_finds_no_scene_truth() {
     assert_eq!(seeds.len(), 6, "2 quick scenes × 3 levels");
     let mut ids = std::collections::BTreeSet::new();
     for entry in std::fs::read_dir(&log).expect("log folder") {
-        let seen: serde_json::Value = serde_json::from_slice(&std::fs::read(entry.expect("entry").path()).expect("log")).expect("JSON");
+        let seen: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(entry.expect("entry").path()).expect("log")).expect("JSON");
         let id = seen["scene_id"].as_str().expect("scene id").to_string();
         for key in ["environment_numbers", "argument_numbers"] {
             for n in seen[key].as_array().expect("numbers").iter().filter_map(serde_json::Value::as_u64) {
                 assert!(!seeds.contains(&n), "scene {id}: a scene seed ({n}) is in the program's {key}");
             }
         }
-        assert_eq!(seen["properties"], serde_json::json!(["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue"]));
+        assert_eq!(
+            seen["properties"],
+            serde_json::json!(["float x", "float y", "float z", "uchar red", "uchar green", "uchar blue"])
+        );
         assert!(ids.insert(id), "two scenes got the same id");
     }
     assert_eq!(ids.len(), 6, "one log per scene, each its own id");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report.json")).expect("JSON");
-    assert!(report["overall"]["tp"].as_u64().expect("tp") + report["overall"]["fp"].as_u64().expect("fp") > 0, "it was scored");
+    assert!(
+        report["overall"]["tp"].as_u64().expect("tp") + report["overall"]["fp"].as_u64().expect("fp") > 0,
+        "it was scored"
+    );
 }
 
 /// The adversary is no test that cannot fail: handed each leak it hunts for, it names it and exits 1.
@@ -121,7 +128,9 @@ fn adversarial_detector_names_every_leak_it_is_handed() {
         .expect("run python3");
     assert!(!o.status.success(), "the adversary missed every leak");
     let e = stderr(&o);
-    for leak in ["int instance", "names a seed", "not in the contract", "plain number", "working folder", "targets.json"] {
+    for leak in
+        ["int instance", "names a seed", "not in the contract", "plain number", "working folder", "targets.json"]
+    {
         assert!(e.contains(leak), "the adversary missed `{leak}`: {e}");
     }
     assert!(!input_dir.join("detections.json").exists());
@@ -130,7 +139,8 @@ fn adversarial_detector_names_every_leak_it_is_handed() {
 #[test]
 fn failing_program_stops_the_eval_with_a_clear_error() {
     let out = out_dir("ext-fail");
-    let o = eval(&out, &["--detector", r#"cmd:python3 -c "import sys; print('no model', file=sys.stderr); sys.exit(3)""#]);
+    let o =
+        eval(&out, &["--detector", r#"cmd:python3 -c "import sys; print('no model', file=sys.stderr); sys.exit(3)""#]);
     assert!(!o.status.success());
     let e = stderr(&o);
     assert!(e.contains("scene seed") && e.contains("exited with") && e.contains("no model"), "unclear error: {e}");
@@ -140,7 +150,8 @@ fn failing_program_stops_the_eval_with_a_clear_error() {
 #[test]
 fn malformed_or_missing_output_is_an_error() {
     let out = out_dir("ext-malformed");
-    let o = eval(&out, &["--detector", r#"cmd:python3 -c "import sys; open(sys.argv[2], 'w').write('[{\"score\": 2}')""#]);
+    let o =
+        eval(&out, &["--detector", r#"cmd:python3 -c "import sys; open(sys.argv[2], 'w').write('[{\"score\": 2}')""#]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("malformed detections.json"), "unclear error: {}", stderr(&o));
     assert!(!out.join("report.json").exists());
@@ -166,7 +177,15 @@ fn hanging_program_is_killed_at_the_time_out() {
     assert!(paper.contains("timeout_s = 120.0"));
     let scenario = out.join("hang.toml");
     std::fs::write(&scenario, paper.replace("timeout_s = 120.0", "timeout_s = 1.0")).expect("write scenario");
-    let o = eval(&out.join("run"), &["--scenario", scenario.to_str().expect("utf-8"), "--detector", r#"cmd:python3 -c "import time; time.sleep(60)""#]);
+    let o = eval(
+        &out.join("run"),
+        &[
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--detector",
+            r#"cmd:python3 -c "import time; time.sleep(60)""#,
+        ],
+    );
     assert!(!o.status.success());
     // The message comes from the kill path only, after the time-out (the program would sleep 60 s).
     assert!(stderr(&o).contains("time-out of 1.0 s (killed)"), "unclear error: {}", stderr(&o));

@@ -14,7 +14,8 @@ use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 /// A fast scenario: one or two clusters, one hand-eye calibration of 8 board views, no wind.
-const SCENARIO: &str = "name = \"faults-test\"\nlevels = [\"unobstructed\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
+const SCENARIO: &str =
+    "name = \"faults-test\"\nlevels = [\"unobstructed\"]\nscenes_per_level = 1\nquick_scenes_per_level = 1\n\
 [scene]\nclusters_min = 1\nclusters_max = 2\n[hand_eye]\nposes = 8\ncalibrations = 1\n[physics]\nwind = \"calm\"\n";
 
 /// A 1 m × 1 m wall 1 m in front of the camera, and the identity pose: `render --mesh` input.
@@ -59,7 +60,11 @@ impl Tmpfs {
         let dir = work_dir().join(name);
         std::fs::create_dir_all(&dir).ok()?;
         let opts = if read_only { format!("ro,size={size}") } else { format!("size={size}") };
-        let ok = Command::new("mount").args(["-t", "tmpfs", "-o", &opts, "tmpfs"]).arg(&dir).output().is_ok_and(|o| o.status.success());
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &opts, "tmpfs"])
+            .arg(&dir)
+            .output()
+            .is_ok_and(|o| o.status.success());
         ok.then_some(Tmpfs { dir })
     }
 }
@@ -124,7 +129,10 @@ fn assert_clear_failure(o: &Output, what: &str, path_part: &str, problem: &str) 
     let last = err.trim().lines().last().unwrap_or("");
     assert!(!o.status.success(), "{what}: succeeded\n{err}");
     assert!(!err.contains("panicked"), "{what}: panicked\n{err}");
-    assert!(last.starts_with("error: ") && last.contains(path_part) && last.contains(problem), "{what}: unclear error line `{last}`\n{err}");
+    assert!(
+        last.starts_with("error: ") && last.contains(path_part) && last.contains(problem),
+        "{what}: unclear error line `{last}`\n{err}"
+    );
     assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{what}: more than one error line\n{err}");
 }
 
@@ -134,11 +142,75 @@ fn commands(dir: &Path) -> Vec<(&'static str, Vec<String>, String)> {
     let scenario = w.join("scenario.toml").display().to_string();
     let d = |name: &str| dir.join(name).display().to_string();
     vec![
-        ("generate", vec!["generate".into(), "--scenario".into(), scenario.clone(), "--count".into(), "1".into(), "--no-progress".into(), "--out".into(), d("set")], d("set")),
-        ("eval", vec!["eval".into(), "--scenario".into(), scenario.clone(), "--quick".into(), "--no-progress".into(), "--out".into(), d("eval")], d("eval")),
-        ("render", vec!["render".into(), "--mesh".into(), w.join("wall.ply").display().to_string(), "--pose".into(), w.join("pose.json").display().to_string(), "--out".into(), d("render")], d("render")),
-        ("detect", vec!["detect".into(), "--input".into(), w.join("capture").display().to_string(), "--out".into(), d("detections.json")], d("detections.json")),
-        ("train", vec!["train".into(), "--scenario".into(), scenario, "--scenes".into(), "1".into(), "--val-scenes".into(), "1".into(), "--epochs".into(), "1".into(), "--no-progress".into(), "--out".into(), d("train")], d("train")),
+        (
+            "generate",
+            vec![
+                "generate".into(),
+                "--scenario".into(),
+                scenario.clone(),
+                "--count".into(),
+                "1".into(),
+                "--no-progress".into(),
+                "--out".into(),
+                d("set"),
+            ],
+            d("set"),
+        ),
+        (
+            "eval",
+            vec![
+                "eval".into(),
+                "--scenario".into(),
+                scenario.clone(),
+                "--quick".into(),
+                "--no-progress".into(),
+                "--out".into(),
+                d("eval"),
+            ],
+            d("eval"),
+        ),
+        (
+            "render",
+            vec![
+                "render".into(),
+                "--mesh".into(),
+                w.join("wall.ply").display().to_string(),
+                "--pose".into(),
+                w.join("pose.json").display().to_string(),
+                "--out".into(),
+                d("render"),
+            ],
+            d("render"),
+        ),
+        (
+            "detect",
+            vec![
+                "detect".into(),
+                "--input".into(),
+                w.join("capture").display().to_string(),
+                "--out".into(),
+                d("detections.json"),
+            ],
+            d("detections.json"),
+        ),
+        (
+            "train",
+            vec![
+                "train".into(),
+                "--scenario".into(),
+                scenario,
+                "--scenes".into(),
+                "1".into(),
+                "--val-scenes".into(),
+                "1".into(),
+                "--epochs".into(),
+                "1".into(),
+                "--no-progress".into(),
+                "--out".into(),
+                d("train"),
+            ],
+            d("train"),
+        ),
     ]
 }
 
@@ -180,7 +252,8 @@ fn full_disk_fails_clearly_leaves_no_partial_file_and_generate_resumes_exactly()
             eprintln!("skipped: this process may not mount a tmpfs to fill (needs root with CAP_SYS_ADMIN)");
             return;
         };
-        let args: Vec<String> = args.iter().map(|a| a.replace("/nonexistent-placeholder", &full.dir.display().to_string())).collect();
+        let args: Vec<String> =
+            args.iter().map(|a| a.replace("/nonexistent-placeholder", &full.dir.display().to_string())).collect();
         let path = path.replace("/nonexistent-placeholder", &full.dir.display().to_string());
         if what == "detect" {
             // Its whole output is a few bytes: fill the disk to the last block first.
@@ -194,7 +267,9 @@ fn full_disk_fails_clearly_leaves_no_partial_file_and_generate_resumes_exactly()
         assert!(partial.is_empty(), "{what}: temporary files left behind: {partial:?}");
         match what {
             // One unit each: all of the outputs or none.
-            "eval" | "render" | "detect" => assert!(left.is_empty(), "{what}: left {:?}", left.keys().collect::<Vec<_>>()),
+            "eval" | "render" | "detect" => {
+                assert!(left.is_empty(), "{what}: left {:?}", left.keys().collect::<Vec<_>>())
+            }
             // A set that stopped part-way: what is there must resume to exactly the uninterrupted bytes.
             "generate" => {
                 let resumed = work_dir().join("generate-resumed");
@@ -249,7 +324,22 @@ fn copy_tree(from: &Path, to: &Path) {
 fn train(out: &Path, extra: &[&str], fault: Option<&str>) -> Output {
     let scenario = work_dir().join("scenario.toml").display().to_string();
     let out_s = out.display().to_string();
-    let mut args = vec!["train", "--scenario", &scenario, "--scenes", "3", "--val-scenes", "2", "--epochs", "2", "--seed", "5", "--no-progress", "--out", &out_s];
+    let mut args = vec![
+        "train",
+        "--scenario",
+        &scenario,
+        "--scenes",
+        "3",
+        "--val-scenes",
+        "2",
+        "--epochs",
+        "2",
+        "--seed",
+        "5",
+        "--no-progress",
+        "--out",
+        &out_s,
+    ];
     args.extend_from_slice(extra);
     let mut c = Command::new(env!("CARGO_BIN_EXE_lychee-sim"));
     c.args(&args).env("RAYON_NUM_THREADS", "2").env("LYCHEE_SIM_CACHE_DIR", work_dir().join("cache"));
@@ -283,11 +373,23 @@ fn train_killed_at_every_step_of_a_checkpoint_save_resumes_to_the_same_weights()
         // Epoch 1 saves normally; the process dies part-way through epoch 2's save.
         let o = train(&out, &[], Some(&format!("train-save:2:{step}")));
         assert!(!o.status.success(), "{step}: the fault did not stop the run");
-        assert!(String::from_utf8_lossy(&o.stderr).contains("fault injected"), "{step}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("fault injected"),
+            "{step}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let o = train(&out, &["--resume"], None);
         assert!(o.status.success(), "{step}: resume failed: {}", String::from_utf8_lossy(&o.stderr));
-        for f in ["last.safetensors", "last.optimizer.safetensors", "fcaf3d-lychee.safetensors", "fcaf3d-lychee.detector.json"] {
-            assert!(std::fs::read(base.join(f)).expect("base") == std::fs::read(out.join(f)).expect("resumed"), "{step}: {f} differs");
+        for f in [
+            "last.safetensors",
+            "last.optimizer.safetensors",
+            "fcaf3d-lychee.safetensors",
+            "fcaf3d-lychee.detector.json",
+        ] {
+            assert!(
+                std::fs::read(base.join(f)).expect("base") == std::fs::read(out.join(f)).expect("resumed"),
+                "{step}: {f} differs"
+            );
         }
         for f in ["train_state.json", "history.json"] {
             let a = without_wall_times(&std::fs::read(base.join(f)).expect("base"));
@@ -303,7 +405,12 @@ fn train_killed_at_every_step_of_a_checkpoint_save_resumes_to_the_same_weights()
     std::fs::write(out.join("last.safetensors"), b"not it either").expect("write");
     let o = train(&out, &["--resume"], None);
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("SHA-256") && err.trim().lines().last().is_some_and(|l| l.starts_with("error: ")), "{err}");
+    assert!(
+        !o.status.success()
+            && err.contains("SHA-256")
+            && err.trim().lines().last().is_some_and(|l| l.starts_with("error: ")),
+        "{err}"
+    );
 }
 
 #[test]
@@ -315,7 +422,22 @@ fn train_is_byte_identical_on_one_and_two_threads() {
         let _ = std::fs::remove_dir_all(&out);
         let out_s = out.display().to_string();
         let o = Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
-            .args(["train", "--scenario", &scenario, "--scenes", "2", "--val-scenes", "1", "--epochs", "2", "--seed", "9", "--no-progress", "--out", &out_s])
+            .args([
+                "train",
+                "--scenario",
+                &scenario,
+                "--scenes",
+                "2",
+                "--val-scenes",
+                "1",
+                "--epochs",
+                "2",
+                "--seed",
+                "9",
+                "--no-progress",
+                "--out",
+                &out_s,
+            ])
             .env("RAYON_NUM_THREADS", threads)
             .env("LYCHEE_SIM_CACHE_DIR", work_dir().join("cache"))
             .output()
@@ -327,7 +449,11 @@ fn train_is_byte_identical_on_one_and_two_threads() {
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
     for (name, bytes) in &a {
         if name == "train_state.json" || name == "history.json" {
-            assert_eq!(without_wall_times(bytes), without_wall_times(&b[name]), "{name} differs between 1 and 2 threads");
+            assert_eq!(
+                without_wall_times(bytes),
+                without_wall_times(&b[name]),
+                "{name} differs between 1 and 2 threads"
+            );
         } else if !name.ends_with(".svg") && !name.ends_with(".png") {
             assert!(*bytes == b[name], "{name} differs between 1 and 2 threads");
         }

@@ -42,13 +42,30 @@ fn work_dir() -> &'static Path {
 fn generate(out: &Path, threads: usize, extra: &[&str]) -> Command {
     let dir = work_dir();
     let mut c = Command::new(bin());
-    c.args(["generate", "--no-progress", "--count", COUNT, "--seed", SEED, "--threads", &threads.to_string(), "--scenario"])
-        .arg(dir.join("scenario.toml"))
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .env("LYCHEE_SIM_CACHE_DIR", dir.join("cache"));
-    for k in ["SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", "SLURM_ARRAY_TASK_MIN", "SLURM_ARRAY_TASK_MAX", "JOB_COMPLETION_INDEX", "LYCHEE_SIM_SHARD_COUNT"] {
+    c.args([
+        "generate",
+        "--no-progress",
+        "--count",
+        COUNT,
+        "--seed",
+        SEED,
+        "--threads",
+        &threads.to_string(),
+        "--scenario",
+    ])
+    .arg(dir.join("scenario.toml"))
+    .arg("--out")
+    .arg(out)
+    .args(extra)
+    .env("LYCHEE_SIM_CACHE_DIR", dir.join("cache"));
+    for k in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_MAX",
+        "JOB_COMPLETION_INDEX",
+        "LYCHEE_SIM_SHARD_COUNT",
+    ] {
         c.env_remove(k);
     }
     c
@@ -103,7 +120,10 @@ fn assert_same_files(a: &Path, b: &Path, what: &str) {
     let (fa, fb) = (files(a), files(b));
     let only_a: Vec<&String> = fa.keys().filter(|k| !fb.contains_key(*k)).collect();
     let only_b: Vec<&String> = fb.keys().filter(|k| !fa.contains_key(*k)).collect();
-    assert!(only_a.is_empty() && only_b.is_empty(), "{what}: files only in the baseline {only_a:?}, only in the other {only_b:?}");
+    assert!(
+        only_a.is_empty() && only_b.is_empty(),
+        "{what}: files only in the baseline {only_a:?}, only in the other {only_b:?}"
+    );
     let differ: Vec<&String> = fa.iter().filter(|(k, v)| fb.get(*k) != Some(v)).map(|(k, _)| k).collect();
     assert!(differ.is_empty(), "{what}: files differ: {differ:?}");
     assert!(fa.len() > 60, "{what}: only {} files", fa.len());
@@ -159,7 +179,13 @@ fn two_shards_and_merge_match_an_unsharded_run() {
     m.args(["merge", "--out"]).arg(&out);
     run_ok(m, "merge");
     assert_same_files(base, &out, "2 shards + merge vs unsharded");
-    for f in ["manifest.json", "mmdet3d/lychee_infos_train.pkl", "mmdet3d/lychee_infos_val.pkl", "coco/train.json", "yolo/data.yaml"] {
+    for f in [
+        "manifest.json",
+        "mmdet3d/lychee_infos_train.pkl",
+        "mmdet3d/lychee_infos_val.pkl",
+        "coco/train.json",
+        "yolo/data.yaml",
+    ] {
         assert!(out.join(f).is_file(), "merge did not write {f}");
     }
 }
@@ -185,7 +211,9 @@ fn generated_set_passes_the_python_format_check() {
         Some(3) if std::env::var_os("CI").is_none() => {
             println!("skipped the Open3D part: open3d is not importable by `{python}` (set LYCHEE_SIM_PYTHON); the rest passed");
         }
-        Some(3) => panic!("open3d is not importable by `{python}`: CI must install it (pip install open3d) and set LYCHEE_SIM_PYTHON"),
+        Some(3) => panic!(
+            "open3d is not importable by `{python}`: CI must install it (pip install open3d) and set LYCHEE_SIM_PYTHON"
+        ),
         _ => panic!("format check failed:\n{text}"),
     }
 }
@@ -215,7 +243,8 @@ fn bad_input_fails_with_one_line() {
     }
     let blocker = dir.join("not-a-folder");
     std::fs::write(&blocker, b"x").expect("file");
-    let out = Command::new(bin()).args(["generate", "--count", "1", "--out"]).arg(blocker.join("set")).output().expect("run");
+    let out =
+        Command::new(bin()).args(["generate", "--count", "1", "--out"]).arg(blocker.join("set")).output().expect("run");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.trim().lines().count() == 1 && err.contains("output folder"), "{err}");
     let out = Command::new(bin()).args(["merge", "--out"]).arg(dir.join("nothing-here")).output().expect("run");

@@ -17,8 +17,12 @@ fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
     let root = env!("CARGO_MANIFEST_DIR");
     let paper = std::fs::read_to_string(format!("{root}/assets/scenarios/paper.toml")).expect("paper.toml");
     // The paper scenario, four scenes per level, one hand-eye calibration (the cost of a cold cache).
-    let scenario = paper.replace("scenes_per_level = 30", "scenes_per_level = 4").replace("calibrations = 3", "calibrations = 1");
-    assert!(scenario.contains("scenes_per_level = 4") && scenario.contains("calibrations = 1"), "paper.toml changed shape");
+    let scenario =
+        paper.replace("scenes_per_level = 30", "scenes_per_level = 4").replace("calibrations = 3", "calibrations = 1");
+    assert!(
+        scenario.contains("scenes_per_level = 4") && scenario.contains("calibrations = 1"),
+        "paper.toml changed shape"
+    );
     let dir = tempfile::tempdir().expect("temp dir");
     let file = dir.path().join("floor.toml");
     std::fs::write(&file, scenario).expect("write scenario");
@@ -32,7 +36,8 @@ fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
         .output()
         .expect("run lychee-sim");
     assert!(run.status.success(), "eval failed: {}", String::from_utf8_lossy(&run.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report.json")).expect("JSON");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report.json")).expect("JSON");
     let overall = &report["overall"];
     let f1 = overall["f1"].as_f64().expect("overall.f1");
     let targets = overall["targets"].as_u64().expect("overall.targets");
@@ -41,5 +46,11 @@ fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
         report["scenes"], overall["tp"], overall["fp"], overall["fn"]
     );
     assert!(targets >= 20, "only {targets} scored targets: too few to hold a floor");
-    assert!(f1 >= F1_FLOOR, "overall F1 {f1:.3} fell below the floor {F1_FLOOR} (TP {} FP {} FN {})", overall["tp"], overall["fp"], overall["fn"]);
+    assert!(
+        f1 >= F1_FLOOR,
+        "overall F1 {f1:.3} fell below the floor {F1_FLOOR} (TP {} FP {} FN {})",
+        overall["tp"],
+        overall["fp"],
+        overall["fn"]
+    );
 }

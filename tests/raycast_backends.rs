@@ -42,6 +42,10 @@ fn parry_and_embree_render_the_same_depth() {
         );
         assert!(f_close >= 0.999, "{}: only {:.4} of the pixels agree within 1 mm", pose.name, f_close);
         assert!(f_label >= 0.999, "{}: only {:.4} of the pixels hit the same instance", pose.name, f_label);
-        assert!(valid_only_one * 1000 <= both.len(), "{}: {valid_only_one} pixels valid in one backend only", pose.name);
+        assert!(
+            valid_only_one * 1000 <= both.len(),
+            "{}: {valid_only_one} pixels valid in one backend only",
+            pose.name
+        );
     }
 }

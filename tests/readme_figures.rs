@@ -47,7 +47,8 @@ fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
         let name = after[..name_end].trim().to_string();
         let body_start = start + OPEN.len() + name_end + " -->".len();
         let close = rest[body_start..].find(CLOSE).unwrap_or_else(|| panic!("results block {name} is not closed"));
-        let bytes = std::fs::read(root.join(&name)).unwrap_or_else(|e| panic!("README shows {name}, which cannot be read: {e}"));
+        let bytes = std::fs::read(root.join(&name))
+            .unwrap_or_else(|e| panic!("README shows {name}, which cannot be read: {e}"));
         let report: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         out.push_str(&rest[..body_start]);
         out.push('\n');
@@ -80,7 +81,10 @@ fn readme_tables_are_the_kept_reports() {
         assert!(shown.contains(k), "{k} is kept but no README table shows it");
     }
     for default_eval in ["docs/results/eval-geometric-seed2023.json", "docs/results/eval-fcaf3d-lychee-seed2023.json"] {
-        assert!(shown.contains(&default_eval.to_string()), "the README shows no table of {default_eval} (the default eval of each detector)");
+        assert!(
+            shown.contains(&default_eval.to_string()),
+            "the README shows no table of {default_eval} (the default eval of each detector)"
+        );
     }
     if want != readme {
         let line = want.lines().zip(readme.lines()).position(|(a, b)| a != b).map_or(0, |i| i + 1);

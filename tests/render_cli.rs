@@ -5,19 +5,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
-        .args(args)
-        .output()
-        .expect("run lychee-sim")
+    Command::new(env!("CARGO_BIN_EXE_lychee-sim")).args(args).output().expect("run lychee-sim")
 }
 
 fn ok(args: &[&str]) -> Output {
     let o = run(args);
-    assert!(
-        o.status.success(),
-        "lychee-sim {args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert!(o.status.success(), "lychee-sim {args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
     o
 }
 
@@ -44,29 +37,11 @@ fn f(v: &serde_json::Value) -> f64 {
 fn render_passive_ir_colour_resolutions_and_device_seeds() {
     let d = tmp("modes");
     let scene = d.join("scene");
-    ok(&[
-        "scene",
-        "--seed",
-        "3",
-        "--occlusion",
-        "unobstructed",
-        "--out",
-        s(&scene),
-    ]);
+    ok(&["scene", "--seed", "3", "--occlusion", "unobstructed", "--out", s(&scene)]);
 
     // Passive IR: no depth, an IR image of the ambient light, no point cloud.
     let passive = d.join("passive");
-    let o = ok(&[
-        "render",
-        "--scene",
-        s(&scene),
-        "--mode",
-        "passive-ir",
-        "--noise",
-        "indoor",
-        "--out",
-        s(&passive),
-    ]);
+    let o = ok(&["render", "--scene", s(&scene), "--mode", "passive-ir", "--noise", "indoor", "--out", s(&passive)]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("ir.png") && !stdout.contains("points.ply"), "{stdout}");
     assert!(!passive.join("points.ply").exists());
@@ -83,17 +58,7 @@ fn render_passive_ir_colour_resolutions_and_device_seeds() {
 
     // A 1080p colour camera on the device of seed 7: calibration.json and intrinsic.json say so, and agree.
     let run_1080p = |out: &Path| {
-        ok(&[
-            "render",
-            "--scene",
-            s(&scene),
-            "--color-resolution",
-            "1080p",
-            "--device-seed",
-            "7",
-            "--out",
-            s(out),
-        ]);
+        ok(&["render", "--scene", s(&scene), "--color-resolution", "1080p", "--device-seed", "7", "--out", s(out)]);
     };
     let (a, b) = (d.join("seed7a"), d.join("seed7b"));
     run_1080p(&a);
@@ -105,57 +70,26 @@ fn render_passive_ir_colour_resolutions_and_device_seeds() {
     assert_eq!(cal["color_resolution"], "1080p");
     assert_eq!(cal["depth_mode"], "nfov-unbinned");
     let c = &cal["color_camera"];
-    assert_eq!(
-        (c["width_px"].as_u64(), c["height_px"].as_u64()),
-        (Some(1920), Some(1080))
-    );
-    assert!(
-        (904.0..=918.0).contains(&f(&c["fx_px"])) && (953.0..=959.0).contains(&f(&c["cx_px"])),
-        "{c}"
-    );
+    assert_eq!((c["width_px"].as_u64(), c["height_px"].as_u64()), (Some(1920), Some(1080)));
+    assert!((904.0..=918.0).contains(&f(&c["fx_px"])) && (953.0..=959.0).contains(&f(&c["cx_px"])), "{c}");
     assert!((543.0..=555.0).contains(&f(&c["cy_px"])), "{c}");
     let intrinsic = json(&a.join("intrinsic.json"));
-    let m: Vec<f64> = intrinsic["intrinsic_matrix"]
-        .as_array()
-        .expect("matrix")
-        .iter()
-        .map(f)
-        .collect();
+    let m: Vec<f64> = intrinsic["intrinsic_matrix"].as_array().expect("matrix").iter().map(f).collect();
     let dc = &cal["depth_camera"];
-    assert_eq!(
-        (m[0], m[4], m[6], m[7]),
-        (f(&dc["fx_px"]), f(&dc["fy_px"]), f(&dc["cx_px"]), f(&dc["cy_px"]))
-    );
+    assert_eq!((m[0], m[4], m[6], m[7]), (f(&dc["fx_px"]), f(&dc["fy_px"]), f(&dc["cx_px"]), f(&dc["cy_px"])));
     assert_eq!(intrinsic["width"].as_u64(), Some(640));
     for name in ["calibration.json", "depth.png", "color.png"] {
-        assert_eq!(
-            std::fs::read(a.join(name)).ok(),
-            std::fs::read(b.join(name)).ok(),
-            "{name} differs between runs"
-        );
+        assert_eq!(std::fs::read(a.join(name)).ok(), std::fs::read(b.join(name)).ok(), "{name} differs between runs");
     }
 
     // Another seed is another device; no seed is the reference device, whose file has no colour-resolution key.
     let (other, reference) = (d.join("seed8"), d.join("reference"));
-    ok(&[
-        "render",
-        "--scene",
-        s(&scene),
-        "--color-resolution",
-        "1080p",
-        "--device-seed",
-        "8",
-        "--out",
-        s(&other),
-    ]);
+    ok(&["render", "--scene", s(&scene), "--color-resolution", "1080p", "--device-seed", "8", "--out", s(&other)]);
     ok(&["render", "--scene", s(&scene), "--out", s(&reference)]);
     let cal8 = json(&other.join("calibration.json"));
     assert_ne!(cal8["depth_camera"]["fx_px"], dc["fx_px"]);
     let reference_text = std::fs::read_to_string(reference.join("calibration.json")).expect("calibration.json");
-    assert!(
-        !reference_text.contains("color_resolution"),
-        "a 720p file keeps the keys it always had"
-    );
+    assert!(!reference_text.contains("color_resolution"), "a 720p file keeps the keys it always had");
     let reference_cal: serde_json::Value = serde_json::from_str(&reference_text).expect("JSON");
     assert_eq!(reference_cal["depth_camera"]["fx_px"].as_f64(), Some(504.5));
     let _ = std::fs::remove_dir_all(&d);
@@ -165,11 +99,7 @@ fn render_passive_ir_colour_resolutions_and_device_seeds() {
 fn render_names_unknown_modes_and_resolutions() {
     let d = tmp("errors");
     let pose = d.join("pose.json");
-    std::fs::write(
-        &pose,
-        r#"{"base_from_depth": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#,
-    )
-    .expect("pose");
+    std::fs::write(&pose, r#"{"base_from_depth": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#).expect("pose");
     let mesh = d.join("missing.ply");
     for (args, expected) in [
         (vec!["--mode", "nfov"], "passive-ir"),
@@ -194,7 +124,8 @@ fn a_camera_inside_a_leaf_fails_clearly_and_writes_nothing() {
     let leaf = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
 element face 2\nproperty list uchar int vertex_indices\nend_header\n-0.5 -0.5 0.05\n0.5 -0.5 0.05\n0.5 0.5 0.05\n-0.5 0.5 0.05\n3 0 1 2\n3 0 2 3\n";
     std::fs::write(dir.join("leaf.ply"), leaf).expect("mesh");
-    std::fs::write(dir.join("pose.json"), "{\"base_from_depth\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}").expect("pose");
+    std::fs::write(dir.join("pose.json"), "{\"base_from_depth\": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}")
+        .expect("pose");
     let out = dir.join("out");
     let o = run(&["render", "--mesh", s(&dir.join("leaf.ply")), "--pose", s(&dir.join("pose.json")), "--out", s(&out)]);
     let err = String::from_utf8_lossy(&o.stderr);

@@ -38,13 +38,23 @@ fn scene_command_writes_the_contract() {
         instances_with_label.insert(instance, label);
     }
 
-    let targets: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("targets.json")).expect("targets"))
-        .expect("targets.json");
+    let targets: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("targets.json")).expect("targets")).expect("targets.json");
     let targets = targets.as_array().expect("array");
     assert!((2..=6).contains(&targets.len()));
     assert_eq!(targets.iter().filter(|t| t["primary"] == true).count(), 1);
     for t in targets {
-        for k in ["id", "picking_point", "stem_axis", "cut_segment", "mfbb_radius_m", "mfbb_instance", "occlusion_ratio", "occlusion_level", "visible_fraction_per_view"] {
+        for k in [
+            "id",
+            "picking_point",
+            "stem_axis",
+            "cut_segment",
+            "mfbb_radius_m",
+            "mfbb_instance",
+            "occlusion_ratio",
+            "occlusion_level",
+            "visible_fraction_per_view",
+        ] {
             assert!(t.get(k).is_some(), "target lacks `{k}`");
         }
         let mfbb = t["mfbb_instance"].as_i64().expect("int") as i32;
@@ -54,12 +64,26 @@ fn scene_command_writes_the_contract() {
     let primary = targets.iter().find(|t| t["primary"] == true).expect("primary");
     assert_eq!(primary["occlusion_level"], "slight");
 
-    let views: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("views.json")).expect("views"))
-        .expect("views.json");
+    let views: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("views.json")).expect("views")).expect("views.json");
     let views = views.as_array().expect("array");
     assert_eq!(views.len(), 3);
     for v in views {
-        for k in ["base_from_depth", "width", "height", "fx", "fy", "cx", "cy", "k1", "k6", "p1", "p2", "min_range_m", "max_range_m"] {
+        for k in [
+            "base_from_depth",
+            "width",
+            "height",
+            "fx",
+            "fy",
+            "cx",
+            "cy",
+            "k1",
+            "k6",
+            "p1",
+            "p2",
+            "min_range_m",
+            "max_range_m",
+        ] {
             assert!(v.get(k).is_some(), "view lacks `{k}`");
         }
         assert_eq!(v["width"], 640);

@@ -13,10 +13,14 @@ fn temporary(path: &Path) -> PathBuf {
 
 /// Calls `write` with a temporary path beside `path`, then renames it to `path`; on any error the temporary
 /// file is removed and `path` is left as it was.
-pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<(), DetectorError>) -> Result<(), DetectorError> {
+pub(crate) fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), DetectorError>,
+) -> Result<(), DetectorError> {
     let tmp = temporary(path);
     let result = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })
+        std::fs::rename(&tmp, path)
+            .map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })
     });
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);

@@ -55,12 +55,7 @@ impl CaptureFrame {
     }
 }
 
-fn check_size(
-    image: &'static str,
-    found: usize,
-    lens: &RationalLens,
-    channels: usize,
-) -> Result<(), DetectorError> {
+fn check_size(image: &'static str, found: usize, lens: &RationalLens, channels: usize) -> Result<(), DetectorError> {
     let expected = (lens.width as usize) * (lens.height as usize) * channels;
     if found == expected {
         Ok(())
@@ -77,10 +72,7 @@ fn check_size(
 }
 
 /// Errors when a transform holds a NaN or infinity (a rotation quaternion far from unit counts as non-finite too).
-pub(crate) fn check_finite(
-    name: &'static str,
-    a_from_b: &Isometry3<f64>,
-) -> Result<(), DetectorError> {
+pub(crate) fn check_finite(name: &'static str, a_from_b: &Isometry3<f64>) -> Result<(), DetectorError> {
     let q = a_from_b.rotation.coords;
     let t = a_from_b.translation.vector;
     let finite = q.iter().chain(t.iter()).all(|c| c.is_finite());
@@ -97,21 +89,9 @@ pub(crate) mod tests {
 
     /// A small synthetic frame: a wall at `depth_mm` in front of a distortion-free camera, colour `rgb`
     /// everywhere, identical colour and depth cameras.
-    pub(crate) fn flat_wall_frame(
-        width: u32,
-        height: u32,
-        depth_mm: u16,
-        rgb: [u8; 3],
-    ) -> CaptureFrame {
+    pub(crate) fn flat_wall_frame(width: u32, height: u32, depth_mm: u16, rgb: [u8; 3]) -> CaptureFrame {
         let f = f64::from(width);
-        let lens = RationalLens::pinhole(
-            width,
-            height,
-            f,
-            f,
-            f64::from(width - 1) / 2.0,
-            f64::from(height - 1) / 2.0,
-        );
+        let lens = RationalLens::pinhole(width, height, f, f, f64::from(width - 1) / 2.0, f64::from(height - 1) / 2.0);
         let n = (width * height) as usize;
         CaptureFrame {
             depth_mm: vec![depth_mm; n],
@@ -159,7 +139,13 @@ pub(crate) mod tests {
         assert_eq!(instances.len(), stitched.len());
         for (p, &inst) in stitched.positions.iter().zip(instances) {
             // Image columns run with depth-frame x; the top row (y < 0) had no label.
-            let expected = if p.y < -23.0 / 64.0 { -1 } else if p.x < 0.0 { 5 } else { 9 };
+            let expected = if p.y < -23.0 / 64.0 {
+                -1
+            } else if p.x < 0.0 {
+                5
+            } else {
+                9
+            };
             assert_eq!(inst, expected, "point {p}");
         }
         let out = run_pipeline(&[red.clone(), green, red], &Isometry3::identity(), &config).expect("pipeline");
@@ -174,38 +160,17 @@ pub(crate) mod tests {
         let mut frame = flat_wall_frame(8, 6, 1000, [200, 30, 40]);
         assert!(frame.validate().is_ok());
         frame.color_rgb.pop();
-        assert!(matches!(
-            frame.validate(),
-            Err(DetectorError::ImageSizeMismatch {
-                image: "color_rgb",
-                ..
-            })
-        ));
+        assert!(matches!(frame.validate(), Err(DetectorError::ImageSizeMismatch { image: "color_rgb", .. })));
         let mut frame = flat_wall_frame(8, 6, 1000, [200, 30, 40]);
         frame.depth_mm.push(0);
-        assert!(matches!(
-            frame.validate(),
-            Err(DetectorError::ImageSizeMismatch {
-                image: "depth_mm",
-                ..
-            })
-        ));
+        assert!(matches!(frame.validate(), Err(DetectorError::ImageSizeMismatch { image: "depth_mm", .. })));
         let mut frame = flat_wall_frame(8, 6, 1000, [200, 30, 40]);
         frame.instance_labels = Some(vec![7; 8 * 6 - 1]);
-        assert!(matches!(
-            frame.validate(),
-            Err(DetectorError::ImageSizeMismatch {
-                image: "instance_labels",
-                ..
-            })
-        ));
+        assert!(matches!(frame.validate(), Err(DetectorError::ImageSizeMismatch { image: "instance_labels", .. })));
         frame.instance_labels = Some(vec![7; 8 * 6]);
         assert!(frame.validate().is_ok());
         let mut frame = flat_wall_frame(8, 6, 1000, [200, 30, 40]);
         frame.base_from_flange.translation.vector.x = f64::NAN;
-        assert!(matches!(
-            frame.validate(),
-            Err(DetectorError::NonFiniteTransform { .. })
-        ));
+        assert!(matches!(frame.validate(), Err(DetectorError::NonFiniteTransform { .. })));
     }
 }

@@ -34,12 +34,7 @@ pub const CALIBRATION_FORMAT: &str = "lychee-sim-calibration-v1";
 /// `calibration.json`'s `depth_unit`: the only DEPTH16 encoding there is.
 pub const DEPTH_UNIT: &str = "millimetres of z along the depth optical axis, 0 = invalid";
 /// The Azure Kinect depth modes `calibration.json`'s `depth_mode` may name.
-pub const DEPTH_MODES: [&str; 4] = [
-    "nfov-unbinned",
-    "nfov-binned",
-    "wfov-binned",
-    "wfov-unbinned",
-];
+pub const DEPTH_MODES: [&str; 4] = ["nfov-unbinned", "nfov-binned", "wfov-binned", "wfov-unbinned"];
 /// The optional flange-pose file of a capture folder.
 pub const FLANGE_POSE_FILE: &str = "flange_pose.json";
 /// Open3D's depth scale: DEPTH16 values per metre.
@@ -77,15 +72,9 @@ impl<'a> JsonObject<'a> {
     fn new(file: &'a Path, prefix: String, value: &'a Value) -> Result<Self, DetectorError> {
         match value.as_object() {
             Some(map) => Ok(Self { file, prefix, map }),
-            None => Err(json_error(
-                file,
-                if prefix.is_empty() {
-                    "(document)"
-                } else {
-                    &prefix
-                },
-                "must be a JSON object",
-            )),
+            None => {
+                Err(json_error(file, if prefix.is_empty() { "(document)" } else { &prefix }, "must be a JSON object"))
+            }
         }
     }
 
@@ -120,9 +109,7 @@ impl<'a> JsonObject<'a> {
     }
 
     fn str(&self, key: &str) -> Result<&'a str, DetectorError> {
-        self.get(key)?
-            .as_str()
-            .ok_or_else(|| self.fail(key, "must be a string"))
+        self.get(key)?.as_str().ok_or_else(|| self.fail(key, "must be a string"))
     }
 
     fn object(&self, key: &str) -> Result<JsonObject<'a>, DetectorError> {
@@ -169,25 +156,15 @@ impl<'a> JsonObject<'a> {
 }
 
 fn json_error(file: &Path, field: &str, reason: impl Into<String>) -> DetectorError {
-    DetectorError::CalibrationFile {
-        path: file.display().to_string(),
-        field: field.to_string(),
-        reason: reason.into(),
-    }
+    DetectorError::CalibrationFile { path: file.display().to_string(), field: field.to_string(), reason: reason.into() }
 }
 
 fn io_error(path: &Path, source: std::io::Error) -> DetectorError {
-    DetectorError::Io {
-        path: path.display().to_string(),
-        error: source,
-    }
+    DetectorError::Io { path: path.display().to_string(), error: source }
 }
 
 fn image_error(path: &Path, reason: impl Into<String>) -> DetectorError {
-    DetectorError::Image {
-        path: path.display().to_string(),
-        reason: reason.into(),
-    }
+    DetectorError::Image { path: path.display().to_string(), reason: reason.into() }
 }
 
 /// Reads and parses a JSON file.
@@ -214,10 +191,7 @@ fn isometry_from_rows(m: &[[f64; 4]; 4], tolerance: f64) -> Result<Isometry3<f64
         ));
     }
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
-        return Err(format!(
-            "the last row must be [0, 0, 0, 1], found {:?}",
-            m[3]
-        ));
+        return Err(format!("the last row must be [0, 0, 0, 1], found {:?}", m[3]));
     }
     let rotation = Rotation3::from_matrix_eps(&r, 1e-15, 100, Rotation3::identity());
     Ok(Isometry3::from_parts(
@@ -253,20 +227,12 @@ fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, 
         fy: lens.f64("fy_px")?,
         cx: lens.f64("cx_px")?,
         cy: lens.f64("cy_px")?,
-        k: [
-            lens.f64("k1")?,
-            lens.f64("k2")?,
-            lens.f64("k3")?,
-            lens.f64("k4")?,
-            lens.f64("k5")?,
-            lens.f64("k6")?,
-        ],
+        k: [lens.f64("k1")?, lens.f64("k2")?, lens.f64("k3")?, lens.f64("k4")?, lens.f64("k5")?, lens.f64("k6")?],
         p1: lens.f64("p1")?,
         p2: lens.f64("p2")?,
         max_radius: lens.f64("max_radius_normalised")?,
     };
-    out.validate(name)
-        .map_err(|e| json_error(lens.file, &lens.prefix, e.to_string()))?;
+    out.validate(name).map_err(|e| json_error(lens.file, &lens.prefix, e.to_string()))?;
     Ok(out)
 }
 
@@ -288,10 +254,7 @@ pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, Detector
 
 /// [`read_calibration_json`] on the text of a `calibration.json`; `path` names its source in errors (it is not
 /// opened). The entry point of the `calibration_json` fuzz target.
-pub fn parse_calibration_json(
-    text: &str,
-    path: &Path,
-) -> Result<CaptureCalibration, DetectorError> {
+pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibration, DetectorError> {
     let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
     root.deny_unknown(&[
@@ -307,30 +270,20 @@ pub fn parse_calibration_json(
     ])?;
     let format = root.str("format")?;
     if format != CALIBRATION_FORMAT {
-        return Err(root.fail(
-            "format",
-            format!("expected {CALIBRATION_FORMAT:?}, found {format:?}"),
-        ));
+        return Err(root.fail("format", format!("expected {CALIBRATION_FORMAT:?}, found {format:?}")));
     }
     let depth_mode = root.str("depth_mode")?;
     if depth_mode == "passive-ir" {
-        return Err(root.fail(
-            "depth_mode",
-            "a passive-IR capture has no depth to build a point cloud from".to_string(),
-        ));
+        return Err(
+            root.fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".to_string())
+        );
     }
     if !DEPTH_MODES.contains(&depth_mode) {
-        return Err(root.fail(
-            "depth_mode",
-            format!("unknown mode {depth_mode:?}; expected one of {DEPTH_MODES:?}"),
-        ));
+        return Err(root.fail("depth_mode", format!("unknown mode {depth_mode:?}; expected one of {DEPTH_MODES:?}")));
     }
     let depth_unit = root.str("depth_unit")?;
     if depth_unit != DEPTH_UNIT {
-        return Err(root.fail(
-            "depth_unit",
-            format!("expected {DEPTH_UNIT:?}, found {depth_unit:?}"),
-        ));
+        return Err(root.fail("depth_unit", format!("expected {DEPTH_UNIT:?}, found {depth_unit:?}")));
     }
     // Optional (absent = 720p): the colour camera's size is read from `color_camera` itself.
     if root.map.contains_key("color_resolution") {
@@ -347,10 +300,7 @@ pub fn parse_calibration_json(
         return Err(root.fail("min_range_m", format!("{min_range_m} must be non-negative")));
     }
     if max_range_m <= min_range_m {
-        return Err(root.fail(
-            "max_range_m",
-            format!("{max_range_m} must exceed min_range_m = {min_range_m}"),
-        ));
+        return Err(root.fail("max_range_m", format!("{max_range_m} must exceed min_range_m = {min_range_m}")));
     }
     Ok(CaptureCalibration {
         depth_mode: depth_mode.to_string(),
@@ -383,66 +333,39 @@ pub fn read_flange_pose(path: &Path) -> Result<Option<Isometry3<f64>>, DetectorE
 /// [`write_flange_pose`] writes them. Errors on a non-finite transform.
 pub fn flange_pose_json(base_from_flange: &Isometry3<f64>) -> Result<Vec<u8>, DetectorError> {
     let m = base_from_flange.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4)
-        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
-        .collect();
+    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
     if rows.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(DetectorError::NonFiniteTransform {
-            name: "base_from_flange",
-        });
+        return Err(DetectorError::NonFiniteTransform { name: "base_from_flange" });
     }
-    Ok(serde_json::to_vec_pretty(
-        &serde_json::json!({ "base_from_flange": rows }),
-    )?)
+    Ok(serde_json::to_vec_pretty(&serde_json::json!({ "base_from_flange": rows }))?)
 }
 
 /// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
-pub fn write_flange_pose(
-    path: &Path,
-    base_from_flange: &Isometry3<f64>,
-) -> Result<(), DetectorError> {
+pub fn write_flange_pose(path: &Path, base_from_flange: &Isometry3<f64>) -> Result<(), DetectorError> {
     let bytes = flange_pose_json(base_from_flange)?;
-    crate::atomic_file::write_atomic(path, |tmp| {
-        std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e))
-    })
+    crate::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
 }
 
 /// Decodes an image file (format from its content).
 fn decode_image(path: &Path) -> Result<DynamicImage, DetectorError> {
-    let reader = ImageReader::open(path)
-        .map_err(|e| io_error(path, e))?
-        .with_guessed_format()
-        .map_err(|e| io_error(path, e))?;
-    reader
-        .decode()
-        .map_err(|e| image_error(path, e.to_string()))
+    let reader =
+        ImageReader::open(path).map_err(|e| io_error(path, e))?.with_guessed_format().map_err(|e| io_error(path, e))?;
+    reader.decode().map_err(|e| image_error(path, e.to_string()))
 }
 
-fn check_image_size(
-    path: &Path,
-    found: (u32, u32),
-    expected: (u32, u32),
-    source: &str,
-) -> Result<(), DetectorError> {
+fn check_image_size(path: &Path, found: (u32, u32), expected: (u32, u32), source: &str) -> Result<(), DetectorError> {
     if found == expected {
         Ok(())
     } else {
         Err(image_error(
             path,
-            format!(
-                "is {}x{} pixels but {source} says {}x{}",
-                found.0, found.1, expected.0, expected.1
-            ),
+            format!("is {}x{} pixels but {source} says {}x{}", found.0, found.1, expected.0, expected.1),
         ))
     }
 }
 
 /// A DEPTH16 PNG of the given size, row-major millimetres.
-fn read_depth16(
-    path: &Path,
-    expected: (u32, u32),
-    source: &str,
-) -> Result<Vec<u16>, DetectorError> {
+fn read_depth16(path: &Path, expected: (u32, u32), source: &str) -> Result<Vec<u16>, DetectorError> {
     match decode_image(path)? {
         DynamicImage::ImageLuma16(img) => {
             check_image_size(path, img.dimensions(), expected, source)?;
@@ -450,21 +373,13 @@ fn read_depth16(
         }
         other => Err(image_error(
             path,
-            format!(
-                "is {:?}; a depth image must be 16-bit greyscale (L16, millimetres)",
-                other.color()
-            ),
+            format!("is {:?}; a depth image must be 16-bit greyscale (L16, millimetres)", other.color()),
         )),
     }
 }
 
 /// An 8-bit colour image of the given size, row-major RGB; RGBA is accepted (alpha dropped) when `allow_rgba`.
-fn read_rgb8(
-    path: &Path,
-    expected: (u32, u32),
-    source: &str,
-    allow_rgba: bool,
-) -> Result<Vec<u8>, DetectorError> {
+fn read_rgb8(path: &Path, expected: (u32, u32), source: &str, allow_rgba: bool) -> Result<Vec<u8>, DetectorError> {
     let img = match decode_image(path)? {
         DynamicImage::ImageRgb8(img) => img,
         DynamicImage::ImageRgba8(img) if allow_rgba => DynamicImage::ImageRgba8(img).into_rgb8(),
@@ -490,25 +405,13 @@ fn read_rgb8(
 /// Errors name the file: a missing file, an undecodable image, a depth image that is not 16-bit greyscale or
 /// a colour image that is not 8-bit RGB, an image whose size differs from its lens in `calibration.json`, a
 /// missing or invalid calibration field, or a non-finite `base_from_flange`.
-pub fn read_capture_dir(
-    dir: &Path,
-    base_from_flange: Isometry3<f64>,
-) -> Result<CaptureFrame, DetectorError> {
+pub fn read_capture_dir(dir: &Path, base_from_flange: Isometry3<f64>) -> Result<CaptureFrame, DetectorError> {
     let calibration_path = dir.join("calibration.json");
     let calibration = read_calibration_json(&calibration_path)?;
     let d = &calibration.depth_lens;
     let c = &calibration.color_lens;
-    let depth_mm = read_depth16(
-        &dir.join("depth.png"),
-        (d.width, d.height),
-        "calibration.json's depth_camera",
-    )?;
-    let color_rgb = read_rgb8(
-        &dir.join("color.png"),
-        (c.width, c.height),
-        "calibration.json's color_camera",
-        false,
-    )?;
+    let depth_mm = read_depth16(&dir.join("depth.png"), (d.width, d.height), "calibration.json's depth_camera")?;
+    let color_rgb = read_rgb8(&dir.join("color.png"), (c.width, c.height), "calibration.json's color_camera", false)?;
     let frame = CaptureFrame {
         depth_mm,
         depth_lens: calibration.depth_lens,
@@ -535,32 +438,19 @@ pub fn read_open3d_intrinsic(path: &Path) -> Result<RationalLens, DetectorError>
 pub fn parse_open3d_intrinsic(text: &str, path: &Path) -> Result<RationalLens, DetectorError> {
     let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
-    let intrinsic = if root.map.contains_key("intrinsic_matrix") {
-        root
-    } else {
-        root.object("intrinsic")?
-    };
+    let intrinsic = if root.map.contains_key("intrinsic_matrix") { root } else { root.object("intrinsic")? };
     let width = intrinsic.u32("width")?;
     let height = intrinsic.u32("height")?;
     let key = "intrinsic_matrix";
     let m: [f64; 9] = intrinsic.numbers(key, intrinsic.get(key)?)?;
     let zeros_ok = [m[1], m[2], m[3], m[5]].iter().all(|&v| v == 0.0);
     if !zeros_ok || m[8] != 1.0 {
-        let hint = if m[2] != 0.0 && m[6] == 0.0 {
-            " (it looks row-major)"
-        } else {
-            ""
-        };
-        return Err(intrinsic.fail(
-            key,
-            format!(
-                "must be column-major [fx,0,0, 0,fy,0, cx,cy,1] without skew, found {m:?}{hint}"
-            ),
-        ));
+        let hint = if m[2] != 0.0 && m[6] == 0.0 { " (it looks row-major)" } else { "" };
+        return Err(intrinsic
+            .fail(key, format!("must be column-major [fx,0,0, 0,fy,0, cx,cy,1] without skew, found {m:?}{hint}")));
     }
     let lens = RationalLens::pinhole(width, height, m[0], m[4], m[6], m[7]);
-    lens.validate("open3d_intrinsic")
-        .map_err(|e| intrinsic.fail(key, e.to_string()))?;
+    lens.validate("open3d_intrinsic").map_err(|e| intrinsic.fail(key, e.to_string()))?;
     Ok(lens)
 }
 
@@ -577,17 +467,9 @@ pub fn read_open3d_rgbd_dir(dir: &Path, frame_index: usize) -> Result<PointCloud
     let lens = read_open3d_intrinsic(&dir.join("intrinsic.json"))?;
     let size = (lens.width, lens.height);
     let jpg = dir.join("color").join(format!("{frame_index:05}.jpg"));
-    let color_path: PathBuf = if jpg.exists() {
-        jpg
-    } else {
-        dir.join("color").join(format!("{frame_index:05}.png"))
-    };
+    let color_path: PathBuf = if jpg.exists() { jpg } else { dir.join("color").join(format!("{frame_index:05}.png")) };
     let color_rgb = read_rgb8(&color_path, size, "intrinsic.json", true)?;
-    let depth_mm = read_depth16(
-        &dir.join("depth").join(format!("{frame_index:05}.png")),
-        size,
-        "intrinsic.json",
-    )?;
+    let depth_mm = read_depth16(&dir.join("depth").join(format!("{frame_index:05}.png")), size, "intrinsic.json")?;
     let width = lens.width as usize;
     let mut cloud = PointCloud::with_capacity(depth_mm.len());
     for (index, &d) in depth_mm.iter().enumerate() {
@@ -596,11 +478,7 @@ pub fn read_open3d_rgbd_dir(dir: &Path, frame_index: usize) -> Result<PointCloud
         }
         let (u, v) = ((index % width) as f64, (index / width) as f64);
         let z = f64::from(d) / OPEN3D_DEPTH_UNITS_PER_M;
-        let p = Vec3::new(
-            ((u - lens.cx) * z / lens.fx) as f32,
-            ((v - lens.cy) * z / lens.fy) as f32,
-            z as f32,
-        );
+        let p = Vec3::new(((u - lens.cx) * z / lens.fx) as f32, ((v - lens.cy) * z / lens.fy) as f32, z as f32);
         let c = &color_rgb[3 * index..3 * index + 3];
         cloud.push(p, [c[0], c[1], c[2]]);
     }
@@ -683,8 +561,7 @@ mod tests {
 }"#;
 
     fn temp_dir(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("detector_capture_io_{name}_{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("detector_capture_io_{name}_{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         dir
@@ -706,9 +583,7 @@ mod tests {
 
     /// A capture folder like the simulator's: returns the images written.
     fn write_capture(dir: &Path) -> (Vec<u16>, Vec<u8>) {
-        let depth: Vec<u16> = (0..48)
-            .map(|i| if i % 7 == 0 { 0 } else { 500 + 37 * i })
-            .collect();
+        let depth: Vec<u16> = (0..48).map(|i| if i % 7 == 0 { 0 } else { 500 + 37 * i }).collect();
         let color: Vec<u8> = (0..16 * 12 * 3).map(|i| (i * 13 % 256) as u8).collect();
         save_depth(&dir.join("depth.png"), 8, 6, &depth);
         save_rgb(&dir.join("color.png"), 16, 12, &color, ImageFormat::Png);
@@ -734,33 +609,19 @@ mod tests {
         assert_eq!(frame.color_rgb, color);
         assert_eq!((frame.depth_lens.width, frame.depth_lens.height), (8, 6));
         assert_eq!(frame.color_lens.k, [0.5, -2.5, 1.25, 0.1, -1.0, 0.75]);
-        assert_eq!(
-            (
-                frame.color_lens.p1,
-                frame.color_lens.p2,
-                frame.color_lens.max_radius
-            ),
-            (0.0005, -0.0003, 1.7)
-        );
+        assert_eq!((frame.color_lens.p1, frame.color_lens.p2, frame.color_lens.max_radius), (0.0005, -0.0003, 1.7));
         assert_eq!(frame.base_from_flange, base_from_flange);
         let t = frame.color_from_depth.translation.vector;
         assert!((t - nalgebra::Vector3::new(-0.032, -0.002, 0.004)).norm() < 1e-15);
         let angle = frame.color_from_depth.rotation.angle();
         assert!((angle - 6f64.to_radians()).abs() < 1e-12, "{angle}");
-        let calibration =
-            read_calibration_json(&dir.join("calibration.json")).expect("calibration");
+        let calibration = read_calibration_json(&dir.join("calibration.json")).expect("calibration");
         assert_eq!(
-            (
-                calibration.depth_mode.as_str(),
-                calibration.min_range_m,
-                calibration.max_range_m
-            ),
+            (calibration.depth_mode.as_str(), calibration.min_range_m, calibration.max_range_m),
             ("nfov-unbinned", 0.5, 3.86)
         );
         // The frame goes through the usual back-projection.
-        assert!(!crate::depth_to_point_cloud(&frame)
-            .expect("cloud")
-            .is_empty());
+        assert!(!crate::depth_to_point_cloud(&frame).expect("cloud").is_empty());
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -774,37 +635,16 @@ mod tests {
             std::fs::write(&path, CALIBRATION_JSON.replacen(from, to, 1)).expect("write");
             read_capture_dir(&dir, Isometry3::identity())
         };
-        assert_eq!(
-            field_of(with("\"fx_px\": 8.0", "\"fx_px\": \"8\"")),
-            "depth_camera.fx_px"
-        );
+        assert_eq!(field_of(with("\"fx_px\": 8.0", "\"fx_px\": \"8\"")), "depth_camera.fx_px");
         assert_eq!(field_of(with("\"fx_px\": 8.0,", "")), "depth_camera.fx_px");
-        assert_eq!(
-            field_of(with("\"fx_px\": 8.0", "\"fx_px\": -8.0")),
-            "depth_camera"
-        );
-        assert_eq!(
-            field_of(with("\"p2\": -0.0003", "\"p2\": -0.0003, \"p3\": 0")),
-            "color_camera.p3"
-        );
-        assert_eq!(
-            field_of(with("\"width_px\": 16", "\"width_px\": -16")),
-            "color_camera.width_px"
-        );
+        assert_eq!(field_of(with("\"fx_px\": 8.0", "\"fx_px\": -8.0")), "depth_camera");
+        assert_eq!(field_of(with("\"p2\": -0.0003", "\"p2\": -0.0003, \"p3\": 0")), "color_camera.p3");
+        assert_eq!(field_of(with("\"width_px\": 16", "\"width_px\": -16")), "color_camera.width_px");
         assert_eq!(field_of(with("lychee-sim-calibration-v1", "v2")), "format");
-        assert_eq!(
-            field_of(with("nfov-unbinned", "nfov-quadrupled")),
-            "depth_mode"
-        );
+        assert_eq!(field_of(with("nfov-unbinned", "nfov-quadrupled")), "depth_mode");
         assert_eq!(field_of(with("millimetres", "metres")), "depth_unit");
-        assert_eq!(
-            field_of(with("\"min_range_m\": 0.5", "\"min_range_m\": 5.0")),
-            "max_range_m"
-        );
-        assert_eq!(
-            field_of(with("\"max_range_m\": 3.86", "\"range\": 3.86")),
-            "range"
-        );
+        assert_eq!(field_of(with("\"min_range_m\": 0.5", "\"min_range_m\": 5.0")), "max_range_m");
+        assert_eq!(field_of(with("\"max_range_m\": 3.86", "\"range\": 3.86")), "range");
         assert_eq!(
             field_of(with("0.9945218953682733,\n      -0.1", "0.5,\n      -0.1")),
             "color_from_depth_row_major_m"
@@ -813,20 +653,10 @@ mod tests {
             field_of(with("      0.0,\n      1.0\n", "      0.5,\n      1.0\n")),
             "color_from_depth_row_major_m"
         );
-        assert_eq!(
-            field_of(with("      -0.032\n", "      -0.032, 7\n")),
-            "color_from_depth_row_major_m[0]"
-        );
-        assert_eq!(
-            field_of(with("{\n  \"format\"", "[{\n  \"format\"")),
-            "(document)"
-        );
+        assert_eq!(field_of(with("      -0.032\n", "      -0.032, 7\n")), "color_from_depth_row_major_m[0]");
+        assert_eq!(field_of(with("{\n  \"format\"", "[{\n  \"format\"")), "(document)");
         match with("\"max_range_m\": 3.86", "\"max_range_m\": 3.86, \"x\": 1") {
-            Err(e) => assert!(
-                e.to_string()
-                    .contains("calibration.json: field x: unknown field"),
-                "{e}"
-            ),
+            Err(e) => assert!(e.to_string().contains("calibration.json: field x: unknown field"), "{e}"),
             Ok(_) => panic!("unknown field accepted"),
         }
         let _ = std::fs::remove_dir_all(&dir);
@@ -843,19 +673,13 @@ mod tests {
         // Depth of the wrong size, then of the wrong type (8-bit), colour of the wrong type and size.
         save_depth(&dir.join("depth.png"), 6, 8, &[1000; 48]);
         let reason = image_reason(read_capture_dir(&dir, Isometry3::identity()));
-        assert!(
-            reason.contains("depth.png") && reason.contains("6x8") && reason.contains("8x6"),
-            "{reason}"
-        );
+        assert!(reason.contains("depth.png") && reason.contains("6x8") && reason.contains("8x6"), "{reason}");
         ImageBuffer::<Luma<u8>, _>::from_raw(8, 6, vec![9u8; 48])
             .expect("buffer")
             .save_with_format(dir.join("depth.png"), ImageFormat::Png)
             .expect("png");
         let reason = image_reason(read_capture_dir(&dir, Isometry3::identity()));
-        assert!(
-            reason.contains("16-bit greyscale") && reason.contains("L8"),
-            "{reason}"
-        );
+        assert!(reason.contains("16-bit greyscale") && reason.contains("L8"), "{reason}");
         save_depth(&dir.join("depth.png"), 8, 6, &[1000; 48]);
         ImageBuffer::<Rgba<u8>, _>::from_raw(16, 12, vec![9u8; 16 * 12 * 4])
             .expect("buffer")
@@ -863,23 +687,16 @@ mod tests {
             .expect("png");
         assert!(image_reason(read_capture_dir(&dir, Isometry3::identity())).contains("8-bit RGB"));
         save_rgb(&dir.join("color.png"), 8, 6, &[0; 144], ImageFormat::Png);
-        assert!(image_reason(read_capture_dir(&dir, Isometry3::identity()))
-            .contains("color_camera says 16x12"));
+        assert!(image_reason(read_capture_dir(&dir, Isometry3::identity())).contains("color_camera says 16x12"));
         std::fs::write(dir.join("color.png"), b"not a png").expect("write");
         assert!(image_reason(read_capture_dir(&dir, Isometry3::identity())).contains("color.png"));
         std::fs::remove_file(dir.join("color.png")).expect("rm");
-        assert!(matches!(
-            read_capture_dir(&dir, Isometry3::identity()),
-            Err(DetectorError::Io { .. })
-        ));
+        assert!(matches!(read_capture_dir(&dir, Isometry3::identity()), Err(DetectorError::Io { .. })));
         // A non-finite pose is refused.
         write_capture(&dir);
         let mut pose = Isometry3::identity();
         pose.translation.vector.x = f64::NAN;
-        assert!(matches!(
-            read_capture_dir(&dir, pose),
-            Err(DetectorError::NonFiniteTransform { .. })
-        ));
+        assert!(matches!(read_capture_dir(&dir, pose), Err(DetectorError::NonFiniteTransform { .. })));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -888,10 +705,8 @@ mod tests {
         let dir = temp_dir("flange");
         let path = dir.join(FLANGE_POSE_FILE);
         assert_eq!(read_flange_pose(&path).expect("absent is fine"), None);
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.4, -0.1, 0.9),
-            UnitQuaternion::from_euler_angles(0.3, -1.2, 2.5),
-        );
+        let pose =
+            Isometry3::from_parts(Translation3::new(0.4, -0.1, 0.9), UnitQuaternion::from_euler_angles(0.3, -1.2, 2.5));
         write_flange_pose(&path, &pose).expect("write");
         let back = read_flange_pose(&path).expect("read").expect("present");
         assert!((back.translation.vector - pose.translation.vector).norm() < 1e-15);
@@ -913,13 +728,7 @@ mod tests {
             "not json",
         ] {
             std::fs::write(&path, bad).expect("write");
-            assert!(
-                matches!(
-                    read_flange_pose(&path),
-                    Err(DetectorError::CalibrationFile { .. })
-                ),
-                "{bad}"
-            );
+            assert!(matches!(read_flange_pose(&path), Err(DetectorError::CalibrationFile { .. })), "{bad}");
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -934,23 +743,11 @@ mod tests {
                 "width": 4, "height": 3, "intrinsic_matrix": [2.0, 0, 0, 0, 4.0, 0, 1.5, 1.0, 1]}"#,
         )
         .expect("json");
-        let depth: Vec<u16> = vec![
-            1000, 0, 2000, 1000, 1000, 1000, 1000, 1000, 1000, 1000, 1000, 3000,
-        ];
+        let depth: Vec<u16> = vec![1000, 0, 2000, 1000, 1000, 1000, 1000, 1000, 1000, 1000, 1000, 3000];
         let color: Vec<u8> = (0..36).map(|i| (i * 7) as u8).collect();
         save_depth(&dir.join("depth/00003.png"), 4, 3, &depth);
-        let ext = if color_format == ImageFormat::Jpeg {
-            "jpg"
-        } else {
-            "png"
-        };
-        save_rgb(
-            &dir.join(format!("color/00003.{ext}")),
-            4,
-            3,
-            &color,
-            color_format,
-        );
+        let ext = if color_format == ImageFormat::Jpeg { "jpg" } else { "png" };
+        save_rgb(&dir.join(format!("color/00003.{ext}")), 4, 3, &color, color_format);
         (depth, color)
     }
 
@@ -968,10 +765,7 @@ mod tests {
         assert_eq!(cloud.colors[1], [color[6], color[7], color[8]]);
         // Pixel (3, 2), 3 m.
         assert_eq!(cloud.positions[10], Vec3::new(2.25, 0.75, 3.0));
-        assert!(matches!(
-            read_open3d_rgbd_dir(&dir, 4),
-            Err(DetectorError::Io { .. })
-        ));
+        assert!(matches!(read_open3d_rgbd_dir(&dir, 4), Err(DetectorError::Io { .. })));
         let _ = std::fs::remove_dir_all(&dir);
 
         let dir = temp_dir("open3d_jpg");
@@ -987,16 +781,10 @@ mod tests {
         write_open3d_dir(&dir, ImageFormat::Png);
         let intrinsic = dir.join("intrinsic.json");
         // Row-major by mistake.
-        std::fs::write(
-            &intrinsic,
-            r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 1.5, 0, 4, 1, 0, 0, 1]}"#,
-        )
-        .expect("w");
+        std::fs::write(&intrinsic, r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 1.5, 0, 4, 1, 0, 0, 1]}"#)
+            .expect("w");
         match read_open3d_rgbd_dir(&dir, 3) {
-            Err(e) => assert!(
-                e.to_string().contains("row-major") && e.to_string().contains("intrinsic_matrix"),
-                "{e}"
-            ),
+            Err(e) => assert!(e.to_string().contains("row-major") && e.to_string().contains("intrinsic_matrix"), "{e}"),
             Ok(_) => panic!("row-major accepted"),
         }
         // The PinholeCameraParameters form is accepted; a size that disagrees with the images is not.
@@ -1012,37 +800,16 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        std::fs::write(
-            &intrinsic,
-            r#"{"width": 4, "height": 3, "intrinsic_matrix": [0, 0, 0, 0, 4, 0, 1.5, 1, 1]}"#,
-        )
-        .expect("w");
-        assert!(matches!(
-            read_open3d_rgbd_dir(&dir, 3),
-            Err(DetectorError::CalibrationFile { .. })
-        ));
-        std::fs::write(
-            &intrinsic,
-            r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 0, 0, 4, 0, 1.5, 1]}"#,
-        )
-        .expect("w");
-        assert!(matches!(
-            read_open3d_rgbd_dir(&dir, 3),
-            Err(DetectorError::CalibrationFile { .. })
-        ));
+        std::fs::write(&intrinsic, r#"{"width": 4, "height": 3, "intrinsic_matrix": [0, 0, 0, 0, 4, 0, 1.5, 1, 1]}"#)
+            .expect("w");
+        assert!(matches!(read_open3d_rgbd_dir(&dir, 3), Err(DetectorError::CalibrationFile { .. })));
+        std::fs::write(&intrinsic, r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 0, 0, 4, 0, 1.5, 1]}"#)
+            .expect("w");
+        assert!(matches!(read_open3d_rgbd_dir(&dir, 3), Err(DetectorError::CalibrationFile { .. })));
         // A colour image as depth.
-        std::fs::write(
-            &intrinsic,
-            r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 0, 0, 4, 0, 1.5, 1, 1]}"#,
-        )
-        .expect("w");
-        save_rgb(
-            &dir.join("depth/00003.png"),
-            4,
-            3,
-            &[0; 36],
-            ImageFormat::Png,
-        );
+        std::fs::write(&intrinsic, r#"{"width": 4, "height": 3, "intrinsic_matrix": [2, 0, 0, 0, 4, 0, 1.5, 1, 1]}"#)
+            .expect("w");
+        save_rgb(&dir.join("depth/00003.png"), 4, 3, &[0; 36], ImageFormat::Png);
         match read_open3d_rgbd_dir(&dir, 3) {
             Err(DetectorError::Image { reason, .. }) => {
                 assert!(reason.contains("16-bit greyscale"), "{reason}")

@@ -16,16 +16,11 @@ pub fn euclidean_clusters(
     min_points: usize,
     max_points: usize,
 ) -> Vec<Vec<usize>> {
-    if !(tolerance_m > 0.0 && tolerance_m.is_finite())
-        || positions.is_empty()
-        || min_points > max_points
-    {
+    if !(tolerance_m > 0.0 && tolerance_m.is_finite()) || positions.is_empty() || min_points > max_points {
         return Vec::new();
     }
     // Index only the finite points; `finite[k]` is the original index of the tree's item k.
-    let finite: Vec<usize> = (0..positions.len())
-        .filter(|&i| positions[i].is_finite())
-        .collect();
+    let finite: Vec<usize> = (0..positions.len()).filter(|&i| positions[i].is_finite()).collect();
     let finite_positions: Vec<Vec3> = finite.iter().map(|&i| positions[i]).collect();
     let Some(index) = PointIndex::new(&finite_positions) else {
         return Vec::new();
@@ -65,11 +60,7 @@ mod tests {
     use super::*;
 
     fn blob(center: Vec3, n: usize) -> Vec<Vec3> {
-        (0..n)
-            .map(|i| {
-                center + Vec3::new((i % 5) as f32, ((i / 5) % 5) as f32, (i / 25) as f32) * 0.005
-            })
-            .collect()
+        (0..n).map(|i| center + Vec3::new((i % 5) as f32, ((i / 5) % 5) as f32, (i / 25) as f32) * 0.005).collect()
     }
 
     #[test]

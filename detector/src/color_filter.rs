@@ -19,10 +19,7 @@ pub struct ColorFilter {
 impl Default for ColorFilter {
     /// σ1 = 0.35, σ2 = 0.45, the bench manifest's rule.
     fn default() -> Self {
-        Self {
-            sigma1_red: 0.35,
-            sigma2_green: 0.45,
-        }
+        Self { sigma1_red: 0.35, sigma2_green: 0.45 }
     }
 }
 
@@ -36,13 +33,8 @@ impl ColorFilter {
 
     /// The points that pass, and their indices in `cloud` (ascending).
     pub fn apply(&self, cloud: &PointCloud) -> (PointCloud, Vec<usize>) {
-        let indices: Vec<usize> = cloud
-            .colors
-            .iter()
-            .enumerate()
-            .filter(|(_, &c)| self.keep(c))
-            .map(|(i, _)| i)
-            .collect();
+        let indices: Vec<usize> =
+            cloud.colors.iter().enumerate().filter(|(_, &c)| self.keep(c)).map(|(i, _)| i).collect();
         (cloud.select(&indices), indices)
     }
 }
@@ -110,11 +102,7 @@ impl HsvFilter {
                 return Err(DetectorError::InvalidParameter {
                     name,
                     value: value.to_string(),
-                    reason: if hi == 1.0 {
-                        "must be within 0..=1"
-                    } else {
-                        "must be within 0..=360 degrees"
-                    },
+                    reason: if hi == 1.0 { "must be within 0..=1" } else { "must be within 0..=360 degrees" },
                 });
             }
         }
@@ -134,13 +122,8 @@ impl HsvFilter {
 
     /// The points that pass, and their indices in `cloud` (ascending).
     pub fn apply(&self, cloud: &PointCloud) -> (PointCloud, Vec<usize>) {
-        let indices: Vec<usize> = cloud
-            .colors
-            .iter()
-            .enumerate()
-            .filter(|(_, &c)| self.keep(c))
-            .map(|(i, _)| i)
-            .collect();
+        let indices: Vec<usize> =
+            cloud.colors.iter().enumerate().filter(|(_, &c)| self.keep(c)).map(|(i, _)| i).collect();
         (cloud.select(&indices), indices)
     }
 }
@@ -168,10 +151,7 @@ mod tests {
     #[test]
     fn apply_returns_kept_indices() {
         let mut cloud = PointCloud::new();
-        for (i, c) in [[200, 40, 50], [60, 140, 50], [150, 30, 40]]
-            .into_iter()
-            .enumerate()
-        {
+        for (i, c) in [[200, 40, 50], [60, 140, 50], [150, 30, 40]].into_iter().enumerate() {
             cloud.push(Vec3::splat(i as f32), c);
         }
         let (kept, idx) = ColorFilter::default().apply(&cloud);
@@ -183,10 +163,7 @@ mod tests {
     fn hsv_of_primaries_and_greys() {
         let close = |rgb: [u8; 3], h: f32, s: f32, v: f32| {
             let (hh, ss, vv) = rgb_to_hsv(rgb);
-            assert!(
-                (hh - h).abs() < 0.01 && (ss - s).abs() < 1e-6 && (vv - v).abs() < 1e-6,
-                "{rgb:?}: {hh} {ss} {vv}"
-            );
+            assert!((hh - h).abs() < 0.01 && (ss - s).abs() < 1e-6 && (vv - v).abs() < 1e-6, "{rgb:?}: {hh} {ss} {vv}");
         };
         close([255, 0, 0], 0.0, 1.0, 1.0);
         close([255, 255, 0], 60.0, 1.0, 1.0);
@@ -202,11 +179,7 @@ mod tests {
             for g in (0..=255).step_by(15) {
                 for b in (0..=255).step_by(15) {
                     let (h, s, v) = rgb_to_hsv([r as u8, g as u8, b as u8]);
-                    assert!(
-                        (0.0..360.0).contains(&h)
-                            && (0.0..=1.0).contains(&s)
-                            && (0.0..=1.0).contains(&v)
-                    );
+                    assert!((0.0..360.0).contains(&h) && (0.0..=1.0).contains(&s) && (0.0..=1.0).contains(&v));
                 }
             }
         }
@@ -214,12 +187,7 @@ mod tests {
 
     #[test]
     fn hsv_filter_wraps_and_bounds_are_inclusive() {
-        let reds = HsvFilter {
-            hue_min_deg: 340.0,
-            hue_max_deg: 20.0,
-            sat_min: 0.4,
-            val_min: 0.3,
-        };
+        let reds = HsvFilter { hue_min_deg: 340.0, hue_max_deg: 20.0, sat_min: 0.4, val_min: 0.3 };
         assert!(reds.validate().is_ok());
         assert!(reds.keep([200, 40, 50])); // ripe lychee, hue ≈ 356°
         assert!(reds.keep([200, 60, 40])); // orange-red, hue ≈ 7.5°
@@ -229,26 +197,13 @@ mod tests {
         assert!(!reds.keep([200, 150, 150])); // too pale: S = 0.25
         assert!(!reds.keep([128, 128, 128])); // grey: S = 0
                                               // Inclusive bounds: pure yellow at exactly 60°, full saturation 1.0, value 1.0.
-        let yellow = HsvFilter {
-            hue_min_deg: 60.0,
-            hue_max_deg: 60.0,
-            sat_min: 1.0,
-            val_min: 1.0,
-        };
+        let yellow = HsvFilter { hue_min_deg: 60.0, hue_max_deg: 60.0, sat_min: 1.0, val_min: 1.0 };
         assert!(yellow.keep([255, 255, 0]) && !yellow.keep([254, 255, 0]));
-        let all = HsvFilter {
-            hue_min_deg: 0.0,
-            hue_max_deg: 360.0,
-            sat_min: 0.0,
-            val_min: 0.0,
-        };
+        let all = HsvFilter { hue_min_deg: 0.0, hue_max_deg: 360.0, sat_min: 0.0, val_min: 0.0 };
         assert!(all.keep([0, 0, 0]) && all.keep([1, 2, 3]) && all.keep([255, 0, 1]));
 
         let mut cloud = PointCloud::new();
-        for (i, c) in [[60, 140, 50], [200, 40, 50], [10, 10, 200], [220, 30, 30]]
-            .into_iter()
-            .enumerate()
-        {
+        for (i, c) in [[60, 140, 50], [200, 40, 50], [10, 10, 200], [220, 30, 30]].into_iter().enumerate() {
             cloud.push(Vec3::splat(i as f32), c);
         }
         let (kept, idx) = reds.apply(&cloud);
@@ -256,22 +211,10 @@ mod tests {
         assert_eq!(kept.colors, vec![[200, 40, 50], [220, 30, 30]]);
 
         for bad in [
-            HsvFilter {
-                hue_min_deg: -1.0,
-                ..reds
-            },
-            HsvFilter {
-                hue_max_deg: 361.0,
-                ..reds
-            },
-            HsvFilter {
-                sat_min: 1.5,
-                ..reds
-            },
-            HsvFilter {
-                val_min: f32::NAN,
-                ..reds
-            },
+            HsvFilter { hue_min_deg: -1.0, ..reds },
+            HsvFilter { hue_max_deg: 361.0, ..reds },
+            HsvFilter { sat_min: 1.5, ..reds },
+            HsvFilter { val_min: f32::NAN, ..reds },
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }

@@ -22,13 +22,7 @@ use crate::point_cloud::PointCloud;
 /// ```
 pub fn crop_aabb(cloud: &PointCloud, min: Vec3, max: Vec3) -> (PointCloud, Vec<usize>) {
     let inside = |p: &Vec3| p.cmpge(min).all() && p.cmple(max).all();
-    let indices: Vec<usize> = cloud
-        .positions
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| inside(p))
-        .map(|(i, _)| i)
-        .collect();
+    let indices: Vec<usize> = cloud.positions.iter().enumerate().filter(|(_, p)| inside(p)).map(|(i, _)| i).collect();
     (cloud.select(&indices), indices)
 }
 
@@ -55,13 +49,9 @@ mod tests {
         assert_eq!(inside.positions[2], Vec3::splat(0.5));
         // An inverted or degenerate box.
         assert!(crop_aabb(&cloud, Vec3::ONE, Vec3::ZERO).1.is_empty());
-        assert!(crop_aabb(&cloud, Vec3::splat(f32::NAN), Vec3::ONE)
-            .1
-            .is_empty());
+        assert!(crop_aabb(&cloud, Vec3::splat(f32::NAN), Vec3::ONE).1.is_empty());
         let (flat, kept) = crop_aabb(&cloud, Vec3::new(0.0, 0.0, 0.5), Vec3::new(1.0, 1.0, 0.5));
         assert_eq!((flat.len(), kept), (1, vec![5]));
-        assert!(crop_aabb(&PointCloud::new(), Vec3::ZERO, Vec3::ONE)
-            .0
-            .is_empty());
+        assert!(crop_aabb(&PointCloud::new(), Vec3::ZERO, Vec3::ONE).0.is_empty());
     }
 }

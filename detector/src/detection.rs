@@ -91,10 +91,7 @@ mod tests {
 
     #[test]
     fn bad_json_is_an_error() {
-        assert!(matches!(
-            read_detections_json(&b"{not json"[..]),
-            Err(DetectorError::Json { .. })
-        ));
+        assert!(matches!(read_detections_json(&b"{not json"[..]), Err(DetectorError::Json { .. })));
         assert!(read_detections_json(&b"[{\"score\": 1.0}]"[..]).is_err());
     }
 }

@@ -122,9 +122,7 @@ impl GeometricConfig {
     /// Whether a colour (sRGB 0..255) is fruit by the ratio rule of `fruit_red_over_green`.
     pub fn is_fruit(&self, rgb: [u8; 3]) -> bool {
         let [r, g, b] = rgb.map(|c| f32::from(c) / 255.0);
-        r > self.fruit_min_red
-            && r > self.fruit_red_over_green * g
-            && r > self.fruit_red_over_blue * b
+        r > self.fruit_min_red && r > self.fruit_red_over_green * g && r > self.fruit_red_over_blue * b
     }
 }
 
@@ -214,17 +212,14 @@ impl GeometricDetector {
             .map(|c| c.into_iter().map(|k| fruit_positions[k]).collect())
             .collect();
 
-        let mut detections: Vec<Detection> = clusters
-            .par_iter()
-            .filter_map(|cluster| self.detect_cluster(cluster, &other))
-            .collect();
+        let mut detections: Vec<Detection> =
+            clusters.par_iter().filter_map(|cluster| self.detect_cluster(cluster, &other)).collect();
         sort_detections(&mut detections);
         let mut kept: Vec<Detection> = Vec::with_capacity(detections.len());
         for det in detections {
             let p = Vec3::from_array(det.picking_point_in_base);
-            let suppressed = kept
-                .iter()
-                .any(|k| Vec3::from_array(k.picking_point_in_base).distance(p) < cfg.nms_radius_m);
+            let suppressed =
+                kept.iter().any(|k| Vec3::from_array(k.picking_point_in_base).distance(p) < cfg.nms_radius_m);
             if !suppressed && det.score >= cfg.min_score {
                 kept.push(det);
             }
@@ -234,19 +229,14 @@ impl GeometricDetector {
 
     /// Merges fruit clusters that are pieces of one lychee cluster (see `merge_min_overlap`); keeps the order by
     /// lowest point index, indices ascending.
-    fn merge_split_clusters(
-        &self,
-        positions: &[Vec3],
-        clusters: Vec<Vec<usize>>,
-    ) -> Vec<Vec<usize>> {
+    fn merge_split_clusters(&self, positions: &[Vec3], clusters: Vec<Vec<usize>>) -> Vec<Vec<usize>> {
         let cfg = &self.config;
         let bounds: Vec<(Vec3, Vec3)> = clusters
             .iter()
             .map(|c| {
-                c.iter()
-                    .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &k| {
-                        (lo.min(positions[k]), hi.max(positions[k]))
-                    })
+                c.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &k| {
+                    (lo.min(positions[k]), hi.max(positions[k]))
+                })
             })
             .collect();
         // Union-find with the root always the lower cluster index.
@@ -261,9 +251,8 @@ impl GeometricDetector {
         for a in 0..clusters.len() {
             for b in a + 1..clusters.len() {
                 let ((lo_a, hi_a), (lo_b, hi_b)) = (bounds[a], bounds[b]);
-                let overlap = (hi_a.truncate().min(hi_b.truncate())
-                    - lo_a.truncate().max(lo_b.truncate()))
-                .max(Vec2::ZERO);
+                let overlap =
+                    (hi_a.truncate().min(hi_b.truncate()) - lo_a.truncate().max(lo_b.truncate())).max(Vec2::ZERO);
                 let area = |lo: Vec3, hi: Vec3| ((hi.x - lo.x) * (hi.y - lo.y)).max(1e-8);
                 let smaller = area(lo_a, hi_a).min(area(lo_b, hi_b));
                 let vertical_gap = (lo_a.z.max(lo_b.z) - hi_a.z.min(hi_b.z)).max(0.0);
@@ -306,8 +295,7 @@ impl GeometricDetector {
         let axis_xy = sum / count.max(1) as f32;
         let pick_z = top_z + cfg.pick_height_above_fruit_top_m;
 
-        let cluster_term =
-            cluster.len() as f32 / (cluster.len() as f32 + cfg.score_cluster_half_points.max(1e-6));
+        let cluster_term = cluster.len() as f32 / (cluster.len() as f32 + cfg.score_cluster_half_points.max(1e-6));
         let stem = self.fit_stem(axis_xy, top_z, other);
         let stem_pick = stem.as_ref().and_then(|s| {
             let p = s.line.at_z(pick_z);
@@ -316,20 +304,11 @@ impl GeometricDetector {
         // The fitted line's direction is the stem estimate the cut test aligns the jaws with; the fallback has none.
         let (picking_point, score, stem_axis) = match stem_pick {
             Some((p, s)) => {
-                let support =
-                    s.inliers as f32 / (s.inliers as f32 + cfg.score_stem_half_points.max(1e-6));
+                let support = s.inliers as f32 / (s.inliers as f32 + cfg.score_stem_half_points.max(1e-6));
                 let tightness = 1.0 - 0.5 * (s.rms_m / cfg.stem_inlier_distance_m).clamp(0.0, 1.0);
-                (
-                    p,
-                    cluster_term * (0.5 + 0.5 * support * tightness),
-                    Some(s.line.direction),
-                )
+                (p, cluster_term * (0.5 + 0.5 * support * tightness), Some(s.line.direction))
             }
-            None => (
-                axis_xy.extend(pick_z),
-                cluster_term * cfg.fallback_score_factor,
-                None,
-            ),
+            None => (axis_xy.extend(pick_z), cluster_term * cfg.fallback_score_factor, None),
         };
         if !picking_point.is_finite() || score.is_nan() || score <= 0.0 {
             return None;
@@ -339,9 +318,7 @@ impl GeometricDetector {
             box_center_in_base: picking_point.to_array(),
             box_size_m: cfg.box_size_m,
             score: score.min(1.0),
-            stem_axis_in_base: stem_axis
-                .filter(|d| d.is_finite())
-                .map(|d| d.to_array()),
+            stem_axis_in_base: stem_axis.filter(|d| d.is_finite()).map(|d| d.to_array()),
         })
     }
 
@@ -368,16 +345,14 @@ impl GeometricDetector {
         let max_start_z = top_z + cfg.stem_max_start_above_top_m;
         // (inlier count, summed inlier distance, lowest inlier z).
         let evaluate = |line: &Line| -> (usize, f32, f32) {
-            points
-                .iter()
-                .fold((0, 0.0, f32::INFINITY), |(n, s, lo), &p| {
-                    let d = line.distance(p);
-                    if d <= inlier_d {
-                        (n + 1, s + d, lo.min(p.z))
-                    } else {
-                        (n, s, lo)
-                    }
-                })
+            points.iter().fold((0, 0.0, f32::INFINITY), |(n, s, lo), &p| {
+                let d = line.distance(p);
+                if d <= inlier_d {
+                    (n + 1, s + d, lo.min(p.z))
+                } else {
+                    (n, s, lo)
+                }
+            })
         };
         let mut best: Option<(Line, usize, f32)> = None;
         for i in 0..points.len() {
@@ -388,15 +363,10 @@ impl GeometricDetector {
                 if direction.z < 0.0 {
                     direction = -direction;
                 }
-                if direction.z < min_cos_tilt
-                    || points[i].distance(points[j]) < 0.5 * cfg.stem_min_span_m
-                {
+                if direction.z < min_cos_tilt || points[i].distance(points[j]) < 0.5 * cfg.stem_min_span_m {
                     continue;
                 }
-                let line = Line {
-                    point: points[i],
-                    direction,
-                };
+                let line = Line { point: points[i], direction };
                 let (n, s, lo) = evaluate(&line);
                 if lo > max_start_z {
                     continue;
@@ -412,11 +382,7 @@ impl GeometricDetector {
         }
         let (mut line, _, _) = best?;
         for _ in 0..STEM_REFINE_ROUNDS {
-            let inliers: Vec<Vec3> = points
-                .iter()
-                .copied()
-                .filter(|&p| line.distance(p) <= inlier_d)
-                .collect();
+            let inliers: Vec<Vec3> = points.iter().copied().filter(|&p| line.distance(p) <= inlier_d).collect();
             match principal_line(&inliers) {
                 Some(refined)
                     if refined.direction.z >= min_cos_tilt && {
@@ -429,33 +395,14 @@ impl GeometricDetector {
                 _ => break,
             }
         }
-        let inliers: Vec<Vec3> = points
-            .iter()
-            .copied()
-            .filter(|&p| line.distance(p) <= inlier_d)
-            .collect();
-        let (lo, hi) = inliers
-            .iter()
-            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p.z), hi.max(p.z))
-            });
-        if inliers.len() < cfg.stem_min_points.max(2)
-            || hi - lo < cfg.stem_min_span_m
-            || lo > max_start_z
-        {
+        let inliers: Vec<Vec3> = points.iter().copied().filter(|&p| line.distance(p) <= inlier_d).collect();
+        let (lo, hi) =
+            inliers.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
+        if inliers.len() < cfg.stem_min_points.max(2) || hi - lo < cfg.stem_min_span_m || lo > max_start_z {
             return None;
         }
-        let rms_m = (inliers
-            .iter()
-            .map(|&p| line.distance(p).powi(2))
-            .sum::<f32>()
-            / inliers.len() as f32)
-            .sqrt();
-        Some(Stem {
-            line,
-            inliers: inliers.len(),
-            rms_m,
-        })
+        let rms_m = (inliers.iter().map(|&p| line.distance(p).powi(2)).sum::<f32>() / inliers.len() as f32).sqrt();
+        Some(Stem { line, inliers: inliers.len(), rms_m })
     }
 }
 
@@ -472,21 +419,13 @@ fn principal_line(points: &[Vec3]) -> Option<Line> {
         covariance += v * v.transpose();
     }
     let eigen = SymmetricEigen::new(covariance);
-    let (k, _) = eigen
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))?;
+    let (k, _) = eigen.eigenvalues.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
     let axis = eigen.eigenvectors.column(k);
-    let mut direction =
-        Vec3::new(axis[0] as f32, axis[1] as f32, axis[2] as f32).try_normalize()?;
+    let mut direction = Vec3::new(axis[0] as f32, axis[1] as f32, axis[2] as f32).try_normalize()?;
     if direction.z < 0.0 {
         direction = -direction;
     }
-    Some(Line {
-        point: centroid,
-        direction,
-    })
+    Some(Line { point: centroid, direction })
 }
 
 /// Sorts by descending score, then ascending position, so equal scores have a fixed order.
@@ -494,10 +433,7 @@ fn sort_detections(detections: &mut [Detection]) {
     detections.sort_by(|a, b| {
         b.score.total_cmp(&a.score).then_with(|| {
             let (pa, pb) = (a.picking_point_in_base, b.picking_point_in_base);
-            pa[0]
-                .total_cmp(&pb[0])
-                .then(pa[1].total_cmp(&pb[1]))
-                .then(pa[2].total_cmp(&pb[2]))
+            pa[0].total_cmp(&pb[0]).then(pa[1].total_cmp(&pb[1])).then(pa[2].total_cmp(&pb[2]))
         })
     });
 }
@@ -517,18 +453,14 @@ mod tests {
 
     /// Points on a sphere every ~4 mm (Fibonacci lattice), shaded by a light from above.
     fn add_fruit(cloud: &mut PointCloud, center: Vec3, radius_m: f32) {
-        let n =
-            (4.0 * std::f32::consts::PI * radius_m * radius_m / (0.004 * 0.004)).ceil() as usize;
+        let n = (4.0 * std::f32::consts::PI * radius_m * radius_m / (0.004 * 0.004)).ceil() as usize;
         let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
         for i in 0..n {
             let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
             let r = (1.0 - z * z).sqrt();
             let a = golden * i as f32;
             let normal = Vec3::new(r * a.cos(), r * a.sin(), z);
-            cloud.push(
-                center + normal * radius_m,
-                shaded(FRUIT_RGB, 0.5 + 0.5 * normal.z.max(0.0)),
-            );
+            cloud.push(center + normal * radius_m, shaded(FRUIT_RGB, 0.5 + 0.5 * normal.z.max(0.0)));
         }
     }
 
@@ -537,15 +469,7 @@ mod tests {
         let steps = (length_m / 0.003) as usize;
         for s in 0..=steps {
             let p = bottom + direction * (s as f32 * 0.003);
-            for (k, off) in [
-                Vec3::ZERO,
-                Vec3::X * 0.003,
-                Vec3::Y * 0.003,
-                -Vec3::X * 0.003,
-            ]
-            .iter()
-            .enumerate()
-            {
+            for (k, off) in [Vec3::ZERO, Vec3::X * 0.003, Vec3::Y * 0.003, -Vec3::X * 0.003].iter().enumerate() {
                 cloud.push(p + *off, shaded(STEM_RGB, 0.6 + 0.1 * k as f32));
             }
         }
@@ -590,10 +514,7 @@ mod tests {
         let dets = detect(&cloud);
         assert_eq!(dets.len(), 1, "{dets:?}");
         let p = Vec3::from_array(dets[0].picking_point_in_base);
-        assert!(
-            p.distance(expected) < 0.01,
-            "picking point {p} vs expected {expected}"
-        );
+        assert!(p.distance(expected) < 0.01, "picking point {p} vs expected {expected}");
         assert!(dets[0].score > 0.3 && dets[0].score <= 1.0);
         assert_eq!(dets[0].box_center_in_base, dets[0].picking_point_in_base);
         assert_eq!(dets[0].box_size_m, [0.02, 0.02, 0.04]);
@@ -606,10 +527,7 @@ mod tests {
         let dets = detect(&cloud);
         assert_eq!(dets.len(), 1, "{dets:?}");
         let p = Vec3::from_array(dets[0].picking_point_in_base);
-        assert!(
-            p.distance(expected) < 0.01,
-            "picking point {p} vs expected {expected}"
-        );
+        assert!(p.distance(expected) < 0.01, "picking point {p} vs expected {expected}");
         // The fitted line's direction comes with it: up, leaning ~22° towards +x.
         let axis = Vec3::from_array(dets[0].stem_axis_in_base.expect("stem direction"));
         let lean = 22f32.to_radians();
@@ -631,11 +549,7 @@ mod tests {
         assert!(b[0].score < a[0].score);
         assert!(a[0].stem_axis_in_base.is_some() && b[0].stem_axis_in_base.is_none());
         let p = Vec3::from_array(b[0].picking_point_in_base);
-        assert!(
-            (p.z - (top.z + 0.05)).abs() < 0.01,
-            "fallback height {}",
-            p.z
-        );
+        assert!((p.z - (top.z + 0.05)).abs() < 0.01, "fallback height {}", p.z);
         assert!(p.truncate().distance(top.truncate()) < 0.015);
     }
 
@@ -649,10 +563,7 @@ mod tests {
         let dets = detect(&cloud);
         assert_eq!(dets.len(), 1);
         let p = Vec3::from_array(dets[0].picking_point_in_base);
-        assert!(
-            p.truncate().distance(top.truncate()) < 0.015,
-            "fell back to the axis: {p}"
-        );
+        assert!(p.truncate().distance(top.truncate()) < 0.015, "fell back to the axis: {p}");
     }
 
     #[test]
@@ -670,16 +581,10 @@ mod tests {
 
     #[test]
     fn nothing_from_empty_or_green_clouds() {
-        assert!(GeometricDetector::default()
-            .detect(&ObservedCloud::default())
-            .is_empty());
+        assert!(GeometricDetector::default().detect(&ObservedCloud::default()).is_empty());
         let mut green = PointCloud::new();
         for i in 0..2000 {
-            let p = Vec3::new(
-                (i % 20) as f32 * 0.005,
-                ((i / 20) % 10) as f32 * 0.005,
-                (i / 200) as f32 * 0.005,
-            );
+            let p = Vec3::new((i % 20) as f32 * 0.005, ((i / 20) % 10) as f32 * 0.005, (i / 200) as f32 * 0.005);
             green.push(p, [60, 150, 50]);
         }
         assert!(detect(&green).is_empty());
@@ -688,7 +593,8 @@ mod tests {
         add_stem(&mut stems, Vec3::ZERO, Vec3::Z, 0.2);
         assert!(detect(&stems).is_empty());
         // NaN points do not panic (a cloud whose arrays differ in length cannot be observed at all).
-        let bad = ObservedCloud::new(vec![Vec3::NAN, Vec3::ZERO], vec![[200, 40, 50], [30, 120, 40]]).expect("observed");
+        let bad =
+            ObservedCloud::new(vec![Vec3::NAN, Vec3::ZERO], vec![[200, 40, 50], [30, 120, 40]]).expect("observed");
         assert!(GeometricDetector::default().detect(&bad).is_empty());
     }
 
@@ -696,19 +602,10 @@ mod tests {
     fn fruit_colour_rule_is_shading_invariant() {
         let cfg = GeometricConfig::default();
         for shade in [0.5, 0.75, 1.0] {
-            for rgb in [
-                [150.0, 60.0, 70.0],
-                [210.0, 20.0, 30.0],
-                [180.0, 40.0, 50.0],
-            ] {
+            for rgb in [[150.0, 60.0, 70.0], [210.0, 20.0, 30.0], [180.0, 40.0, 50.0]] {
                 assert!(cfg.is_fruit(shaded(rgb, shade)), "{rgb:?} x {shade}");
             }
-            for rgb in [
-                [110.0, 70.0, 45.0],
-                [150.0, 100.0, 70.0],
-                [150.0, 70.0, 45.0],
-                [60.0, 150.0, 50.0],
-            ] {
+            for rgb in [[110.0, 70.0, 45.0], [150.0, 100.0, 70.0], [150.0, 70.0, 45.0], [60.0, 150.0, 50.0]] {
                 assert!(!cfg.is_fruit(shaded(rgb, shade)), "{rgb:?} x {shade}");
             }
         }

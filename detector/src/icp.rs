@@ -6,10 +6,7 @@
 //! eq. (8)) as 6×6 normal equations, optionally re-weighted by a robust kernel (IRLS).
 
 use glam::Vec3;
-use nalgebra::{
-    Cholesky, Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3,
-    Vector6,
-};
+use nalgebra::{Cholesky, Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rayon::prelude::*;
 
 use crate::error::DetectorError;
@@ -172,10 +169,7 @@ pub fn registration_icp(
             reason: "must be positive and finite",
         });
     }
-    for (name, value) in [
-        ("relative_fitness", config.relative_fitness),
-        ("relative_rmse", config.relative_rmse),
-    ] {
+    for (name, value) in [("relative_fitness", config.relative_fitness), ("relative_rmse", config.relative_rmse)] {
         if value.is_nan() || value < 0.0 {
             return Err(DetectorError::InvalidParameter {
                 name,
@@ -191,19 +185,12 @@ pub fn registration_icp(
         }
     }
     let init = init_target_from_source;
-    if !(init.translation.vector.iter().all(|v| v.is_finite())
-        && init.rotation.coords.iter().all(|v| v.is_finite()))
-    {
-        return Err(DetectorError::NonFiniteTransform {
-            name: "init_target_from_source",
-        });
+    if !(init.translation.vector.iter().all(|v| v.is_finite()) && init.rotation.coords.iter().all(|v| v.is_finite())) {
+        return Err(DetectorError::NonFiniteTransform { name: "init_target_from_source" });
     }
     for (input, points) in [("source", source), ("target", target)] {
         if points.is_empty() {
-            return Err(DetectorError::EmptyCloud {
-                operation: OP,
-                input,
-            });
+            return Err(DetectorError::EmptyCloud { operation: OP, input });
         }
         check_finite(input, points)?;
     }
@@ -211,11 +198,7 @@ pub fn registration_icp(
         if normals.len() != target.len() {
             return Err(DetectorError::InvalidParameter {
                 name: "target_normals",
-                value: format!(
-                    "{} normals for {} target points",
-                    normals.len(),
-                    target.len()
-                ),
+                value: format!("{} normals for {} target points", normals.len(), target.len()),
                 reason: "needs one normal per target point",
             });
         }
@@ -229,12 +212,7 @@ pub fn registration_icp(
     };
     // Sums run in this order, fixed by the input: deterministic, and bitwise independent of the threads.
     let ordered = spatially_ordered(source);
-    let search = Search {
-        source: &ordered,
-        target,
-        tree: &tree,
-        max_sq_distance: decimal_f64(d).powi(2),
-    };
+    let search = Search { source: &ordered, target, tree: &tree, max_sq_distance: decimal_f64(d).powi(2) };
     Ok(match config.method {
         IcpMethod::PointToPoint => {
             // Sums are taken relative to the target's centroid, so that far-from-origin clouds keep precision.
@@ -267,11 +245,7 @@ fn missing_normals() -> DetectorError {
 
 fn check_finite(input: &'static str, points: &[Vec3]) -> Result<(), DetectorError> {
     match points.iter().position(|p| !p.is_finite()) {
-        Some(index) => Err(DetectorError::NonFiniteInput {
-            operation: OP,
-            input,
-            index,
-        }),
+        Some(index) => Err(DetectorError::NonFiniteInput { operation: OP, input, index }),
         None => Ok(()),
     }
 }
@@ -328,18 +302,9 @@ trait Estimation: Sync {
     fn update(&self, total: &Partial<Self::Sums>) -> Isometry3<f64>;
 }
 
-fn iterate<E: Estimation>(
-    search: &Search<'_>,
-    estimation: &E,
-    init: &Isometry3<f64>,
-    config: &IcpConfig,
-) -> IcpResult {
+fn iterate<E: Estimation>(search: &Search<'_>, estimation: &E, init: &Isometry3<f64>, config: &IcpConfig) -> IcpResult {
     let n = search.source.len();
-    let empty = Partial {
-        inliers: 0,
-        sq_distance: 0.0,
-        sums: estimation.zero(),
-    };
+    let empty = Partial { inliers: 0, sq_distance: 0.0, sums: estimation.zero() };
     let mut partials = vec![empty; n.div_ceil(CHUNK)];
     let mut target_from_source = *init;
     let mut current = correspond(search, estimation, &target_from_source, &mut partials);
@@ -348,8 +313,7 @@ fn iterate<E: Estimation>(
         let update = estimation.update(&current);
         target_from_source = update * target_from_source;
         // Keep the quaternion unit over many compositions.
-        target_from_source.rotation =
-            UnitQuaternion::new_normalize(target_from_source.rotation.into_inner());
+        target_from_source.rotation = UnitQuaternion::new_normalize(target_from_source.rotation.into_inner());
         let previous = current;
         current = correspond(search, estimation, &target_from_source, &mut partials);
         iterations += 1;
@@ -359,12 +323,7 @@ fn iterate<E: Estimation>(
             break;
         }
     }
-    IcpResult {
-        target_from_source,
-        fitness: current.fitness(n),
-        inlier_rmse: current.inlier_rmse(),
-        iterations,
-    }
+    IcpResult { target_from_source, fitness: current.fitness(n), inlier_rmse: current.inlier_rmse(), iterations }
 }
 
 /// Matches every source point, moved by `target_from_source`, to its nearest target point and sums the
@@ -375,45 +334,26 @@ fn correspond<E: Estimation>(
     target_from_source: &Isometry3<f64>,
     partials: &mut [Partial<E::Sums>],
 ) -> Partial<E::Sums> {
-    let rotation: Matrix3<f64> = target_from_source
-        .rotation
-        .to_rotation_matrix()
-        .into_inner();
+    let rotation: Matrix3<f64> = target_from_source.rotation.to_rotation_matrix().into_inner();
     let translation = target_from_source.translation.vector;
-    let Search {
-        source,
-        target,
-        tree,
-        max_sq_distance,
-    } = *search;
-    source
-        .par_chunks(CHUNK)
-        .zip(partials.par_iter_mut())
-        .for_each(|(chunk, slot)| {
-            let mut acc = Partial {
-                inliers: 0,
-                sq_distance: 0.0,
-                sums: estimation.zero(),
-            };
-            for &s in chunk {
-                let p = rotation * to_f64(s) + translation;
-                let (j, _) = tree.nearest_one(Vec3::new(p.x as f32, p.y as f32, p.z as f32));
-                let q = to_f64(target[j]);
-                let sq = (p - q).norm_squared();
-                // Strict, as Open3D's hybrid search.
-                if sq < max_sq_distance {
-                    acc.inliers += 1;
-                    acc.sq_distance += sq;
-                    estimation.add(&mut acc.sums, p, q, j);
-                }
+    let Search { source, target, tree, max_sq_distance } = *search;
+    source.par_chunks(CHUNK).zip(partials.par_iter_mut()).for_each(|(chunk, slot)| {
+        let mut acc = Partial { inliers: 0, sq_distance: 0.0, sums: estimation.zero() };
+        for &s in chunk {
+            let p = rotation * to_f64(s) + translation;
+            let (j, _) = tree.nearest_one(Vec3::new(p.x as f32, p.y as f32, p.z as f32));
+            let q = to_f64(target[j]);
+            let sq = (p - q).norm_squared();
+            // Strict, as Open3D's hybrid search.
+            if sq < max_sq_distance {
+                acc.inliers += 1;
+                acc.sq_distance += sq;
+                estimation.add(&mut acc.sums, p, q, j);
             }
-            *slot = acc;
-        });
-    let mut total = Partial {
-        inliers: 0,
-        sq_distance: 0.0,
-        sums: estimation.zero(),
-    };
+        }
+        *slot = acc;
+    });
+    let mut total = Partial { inliers: 0, sq_distance: 0.0, sums: estimation.zero() };
     for part in partials.iter() {
         total.inliers += part.inliers;
         total.sq_distance += part.sq_distance;
@@ -439,11 +379,7 @@ impl Estimation for PointToPoint {
     type Sums = PointSums;
 
     fn zero(&self) -> PointSums {
-        PointSums {
-            p: Vector3::zeros(),
-            q: Vector3::zeros(),
-            qp: Matrix3::zeros(),
-        }
+        PointSums { p: Vector3::zeros(), q: Vector3::zeros(), qp: Matrix3::zeros() }
     }
 
     #[inline(always)]
@@ -468,11 +404,7 @@ impl Estimation for PointToPoint {
         let n = total.inliers as f64;
         let mean_p = total.sums.p / n;
         let mean_q = total.sums.q / n;
-        let shift = Isometry3::translation(
-            mean_q.x - mean_p.x,
-            mean_q.y - mean_p.y,
-            mean_q.z - mean_p.z,
-        );
+        let shift = Isometry3::translation(mean_q.x - mean_p.x, mean_q.y - mean_p.y, mean_q.z - mean_p.z);
         if total.inliers < 3 {
             return shift;
         }
@@ -515,10 +447,7 @@ impl Estimation for PointToPlane<'_> {
     type Sums = PlaneSums;
 
     fn zero(&self) -> PlaneSums {
-        PlaneSums {
-            jtj: Matrix6::zeros(),
-            jtr: Vector6::zeros(),
-        }
+        PlaneSums { jtj: Matrix6::zeros(), jtr: Vector6::zeros() }
     }
 
     #[inline(always)]
@@ -550,10 +479,7 @@ impl Estimation for PointToPlane<'_> {
         }
         // Open3D's TransformVector6dToMatrix4d: R = Rz(γ) Ry(β) Rx(α).
         let rotation = Rotation3::from_euler_angles(x[0], x[1], x[2]);
-        Isometry3::from_parts(
-            Translation3::new(x[3], x[4], x[5]),
-            UnitQuaternion::from_rotation_matrix(&rotation),
-        )
+        Isometry3::from_parts(Translation3::new(x[3], x[4], x[5]), UnitQuaternion::from_rotation_matrix(&rotation))
     }
 }
 
@@ -596,8 +522,7 @@ mod tests {
         ];
         let spheres: Vec<(Vec3, f32)> = (0..12)
             .map(|_| {
-                let c =
-                    centre + (Vec3::new(rng.uniform(), rng.uniform(), rng.uniform()) - 0.5) * 0.3;
+                let c = centre + (Vec3::new(rng.uniform(), rng.uniform(), rng.uniform()) - 0.5) * 0.3;
                 (c, 0.015 + 0.01 * rng.uniform())
             })
             .collect();
@@ -608,9 +533,7 @@ mod tests {
                     let nrm = planes[(i / 2) % 3];
                     let u = nrm.any_orthonormal_vector();
                     let v = nrm.cross(u);
-                    centre - 0.12 * nrm
-                        + (rng.uniform() - 0.5) * 0.25 * u
-                        + (rng.uniform() - 0.5) * 0.25 * v
+                    centre - 0.12 * nrm + (rng.uniform() - 0.5) * 0.25 * u + (rng.uniform() - 0.5) * 0.25 * v
                 } else {
                     let (c, r) = spheres[(i / 2) % spheres.len()];
                     c + r * rng.unit()
@@ -631,10 +554,7 @@ mod tests {
 
     /// Translation (m) and rotation (degrees) between two transforms.
     fn errors(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-        (
-            (a.translation.vector - b.translation.vector).norm(),
-            a.rotation.angle_to(&b.rotation).to_degrees(),
-        )
+        ((a.translation.vector - b.translation.vector).norm(), a.rotation.angle_to(&b.rotation).to_degrees())
     }
 
     fn true_target_from_source() -> Isometry3<f64> {
@@ -653,26 +573,11 @@ mod tests {
         let truth = true_target_from_source();
         let target = transform(&truth, &source);
         let normals = estimate_normals(&target, NormalSearch::Knn(12)).expect("normals");
-        for method in [
-            IcpMethod::PointToPoint,
-            IcpMethod::PointToPlane {
-                kernel: RobustKernel::None,
-            },
-        ] {
-            let config = IcpConfig {
-                max_correspondence_distance_m: 0.05,
-                max_iterations: 100,
-                method,
-                ..IcpConfig::default()
-            };
-            let result = registration_icp(
-                &source,
-                &target,
-                Some(&normals),
-                &Isometry3::identity(),
-                &config,
-            )
-            .expect("icp");
+        for method in [IcpMethod::PointToPoint, IcpMethod::PointToPlane { kernel: RobustKernel::None }] {
+            let config =
+                IcpConfig { max_correspondence_distance_m: 0.05, max_iterations: 100, method, ..IcpConfig::default() };
+            let result =
+                registration_icp(&source, &target, Some(&normals), &Isometry3::identity(), &config).expect("icp");
             let (dt, dr) = errors(&result.target_from_source, &truth);
             eprintln!(
                 "{method:?}: {} iterations, fitness {:.4}, rmse {:.2e} m, error {dt:.2e} m {dr:.2e} deg",
@@ -696,13 +601,7 @@ mod tests {
         let source: Vec<Vec3> = clean
             .iter()
             .enumerate()
-            .map(|(i, &p)| {
-                if i % 10 == 0 {
-                    p + Vec3::new(0.0, 0.0, 0.005 + 0.01 * rng.uniform())
-                } else {
-                    p
-                }
-            })
+            .map(|(i, &p)| if i % 10 == 0 { p + Vec3::new(0.0, 0.0, 0.005 + 0.01 * rng.uniform()) } else { p })
             .collect();
         let run = |kernel| {
             let config = IcpConfig {
@@ -711,19 +610,10 @@ mod tests {
                 method: IcpMethod::PointToPlane { kernel },
                 ..IcpConfig::default()
             };
-            let result = registration_icp(
-                &source,
-                &target,
-                Some(&normals),
-                &Isometry3::identity(),
-                &config,
-            )
-            .expect("icp");
+            let result =
+                registration_icp(&source, &target, Some(&normals), &Isometry3::identity(), &config).expect("icp");
             let e = errors(&result.target_from_source, &truth);
-            eprintln!(
-                "{kernel:?}: {} iterations, error {:.2e} m {:.2e} deg",
-                result.iterations, e.0, e.1
-            );
+            eprintln!("{kernel:?}: {} iterations, error {:.2e} m {:.2e} deg", result.iterations, e.0, e.1);
             e
         };
         let (dt_plain, _) = run(RobustKernel::None);
@@ -751,9 +641,7 @@ mod tests {
                 .num_threads(threads)
                 .build()
                 .expect("pool")
-                .install(|| {
-                    registration_icp(&source, &target, None, &Isometry3::identity(), &config)
-                })
+                .install(|| registration_icp(&source, &target, None, &Isometry3::identity(), &config))
                 .expect("icp")
         };
         let one = run(1);
@@ -766,10 +654,7 @@ mod tests {
     fn spatial_order_is_a_permutation() {
         let pts = scene(51, 0, 3000);
         let mut a: Vec<[u32; 3]> = pts.iter().map(|p| p.to_array().map(f32::to_bits)).collect();
-        let mut b: Vec<[u32; 3]> = spatially_ordered(&pts)
-            .iter()
-            .map(|p| p.to_array().map(f32::to_bits))
-            .collect();
+        let mut b: Vec<[u32; 3]> = spatially_ordered(&pts).iter().map(|p| p.to_array().map(f32::to_bits)).collect();
         a.sort_unstable();
         b.sort_unstable();
         assert_eq!(a, b);
@@ -779,12 +664,8 @@ mod tests {
     #[test]
     fn zero_iterations_evaluate_the_initial_guess() {
         let source = scene(31, 0, 2000);
-        let config = IcpConfig {
-            max_iterations: 0,
-            ..IcpConfig::default()
-        };
-        let r =
-            registration_icp(&source, &source, None, &Isometry3::identity(), &config).expect("icp");
+        let config = IcpConfig { max_iterations: 0, ..IcpConfig::default() };
+        let r = registration_icp(&source, &source, None, &Isometry3::identity(), &config).expect("icp");
         assert_eq!(r.iterations, 0);
         assert_eq!(r.fitness, 1.0);
         assert_eq!(r.inlier_rmse, 0.0);
@@ -801,91 +682,44 @@ mod tests {
         let pts = scene(41, 0, 100);
         let id = Isometry3::identity();
         let ok = IcpConfig::default();
-        let icp =
-            |s: &[Vec3], t: &[Vec3], n: Option<&[Vec3]>, init: &Isometry3<f64>, c: &IcpConfig| {
-                registration_icp(s, t, n, init, c)
-            };
-        assert!(matches!(
-            icp(&[], &pts, None, &id, &ok),
-            Err(DetectorError::EmptyCloud {
-                input: "source",
-                ..
-            })
-        ));
-        assert!(matches!(
-            icp(&pts, &[], None, &id, &ok),
-            Err(DetectorError::EmptyCloud {
-                input: "target",
-                ..
-            })
-        ));
+        let icp = |s: &[Vec3], t: &[Vec3], n: Option<&[Vec3]>, init: &Isometry3<f64>, c: &IcpConfig| {
+            registration_icp(s, t, n, init, c)
+        };
+        assert!(matches!(icp(&[], &pts, None, &id, &ok), Err(DetectorError::EmptyCloud { input: "source", .. })));
+        assert!(matches!(icp(&pts, &[], None, &id, &ok), Err(DetectorError::EmptyCloud { input: "target", .. })));
         let mut nan = pts.clone();
         nan[5].y = f32::NAN;
         assert!(matches!(
             icp(&pts, &nan, None, &id, &ok),
-            Err(DetectorError::NonFiniteInput {
-                input: "target",
-                index: 5,
-                ..
-            })
+            Err(DetectorError::NonFiniteInput { input: "target", index: 5, .. })
         ));
         assert!(matches!(
             icp(&nan, &pts, None, &id, &ok),
-            Err(DetectorError::NonFiniteInput {
-                input: "source",
-                index: 5,
-                ..
-            })
+            Err(DetectorError::NonFiniteInput { input: "source", index: 5, .. })
         ));
         for d in [0.0, -0.01, f32::NAN, f32::INFINITY] {
-            let c = IcpConfig {
-                max_correspondence_distance_m: d,
-                ..ok
-            };
+            let c = IcpConfig { max_correspondence_distance_m: d, ..ok };
             assert!(icp(&pts, &pts, None, &id, &c).is_err());
         }
-        let c = IcpConfig {
-            relative_rmse: f64::NAN,
-            ..ok
-        };
+        let c = IcpConfig { relative_rmse: f64::NAN, ..ok };
         assert!(icp(&pts, &pts, None, &id, &c).is_err());
-        let plane = IcpConfig {
-            method: IcpMethod::PointToPlane {
-                kernel: RobustKernel::None,
-            },
-            ..ok
-        };
+        let plane = IcpConfig { method: IcpMethod::PointToPlane { kernel: RobustKernel::None }, ..ok };
         assert!(matches!(
             icp(&pts, &pts, None, &id, &plane),
-            Err(DetectorError::InvalidParameter {
-                name: "target_normals",
-                ..
-            })
+            Err(DetectorError::InvalidParameter { name: "target_normals", .. })
         ));
         assert!(icp(&pts, &pts, Some(&pts[..10]), &id, &plane).is_err());
         let mut bad_normals = vec![Vec3::Z; pts.len()];
         bad_normals[3] = Vec3::INFINITY;
         assert!(matches!(
             icp(&pts, &pts, Some(&bad_normals), &id, &plane),
-            Err(DetectorError::NonFiniteInput {
-                input: "target_normals",
-                index: 3,
-                ..
-            })
+            Err(DetectorError::NonFiniteInput { input: "target_normals", index: 3, .. })
         ));
-        let huber = IcpConfig {
-            method: IcpMethod::PointToPlane {
-                kernel: RobustKernel::Huber { k_m: 0.0 },
-            },
-            ..ok
-        };
+        let huber = IcpConfig { method: IcpMethod::PointToPlane { kernel: RobustKernel::Huber { k_m: 0.0 } }, ..ok };
         assert!(icp(&pts, &pts, Some(&vec![Vec3::Z; pts.len()]), &id, &huber).is_err());
         let mut bad_init = id;
         bad_init.translation.vector.x = f64::NAN;
-        assert!(matches!(
-            icp(&pts, &pts, None, &bad_init, &ok),
-            Err(DetectorError::NonFiniteTransform { .. })
-        ));
+        assert!(matches!(icp(&pts, &pts, None, &bad_init, &ok), Err(DetectorError::NonFiniteTransform { .. })));
     }
 
     // ---------------------------------------------------------------------------------------------------
@@ -897,10 +731,7 @@ mod tests {
         let bytes = std::fs::read(path).ok()?;
         let end = bytes.windows(11).position(|w| w == b"end_header\n")? + 11;
         let header = std::str::from_utf8(&bytes[..end]).ok()?;
-        assert!(
-            header.contains("format binary_little_endian 1.0"),
-            "{path:?}: {header}"
-        );
+        assert!(header.contains("format binary_little_endian 1.0"), "{path:?}: {header}");
         let mut n = None;
         let (mut stride, mut xyz) = (0, [usize::MAX; 3]);
         for line in header.lines() {
@@ -928,10 +759,7 @@ mod tests {
         let n = n?;
         assert!(xyz.iter().all(|&o| o != usize::MAX), "{path:?}: no x y z");
         let body = &bytes[end..];
-        assert!(
-            body.len() >= n * stride,
-            "{path:?}: {n} vertices of {stride} bytes"
-        );
+        assert!(body.len() >= n * stride, "{path:?}: {n} vertices of {stride} bytes");
         Some(
             body.chunks_exact(stride)
                 .take(n)
@@ -974,27 +802,16 @@ mod tests {
         // The source was moved by T_offset, so target_from_source is its inverse.
         let offset = isometry_from_rows(&icp["T_offset"]);
         let expected = offset.inverse();
-        let (dt, dr) = errors(
-            &expected,
-            &isometry_from_rows(&icp["T_expected_source_to_target"]),
-        );
+        let (dt, dr) = errors(&expected, &isometry_from_rows(&icp["T_expected_source_to_target"]));
         assert!(dt < 1e-12 && dr < 1e-9, "manifest inconsistent: {dt} {dr}");
-        Some(Bench {
-            source,
-            target,
-            expected_target_from_source: expected,
-            manifest,
-        })
+        Some(Bench { source, target, expected_target_from_source: expected, manifest })
     }
 
     fn bench_config(manifest: &serde_json::Value) -> IcpConfig {
         IcpConfig {
-            max_correspondence_distance_m: manifest["icp"]["max_correspondence_distance"]
-                .as_f64()
-                .expect("distance") as f32,
-            max_iterations: manifest["icp"]["max_iteration"]
-                .as_u64()
-                .expect("iterations") as usize,
+            max_correspondence_distance_m: manifest["icp"]["max_correspondence_distance"].as_f64().expect("distance")
+                as f32,
+            max_iterations: manifest["icp"]["max_iteration"].as_u64().expect("iterations") as usize,
             // As bench_open3d.py: relative criteria 0, so exactly max_iterations iterations.
             relative_fitness: 0.0,
             relative_rmse: 0.0,
@@ -1009,10 +826,7 @@ mod tests {
         let results = manifest.parent()?.join("../open3d_results_1thread.json");
         let text = std::fs::read_to_string(results).ok()?;
         let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-        let row = json["results"]
-            .as_array()?
-            .iter()
-            .find(|r| r["name"] == "icp_point_to_point_50k_30iter")?;
+        let row = json["results"].as_array()?.iter().find(|r| r["name"] == "icp_point_to_point_50k_30iter")?;
         Some(isometry_from_rows(&row["transformation"]))
     }
 
@@ -1023,22 +837,10 @@ mod tests {
         };
         assert_eq!((bench.source.len(), bench.target.len()), (50_000, 50_000));
         let config = bench_config(&bench.manifest);
-        assert_eq!(
-            (config.max_correspondence_distance_m, config.max_iterations),
-            (0.02, 30)
-        );
-        let result = registration_icp(
-            &bench.source,
-            &bench.target,
-            None,
-            &Isometry3::identity(),
-            &config,
-        )
-        .expect("icp");
-        let (dt, dr) = errors(
-            &result.target_from_source,
-            &bench.expected_target_from_source,
-        );
+        assert_eq!((config.max_correspondence_distance_m, config.max_iterations), (0.02, 30));
+        let result =
+            registration_icp(&bench.source, &bench.target, None, &Isometry3::identity(), &config).expect("icp");
+        let (dt, dr) = errors(&result.target_from_source, &bench.expected_target_from_source);
         eprintln!(
             "bench ICP: {} iterations, error {:.4} mm {:.5} deg, fitness {:.4} (Open3D 0.9838), \
              rmse {:.4} mm (Open3D 4.035 mm)",
@@ -1050,38 +852,17 @@ mod tests {
         );
         if let Some(o3d) = open3d_transform() {
             let (ot, or) = errors(&result.target_from_source, &o3d);
-            eprintln!(
-                "bench ICP vs Open3D's transform: {:.2e} mm, {:.2e} deg",
-                ot * 1e3,
-                or
-            );
+            eprintln!("bench ICP vs Open3D's transform: {:.2e} mm, {:.2e} deg", ot * 1e3, or);
         }
         assert_eq!(result.iterations, 30);
         assert!(dt < 1e-4 && dr < 0.01, "{dt} m, {dr} deg");
-        assert!(
-            (result.fitness - 0.9838).abs() < 5e-4,
-            "fitness {}",
-            result.fitness
-        );
-        assert!(
-            (result.inlier_rmse - 4.035e-3).abs() < 0.02e-3,
-            "rmse {}",
-            result.inlier_rmse
-        );
+        assert!((result.fitness - 0.9838).abs() < 5e-4, "fitness {}", result.fitness);
+        assert!((result.inlier_rmse - 4.035e-3).abs() < 0.02e-3, "rmse {}", result.inlier_rmse);
 
         // Open3D's default criteria stop it after 11 iterations on this pair.
-        let early = registration_icp(
-            &bench.source,
-            &bench.target,
-            None,
-            &Isometry3::identity(),
-            &IcpConfig::default(),
-        )
-        .expect("icp");
-        let (dt, dr) = errors(
-            &early.target_from_source,
-            &bench.expected_target_from_source,
-        );
+        let early = registration_icp(&bench.source, &bench.target, None, &Isometry3::identity(), &IcpConfig::default())
+            .expect("icp");
+        let (dt, dr) = errors(&early.target_from_source, &bench.expected_target_from_source);
         eprintln!(
             "bench ICP, default criteria: {} iterations (Open3D 11), error {:.4} mm {:.5} deg, \
              fitness {:.4}, rmse {:.4} mm",
@@ -1097,8 +878,7 @@ mod tests {
     fn cpu_seconds() -> Option<f64> {
         let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
         let fields: Vec<&str> = stat.rsplit_once(") ")?.1.split_whitespace().collect();
-        let ticks: f64 =
-            fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+        let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
         Some(ticks / 100.0)
     }
 
@@ -1114,23 +894,14 @@ mod tests {
         let config = bench_config(&bench.manifest);
         let runs = 7;
         for threads in [1, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool");
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
             let cpu0 = cpu_seconds();
             let mut times: Vec<f64> = (0..runs)
                 .map(|_| {
                     let t0 = std::time::Instant::now();
                     let r = pool
                         .install(|| {
-                            registration_icp(
-                                &bench.source,
-                                &bench.target,
-                                None,
-                                &Isometry3::identity(),
-                                &config,
-                            )
+                            registration_icp(&bench.source, &bench.target, None, &Isometry3::identity(), &config)
                         })
                         .expect("icp");
                     assert_eq!(r.iterations, 30);

@@ -47,18 +47,7 @@ impl RationalLens {
     /// A distortion-free pinhole lens (`k = 0`, `p = 0`) with an unlimited valid radius.
     #[must_use]
     pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Self {
-            width,
-            height,
-            fx,
-            fy,
-            cx,
-            cy,
-            k: [0.0; 6],
-            p1: 0.0,
-            p2: 0.0,
-            max_radius: f64::INFINITY,
-        }
+        Self { width, height, fx, fy, cx, cy, k: [0.0; 6], p1: 0.0, p2: 0.0, max_radius: f64::INFINITY }
     }
 
     /// Checks the parameters: non-zero size, positive finite focal lengths, finite coefficients,
@@ -66,16 +55,10 @@ impl RationalLens {
     pub fn validate(&self, lens: &'static str) -> Result<(), DetectorError> {
         let fail = |reason: String| Err(DetectorError::InvalidLens { lens, reason });
         if self.width == 0 || self.height == 0 {
-            return fail(format!(
-                "image size {}x{} is empty",
-                self.width, self.height
-            ));
+            return fail(format!("image size {}x{} is empty", self.width, self.height));
         }
         if !(self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0) {
-            return fail(format!(
-                "focal lengths fx={} fy={} must be positive and finite",
-                self.fx, self.fy
-            ));
+            return fail(format!("focal lengths fx={} fy={} must be positive and finite", self.fx, self.fy));
         }
         let coefficients = [self.cx, self.cy, self.p1, self.p2];
         if coefficients.iter().chain(&self.k).any(|c| !c.is_finite()) {
@@ -89,10 +72,7 @@ impl RationalLens {
 
     /// Whether the pixel coordinates fall on the image (pixel centres at integers, edges at -0.5).
     pub fn contains(&self, u: f64, v: f64) -> bool {
-        u >= -0.5
-            && v >= -0.5
-            && u < f64::from(self.width) - 0.5
-            && v < f64::from(self.height) - 0.5
+        u >= -0.5 && v >= -0.5 && u < f64::from(self.width) - 0.5 && v < f64::from(self.height) - 0.5
     }
 
     /// Projects a point in the camera frame (OpenCV: x right, y down, z forward, metres) to pixel `[u, v]`.
@@ -133,14 +113,8 @@ impl RationalLens {
         let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
         let cross = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y;
         let jacobian = [
-            [
-                radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x,
-                cross,
-            ],
-            [
-                cross,
-                radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x,
-            ],
+            [radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x, cross],
+            [cross, radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x],
         ];
         ([xd, yd], jacobian)
     }
@@ -175,10 +149,7 @@ impl RationalLens {
             if det.is_nan() || det.abs() <= 1e-12 {
                 return None;
             }
-            let step = [
-                (j[1][1] * r[0] - j[0][1] * r[1]) / det,
-                (j[0][0] * r[1] - j[1][0] * r[0]) / det,
-            ];
+            let step = [(j[1][1] * r[0] - j[0][1] * r[1]) / det, (j[0][0] * r[1] - j[1][0] * r[0]) / det];
             // Backtrack so that the residual decreases: far from the centre the full step can overshoot.
             let mut scale = 1.0;
             loop {
@@ -227,12 +198,8 @@ pub(crate) mod tests {
         for j in 0..lens.height {
             for i in 0..lens.width {
                 let (u, v) = (f64::from(i), f64::from(j));
-                let xy = lens
-                    .unproject(u, v)
-                    .unwrap_or_else(|| panic!("pixel ({i}, {j}) did not unproject"));
-                let uv = lens
-                    .project(DVec3::new(xy[0], xy[1], 1.0))
-                    .expect("projects");
+                let xy = lens.unproject(u, v).unwrap_or_else(|| panic!("pixel ({i}, {j}) did not unproject"));
+                let uv = lens.project(DVec3::new(xy[0], xy[1], 1.0)).expect("projects");
                 worst_px = worst_px.max((uv[0] - u).hypot(uv[1] - v));
             }
         }
@@ -249,10 +216,7 @@ pub(crate) mod tests {
         let horizontal = angle_deg(ray(-0.5, lens.cy), ray(right, lens.cy));
         let vertical = angle_deg(ray(lens.cx, -0.5), ray(lens.cx, bottom));
         // These coefficients give about 73.1° × 65.7°.
-        assert!(
-            (horizontal - 75.0).abs() < 2.5,
-            "horizontal FOV {horizontal}°"
-        );
+        assert!((horizontal - 75.0).abs() < 2.5, "horizontal FOV {horizontal}°");
         assert!((vertical - 65.0).abs() < 2.5, "vertical FOV {vertical}°");
         // The pinhole model alone would give about 64.8° horizontally.
         let pinhole = RationalLens::pinhole(640, 576, 504.5, 504.5, 319.5, 287.5);

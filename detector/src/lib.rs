@@ -4,8 +4,8 @@
 //!
 //! It depends on none of the simulator crates: it takes captures, calibrations and point clouds only.
 
-mod spatial;
 mod neighbor_grid;
+mod spatial;
 
 mod atomic_file;
 pub mod capture;
@@ -64,10 +64,7 @@ mod tests {
         let deps = manifest.split("[dependencies]").nth(1).unwrap_or("");
         for line in deps.lines().take_while(|l| !l.starts_with('[')) {
             let name = line.split(['=', '.']).next().unwrap_or("").trim();
-            assert!(
-                !["scenes", "sensor_model", "sim"].contains(&name),
-                "detector depends on {name}"
-            );
+            assert!(!["scenes", "sensor_model", "sim"].contains(&name), "detector depends on {name}");
         }
     }
 }

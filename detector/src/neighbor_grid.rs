@@ -156,10 +156,9 @@ impl Grid {
     /// Sorts `positions` into cells of `cell_m` (widened where the cloud would need more than [`MAX_COORD`]
     /// cells a side). `None` when the cloud's extent or its coordinates are too large for f32 arithmetic.
     fn new(positions: &[Vec3], cell_m: f32) -> Option<Self> {
-        let (lo, hi) = positions.iter().fold(
-            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |(lo, hi), &p| (lo.min(p), hi.max(p)),
-        );
+        let (lo, hi) = positions
+            .iter()
+            .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
         let extent = (hi - lo).max_element();
         let cell_m = cell_m.max(extent / (MAX_COORD - 2) as f32);
         let origin = lo - Vec3::splat(cell_m);
@@ -245,9 +244,12 @@ impl Grid {
             }
             let inside2 = inside_m * inside_m;
             s.d2.clear();
-            s.d2.extend(s.cx.iter().zip(&s.cy).zip(&s.cz).map(|((&x, &y), &z)| {
-                (x - q.x) * (x - q.x) + (y - q.y) * (y - q.y) + (z - q.z) * (z - q.z)
-            }));
+            s.d2.extend(
+                s.cx.iter()
+                    .zip(&s.cy)
+                    .zip(&s.cz)
+                    .map(|((&x, &y), &z)| (x - q.x) * (x - q.x) + (y - q.y) * (y - q.y) + (z - q.z) * (z - q.z)),
+            );
             s.slots.resize(s.d2.len(), 0);
             let first2 = (previous_kth2 * FIRST_SCAN_OVER_PREVIOUS).min(inside2);
             let mut m = compact_within(&s.d2, first2, &mut s.slots);
@@ -338,7 +340,9 @@ mod tests {
 
     #[test]
     fn grid_means_equal_the_tree_means_for_every_point() {
-        for (n, lattice_m, k) in [(20_000, None, 20), (20_000, None, 3), (5_000, Some(0.004), 20), (5_000, Some(0.004), 45)] {
+        for (n, lattice_m, k) in
+            [(20_000, None, 20), (20_000, None, 3), (5_000, Some(0.004), 20), (5_000, Some(0.004), 45)]
+        {
             let pts = surface_with_outliers(n, lattice_m);
             let k = NonZeroUsize::new(k).expect("k > 0");
             let index = PointIndex::new(&pts).expect("index");

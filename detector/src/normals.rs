@@ -46,10 +46,7 @@ pub const DEGENERATE_NORMAL: Vec3 = Vec3::Z;
 /// let normals = estimate_normals(&plane, NormalSearch::Knn(8)).expect("normals");
 /// assert!(normals.iter().all(|n| n.z.abs() > 0.999));
 /// ```
-pub fn estimate_normals(
-    positions: &[Vec3],
-    search: NormalSearch,
-) -> Result<Vec<Vec3>, DetectorError> {
+pub fn estimate_normals(positions: &[Vec3], search: NormalSearch) -> Result<Vec<Vec3>, DetectorError> {
     let (k, radius_m) = match search {
         NormalSearch::Knn(k) => (k, None),
         NormalSearch::Hybrid { radius_m, max_nn } => {
@@ -128,25 +125,18 @@ fn plane_normal(positions: &[Vec3], indices: &[usize]) -> Option<Vec3> {
 ///
 /// `normals[i]` belongs to `positions[i]`, all in the frame of `camera` (metres). The slices should have the
 /// same length; only the common prefix is processed when they do not.
-pub fn orient_normals_towards_camera_location(
-    normals: &mut [Vec3],
-    positions: &[Vec3],
-    camera: Vec3,
-) {
+pub fn orient_normals_towards_camera_location(normals: &mut [Vec3], positions: &[Vec3], camera: Vec3) {
     debug_assert_eq!(normals.len(), positions.len(), "one normal per position");
-    normals
-        .par_iter_mut()
-        .zip(positions.par_iter())
-        .for_each(|(n, &p)| {
-            let to_camera = camera - p;
-            if *n == Vec3::ZERO {
-                if let Some(d) = to_camera.try_normalize() {
-                    *n = d;
-                }
-            } else if n.dot(to_camera) < 0.0 {
-                *n = -*n;
+    normals.par_iter_mut().zip(positions.par_iter()).for_each(|(n, &p)| {
+        let to_camera = camera - p;
+        if *n == Vec3::ZERO {
+            if let Some(d) = to_camera.try_normalize() {
+                *n = d;
             }
-        });
+        } else if n.dot(to_camera) < 0.0 {
+            *n = -*n;
+        }
+    });
 }
 
 #[cfg(test)]
@@ -172,16 +162,9 @@ mod tests {
         let u = normal.any_orthonormal_vector();
         let v = normal.cross(u);
         let origin = Vec3::new(0.2, -0.1, 1.0);
-        let pts: Vec<Vec3> = (0..2000)
-            .map(|_| origin + (rng.next_f32() - 0.5) * 0.3 * u + (rng.next_f32() - 0.5) * 0.3 * v)
-            .collect();
-        for search in [
-            NormalSearch::Knn(10),
-            NormalSearch::Hybrid {
-                radius_m: 0.02,
-                max_nn: 30,
-            },
-        ] {
+        let pts: Vec<Vec3> =
+            (0..2000).map(|_| origin + (rng.next_f32() - 0.5) * 0.3 * u + (rng.next_f32() - 0.5) * 0.3 * v).collect();
+        for search in [NormalSearch::Knn(10), NormalSearch::Hybrid { radius_m: 0.02, max_nn: 30 }] {
             let normals = estimate_normals(&pts, search).expect("normals");
             assert_eq!(normals.len(), pts.len());
             for n in &normals {
@@ -223,27 +206,11 @@ mod tests {
 
     #[test]
     fn degenerate_and_bad_input() {
-        assert!(estimate_normals(&[], NormalSearch::Knn(5))
-            .expect("empty")
-            .is_empty());
+        assert!(estimate_normals(&[], NormalSearch::Knn(5)).expect("empty").is_empty());
         let pts = vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::new(5.0, 5.0, 5.0)];
         assert!(estimate_normals(&pts, NormalSearch::Knn(2)).is_err());
-        assert!(estimate_normals(
-            &pts,
-            NormalSearch::Hybrid {
-                radius_m: 0.0,
-                max_nn: 5
-            }
-        )
-        .is_err());
-        assert!(estimate_normals(
-            &pts,
-            NormalSearch::Hybrid {
-                radius_m: f32::NAN,
-                max_nn: 5
-            }
-        )
-        .is_err());
+        assert!(estimate_normals(&pts, NormalSearch::Hybrid { radius_m: 0.0, max_nn: 5 }).is_err());
+        assert!(estimate_normals(&pts, NormalSearch::Hybrid { radius_m: f32::NAN, max_nn: 5 }).is_err());
         let mut nan = pts.clone();
         nan[2] = Vec3::NAN;
         assert!(matches!(
@@ -251,14 +218,7 @@ mod tests {
             Err(DetectorError::NonFinitePoint { index: 2 })
         ));
         // The far point has no neighbour within 1.5 m: it gets the fallback; the others the z axis.
-        let n = estimate_normals(
-            &pts,
-            NormalSearch::Hybrid {
-                radius_m: 1.5,
-                max_nn: 5,
-            },
-        )
-        .expect("normals");
+        let n = estimate_normals(&pts, NormalSearch::Hybrid { radius_m: 1.5, max_nn: 5 }).expect("normals");
         assert_eq!(n[3], DEGENERATE_NORMAL);
         assert!(n[0].z.abs() > 0.9999);
         // Coincident points give the fallback too, not NaN.

@@ -108,7 +108,14 @@ mod tests {
         let properties: Vec<&str> = header.lines().filter(|l| l.starts_with("property")).collect();
         assert_eq!(
             properties,
-            ["property float x", "property float y", "property float z", "property uchar red", "property uchar green", "property uchar blue"]
+            [
+                "property float x",
+                "property float y",
+                "property float z",
+                "property uchar red",
+                "property uchar green",
+                "property uchar blue"
+            ]
         );
         assert_eq!(bytes.len() - end, 2 * (3 * 4 + 3));
         let bad = PointCloud { positions: vec![Vec3::ZERO], ..PointCloud::default() };

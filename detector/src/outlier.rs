@@ -3,8 +3,8 @@
 use std::num::NonZeroUsize;
 
 use crate::error::DetectorError;
-use crate::point_cloud::PointCloud;
 use crate::neighbor_grid::knn_mean_distances;
+use crate::point_cloud::PointCloud;
 use crate::spatial::PointIndex;
 
 /// Statistical outlier removal, eq. (3), with Open3D's `remove_statistical_outlier` semantics.
@@ -53,17 +53,11 @@ pub fn remove_statistical_outlier(
     // Every point finds at least itself, so all of them count as "valid" in Open3D's sense.
     let valid = values.len() as f64;
     let mean = values.iter().filter(|&&v| v > 0.0).sum::<f64>() / valid;
-    let sq_sum: f64 = values
-        .iter()
-        .filter(|&&v| v > 0.0)
-        .map(|v| (v - mean) * (v - mean))
-        .sum();
+    let sq_sum: f64 = values.iter().filter(|&&v| v > 0.0).map(|v| (v - mean) * (v - mean)).sum();
     let std_dev = (sq_sum / (valid - 1.0)).sqrt();
     let threshold = mean + f64::from(std_ratio) * std_dev;
     // With a single point Open3D's threshold is NaN and nothing is kept; `v < NaN` is false here too.
-    let kept: Vec<usize> = (0..values.len())
-        .filter(|&i| values[i] > 0.0 && values[i] < threshold)
-        .collect();
+    let kept: Vec<usize> = (0..values.len()).filter(|&i| values[i] > 0.0 && values[i] < threshold).collect();
     Ok((cloud.select(&kept), kept))
 }
 
@@ -77,10 +71,7 @@ mod tests {
         for i in 0..10 {
             for j in 0..10 {
                 for k in 0..3 {
-                    cloud.push(
-                        Vec3::new(i as f32 * 0.01, j as f32 * 0.01, k as f32 * 0.01),
-                        [200, 40, 50],
-                    );
+                    cloud.push(Vec3::new(i as f32 * 0.01, j as f32 * 0.01, k as f32 * 0.01), [200, 40, 50]);
                 }
             }
         }
@@ -110,10 +101,7 @@ mod tests {
             assert!(ia.windows(2).all(|w| w[0] < w[1]));
         }
         // k = 1: every point's only neighbour is itself, value 0, so nothing is kept (as in Open3D).
-        assert!(remove_statistical_outlier(&cloud, 1, 2.0)
-            .expect("sor")
-            .0
-            .is_empty());
+        assert!(remove_statistical_outlier(&cloud, 1, 2.0).expect("sor").0.is_empty());
     }
 
     #[test]
@@ -122,29 +110,18 @@ mod tests {
         assert!(remove_statistical_outlier(&cloud, 0, 2.0).is_err());
         assert!(remove_statistical_outlier(&cloud, 20, 0.0).is_err());
         assert!(remove_statistical_outlier(&cloud, 20, f32::NAN).is_err());
-        let (empty, idx) =
-            remove_statistical_outlier(&PointCloud::new(), 20, 2.0).expect("empty ok");
+        let (empty, idx) = remove_statistical_outlier(&PointCloud::new(), 20, 2.0).expect("empty ok");
         assert!(empty.is_empty() && idx.is_empty());
         // Found by the property tests: an empty labelled cloud kept no (empty) labels.
-        let labelled = PointCloud {
-            labels: Some(vec![]),
-            instances: Some(vec![]),
-            ..PointCloud::default()
-        };
+        let labelled = PointCloud { labels: Some(vec![]), instances: Some(vec![]), ..PointCloud::default() };
         let (empty, _) = remove_statistical_outlier(&labelled, 20, 2.0).expect("empty ok");
         assert_eq!((empty.labels, empty.instances), (Some(vec![]), Some(vec![])));
         let mut nan = cloud.clone();
         nan.positions[3] = Vec3::NAN;
-        assert!(matches!(
-            remove_statistical_outlier(&nan, 20, 2.0),
-            Err(DetectorError::NonFinitePoint { index: 3 })
-        ));
+        assert!(matches!(remove_statistical_outlier(&nan, 20, 2.0), Err(DetectorError::NonFinitePoint { index: 3 })));
         // A single point is removed, not an error.
         let mut one = PointCloud::new();
         one.push(Vec3::ZERO, [0; 3]);
-        assert!(remove_statistical_outlier(&one, 20, 2.0)
-            .expect("one")
-            .0
-            .is_empty());
+        assert!(remove_statistical_outlier(&one, 20, 2.0).expect("one").0.is_empty());
     }
 }

@@ -76,11 +76,7 @@ pub fn run_pipeline(
     }
     check_finite("flange_from_depth", flange_from_depth)?;
     // Fail on bad parameters before doing any work.
-    remove_statistical_outlier(
-        &PointCloud::new(),
-        config.sor_nb_neighbors,
-        config.sor_std_ratio,
-    )?;
+    remove_statistical_outlier(&PointCloud::new(), config.sor_nb_neighbors, config.sor_std_ratio)?;
     voxel_down_sample(&PointCloud::new(), config.voxel_size_m)?;
 
     let mut table: Option<UnprojectionTable> = None;
@@ -89,30 +85,21 @@ pub fn run_pipeline(
     for frame in frames {
         frame.validate()?;
         // The three captures share one depth camera: unproject its pixels once.
-        let reuse = table
-            .as_ref()
-            .is_some_and(|t| *t.lens() == frame.depth_lens);
+        let reuse = table.as_ref().is_some_and(|t| *t.lens() == frame.depth_lens);
         if !reuse {
             table = Some(UnprojectionTable::new(&frame.depth_lens)?);
         }
-        let Some(table) = table.as_ref() else {
-            unreachable!("the table was just built")
-        };
+        let Some(table) = table.as_ref() else { unreachable!("the table was just built") };
         let cloud_in_depth = depth_to_point_cloud_with_table(frame, table)?;
-        let near: Vec<usize> = (0..cloud_in_depth.len())
-            .filter(|&i| cloud_in_depth.positions[i].z <= config.max_depth_m)
-            .collect();
+        let near: Vec<usize> =
+            (0..cloud_in_depth.len()).filter(|&i| cloud_in_depth.positions[i].z <= config.max_depth_m).collect();
         let filtered = filter_view(&cloud_in_depth.select(&near), config)?;
         points_per_view.push(filtered.len());
         views.push((filtered, base_from_depth(frame, flange_from_depth)));
     }
     let stitched_in_base = stitch(&views);
     let cloud_in_base = voxel_down_sample(&stitched_in_base, config.voxel_size_m)?;
-    Ok(PipelineOutput {
-        cloud_in_base,
-        stitched_in_base,
-        points_per_view,
-    })
+    Ok(PipelineOutput { cloud_in_base, stitched_in_base, points_per_view })
 }
 
 /// The paper's per-view filters in their order: the colour filter (eq. 2), then statistical outlier
@@ -135,23 +122,16 @@ mod tests {
         // Left half green: removed by the colour filter.
         for j in 0..48 {
             for i in 0..32 {
-                red.color_rgb[3 * (j * 64 + i)..3 * (j * 64 + i) + 3]
-                    .copy_from_slice(&[40, 200, 50]);
+                red.color_rgb[3 * (j * 64 + i)..3 * (j * 64 + i) + 3].copy_from_slice(&[40, 200, 50]);
             }
         }
         let mut far = red.clone();
         far.depth_mm.iter_mut().for_each(|d| *d = 3000); // beyond max_depth_m
-        red.base_from_flange =
-            Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.5), UnitQuaternion::identity());
+        red.base_from_flange = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.5), UnitQuaternion::identity());
         let flange_from_depth = Isometry3::identity();
-        let out = run_pipeline(&[red, far], &flange_from_depth, &PipelineConfig::default())
-            .expect("pipeline");
+        let out = run_pipeline(&[red, far], &flange_from_depth, &PipelineConfig::default()).expect("pipeline");
         assert_eq!(out.points_per_view.len(), 2);
-        assert!(
-            out.points_per_view[0] > 32 * 48 / 2,
-            "kept {}",
-            out.points_per_view[0]
-        );
+        assert!(out.points_per_view[0] > 32 * 48 / 2, "kept {}", out.points_per_view[0]);
         assert!(out.points_per_view[0] <= 32 * 48);
         assert_eq!(out.points_per_view[1], 0);
         assert!(!out.cloud_in_base.is_empty());
@@ -165,25 +145,16 @@ mod tests {
     fn errors_not_panics() {
         let frame = flat_wall_frame(8, 6, 1000, [200, 40, 50]);
         let x = Isometry3::identity();
-        assert!(matches!(
-            run_pipeline(&[], &x, &PipelineConfig::default()),
-            Err(DetectorError::NoFrames)
-        ));
+        assert!(matches!(run_pipeline(&[], &x, &PipelineConfig::default()), Err(DetectorError::NoFrames)));
         let mut bad = frame.clone();
         bad.color_rgb.truncate(5);
         assert!(matches!(
             run_pipeline(&[frame.clone(), bad], &x, &PipelineConfig::default()),
             Err(DetectorError::ImageSizeMismatch { .. })
         ));
-        let config = PipelineConfig {
-            voxel_size_m: 0.0,
-            ..PipelineConfig::default()
-        };
+        let config = PipelineConfig { voxel_size_m: 0.0, ..PipelineConfig::default() };
         assert!(run_pipeline(std::slice::from_ref(&frame), &x, &config).is_err());
-        let config = PipelineConfig {
-            sor_nb_neighbors: 0,
-            ..PipelineConfig::default()
-        };
+        let config = PipelineConfig { sor_nb_neighbors: 0, ..PipelineConfig::default() };
         assert!(run_pipeline(std::slice::from_ref(&frame), &x, &config).is_err());
     }
 }
@@ -235,26 +206,9 @@ mod synthetic_scene {
                 DVec3::new(0.015, 0.012, -0.052),
                 DVec3::new(-0.012, -0.014, -0.056),
             ];
-            let mut shapes: Vec<(Shape, [f64; 3])> = offsets
-                .iter()
-                .map(|o| {
-                    (
-                        Shape::Sphere {
-                            center: c0 + *o,
-                            radius: r,
-                        },
-                        FRUIT,
-                    )
-                })
-                .collect();
-            shapes.push((
-                Shape::Stem {
-                    bottom: top - DVec3::Z * 0.01,
-                    radius: 0.003,
-                    height: 0.11,
-                },
-                STEM,
-            ));
+            let mut shapes: Vec<(Shape, [f64; 3])> =
+                offsets.iter().map(|o| (Shape::Sphere { center: c0 + *o, radius: r }, FRUIT)).collect();
+            shapes.push((Shape::Stem { bottom: top - DVec3::Z * 0.01, radius: 0.003, height: 0.11 }, STEM));
             shapes.push((Shape::Wall { y: top.y + 0.35 }, LEAF));
             Self { shapes }
         }
@@ -268,19 +222,12 @@ mod synthetic_scene {
                         let oc = origin - *center;
                         let b = oc.dot(dir);
                         let disc = b * b - (oc.length_squared() - radius * radius);
-                        (disc >= 0.0)
-                            .then(|| -b - disc.sqrt())
-                            .filter(|t| *t > 0.0)
-                            .map(|t| {
-                                let p = origin + dir * t;
-                                (t, (p - *center) / *radius)
-                            })
+                        (disc >= 0.0).then(|| -b - disc.sqrt()).filter(|t| *t > 0.0).map(|t| {
+                            let p = origin + dir * t;
+                            (t, (p - *center) / *radius)
+                        })
                     }
-                    Shape::Stem {
-                        bottom,
-                        radius,
-                        height,
-                    } => {
+                    Shape::Stem { bottom, radius, height } => {
                         let (o, d) = ((origin - *bottom).truncate(), dir.truncate());
                         let a = d.length_squared();
                         let b = o.dot(d);
@@ -387,33 +334,20 @@ mod synthetic_scene {
         let top = DVec3::new(0.1, 0.6, 1.1);
         let scene = Scene::new(top);
         let target = top - DVec3::Z * 0.02;
-        let frames: Vec<CaptureFrame> = [0.0f64, 45.0, -45.0]
-            .iter()
-            .map(|yaw| capture(&scene, target, yaw.to_radians()))
-            .collect();
-        let out = run_pipeline(&frames, &Isometry3::identity(), &PipelineConfig::default())
-            .expect("pipeline");
-        assert!(
-            out.points_per_view.iter().all(|&n| n > 100),
-            "{:?}",
-            out.points_per_view
-        );
+        let frames: Vec<CaptureFrame> =
+            [0.0f64, 45.0, -45.0].iter().map(|yaw| capture(&scene, target, yaw.to_radians())).collect();
+        let out = run_pipeline(&frames, &Isometry3::identity(), &PipelineConfig::default()).expect("pipeline");
+        assert!(out.points_per_view.iter().all(|&n| n > 100), "{:?}", out.points_per_view);
         // The wall is green: nothing of it survives the colour filter.
-        assert!(out
-            .cloud_in_base
-            .positions
-            .iter()
-            .all(|p| p.y < (top.y + 0.3) as f32));
-        let dets = GeometricDetector::default().detect(&crate::ObservedCloud::from_cloud(&out.cloud_in_base).expect("observed"));
+        assert!(out.cloud_in_base.positions.iter().all(|p| p.y < (top.y + 0.3) as f32));
+        let dets = GeometricDetector::default()
+            .detect(&crate::ObservedCloud::from_cloud(&out.cloud_in_base).expect("observed"));
         assert_eq!(dets.len(), 1, "{dets:?}");
         // The stem's axis is at the top's xy; the picking point is 0.05 m above the top.
         let expected = (top + DVec3::Z * 0.05).as_vec3();
         let p = glam::Vec3::from_array(dets[0].picking_point_in_base);
         // Above any fallback score (at most 0.3): the stem was found.
         assert!(dets[0].score > 0.35, "{dets:?}");
-        assert!(
-            p.distance(expected) < 0.015,
-            "picking point {p} vs {expected}"
-        );
+        assert!(p.distance(expected) < 0.015, "picking point {p} vs {expected}");
     }
 }

@@ -157,12 +157,10 @@ struct Element {
 impl Element {
     /// Bytes a record takes in binary, when it has no list property.
     fn fixed_record_size(&self) -> Option<usize> {
-        self.properties
-            .iter()
-            .try_fold(0usize, |acc, p| match p.kind {
-                PropertyKind::Scalar(t) => acc.checked_add(t.size()),
-                PropertyKind::List { .. } => None,
-            })
+        self.properties.iter().try_fold(0usize, |acc, p| match p.kind {
+            PropertyKind::Scalar(t) => acc.checked_add(t.size()),
+            PropertyKind::List { .. } => None,
+        })
     }
 }
 
@@ -216,29 +214,18 @@ struct Header {
 /// ([`DetectorError::PlyTruncated`] with expected and found bytes or values), a NaN or infinite coordinate,
 /// or an empty (or absent) vertex element.
 pub fn read_ply(path: &Path) -> Result<PointCloud, DetectorError> {
-    let file = File::open(path).map_err(|source| DetectorError::Io {
-        path: path.display().to_string(),
-        error: source,
-    })?;
+    let file =
+        File::open(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
     read_ply_from(file, &path.display().to_string())
 }
 
 /// [`read_ply`] from any reader; `origin_name` names the source in errors.
-pub fn read_ply_from(
-    mut reader: impl Read,
-    origin_name: &str,
-) -> Result<PointCloud, DetectorError> {
+pub fn read_ply_from(mut reader: impl Read, origin_name: &str) -> Result<PointCloud, DetectorError> {
     let mut bytes = Vec::new();
     reader
         .read_to_end(&mut bytes)
-        .map_err(|source| DetectorError::Io {
-            path: origin_name.to_string(),
-            error: source,
-        })?;
-    Reader {
-        origin: origin_name,
-    }
-    .read(&bytes)
+        .map_err(|source| DetectorError::Io { path: origin_name.to_string(), error: source })?;
+    Reader { origin: origin_name }.read(&bytes)
 }
 
 /// Decoding state shared by the header and body parsers: only the origin name, for errors.
@@ -248,19 +235,10 @@ struct Reader<'a> {
 
 impl Reader<'_> {
     fn error(&self, reason: impl Into<String>) -> DetectorError {
-        DetectorError::Ply {
-            path: self.origin.to_string(),
-            reason: reason.into(),
-        }
+        DetectorError::Ply { path: self.origin.to_string(), reason: reason.into() }
     }
 
-    fn truncated(
-        &self,
-        element: &str,
-        expected: usize,
-        found: usize,
-        unit: &'static str,
-    ) -> DetectorError {
+    fn truncated(&self, element: &str, expected: usize, found: usize, unit: &'static str) -> DetectorError {
         DetectorError::PlyTruncated {
             path: self.origin.to_string(),
             element: element.to_string(),
@@ -278,29 +256,16 @@ impl Reader<'_> {
         let mut sink = VertexSink::new(&slots, header.elements[vertex_index].count, body.len());
         match header.encoding {
             Encoding::Ascii => self.read_ascii(&header, vertex_index, &slots, body, &mut sink)?,
-            Encoding::BinaryLittleEndian => {
-                self.read_binary(&header, vertex_index, &slots, body, false, &mut sink)?
-            }
-            Encoding::BinaryBigEndian => {
-                self.read_binary(&header, vertex_index, &slots, body, true, &mut sink)?
-            }
+            Encoding::BinaryLittleEndian => self.read_binary(&header, vertex_index, &slots, body, false, &mut sink)?,
+            Encoding::BinaryBigEndian => self.read_binary(&header, vertex_index, &slots, body, true, &mut sink)?,
         }
         let cloud = sink.finish().map_err(|(slot, index, value)| {
-            let name = if slot == Slot::Label {
-                "label"
-            } else {
-                "instance"
-            };
-            self.error(format!(
-                "vertex {index} has {name} {value}, beyond the int range of labels"
-            ))
+            let name = if slot == Slot::Label { "label" } else { "instance" };
+            self.error(format!("vertex {index} has {name} {value}, beyond the int range of labels"))
         })?;
         if let Some(i) = cloud.positions.iter().position(|p| !p.is_finite()) {
             let p = cloud.positions[i];
-            return Err(self.error(format!(
-                "vertex {i} has a non-finite coordinate ({}, {}, {})",
-                p.x, p.y, p.z
-            )));
+            return Err(self.error(format!("vertex {i} has a non-finite coordinate ({}, {}, {})", p.x, p.y, p.z)));
         }
         Ok(cloud)
     }
@@ -321,9 +286,7 @@ impl Reader<'_> {
             pos += len + 1;
             line_number += 1;
             if pos > MAX_HEADER_BYTES {
-                return Err(self.error(format!(
-                    "no end_header within the first {MAX_HEADER_BYTES} bytes"
-                )));
+                return Err(self.error(format!("no end_header within the first {MAX_HEADER_BYTES} bytes")));
             }
             let line = String::from_utf8_lossy(raw);
             let mut words = line.split_whitespace();
@@ -351,29 +314,19 @@ impl Reader<'_> {
                 "element" => {
                     let name = words.next().ok_or_else(bad_line)?;
                     let count = words.next().ok_or_else(bad_line)?;
-                    let count: usize = count.parse().map_err(|_| {
-                        self.error(format!("element {name} has an invalid count {count:?}"))
-                    })?;
-                    elements.push(Element {
-                        name: name.to_string(),
-                        count,
-                        properties: Vec::new(),
-                    });
+                    let count: usize = count
+                        .parse()
+                        .map_err(|_| self.error(format!("element {name} has an invalid count {count:?}")))?;
+                    elements.push(Element { name: name.to_string(), count, properties: Vec::new() });
                 }
                 "property" => {
                     let Some(element) = elements.last_mut() else {
-                        return Err(self.error(format!(
-                            "header line {line_number}: property before any element"
-                        )));
+                        return Err(self.error(format!("header line {line_number}: property before any element")));
                     };
                     let first = words.next().ok_or_else(bad_line)?;
                     let scalar = |name: &str| {
-                        ScalarType::parse(name).ok_or_else(|| {
-                            self.error(format!(
-                                "unsupported type {name:?} in element {}",
-                                element.name
-                            ))
-                        })
+                        ScalarType::parse(name)
+                            .ok_or_else(|| self.error(format!("unsupported type {name:?} in element {}", element.name)))
                     };
                     let kind = if first == "list" {
                         let count = scalar(words.next().ok_or_else(bad_line)?)?;
@@ -390,10 +343,7 @@ impl Reader<'_> {
                     };
                     let name = words.next().ok_or_else(bad_line)?.to_string();
                     if element.properties.iter().any(|p| p.name == name) {
-                        return Err(self.error(format!(
-                            "element {} has property {name} twice",
-                            element.name
-                        )));
+                        return Err(self.error(format!("element {} has property {name} twice", element.name)));
                     }
                     element.properties.push(Property { name, kind });
                 }
@@ -402,19 +352,11 @@ impl Reader<'_> {
             }
         }
         let encoding = encoding.ok_or_else(|| self.error("the header has no format line"))?;
-        Ok(Header {
-            encoding,
-            elements,
-            body_start: pos,
-        })
+        Ok(Header { encoding, elements, body_start: pos })
     }
 
     fn vertex_element(&self, header: &Header) -> Result<usize, DetectorError> {
-        let mut vertices = header
-            .elements
-            .iter()
-            .enumerate()
-            .filter(|(_, e)| e.name == "vertex");
+        let mut vertices = header.elements.iter().enumerate().filter(|(_, e)| e.name == "vertex");
         let Some((index, vertex)) = vertices.next() else {
             return Err(self.error("no vertex element"));
         };
@@ -435,10 +377,7 @@ impl Reader<'_> {
             match (slot, p.kind) {
                 (Slot::Skip, _) => {}
                 (_, PropertyKind::List { .. }) => {
-                    return Err(self.error(format!(
-                        "vertex property {} is a list; it must be a scalar",
-                        p.name
-                    )))
+                    return Err(self.error(format!("vertex property {} is a list; it must be a scalar", p.name)))
                 }
                 (Slot::Label | Slot::Instance, PropertyKind::Scalar(t)) if !t.is_integer() => {
                     return Err(self.error(format!(
@@ -508,12 +447,7 @@ impl Reader<'_> {
                 for (k, p) in element.properties.iter().enumerate() {
                     let need = |n: usize, pos: usize| {
                         if n > body.len() - pos {
-                            Err(self.truncated(
-                                &element.name,
-                                (pos - start).saturating_add(n),
-                                available,
-                                "bytes",
-                            ))
+                            Err(self.truncated(&element.name, (pos - start).saturating_add(n), available, "bytes"))
                         } else {
                             Ok(())
                         }
@@ -531,10 +465,9 @@ impl Reader<'_> {
                             let n = count.decode(&body[pos..], big_endian);
                             pos += count.size();
                             if n < 0.0 {
-                                return Err(self.error(format!(
-                                    "element {} has a negative list length {n}",
-                                    element.name
-                                )));
+                                return Err(
+                                    self.error(format!("element {} has a negative list length {n}", element.name))
+                                );
                             }
                             let bytes = (n as usize).saturating_mul(item.size());
                             need(bytes, pos)?;
@@ -558,19 +491,13 @@ impl Reader<'_> {
         body: &[u8],
         sink: &mut VertexSink,
     ) -> Result<(), DetectorError> {
-        let mut tokens = body
-            .split(|b| b.is_ascii_whitespace())
-            .filter(|t| !t.is_empty());
+        let mut tokens = body.split(|b| b.is_ascii_whitespace()).filter(|t| !t.is_empty());
         for (e, element) in header.elements.iter().enumerate() {
             if element.properties.is_empty() {
                 // Records of nothing: however large the count, there is nothing to read (and no loop to spin).
                 continue;
             }
-            let fixed_values = if element
-                .properties
-                .iter()
-                .all(|p| matches!(p.kind, PropertyKind::Scalar(_)))
-            {
+            let fixed_values = if element.properties.iter().all(|p| matches!(p.kind, PropertyKind::Scalar(_))) {
                 Some(element.count.saturating_mul(element.properties.len()))
             } else {
                 None
@@ -596,10 +523,9 @@ impl Reader<'_> {
                         PropertyKind::List { count, item } => {
                             let n = next(count, 1)?;
                             if n < 0.0 {
-                                return Err(self.error(format!(
-                                    "element {} has a negative list length {n}",
-                                    element.name
-                                )));
+                                return Err(
+                                    self.error(format!("element {} has a negative list length {n}", element.name))
+                                );
                             }
                             for m in 0..n as usize {
                                 next(item, n as usize - m)?;
@@ -615,19 +541,11 @@ impl Reader<'_> {
         Ok(())
     }
 
-    fn parse_ascii(
-        &self,
-        token: &[u8],
-        t: ScalarType,
-        element: &str,
-    ) -> Result<f64, DetectorError> {
+    fn parse_ascii(&self, token: &[u8], t: ScalarType, element: &str) -> Result<f64, DetectorError> {
         let text = std::str::from_utf8(token).unwrap_or("");
         let bad = || {
             let shown: String = String::from_utf8_lossy(token).chars().take(40).collect();
-            self.error(format!(
-                "element {element}: {shown:?} is not a valid {} value",
-                t.name()
-            ))
+            self.error(format!("element {element}: {shown:?} is not a valid {} value", t.name()))
         };
         match t {
             ScalarType::F32 => text.parse::<f32>().map(f64::from).map_err(|_| bad()),
@@ -752,10 +670,7 @@ fn color_channel(t: ScalarType, v: f64) -> u8 {
 /// Errors when the cloud is inconsistent ([`PointCloud::validate`]: array lengths, non-finite positions),
 /// empty (PLY readers, Open3D's and this crate's, refuse a vertex element of 0 points), or on I/O failure.
 pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(), DetectorError> {
-    let io = |p: &Path, source| DetectorError::Io {
-        path: p.display().to_string(),
-        error: source,
-    };
+    let io = |p: &Path, source| DetectorError::Io { path: p.display().to_string(), error: source };
     check_writable(cloud, &path.display().to_string())?;
     crate::atomic_file::write_atomic(path, |tmp| {
         let file = File::create(tmp).map_err(|e| io(tmp, e))?;
@@ -767,16 +682,9 @@ pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(
 }
 
 /// Writes `cloud` as PLY to any writer (no atomicity: see [`write_ply`] for files).
-pub fn write_ply_to(
-    cloud: &PointCloud,
-    w: &mut impl Write,
-    format: PlyFormat,
-) -> Result<(), DetectorError> {
+pub fn write_ply_to(cloud: &PointCloud, w: &mut impl Write, format: PlyFormat) -> Result<(), DetectorError> {
     check_writable(cloud, "<writer>")?;
-    write_records(cloud, w, format).map_err(|source| DetectorError::Io {
-        path: "<writer>".into(),
-        error: source,
-    })
+    write_records(cloud, w, format).map_err(|source| DetectorError::Io { path: "<writer>".into(), error: source })
 }
 
 fn check_writable(cloud: &PointCloud, path: &str) -> Result<(), DetectorError> {
@@ -861,20 +769,10 @@ mod tests {
 
     fn full_cloud() -> PointCloud {
         let n = 50usize;
-        let positions = (0..n)
-            .map(|i| Vec3::new(i as f32 * 0.01, -(i as f32) * 1e-7, 1.0 + i as f32 / 3.0))
-            .collect();
-        let colors = (0..n)
-            .map(|i| [i as u8, 255 - i as u8, (i * 5) as u8])
-            .collect();
+        let positions = (0..n).map(|i| Vec3::new(i as f32 * 0.01, -(i as f32) * 1e-7, 1.0 + i as f32 / 3.0)).collect();
+        let colors = (0..n).map(|i| [i as u8, 255 - i as u8, (i * 5) as u8]).collect();
         PointCloud::from_parts(positions, colors)
-            .and_then(|c| {
-                c.with_normals(
-                    (0..n)
-                        .map(|i| Vec3::new(0.0, (i as f32).sin(), (i as f32).cos()))
-                        .collect(),
-                )
-            })
+            .and_then(|c| c.with_normals((0..n).map(|i| Vec3::new(0.0, (i as f32).sin(), (i as f32).cos())).collect()))
             .and_then(|c| c.with_labels((0..n).map(|i| i as i32 - 7).collect()))
             .and_then(|c| c.with_instances((0..n).map(|i| (i as i32) * 1_000_003).collect()))
             .expect("cloud")
@@ -908,18 +806,10 @@ mod tests {
     fn round_trips_both_formats_with_all_attributes() {
         let cloud = full_cloud();
         for format in [PlyFormat::BinaryLittleEndian, PlyFormat::Ascii] {
-            assert_eq!(
-                read(&to_bytes(&cloud, format)).expect("read"),
-                cloud,
-                "{format:?}"
-            );
+            assert_eq!(read(&to_bytes(&cloud, format)).expect("read"), cloud, "{format:?}");
             let mut plain = PointCloud::new();
             plain.push(Vec3::new(1.5, -2.25, 3e-8), [1, 2, 3]);
-            assert_eq!(
-                read(&to_bytes(&plain, format)).expect("read"),
-                plain,
-                "{format:?}"
-            );
+            assert_eq!(read(&to_bytes(&plain, format)).expect("read"), plain, "{format:?}");
         }
         // Through a file, atomically.
         let dir = temp_dir("round_trip");
@@ -928,16 +818,8 @@ mod tests {
         assert_eq!(read_ply(&path).expect("read"), cloud);
         write_ply(&cloud, &path, PlyFormat::Ascii).expect("overwrite");
         assert_eq!(read_ply(&path).expect("read"), cloud);
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .expect("dir")
-            .flatten()
-            .map(|e| e.file_name())
-            .collect();
-        assert_eq!(
-            names,
-            vec![std::ffi::OsString::from("cloud.ply")],
-            "no temporary left"
-        );
+        let names: Vec<_> = std::fs::read_dir(&dir).expect("dir").flatten().map(|e| e.file_name()).collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("cloud.ply")], "no temporary left");
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -946,11 +828,7 @@ mod tests {
         let mut cloud = full_cloud();
         cloud.normals = None;
         let bytes = to_bytes(&cloud, PlyFormat::BinaryLittleEndian);
-        let end = bytes
-            .windows(11)
-            .position(|w| w == b"end_header\n")
-            .expect("header")
-            + 11;
+        let end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
         let header = std::str::from_utf8(&bytes[..end]).expect("ascii");
         assert!(header.contains(
             "property uchar red\nproperty uchar green\nproperty uchar blue\n\
@@ -960,9 +838,7 @@ mod tests {
         assert_eq!(bytes.len() - end, 23 * cloud.len());
         let with_normals = to_bytes(&full_cloud(), PlyFormat::BinaryLittleEndian);
         assert_eq!(
-            with_normals.len()
-                - end
-                - "property float nx\nproperty float ny\nproperty float nz\n".len(),
+            with_normals.len() - end - "property float nx\nproperty float ny\nproperty float nz\n".len(),
             35 * 50
         );
     }
@@ -982,10 +858,7 @@ mod tests {
         short.instances = Some(vec![1]);
         assert!(write_ply(&short, &path, PlyFormat::BinaryLittleEndian).is_err());
         let missing_dir = dir.join("missing").join("out.ply");
-        assert!(matches!(
-            write_ply(&full_cloud(), &missing_dir, PlyFormat::Ascii),
-            Err(DetectorError::Io { .. })
-        ));
+        assert!(matches!(write_ply(&full_cloud(), &missing_dir, PlyFormat::Ascii), Err(DetectorError::Io { .. })));
         assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 0);
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -996,10 +869,7 @@ mod tests {
             property double x\r\nproperty double y\r\nproperty double z\r\n\
             property char label\r\nproperty ushort instance\r\nend_header\r\n"
             .to_vec();
-        for (p, label, instance) in [
-            ([1.0f64, 2.0, 3.0], -3i8, 65535u16),
-            ([-1.0, 0.5, 0.25], 127, 7),
-        ] {
+        for (p, label, instance) in [([1.0f64, 2.0, 3.0], -3i8, 65535u16), ([-1.0, 0.5, 0.25], 127, 7)] {
             for v in p {
                 bytes.extend_from_slice(&v.to_be_bytes());
             }
@@ -1007,10 +877,7 @@ mod tests {
             bytes.extend_from_slice(&instance.to_be_bytes());
         }
         let cloud = read(&bytes).expect("read");
-        assert_eq!(
-            cloud.positions,
-            vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, 0.5, 0.25)]
-        );
+        assert_eq!(cloud.positions, vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, 0.5, 0.25)]);
         assert_eq!(cloud.labels, Some(vec![-3, 127]));
         assert_eq!(cloud.instances, Some(vec![65535, 7]));
         assert_eq!(cloud.colors, vec![[0; 3]; 2], "no colour reads as black");
@@ -1030,23 +897,15 @@ mod tests {
                  property float z\nproperty {ty} label\nend_header\n0 0 0 {value}\n"
             );
             let cloud = read(text.as_bytes()).unwrap_or_else(|e| panic!("{ty}: {e}"));
-            assert_eq!(
-                cloud.labels,
-                Some(vec![value.parse::<f64>().expect("number") as i32]),
-                "{ty}"
-            );
+            assert_eq!(cloud.labels, Some(vec![value.parse::<f64>().expect("number") as i32]), "{ty}");
         }
         // Out of the declared type's range, or a float label type: errors.
         let text = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
                     property float z\nproperty uchar label\nend_header\n0 0 0 300\n";
         assert!(reason(read(text.as_bytes())).contains("not a valid"));
-        let big = text
-            .replace("uchar label", "uint label")
-            .replace("300", "3000000000");
+        let big = text.replace("uchar label", "uint label").replace("300", "3000000000");
         assert!(reason(read(big.as_bytes())).contains("vertex 0 has label 3000000000"));
-        let text = text
-            .replace("uchar label", "float label")
-            .replace("300", "3");
+        let text = text.replace("uchar label", "float label").replace("300", "3");
         assert!(reason(read(text.as_bytes())).contains("floating-point"));
     }
 
@@ -1060,10 +919,7 @@ mod tests {
             1 2 3 0.5 1.0 0.5 0.0 255 3 7 8 9 0 0 1\n\
             4 5 6 0.25 2.0 -1 nan 0 0 1 0 0\n";
         let cloud = read(text.as_bytes()).expect("read");
-        assert_eq!(
-            cloud.positions,
-            vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(4.0, 5.0, 6.0)]
-        );
+        assert_eq!(cloud.positions, vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(4.0, 5.0, 6.0)]);
         assert_eq!(cloud.colors, vec![[255, 128, 0], [255, 0, 0]]);
         assert_eq!(cloud.normals, Some(vec![Vec3::Z, Vec3::X]));
     }
@@ -1072,16 +928,10 @@ mod tests {
     fn faces_and_other_elements_are_skipped_in_either_order() {
         // Faces before and after the vertices, with list properties and per-face extras.
         for faces_first in [false, true] {
-            let face_header =
-                "element face 2\nproperty list uchar int vertex_indices\nproperty int label\n";
-            let vertex_header =
-                "element vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
+            let face_header = "element face 2\nproperty list uchar int vertex_indices\nproperty int label\n";
+            let vertex_header = "element vertex 3\nproperty float x\nproperty float y\nproperty float z\n\
                                  property int instance\n";
-            let (first, second) = if faces_first {
-                (face_header, vertex_header)
-            } else {
-                (vertex_header, face_header)
-            };
+            let (first, second) = if faces_first { (face_header, vertex_header) } else { (vertex_header, face_header) };
             let header = format!(
                 "ply\nformat binary_little_endian 1.0\n{first}{second}element edge 1\n\
                                   property int vertex1\nproperty int vertex2\nend_header\n"
@@ -1119,10 +969,7 @@ mod tests {
         let text = "ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\n\
                     element vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n\
                     4 0 0 0 0\n1 2 3\n";
-        assert_eq!(
-            read(text.as_bytes()).expect("read").positions,
-            vec![Vec3::new(1.0, 2.0, 3.0)]
-        );
+        assert_eq!(read(text.as_bytes()).expect("read").positions, vec![Vec3::new(1.0, 2.0, 3.0)]);
     }
 
     #[test]
@@ -1134,93 +981,53 @@ mod tests {
         assert!(reason(read(b"")).contains("not a PLY"));
         assert!(reason(read(b"ply\nformat ascii 1.0\nelement vertex 1\n")).contains("end_header"));
         assert!(reason(read(good.replace("end_header", "end").as_bytes())).contains("malformed"));
-        assert!(
-            reason(read(good.replace("float y", "float128 y").as_bytes()))
-                .contains("unsupported type")
-        );
-        assert!(reason(read(
-            good.replace("ascii", "binary_middle_endian").as_bytes()
-        ))
-        .contains("unsupported format"));
+        assert!(reason(read(good.replace("float y", "float128 y").as_bytes())).contains("unsupported type"));
+        assert!(reason(read(good.replace("ascii", "binary_middle_endian").as_bytes())).contains("unsupported format"));
         assert!(reason(read(good.replace("property float z\n", "").as_bytes())).contains("x y z"));
         assert!(reason(read(good.replace(" 2\n", " 0\n").as_bytes())).contains("empty"));
         assert!(reason(read(good.replace("vertex", "point").as_bytes())).contains("no vertex"));
-        assert!(reason(read(good.replace("4 5 6", "4 nan 6").as_bytes()))
-            .contains("vertex 1 has a non-finite"));
+        assert!(reason(read(good.replace("4 5 6", "4 nan 6").as_bytes())).contains("vertex 1 has a non-finite"));
         assert!(reason(read(good.replace("4 5 6", "4 inf 6").as_bytes())).contains("non-finite"));
         assert!(reason(read(good.replace("4 5 6", "4 five 6").as_bytes())).contains("not a valid"));
-        let partial = good.replace(
-            "property float z\n",
-            "property float z\nproperty uchar red\n",
-        );
+        let partial = good.replace("property float z\n", "property float z\nproperty uchar red\n");
         assert!(reason(read(partial.as_bytes())).contains("red green blue"));
         match read(good.replace("4 5 6\n", "4 5\n").as_bytes()) {
-            Err(DetectorError::PlyTruncated {
-                expected: 6,
-                found: 5,
-                unit: "values",
-                ..
-            }) => {}
+            Err(DetectorError::PlyTruncated { expected: 6, found: 5, unit: "values", .. }) => {}
             other => panic!("{other:?}"),
         }
         let mut binary = to_bytes(&full_cloud(), PlyFormat::BinaryLittleEndian);
         binary.truncate(binary.len() - 3);
         match read(&binary) {
-            Err(DetectorError::PlyTruncated {
-                expected,
-                found,
-                unit: "bytes",
-                ref element,
-                ..
-            }) => {
+            Err(DetectorError::PlyTruncated { expected, found, unit: "bytes", ref element, .. }) => {
                 assert_eq!((expected - found, element.as_str()), (3, "vertex"));
             }
             other => panic!("{other:?}"),
         }
         // A huge count must neither allocate nor overflow.
-        let huge = good
-            .replace(" 2\n", " 18446744073709551615\n")
-            .replace("ascii", "binary_little_endian");
-        assert!(matches!(
-            read(huge.as_bytes()),
-            Err(DetectorError::PlyTruncated { .. })
-        ));
+        let huge = good.replace(" 2\n", " 18446744073709551615\n").replace("ascii", "binary_little_endian");
+        assert!(matches!(read(huge.as_bytes()), Err(DetectorError::PlyTruncated { .. })));
         // Nor a huge element without properties.
         for format in ["ascii", "binary_little_endian"] {
-            let empty = good
-                .replace(
-                    "end_header",
-                    "element junk 18446744073709551615\nend_header",
-                )
-                .replace("ascii", format);
+            let empty =
+                good.replace("end_header", "element junk 18446744073709551615\nend_header").replace("ascii", format);
             let result = read(empty.as_bytes());
             assert!(format != "ascii" || result.is_ok(), "{result:?}");
         }
-        assert!(matches!(
-            read_ply(Path::new("/nonexistent/cloud.ply")),
-            Err(DetectorError::Io { .. })
-        ));
+        assert!(matches!(read_ply(Path::new("/nonexistent/cloud.ply")), Err(DetectorError::Io { .. })));
     }
 
     /// A tiny deterministic generator for the robustness tests (no rand dependency in this crate).
     fn lcg(state: &mut u64) -> u64 {
-        *state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         *state >> 33
     }
 
     fn file_with_faces(format: PlyFormat) -> Vec<u8> {
         let cloud = full_cloud();
         let bytes = to_bytes(&cloud, format);
-        let end = bytes
-            .windows(11)
-            .position(|w| w == b"end_header\n")
-            .expect("header");
+        let end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header");
         let mut out = bytes[..end].to_vec();
-        out.extend_from_slice(
-            b"element face 3\nproperty list uchar int vertex_indices\nend_header\n",
-        );
+        out.extend_from_slice(b"element face 3\nproperty list uchar int vertex_indices\nend_header\n");
         out.extend_from_slice(&bytes[end + 11..]);
         for f in 0..3i32 {
             match format {
@@ -1230,9 +1037,7 @@ mod tests {
                         out.extend_from_slice(&k.to_le_bytes());
                     }
                 }
-                PlyFormat::Ascii => {
-                    out.extend_from_slice(format!("3 {f} {} {}\n", f + 1, f + 2).as_bytes())
-                }
+                PlyFormat::Ascii => out.extend_from_slice(format!("3 {f} {} {}\n", f + 1, f + 2).as_bytes()),
             }
         }
         out
@@ -1258,21 +1063,13 @@ mod tests {
         let mut state = 20240607;
         for format in [PlyFormat::BinaryLittleEndian, PlyFormat::Ascii] {
             let bytes = file_with_faces(format);
-            let header_len = bytes
-                .windows(11)
-                .position(|w| w == b"end_header\n")
-                .expect("header")
-                + 11;
+            let header_len = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
             for trial in 0..3000 {
                 let mut flipped = bytes.clone();
                 let flips = 1 + lcg(&mut state) as usize % 3;
                 for _ in 0..flips {
                     // Mostly in the header, sometimes anywhere.
-                    let range = if trial % 4 == 0 {
-                        flipped.len()
-                    } else {
-                        header_len
-                    };
+                    let range = if trial % 4 == 0 { flipped.len() } else { header_len };
                     let at = lcg(&mut state) as usize % range;
                     flipped[at] = match lcg(&mut state) % 4 {
                         0 => b'\n',
@@ -1299,24 +1096,11 @@ mod tests {
         assert!(cloud.normals.is_none() && cloud.labels.is_none());
         // The first record, decoded by hand.
         let bytes = std::fs::read(&path).expect("bytes");
-        let end = bytes
-            .windows(11)
-            .position(|w| w == b"end_header\n")
-            .expect("header")
-            + 11;
-        let f = |k: usize| {
-            f32::from_le_bytes([
-                bytes[end + k],
-                bytes[end + k + 1],
-                bytes[end + k + 2],
-                bytes[end + k + 3],
-            ])
-        };
+        let end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
+        let f =
+            |k: usize| f32::from_le_bytes([bytes[end + k], bytes[end + k + 1], bytes[end + k + 2], bytes[end + k + 3]]);
         assert_eq!(cloud.positions[0], Vec3::new(f(0), f(4), f(8)));
-        assert_eq!(
-            cloud.colors[0],
-            [bytes[end + 12], bytes[end + 13], bytes[end + 14]]
-        );
+        assert_eq!(cloud.colors[0], [bytes[end + 12], bytes[end + 13], bytes[end + 14]]);
         // The mesh's 200,000 faces are skipped; the ICP clouds have no colour.
         if let Some(path) = crate::bench_data_file("mesh200k.ply") {
             assert_eq!(read_ply(&path).expect("mesh200k.ply").len(), 102_650);

@@ -49,17 +49,11 @@ fn append_attribute<T: Clone>(mine: &mut Option<Vec<T>>, was_empty: bool, theirs
 }
 
 /// Errors unless an optional array is absent or has `positions` entries.
-fn check_attribute<T>(
-    attribute: &'static str,
-    values: &Option<Vec<T>>,
-    positions: usize,
-) -> Result<(), DetectorError> {
+fn check_attribute<T>(attribute: &'static str, values: &Option<Vec<T>>, positions: usize) -> Result<(), DetectorError> {
     match values {
-        Some(v) if v.len() != positions => Err(DetectorError::AttributeLengthMismatch {
-            attribute,
-            positions,
-            found: v.len(),
-        }),
+        Some(v) if v.len() != positions => {
+            Err(DetectorError::AttributeLengthMismatch { attribute, positions, found: v.len() })
+        }
         _ => Ok(()),
     }
 }
@@ -74,20 +68,12 @@ impl PointCloud {
     /// An empty cloud with room for `capacity` points (no normals, labels or instances).
     #[must_use]
     pub fn with_capacity(capacity: usize) -> Self {
-        Self {
-            positions: Vec::with_capacity(capacity),
-            colors: Vec::with_capacity(capacity),
-            ..Self::default()
-        }
+        Self { positions: Vec::with_capacity(capacity), colors: Vec::with_capacity(capacity), ..Self::default() }
     }
 
     /// A cloud from its two arrays; errors when their lengths differ.
     pub fn from_parts(positions: Vec<Vec3>, colors: Vec<[u8; 3]>) -> Result<Self, DetectorError> {
-        let cloud = Self {
-            positions,
-            colors,
-            ..Self::default()
-        };
+        let cloud = Self { positions, colors, ..Self::default() };
         cloud.check_lengths()?;
         Ok(cloud)
     }
@@ -142,9 +128,7 @@ impl PointCloud {
     #[must_use]
     pub fn select(&self, indices: &[usize]) -> PointCloud {
         fn pick<T: Copy>(values: &Option<Vec<T>>, indices: &[usize]) -> Option<Vec<T>> {
-            values
-                .as_ref()
-                .map(|v| indices.iter().map(|&i| v[i]).collect())
+            values.as_ref().map(|v| indices.iter().map(|&i| v[i]).collect())
         }
         PointCloud {
             positions: indices.iter().map(|&i| self.positions[i]).collect(),
@@ -173,8 +157,7 @@ impl PointCloud {
             normals
                 .iter()
                 .map(|n| {
-                    let m = a_from_b.rotation
-                        * Vector3::new(f64::from(n.x), f64::from(n.y), f64::from(n.z));
+                    let m = a_from_b.rotation * Vector3::new(f64::from(n.x), f64::from(n.y), f64::from(n.z));
                     Vec3::new(m.x as f32, m.y as f32, m.z as f32)
                 })
                 .collect()
@@ -209,10 +192,7 @@ impl PointCloud {
     pub fn check_lengths(&self) -> Result<(), DetectorError> {
         let n = self.positions.len();
         if n != self.colors.len() {
-            return Err(DetectorError::CloudLengthMismatch {
-                positions: n,
-                colors: self.colors.len(),
-            });
+            return Err(DetectorError::CloudLengthMismatch { positions: n, colors: self.colors.len() });
         }
         check_attribute("normals", &self.normals, n)?;
         check_attribute("labels", &self.labels, n)?;
@@ -271,52 +251,31 @@ mod tests {
         cloud.push(Vec3::new(1.0, 2.0, 3.0), [10, 20, 30]);
         let mut bytes = Vec::new();
         cloud.write_ply(&mut bytes).expect("write");
-        let header_end = bytes
-            .windows(11)
-            .position(|w| w == b"end_header\n")
-            .expect("header")
-            + 11;
+        let header_end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
         let header = std::str::from_utf8(&bytes[..header_end]).expect("ascii");
         assert!(header.contains("element vertex 1\n"));
         assert!(header.contains("format binary_little_endian 1.0"));
         let body = &bytes[header_end..];
         assert_eq!(body.len(), 15);
-        assert_eq!(
-            f32::from_le_bytes([body[4], body[5], body[6], body[7]]),
-            2.0
-        );
+        assert_eq!(f32::from_le_bytes([body[4], body[5], body[6], body[7]]), 2.0);
         assert_eq!(&body[12..], &[10, 20, 30]);
     }
 
     #[test]
     fn mismatched_lengths_are_errors() {
         assert!(PointCloud::from_parts(vec![Vec3::ZERO], vec![]).is_err());
-        let bad = PointCloud {
-            positions: vec![Vec3::ZERO],
-            colors: vec![],
-            ..PointCloud::default()
-        };
+        let bad = PointCloud { positions: vec![Vec3::ZERO], colors: vec![], ..PointCloud::default() };
         assert!(bad.write_ply(&mut Vec::new()).is_err());
-        let nan = PointCloud {
-            positions: vec![Vec3::NAN],
-            colors: vec![[0; 3]],
-            ..PointCloud::default()
-        };
-        assert!(matches!(
-            nan.validate(),
-            Err(DetectorError::NonFinitePoint { index: 0 })
-        ));
+        let nan = PointCloud { positions: vec![Vec3::NAN], colors: vec![[0; 3]], ..PointCloud::default() };
+        assert!(matches!(nan.validate(), Err(DetectorError::NonFinitePoint { index: 0 })));
     }
 
     fn two_point_cloud_with_attributes() -> PointCloud {
-        PointCloud::from_parts(
-            vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0)],
-            vec![[1, 2, 3], [4, 5, 6]],
-        )
-        .and_then(|c| c.with_normals(vec![Vec3::X, Vec3::Z]))
-        .and_then(|c| c.with_labels(vec![7, 8]))
-        .and_then(|c| c.with_instances(vec![-1, 42]))
-        .expect("consistent lengths")
+        PointCloud::from_parts(vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0)], vec![[1, 2, 3], [4, 5, 6]])
+            .and_then(|c| c.with_normals(vec![Vec3::X, Vec3::Z]))
+            .and_then(|c| c.with_labels(vec![7, 8]))
+            .and_then(|c| c.with_instances(vec![-1, 42]))
+            .expect("consistent lengths")
     }
 
     #[test]
@@ -356,10 +315,7 @@ mod tests {
         let mut without = PointCloud::new();
         without.push(Vec3::ZERO, [0; 3]);
         all.append(&without);
-        assert_eq!(
-            (all.len(), all.normals.as_ref(), all.labels.as_ref()),
-            (5, None, None)
-        );
+        assert_eq!((all.len(), all.normals.as_ref(), all.labels.as_ref()), (5, None, None));
         assert!(all.instances.is_none() && all.check_lengths().is_ok());
         // Appending nothing keeps everything (an emptied view in a stitch).
         let mut kept = with.clone();
@@ -376,11 +332,7 @@ mod tests {
         let cloud = PointCloud::from_parts(vec![Vec3::ZERO; 3], vec![[0; 3]; 3]).expect("cloud");
         assert!(matches!(
             cloud.clone().with_normals(vec![Vec3::Z; 2]),
-            Err(DetectorError::AttributeLengthMismatch {
-                attribute: "normals",
-                positions: 3,
-                found: 2
-            })
+            Err(DetectorError::AttributeLengthMismatch { attribute: "normals", positions: 3, found: 2 })
         ));
         assert!(cloud.clone().with_labels(vec![0; 4]).is_err());
         assert!(cloud.clone().with_instances(vec![]).is_err());

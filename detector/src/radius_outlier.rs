@@ -90,12 +90,7 @@ pub fn remove_radius_outlier(
                 return false;
             }
             let search_radius = (radius_m * (1.0 + F32_MARGIN)) as f32;
-            index
-                .within(*p, search_radius)
-                .iter()
-                .filter(|j| inside(j))
-                .count()
-                > nb_points
+            index.within(*p, search_radius).iter().filter(|j| inside(j)).count() > nb_points
         })
         .collect();
     let kept: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
@@ -112,12 +107,8 @@ mod tests {
         let p = &cloud.positions;
         (0..p.len())
             .filter(|&i| {
-                let count = p
-                    .iter()
-                    .filter(|q| {
-                        p[i].as_dvec3().distance_squared(q.as_dvec3()) < radius_m * radius_m
-                    })
-                    .count();
+                let count =
+                    p.iter().filter(|q| p[i].as_dvec3().distance_squared(q.as_dvec3()) < radius_m * radius_m).count();
                 count > nb_points
             })
             .collect()
@@ -131,69 +122,38 @@ mod tests {
             cloud.push(Vec3::splat(v), [0; 3]);
         }
         // Within 0.5 m: 1.0 sees itself, 1.1, 1.2 (count 3); 1.1 and 1.2 see all four (count 4).
-        assert_eq!(
-            remove_radius_outlier(&cloud, 2, 0.5).expect("ror").1,
-            vec![0, 1, 2, 3]
-        );
-        assert_eq!(
-            remove_radius_outlier(&cloud, 3, 0.5).expect("ror").1,
-            vec![1, 2]
-        );
-        assert_eq!(
-            remove_radius_outlier(&cloud, 1, 0.5).expect("ror").1,
-            vec![0, 1, 2, 3, 4, 5]
-        );
+        assert_eq!(remove_radius_outlier(&cloud, 2, 0.5).expect("ror").1, vec![0, 1, 2, 3]);
+        assert_eq!(remove_radius_outlier(&cloud, 3, 0.5).expect("ror").1, vec![1, 2]);
+        assert_eq!(remove_radius_outlier(&cloud, 1, 0.5).expect("ror").1, vec![0, 1, 2, 3, 4, 5]);
         // The radius is exclusive: two points exactly 1 m apart are not neighbours.
         let mut pair = PointCloud::new();
         pair.push(Vec3::ZERO, [0; 3]);
         pair.push(Vec3::X, [0; 3]);
-        assert!(remove_radius_outlier(&pair, 1, 1.0)
-            .expect("ror")
-            .1
-            .is_empty());
-        assert_eq!(
-            remove_radius_outlier(&pair, 1, 1.0 + 1e-9).expect("ror").1,
-            vec![0, 1]
-        );
+        assert!(remove_radius_outlier(&pair, 1, 1.0).expect("ror").1.is_empty());
+        assert_eq!(remove_radius_outlier(&pair, 1, 1.0 + 1e-9).expect("ror").1, vec![0, 1]);
     }
 
     #[test]
     fn matches_brute_force_and_keeps_attributes() {
         let mut state = 7u64;
         let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (state >> 40) as f32 / (1u64 << 24) as f32
         };
-        let positions: Vec<Vec3> = (0..600)
-            .map(|_| Vec3::new(next(), next(), next() * 0.2))
-            .collect();
+        let positions: Vec<Vec3> = (0..600).map(|_| Vec3::new(next(), next(), next() * 0.2)).collect();
         let n = positions.len();
         let cloud = PointCloud::from_parts(positions, vec![[9; 3]; n])
             .and_then(|c| c.with_labels((0..n as i32).collect()))
             .expect("cloud");
-        for (nb, r) in [
-            (1, 0.05),
-            (3, 0.08),
-            (6, 0.1),
-            (20, 0.2),
-            (599, 10.0),
-            (600, 10.0),
-        ] {
+        for (nb, r) in [(1, 0.05), (3, 0.08), (6, 0.1), (20, 0.2), (599, 10.0), (600, 10.0)] {
             let (kept, idx) = remove_radius_outlier(&cloud, nb, r).expect("ror");
             assert_eq!(idx, reference(&cloud, nb, r), "nb_points {nb}, radius {r}");
             assert_eq!(kept.labels, Some(idx.iter().map(|&i| i as i32).collect()));
         }
         // A radius set exactly to a pair distance exercises the boundary path.
-        let d = cloud.positions[0]
-            .as_dvec3()
-            .distance(cloud.positions[1].as_dvec3());
+        let d = cloud.positions[0].as_dvec3().distance(cloud.positions[1].as_dvec3());
         for nb in [1, 2, 5] {
-            assert_eq!(
-                remove_radius_outlier(&cloud, nb, d).expect("ror").1,
-                reference(&cloud, nb, d)
-            );
+            assert_eq!(remove_radius_outlier(&cloud, nb, d).expect("ror").1, reference(&cloud, nb, d));
         }
     }
 
@@ -207,16 +167,10 @@ mod tests {
         assert!(remove_radius_outlier(&cloud, 1, -1.0).is_err());
         assert!(remove_radius_outlier(&cloud, 1, f64::NAN).is_err());
         assert!(remove_radius_outlier(&cloud, 1, f64::INFINITY).is_err());
-        assert!(remove_radius_outlier(&cloud, usize::MAX, 1.0)
-            .expect("ok")
-            .1
-            .is_empty());
+        assert!(remove_radius_outlier(&cloud, usize::MAX, 1.0).expect("ok").1.is_empty());
         let (empty, idx) = remove_radius_outlier(&PointCloud::new(), 3, 0.1).expect("empty ok");
         assert!(empty.is_empty() && idx.is_empty());
         cloud.positions[1] = Vec3::NAN;
-        assert!(matches!(
-            remove_radius_outlier(&cloud, 1, 1.0),
-            Err(DetectorError::NonFinitePoint { index: 1 })
-        ));
+        assert!(matches!(remove_radius_outlier(&cloud, 1, 1.0), Err(DetectorError::NonFinitePoint { index: 1 })));
     }
 }

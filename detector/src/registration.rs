@@ -39,10 +39,7 @@ impl UnprojectionTable {
                 })
             })
             .collect();
-        Ok(Self {
-            lens: lens.clone(),
-            xy,
-        })
+        Ok(Self { lens: lens.clone(), xy })
     }
 
     /// The lens this table was built for.
@@ -127,9 +124,7 @@ pub fn depth_to_point_cloud_with_table(
     // it would look visible when the colour image is finer than the depth image.
     let footprint_px = color_lens.fx / depth_lens.fx;
     let splat_radius = ((0.5 * footprint_px).ceil() as i64).clamp(1, 4);
-    let zbuffer: Vec<AtomicU32> = (0..(cw * ch) as usize)
-        .map(|_| AtomicU32::new(f32::INFINITY.to_bits()))
-        .collect();
+    let zbuffer: Vec<AtomicU32> = (0..(cw * ch) as usize).map(|_| AtomicU32::new(f32::INFINITY.to_bits())).collect();
     samples.par_iter().flatten().for_each(|s| {
         // Positive f32 bit patterns order like the floats, so an integer min is a depth min (and order-free).
         let bits = (s.z_in_color_m as f32).to_bits();
@@ -147,9 +142,7 @@ pub fn depth_to_point_cloud_with_table(
     let mut cloud = PointCloud::with_capacity(samples.len() / 2);
     let mut instances = Vec::new();
     for s in samples.iter().flatten() {
-        let nearest_m = f64::from(f32::from_bits(
-            zbuffer[s.color_pixel].load(Ordering::Relaxed),
-        ));
+        let nearest_m = f64::from(f32::from_bits(zbuffer[s.color_pixel].load(Ordering::Relaxed)));
         let tolerance_m = ZBUFFER_MIN_TOLERANCE_M.max(ZBUFFER_RELATIVE_TOLERANCE * s.z_in_color_m);
         if s.z_in_color_m <= nearest_m + tolerance_m {
             let c = &frame.color_rgb[3 * s.color_pixel..3 * s.color_pixel + 3];
@@ -192,12 +185,10 @@ mod tests {
         frame.depth_mm[0] = 0;
         frame.depth_mm[5] = 0;
         // Shift the colour camera by half the wall's width: points now off its image get no colour.
-        frame.color_from_depth =
-            Isometry3::from_parts(Translation3::new(-0.5, 0.0, 0.0), Default::default());
+        frame.color_from_depth = Isometry3::from_parts(Translation3::new(-0.5, 0.0, 0.0), Default::default());
         let cloud = depth_to_point_cloud(&frame).expect("cloud");
         assert!(!cloud.is_empty() && cloud.len() < 40 * 30 - 2);
-        let all =
-            depth_to_point_cloud(&flat_wall_frame(40, 30, 1000, [10, 20, 30])).expect("cloud");
+        let all = depth_to_point_cloud(&flat_wall_frame(40, 30, 1000, [10, 20, 30])).expect("cloud");
         assert_eq!(all.len(), 40 * 30);
     }
 
@@ -211,8 +202,7 @@ mod tests {
                 frame.depth_mm[j * 60 + i] = 500;
             }
         }
-        frame.color_from_depth =
-            Isometry3::from_parts(Translation3::new(-0.1, 0.0, 0.0), Default::default());
+        frame.color_from_depth = Isometry3::from_parts(Translation3::new(-0.1, 0.0, 0.0), Default::default());
         let cloud = depth_to_point_cloud(&frame).expect("cloud");
         let near = cloud.positions.iter().filter(|p| p.z < 1.0).count();
         assert_eq!(near, 400, "the near patch is fully visible");
@@ -243,9 +233,6 @@ mod tests {
     fn mismatched_sizes_are_errors() {
         let mut frame = flat_wall_frame(8, 6, 1000, [1, 2, 3]);
         frame.depth_mm.truncate(10);
-        assert!(matches!(
-            depth_to_point_cloud(&frame),
-            Err(DetectorError::ImageSizeMismatch { .. })
-        ));
+        assert!(matches!(depth_to_point_cloud(&frame), Err(DetectorError::ImageSizeMismatch { .. })));
     }
 }

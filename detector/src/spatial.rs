@@ -15,18 +15,14 @@ impl PointIndex {
     /// Builds the index; `None` when the slice is empty, holds a non-finite point, or is too large for u32 items.
     pub(crate) fn new(positions: &[Vec3]) -> Option<Self> {
         let points = Self::checked_points(positions)?;
-        Some(Self {
-            tree: ImmutableKdTree::new_from_slice(&points).ok()?,
-        })
+        Some(Self { tree: ImmutableKdTree::new_from_slice(&points).ok()? })
     }
 
     /// Like [`Self::new`], with the tree built on the rayon pool. Only for callers whose results depend on
     /// neighbour *distances* alone (ties between equidistant neighbours may be broken differently).
     pub(crate) fn new_parallel(positions: &[Vec3]) -> Option<Self> {
         let points = Self::checked_points(positions)?;
-        Some(Self {
-            tree: ImmutableKdTree::new_from_slice_parallel(&points).ok()?,
-        })
+        Some(Self { tree: ImmutableKdTree::new_from_slice_parallel(&points).ok()? })
     }
 
     /// The positions as kiddo points; `None` when empty or not all finite.
@@ -69,10 +65,7 @@ impl PointIndex {
             let p = positions[i];
             let pd = p.as_dvec3();
             let bounded = (prev.len() == k.get()).then(|| {
-                let b2 = prev
-                    .iter()
-                    .map(|&j| p.distance_squared(positions[j as usize]))
-                    .fold(0.0f32, f32::max);
+                let b2 = prev.iter().map(|&j| p.distance_squared(positions[j as usize])).fold(0.0f32, f32::max);
                 self.tree
                     .query(&p.to_array())
                     .nearest_n::<SquaredEuclidean<f32>>(k)
@@ -94,10 +87,7 @@ impl PointIndex {
             prev.clear();
             prev.extend(hits.iter().map(|h| h.item));
             d.clear();
-            d.extend(
-                prev.iter()
-                    .map(|&j| pd.distance(positions[j as usize].as_dvec3())),
-            );
+            d.extend(prev.iter().map(|&j| pd.distance(positions[j as usize].as_dvec3())));
             // The tree sorts by f32 distance; Open3D sums the f64 distances in ascending order.
             d.sort_unstable_by(f64::total_cmp);
             f(&d);
@@ -118,22 +108,13 @@ impl PointIndex {
 
     /// The nearest point to `query`: its index and its squared distance (m²). Allocates nothing.
     pub(crate) fn nearest_one(&self, query: Vec3) -> (usize, f32) {
-        let r = self
-            .tree
-            .query(&query.to_array())
-            .nearest_one::<SquaredEuclidean<f32>>()
-            .execute();
+        let r = self.tree.query(&query.to_array()).nearest_one::<SquaredEuclidean<f32>>().execute();
         (r.item as usize, r.distance)
     }
 
     /// Indices of the (at most) `k` nearest points within `radius_m` of `query` (inclusive), nearest first
     /// (Open3D's hybrid search).
-    pub(crate) fn nearest_n_within(
-        &self,
-        query: Vec3,
-        k: NonZeroUsize,
-        radius_m: f32,
-    ) -> Vec<usize> {
+    pub(crate) fn nearest_n_within(&self, query: Vec3, k: NonZeroUsize, radius_m: f32) -> Vec<usize> {
         self.tree
             .query(&query.to_array())
             .nearest_n::<SquaredEuclidean<f32>>(k)
@@ -152,16 +133,10 @@ pub(crate) fn morton_order(points: &[Vec3]) -> Vec<usize> {
     if u32::try_from(points.len()).is_err() {
         return (0..points.len()).collect();
     }
-    let (lo, hi) = points.iter().fold(
-        (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-        |(lo, hi), &p| (lo.min(p), hi.max(p)),
-    );
+    let (lo, hi) =
+        points.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
     let extent = (hi - lo).max_element();
-    let scale = if extent > 0.0 && extent.is_finite() {
-        1023.0 / extent
-    } else {
-        0.0
-    };
+    let scale = if extent > 0.0 && extent.is_finite() { 1023.0 / extent } else { 0.0 };
     // Spreads the low 10 bits of v to every third bit.
     let spread = |v: u32| {
         let mut x = v & 0x3ff;
@@ -182,10 +157,7 @@ pub(crate) fn morton_order(points: &[Vec3]) -> Vec<usize> {
         .collect();
     // The keys are unique, so the unstable (parallel) sort is deterministic.
     keyed.par_sort_unstable();
-    keyed
-        .into_par_iter()
-        .map(|k| (k & 0xffff_ffff) as usize)
-        .collect()
+    keyed.into_par_iter().map(|k| (k & 0xffff_ffff) as usize).collect()
 }
 
 #[cfg(test)]
@@ -203,9 +175,7 @@ mod tests {
         w.sort_unstable();
         assert_eq!(w, vec![48, 49, 50, 51, 52]);
         // Many identical coordinates on one axis must not break construction.
-        let grid: Vec<Vec3> = (0..2000)
-            .map(|i| Vec3::new(0.0, (i % 7) as f32, 0.0))
-            .collect();
+        let grid: Vec<Vec3> = (0..2000).map(|i| Vec3::new(0.0, (i % 7) as f32, 0.0)).collect();
         assert!(PointIndex::new(&grid).is_some());
         assert!(PointIndex::new(&[]).is_none());
     }
@@ -218,16 +188,8 @@ mod tests {
         assert_eq!(i, 10);
         assert!((d2 - 0.04).abs() < 1e-5);
         let k = NonZeroUsize::new(3).expect("nz");
-        assert_eq!(
-            idx.nearest_n_within(Vec3::new(10.2, 0.0, 0.0), k, 5.0),
-            vec![10, 11, 9]
-        );
-        assert_eq!(
-            idx.nearest_n_within(Vec3::new(10.2, 0.0, 0.0), k, 1.0),
-            vec![10, 11]
-        );
-        assert!(idx
-            .nearest_n_within(Vec3::new(10.5, 3.0, 0.0), k, 1.0)
-            .is_empty());
+        assert_eq!(idx.nearest_n_within(Vec3::new(10.2, 0.0, 0.0), k, 5.0), vec![10, 11, 9]);
+        assert_eq!(idx.nearest_n_within(Vec3::new(10.2, 0.0, 0.0), k, 1.0), vec![10, 11]);
+        assert!(idx.nearest_n_within(Vec3::new(10.5, 3.0, 0.0), k, 1.0).is_empty());
     }
 }

@@ -15,8 +15,7 @@ pub fn base_from_depth(frame: &CaptureFrame, flange_from_depth: &Isometry3<f64>)
 /// Maps each cloud from its depth frame into the base frame with its `base_from_depth` and returns the union,
 /// eq. (7), views in the order given.
 pub fn stitch(clouds_in_depth: &[(PointCloud, Isometry3<f64>)]) -> PointCloud {
-    let mut cloud_in_base =
-        PointCloud::with_capacity(clouds_in_depth.iter().map(|(c, _)| c.len()).sum());
+    let mut cloud_in_base = PointCloud::with_capacity(clouds_in_depth.iter().map(|(c, _)| c.len()).sum());
     for (cloud_in_depth, base_from_depth) in clouds_in_depth {
         cloud_in_base.append(&cloud_in_depth.transform(base_from_depth));
     }
@@ -37,8 +36,7 @@ mod tests {
             Translation3::new(1.0, 0.0, 0.5),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
         );
-        let flange_from_depth =
-            Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
+        let flange_from_depth = Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
         let base_from_depth_0 = base_from_depth(&frame, &flange_from_depth);
         // A point 1 m in front of the camera: (0,0,1) → flange (0,0,1.1) → base (1,0,1.6).
         let p = base_from_depth_0 * nalgebra::Point3::new(0.0, 0.0, 1.0);

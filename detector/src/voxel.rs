@@ -22,10 +22,7 @@ use crate::point_cloud::PointCloud;
 ///
 /// An empty cloud gives an empty cloud with the same optional arrays (normals, labels, instances). Errors on a non-positive or non-finite voxel size, a non-finite point,
 /// or a cloud so large relative to the voxel that indices would overflow `i32` (as Open3D refuses it).
-pub fn voxel_down_sample(
-    cloud: &PointCloud,
-    voxel_size_m: f32,
-) -> Result<PointCloud, DetectorError> {
+pub fn voxel_down_sample(cloud: &PointCloud, voxel_size_m: f32) -> Result<PointCloud, DetectorError> {
     if !(voxel_size_m > 0.0 && voxel_size_m.is_finite()) {
         return Err(DetectorError::InvalidParameter {
             name: "voxel_size_m",
@@ -39,10 +36,10 @@ pub fn voxel_down_sample(
         return Ok(cloud.select(&[]));
     }
     let voxel = f64::from(voxel_size_m);
-    let (min_bound, max_bound) = cloud.positions.iter().fold(
-        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-        |(lo, hi), p| (lo.min(p.as_dvec3()), hi.max(p.as_dvec3())),
-    );
+    let (min_bound, max_bound) =
+        cloud.positions.iter().fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), p| {
+            (lo.min(p.as_dvec3()), hi.max(p.as_dvec3()))
+        });
     if ((max_bound - min_bound) / voxel).max_element() + 1.0 > f64::from(i32::MAX) {
         return Err(DetectorError::CloudTooLarge {
             operation: "voxel_down_sample",
@@ -131,26 +128,16 @@ pub fn voxel_down_sample(
             let sum: DVec3 = members.iter().map(|&i| normals_in[i].as_dvec3()).sum();
             out_normals.push(sum.try_normalize().unwrap_or(DVec3::ZERO).as_vec3());
         }
-        let label = cloud
-            .labels
-            .as_ref()
-            .map(|labels_in| majority(members.iter().map(|&i| labels_in[i])));
+        let label = cloud.labels.as_ref().map(|labels_in| majority(members.iter().map(|&i| labels_in[i])));
         if let (Some(out_labels), Some(label)) = (labels.as_mut(), label) {
             out_labels.push(label);
         }
-        if let (Some(out_instances), Some(instances_in)) =
-            (instances.as_mut(), cloud.instances.as_ref())
-        {
+        if let (Some(out_instances), Some(instances_in)) = (instances.as_mut(), cloud.instances.as_ref()) {
             let same_label = |i: &usize| match (cloud.labels.as_ref(), label) {
                 (Some(labels_in), Some(label)) => labels_in[*i] == label,
                 _ => true,
             };
-            out_instances.push(majority(
-                members
-                    .iter()
-                    .filter(|i| same_label(i))
-                    .map(|&i| instances_in[i]),
-            ));
+            out_instances.push(majority(members.iter().filter(|i| same_label(i)).map(|&i| instances_in[i])));
         }
     }
     out.normals = normals;
@@ -239,10 +226,7 @@ mod tests {
         for i in 0..26 {
             for j in 0..26 {
                 for k in 0..26 {
-                    cloud.push(
-                        Vec3::new(i as f32, j as f32, k as f32) * 0.004,
-                        [10, 20, 30],
-                    );
+                    cloud.push(Vec3::new(i as f32, j as f32, k as f32) * 0.004, [10, 20, 30]);
                 }
             }
         }
@@ -258,16 +242,10 @@ mod tests {
         assert!(voxel_down_sample(&cloud, 0.0).is_err());
         assert!(voxel_down_sample(&cloud, -1.0).is_err());
         assert!(voxel_down_sample(&cloud, f32::NAN).is_err());
-        assert!(voxel_down_sample(&PointCloud::new(), 0.01)
-            .expect("empty")
-            .is_empty());
+        assert!(voxel_down_sample(&PointCloud::new(), 0.01).expect("empty").is_empty());
         cloud.push(Vec3::new(1e30, 0.0, 0.0), [0; 3]);
         assert!(voxel_down_sample(&cloud, 1e-6).is_err());
-        let bad = PointCloud {
-            positions: vec![Vec3::ZERO],
-            colors: vec![],
-            ..PointCloud::default()
-        };
+        let bad = PointCloud { positions: vec![Vec3::ZERO], colors: vec![], ..PointCloud::default() };
         assert!(voxel_down_sample(&bad, 0.01).is_err());
     }
 
@@ -283,10 +261,7 @@ mod tests {
         };
         let down = voxel_down_sample(&cloud, 0.002).expect("empty");
         assert!(down.is_empty());
-        assert_eq!(
-            (down.normals, down.labels, down.instances),
-            (Some(vec![]), Some(vec![]), Some(vec![]))
-        );
+        assert_eq!((down.normals, down.labels, down.instances), (Some(vec![]), Some(vec![]), Some(vec![])));
     }
 
     #[test]
@@ -315,11 +290,7 @@ mod tests {
         let normals = down.normals.as_ref().expect("normals");
         let diagonal = Vec3::new(1.0, 1.0, 0.0).normalize();
         assert!((normals[0] - diagonal).length() < 1e-6);
-        assert_eq!(
-            normals[1],
-            Vec3::ZERO,
-            "opposite normals cancel to 'no normal', not NaN"
-        );
+        assert_eq!(normals[1], Vec3::ZERO, "opposite normals cancel to 'no normal', not NaN");
         assert_eq!(down.labels, Some(vec![2, 4]));
         assert_eq!(down.instances, Some(vec![10, 2]));
         assert_eq!(majority([5, 5, 1, 7, 7, 7].into_iter()), 7);

@@ -14,21 +14,9 @@ const LATTICE_M: f32 = 0.005;
 
 /// A random cloud of up to `max_points` points within ±`extent` metres, with optional labels and instances.
 fn cloud_strategy(max_points: usize) -> impl Strategy<Value = PointCloud> {
-    let point = (
-        -1.0f32..1.0,
-        -1.0f32..1.0,
-        -1.0f32..1.0,
-        any::<[u8; 3]>(),
-        0i32..4,
-        0i32..3,
-    );
-    (
-        prop::collection::vec(point, 0..max_points),
-        0.01f32..2.0,
-        any::<bool>(),
-        any::<bool>(),
-    )
-        .prop_map(|(points, extent, snap, labelled)| {
+    let point = (-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0, any::<[u8; 3]>(), 0i32..4, 0i32..3);
+    (prop::collection::vec(point, 0..max_points), 0.01f32..2.0, any::<bool>(), any::<bool>()).prop_map(
+        |(points, extent, snap, labelled)| {
             let mut cloud = PointCloud::new();
             let mut labels = Vec::new();
             let mut instances = Vec::new();
@@ -46,23 +34,18 @@ fn cloud_strategy(max_points: usize) -> impl Strategy<Value = PointCloud> {
                 cloud.instances = Some(instances);
             }
             cloud
-        })
+        },
+    )
 }
 
 /// Voxel index of every point, computed from the documented rule (origin `min − voxel/2`, `floor`), in f64.
 fn voxel_groups(cloud: &PointCloud, voxel: f64) -> BTreeMap<(i64, i64, i64), Vec<usize>> {
-    let lo = cloud
-        .positions
-        .iter()
-        .fold(DVec3::splat(f64::INFINITY), |lo, p| lo.min(p.as_dvec3()));
+    let lo = cloud.positions.iter().fold(DVec3::splat(f64::INFINITY), |lo, p| lo.min(p.as_dvec3()));
     let origin = lo - DVec3::splat(0.5 * voxel);
     let mut groups: BTreeMap<(i64, i64, i64), Vec<usize>> = BTreeMap::new();
     for (i, p) in cloud.positions.iter().enumerate() {
         let r = ((p.as_dvec3() - origin) / voxel).floor();
-        groups
-            .entry((r.x as i64, r.y as i64, r.z as i64))
-            .or_default()
-            .push(i);
+        groups.entry((r.x as i64, r.y as i64, r.z as i64)).or_default().push(i);
     }
     groups
 }

@@ -34,9 +34,18 @@ fn main() {
                     .collect();
                 println!("{counts:?}");
             }
-            println!("seed {seed} {:?}: mesh {mesh:016x} truth {truth:016x} tris {} ratio {ratio:.4}", level.map(|l| l.name()), scene.mesh.num_triangles());
+            println!(
+                "seed {seed} {:?}: mesh {mesh:016x} truth {truth:016x} tris {} ratio {ratio:.4}",
+                level.map(|l| l.name()),
+                scene.mesh.num_triangles()
+            );
         }
     }
     times.sort_by(f64::total_cmp);
-    println!("all {all:016x}  median {:.1} ms  min {:.1} ms over {} scenes", times[times.len() / 2] * 1e3, times[0] * 1e3, times.len());
+    println!(
+        "all {all:016x}  median {:.1} ms  min {:.1} ms over {} scenes",
+        times[times.len() / 2] * 1e3,
+        times[0] * 1e3,
+        times.len()
+    );
 }

@@ -171,11 +171,7 @@ impl SceneConfig {
             "fruit_diameter_max_m",
             "must be >= fruit_diameter_min_m and below 0.1 m",
         )?;
-        check(
-            (1.0..=1.5).contains(&self.fruit_elongation_max),
-            "fruit_elongation_max",
-            "must be within 1.0..=1.5",
-        )?;
+        check((1.0..=1.5).contains(&self.fruit_elongation_max), "fruit_elongation_max", "must be within 1.0..=1.5")?;
         check((0.0..=1.0).contains(&self.ripe_fraction), "ripe_fraction", "must be within 0..=1")?;
         check(pos(self.mfbb_diameter_min_m), "mfbb_diameter_min_m", "must be a positive length")?;
         check(
@@ -191,11 +187,7 @@ impl SceneConfig {
             "picking_distance_above_junction_m",
             "must be positive and shorter than cut_segment_min_m",
         )?;
-        check(
-            (0.0..1.2).contains(&self.mfbb_lean_max_rad),
-            "mfbb_lean_max_rad",
-            "must be within 0..1.2 rad",
-        )?;
+        check((0.0..1.2).contains(&self.mfbb_lean_max_rad), "mfbb_lean_max_rad", "must be within 0..1.2 rad")?;
         check(pos(self.cluster_length_min_m), "cluster_length_min_m", "must be a positive length")?;
         check(
             self.cluster_length_max_m >= self.cluster_length_min_m,
@@ -249,7 +241,12 @@ impl SceneConfig {
             "must be >= sun_azimuth_min_rad and at most 2π rad above it",
         )?;
         for (min, max, name_min, name_max) in [
-            (self.scaffold_droop_min_rad, self.scaffold_droop_max_rad, "scaffold_droop_min_rad", "scaffold_droop_max_rad"),
+            (
+                self.scaffold_droop_min_rad,
+                self.scaffold_droop_max_rad,
+                "scaffold_droop_min_rad",
+                "scaffold_droop_max_rad",
+            ),
             (self.shoot_droop_min_rad, self.shoot_droop_max_rad, "shoot_droop_min_rad", "shoot_droop_max_rad"),
         ] {
             check((-0.5..=1.0).contains(&min), name_min, "must be within -0.5..=1.0 rad (negative bends upwards)")?;

@@ -117,7 +117,11 @@ pub fn scene_obj_mtl(mesh: &SceneMesh, mtl_name: &str) -> (String, String) {
     let mut mtl = String::from("# lychee-sim materials: Kd = sRGB albedo / 255; NIR = 850 nm reflectance\n");
     for (k, m) in mesh.materials.iter().enumerate() {
         let [r, g, b] = m.albedo_srgb.map(|c| c as f32 / 255.0);
-        let _ = writeln!(mtl, "newmtl m{k}\n# nir_reflectance {}\nKd {r:.4} {g:.4} {b:.4}\nKa 0 0 0\nKs 0 0 0\nd 1\nillum 1", m.nir_reflectance);
+        let _ = writeln!(
+            mtl,
+            "newmtl m{k}\n# nir_reflectance {}\nKd {r:.4} {g:.4} {b:.4}\nKa 0 0 0\nKs 0 0 0\nd 1\nillum 1",
+            m.nir_reflectance
+        );
     }
     (obj, mtl)
 }
@@ -147,10 +151,8 @@ pub fn write_targets_json_with_boxes(
         .enumerate()
         .map(|(i, t)| TargetRecord { boxes_per_view: boxes.get(i).cloned().unwrap_or_default(), ..t.record() })
         .collect();
-    let mut bytes = serde_json::to_vec_pretty(&records).map_err(|e| SceneError::Io {
-        path: path.display().to_string(),
-        error: std::io::Error::other(e),
-    })?;
+    let mut bytes = serde_json::to_vec_pretty(&records)
+        .map_err(|e| SceneError::Io { path: path.display().to_string(), error: std::io::Error::other(e) })?;
     bytes.push(b'\n');
     write_atomic(path, &bytes)
 }
@@ -180,10 +182,12 @@ mod tests {
         let a = dir.join("a.json");
         std::fs::write(&a, b"old").expect("test file I/O");
         let unwritable = dir.join("missing-folder").join("b.json");
-        let err = write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).expect_err("the unwritable file fails");
+        let err =
+            write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).expect_err("the unwritable file fails");
         assert!(err.to_string().contains("b.json"), "{err}");
         assert_eq!(std::fs::read(&a).expect("test file I/O"), b"old", "the first file was replaced");
-        let left: Vec<_> = std::fs::read_dir(&dir).expect("test file I/O").map(|e| e.expect("entry").file_name()).collect();
+        let left: Vec<_> =
+            std::fs::read_dir(&dir).expect("test file I/O").map(|e| e.expect("entry").file_name()).collect();
         assert_eq!(left, vec![std::ffi::OsString::from("a.json")], "temporary files left behind");
         write_all_atomic(&[(a.clone(), &b"new"[..]), (dir.join("c.json"), &b"c"[..])]).expect("test file I/O");
         assert_eq!(std::fs::read(&a).expect("test file I/O"), b"new");

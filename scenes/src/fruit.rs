@@ -122,7 +122,10 @@ mod tests {
             let p = fruit_mesh(shape, center, dir, k as f32 * 0.1);
             assert!(is_watertight(&p), "fruit {k}: open or inconsistently wound");
             // Outward winding: positive enclosed volume, near the ellipsoid's.
-            let v = signed_volume(&Part { vertices: p.vertices.iter().map(|&q| q - center).collect(), triangles: p.triangles.clone() });
+            let v = signed_volume(&Part {
+                vertices: p.vertices.iter().map(|&q| q - center).collect(),
+                triangles: p.triangles.clone(),
+            });
             let ellipsoid = 4.0 / 3.0 * std::f32::consts::PI * shape.radius_m.powi(3) * shape.elongation;
             assert!(v > 0.7 * ellipsoid && v < 1.1 * ellipsoid, "fruit {k}: volume {v} vs {ellipsoid}");
         }
@@ -184,10 +187,12 @@ mod tests {
         // Redder as it ripens: red minus green grows.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let redness = |t: f32, rng: &mut rand_chacha::ChaCha8Rng| {
-            (0..200).map(|_| {
-                let c = skin_color(t, rng);
-                f32::from(c[0]) - f32::from(c[1])
-            }).sum::<f32>()
+            (0..200)
+                .map(|_| {
+                    let c = skin_color(t, rng);
+                    f32::from(c[0]) - f32::from(c[1])
+                })
+                .sum::<f32>()
         };
         assert!(redness(0.0, &mut rng) < redness(0.5, &mut rng));
         assert!(redness(0.5, &mut rng) < redness(1.0, &mut rng));

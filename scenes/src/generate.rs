@@ -29,19 +29,18 @@ use crate::builder::SceneBuilder;
 use crate::config::SceneConfig;
 use crate::error::SceneError;
 use crate::leaf::compound_leaf;
+use crate::leaf::CompoundLeaf;
+use crate::materials::Material;
 use crate::mesh::SceneMesh;
 use crate::mfbb::{grow_cluster, ClusterSpec};
 use crate::occlusion::{
-    cut_segment_samples, first_blocker, measure_target, OcclusionLevel, OcclusionRays, Viewpoint,
-    CUT_SEGMENT_SAMPLES,
+    cut_segment_samples, first_blocker, measure_target, OcclusionLevel, OcclusionRays, Viewpoint, CUT_SEGMENT_SAMPLES,
 };
 use crate::organ::Organ;
 use crate::primitives::{any_perpendicular, Part};
 use crate::raycast::SceneRaycaster;
 use crate::rng::{item_stream, stream};
 use crate::target::Target;
-use crate::leaf::CompoundLeaf;
-use crate::materials::Material;
 use crate::tree::{
     add_canopy_leaves, add_leaf_geometry, add_scaffold, add_shoot_leaves, add_shoot_twigs, add_shoot_wood,
     add_surroundings, add_twig_leaves, leaf_material, leaf_underside_material, Backdrop, Shoot, Twig,
@@ -81,7 +80,13 @@ pub fn generate(
         let Some(level) = requested else { return Ok(scene) };
         let ratio = scene.primary().and_then(|t| t.occlusion.as_ref()).map_or(1.0, |o| o.ratio);
         let (lo, hi) = cfg.occlusion.interval(level);
-        let miss = if ratio < lo { lo - ratio } else if ratio >= hi { ratio - hi + 1e-6 } else { 0.0 };
+        let miss = if ratio < lo {
+            lo - ratio
+        } else if ratio >= hi {
+            ratio - hi + 1e-6
+        } else {
+            0.0
+        };
         if miss == 0.0 {
             return Ok(scene);
         }
@@ -131,8 +136,9 @@ fn generate_layout(
     let mut b = SceneBuilder::new();
     let backdrop = Backdrop::random(cfg, &mut stream(seed, layout, "scenes/backdrop"));
     add_surroundings(&mut b, cfg, &backdrop, &mut rng_tree);
-    let scaffold =
-        add_scaffold(&mut b, cfg, primary.node, &mut rng_tree, |k| item_stream(seed, layout, "scenes/scaffold-droop", u64::from(k)));
+    let scaffold = add_scaffold(&mut b, cfg, primary.node, &mut rng_tree, |k| {
+        item_stream(seed, layout, "scenes/scaffold-droop", u64::from(k))
+    });
     // Clusters first, so their instance ids (ground truth) do not depend on how many leaves there are.
     let targets: Vec<Target> = specs
         .iter()
@@ -164,7 +170,9 @@ fn generate_layout(
         .collect();
     for (i, shoot) in shoots.iter().enumerate() {
         let i = i as u64;
-        add_shoot_leaves(&mut b, cfg, shoot, |k| item_stream(seed, layout, "scenes/shoot-leaves", (i << 32) | u64::from(k)));
+        add_shoot_leaves(&mut b, cfg, shoot, |k| {
+            item_stream(seed, layout, "scenes/shoot-leaves", (i << 32) | u64::from(k))
+        });
     }
     for (i, shoot_twigs) in twigs.iter().enumerate() {
         for (j, twig) in shoot_twigs.iter().enumerate() {
@@ -177,7 +185,9 @@ fn generate_layout(
     add_canopy_leaves(&mut b, cfg, &scaffold, |k| item_stream(seed, layout, "scenes/canopy-leaves", u64::from(k)));
 
     if let Some(level) = requested {
-        control_occlusion(&mut b, cfg, &targets[0], level, views, |k| item_stream(seed, layout, "scenes/occluders", k))?;
+        control_occlusion(&mut b, cfg, &targets[0], level, views, |k| {
+            item_stream(seed, layout, "scenes/occluders", k)
+        })?;
     }
 
     let sun_direction = sun_direction(cfg, &mut rng_sun);
@@ -283,7 +293,10 @@ fn control_occlusion(
         .iter()
         .map(|v| {
             let passes = |i: u32| i == target.mfbb_instance || removed.contains(&i);
-            samples.iter().map(|&s| v.sees(s) && first_blocker(&b.mesh, &raycaster, v.origin_in_base(), s, passes).is_none()).collect()
+            samples
+                .iter()
+                .map(|&s| v.sees(s) && first_blocker(&b.mesh, &raycaster, v.origin_in_base(), s, passes).is_none())
+                .collect()
         })
         .collect();
     let fractions = |clear: &[Vec<bool>]| -> Vec<f32> {
@@ -310,7 +323,8 @@ fn control_occlusion(
         let center = s + back * d;
         let len = rng.random_range(cfg.leaf_length_min_m..=cfg.leaf_length_max_m) * scale;
         // The blade lies across the ray: its direction is perpendicular to the ray, turned at random.
-        let across = Quat::from_axis_angle(back, rng.random_range(0.0..std::f32::consts::TAU)) * any_perpendicular(back);
+        let across =
+            Quat::from_axis_angle(back, rng.random_range(0.0..std::f32::consts::TAU)) * any_perpendicular(back);
         let leaf = compound_leaf(center - across * len * 0.45, across, len, rng);
         let part = leaf.merged();
         if touches_cluster(&part, target, cl_lo, cl_hi) {
@@ -329,7 +343,11 @@ fn control_occlusion(
                 .zip(&clear)
                 .map(|(v, c)| {
                     let o = v.origin_in_base();
-                    samples.iter().zip(c).map(|(&s, &ok)| ok && first_blocker(&one, &ray, o, s, |_| false).is_none()).collect()
+                    samples
+                        .iter()
+                        .zip(c)
+                        .map(|(&s, &ok)| ok && first_blocker(&one, &ray, o, s, |_| false).is_none())
+                        .collect()
                 })
                 .collect()
         };
@@ -378,7 +396,9 @@ mod tests {
     #[test]
     fn requested_levels_are_reached_and_measured() {
         let cfg = SceneConfig::default();
-        for (seed, level) in [(1, OcclusionLevel::Unobstructed), (2, OcclusionLevel::Slight), (3, OcclusionLevel::Severe)] {
+        for (seed, level) in
+            [(1, OcclusionLevel::Unobstructed), (2, OcclusionLevel::Slight), (3, OcclusionLevel::Severe)]
+        {
             let e = eyes(primary_picking_point(&cfg, seed));
             let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();
             let scene = generate(&cfg, seed, Some(level), &views).expect("scene");
@@ -451,7 +471,10 @@ mod tests {
             let a = generate(&base, seed, None, &views).expect("a");
             let b = generate(&dense, seed, None, &views).expect("b");
             assert!(leaf_faces(&b) > leaf_faces(&a), "seed {seed}: the denser config added no leaves");
-            assert!(hard_geometry(&a.mesh) == hard_geometry(&b.mesh), "seed {seed}: leaf density moved woody or fruit geometry");
+            assert!(
+                hard_geometry(&a.mesh) == hard_geometry(&b.mesh),
+                "seed {seed}: leaf density moved woody or fruit geometry"
+            );
             assert_eq!(truth(&a), truth(&b), "seed {seed}: ground truth moved");
         }
     }
@@ -482,7 +505,13 @@ mod tests {
                 let hard_materials = |s: &crate::Scene| {
                     (0..s.mesh.triangles.len())
                         .filter(|&f| s.mesh.face_organ[f] != crate::Organ::Leaf)
-                        .map(|f| (s.mesh.face_organ[f], s.mesh.face_instance[f], s.mesh.materials[s.mesh.face_material[f] as usize]))
+                        .map(|f| {
+                            (
+                                s.mesh.face_organ[f],
+                                s.mesh.face_instance[f],
+                                s.mesh.materials[s.mesh.face_material[f] as usize],
+                            )
+                        })
                         .collect::<Vec<_>>()
                 };
                 assert!(hard_materials(&a) == hard_materials(&b), "seed {seed} variant {k}: labels or materials moved");
@@ -495,7 +524,14 @@ mod tests {
         let m = &s.mesh;
         (0..m.triangles.len())
             .filter(|&f| !skip.contains(&m.face_organ[f]))
-            .map(|f| (m.triangles[f].map(|i| m.vertices[i as usize]), m.face_organ[f], m.face_instance[f], m.materials[m.face_material[f] as usize]))
+            .map(|f| {
+                (
+                    m.triangles[f].map(|i| m.vertices[i as usize]),
+                    m.face_organ[f],
+                    m.face_instance[f],
+                    m.materials[m.face_material[f] as usize],
+                )
+            })
             .collect()
     }
 
@@ -507,7 +543,13 @@ mod tests {
     fn sun_ranges_move_only_the_sun() {
         let base = SceneConfig::default();
         let fixed_elevation = SceneConfig { sun_elevation_min_rad: 0.9, sun_elevation_max_rad: 0.9, ..base.clone() };
-        let morning = SceneConfig { sun_azimuth_min_rad: 1.0, sun_azimuth_max_rad: 2.0, sun_elevation_min_rad: 0.2, sun_elevation_max_rad: 0.4, ..base.clone() };
+        let morning = SceneConfig {
+            sun_azimuth_min_rad: 1.0,
+            sun_azimuth_max_rad: 2.0,
+            sun_elevation_min_rad: 0.2,
+            sun_elevation_max_rad: 0.4,
+            ..base.clone()
+        };
         for seed in [3, 17] {
             let e = eyes(primary_picking_point(&base, seed));
             let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();
@@ -520,10 +562,16 @@ mod tests {
             assert!((az_a - az_b).abs() < 1e-5, "seed {seed}: fixing the elevation moved the azimuth");
             let c = generate(&morning, seed, Some(OcclusionLevel::Slight), &views).expect("c");
             let (el_c, az_c) = elevation_azimuth(c.sun_direction);
-            assert!((0.2 - 1e-5..0.4).contains(&el_c) && (1.0 - 1e-5..2.0).contains(&az_c), "seed {seed}: sun ({el_c}, {az_c})");
+            assert!(
+                (0.2 - 1e-5..0.4).contains(&el_c) && (1.0 - 1e-5..2.0).contains(&az_c),
+                "seed {seed}: sun ({el_c}, {az_c})"
+            );
             assert!((c.sun_direction.length() - 1.0).abs() < 1e-5);
             for s in [&b, &c] {
-                assert!(faces_except(&a, &[]) == faces_except(s, &[]), "seed {seed}: the sun moved geometry or materials");
+                assert!(
+                    faces_except(&a, &[]) == faces_except(s, &[]),
+                    "seed {seed}: the sun moved geometry or materials"
+                );
                 assert_eq!(a.targets, s.targets, "seed {seed}: the sun moved ground truth or measured occlusion");
             }
         }
@@ -552,8 +600,13 @@ mod tests {
             let wall = |s: &crate::Scene| {
                 let m = &s.mesh;
                 let f = m.face_organ.iter().position(|&o| o == Organ::Background).expect("wall");
-                let xs: Vec<f32> = m.triangles.iter().zip(&m.face_organ).filter(|(_, &o)| o == Organ::Background)
-                    .flat_map(|(t, _)| t.map(|v| m.vertices[v as usize].x)).collect();
+                let xs: Vec<f32> = m
+                    .triangles
+                    .iter()
+                    .zip(&m.face_organ)
+                    .filter(|(_, &o)| o == Organ::Background)
+                    .flat_map(|(t, _)| t.map(|v| m.vertices[v as usize].x))
+                    .collect();
                 (xs.iter().sum::<f32>() / xs.len() as f32, m.materials[m.face_material[f] as usize])
             };
             let ((xa, ma), (xb, mb)) = (wall(&a), wall(&b));
@@ -599,7 +652,10 @@ mod tests {
                 let b = generate(cfg, seed, None, &views).expect("b");
                 assert!(cluster(&a) == cluster(&b), "seed {seed} variant {k}: a cluster moved");
                 assert_eq!(truth(&a), truth(&b), "seed {seed} variant {k}: ground truth moved");
-                assert!(hard_geometry(&a.mesh) != hard_geometry(&b.mesh), "seed {seed} variant {k}: the wood did not change");
+                assert!(
+                    hard_geometry(&a.mesh) != hard_geometry(&b.mesh),
+                    "seed {seed} variant {k}: the wood did not change"
+                );
                 if k == 2 {
                     assert!(branch_faces(&b) > branch_faces(&a), "seed {seed}: no twigs added");
                 }
@@ -618,7 +674,12 @@ mod tests {
             let scene = generate(&cfg, seed, level, &views).expect("scene");
             let full = SceneRaycaster::new(&scene.mesh).expect("full");
             let subset = OcclusionRays::new(&views, &scene.targets).raycaster(&scene.mesh).expect("subset");
-            assert!(subset.num_triangles() * 3 < full.num_triangles(), "seed {seed}: {} of {}", subset.num_triangles(), full.num_triangles());
+            assert!(
+                subset.num_triangles() * 3 < full.num_triangles(),
+                "seed {seed}: {} of {}",
+                subset.num_triangles(),
+                full.num_triangles()
+            );
             for t in &scene.targets {
                 let a = measure_target(&scene.mesh, &full, &views, t, &cfg.occlusion);
                 let b = measure_target(&scene.mesh, &subset, &views, t, &cfg.occlusion);
@@ -676,7 +737,10 @@ mod tests {
             let b = generate(&more, seed, None, &views).expect("b");
             assert_eq!(a.targets.len(), b.targets.len());
             for (ta, tb) in a.targets.iter().zip(&b.targets) {
-                assert_eq!((ta.cut_segment, ta.stem_axis, ta.picking_point), (tb.cut_segment, tb.stem_axis, tb.picking_point));
+                assert_eq!(
+                    (ta.cut_segment, ta.stem_axis, ta.picking_point),
+                    (tb.cut_segment, tb.stem_axis, tb.picking_point)
+                );
             }
         }
     }

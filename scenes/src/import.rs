@@ -176,9 +176,12 @@ pub fn parse_mesh_ply(bytes: &[u8]) -> Result<SceneMesh, String> {
                     let n = mesh.vertices.len();
                     let idx: Vec<u32> = idx.iter().map(|&i| i as u32).collect();
                     if idx.iter().any(|&i| i as usize >= n) {
-                        return Err(format!("face {k} refers to a vertex beyond the {n} read (vertices must come first)"));
+                        return Err(format!(
+                            "face {k} refers to a vertex beyond the {n} read (vertices must come first)"
+                        ));
                     }
-                    let tris: Vec<[u32; 3]> = (1..idx.len().saturating_sub(1)).map(|j| [idx[0], idx[j], idx[j + 1]]).collect();
+                    let tris: Vec<[u32; 3]> =
+                        (1..idx.len().saturating_sub(1)).map(|j| [idx[0], idx[j], idx[j + 1]]).collect();
                     // Faces index the shared vertex array directly.
                     for t in tris {
                         let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
@@ -217,10 +220,10 @@ impl Reader<'_> {
             return t.parse::<f64>().map_err(|_| format!("bad number `{t}` in {element} {index}"));
         }
         let n = ty.size();
-        let b = self.bytes.get(self.pos..self.pos + n).ok_or(format!(
-            "truncated: file ends inside {element} {index} (byte {} of the body)",
-            self.pos
-        ))?;
+        let b = self
+            .bytes
+            .get(self.pos..self.pos + n)
+            .ok_or(format!("truncated: file ends inside {element} {index} (byte {} of the body)", self.pos))?;
         self.pos += n;
         Ok(ty.read_le(b))
     }

@@ -110,11 +110,8 @@ pub fn compound_leaf(base: Vec3, dir: Vec3, length_m: f32, rng: &mut impl Rng) -
     for k in 0..pairs {
         let t = 0.3 + 0.7 * (k as f32 + 0.5) / pairs as f32;
         let s = t * 2.0; // position along the two-piece stalk path
-        let (origin, along) = if s <= 1.0 {
-            (path[0].lerp(path[1], s), dir)
-        } else {
-            (path[1].lerp(path[2], s - 1.0), mid_dir)
-        };
+        let (origin, along) =
+            if s <= 1.0 { (path[0].lerp(path[1], s), dir) } else { (path[1].lerp(path[2], s - 1.0), mid_dir) };
         for sign in [-1.0f32, 1.0] {
             let angle = rng.random_range(0.7..1.1f32);
             let d = (Quat::from_axis_angle(up, sign * angle) * along).normalize();
@@ -204,7 +201,8 @@ mod tests {
         let expected = droop * 7.0 / 8.0;
         assert!((last.z.asin() + expected).abs() < 1e-3, "end slope {} vs {}", -last.z.asin(), expected);
         // The blade stays on its length: the midrib is an arc of the same length.
-        let arc: f32 = drooped.vertices.chunks(3).collect::<Vec<_>>().windows(2).map(|w| w[1][0].distance(w[0][0])).sum();
+        let arc: f32 =
+            drooped.vertices.chunks(3).collect::<Vec<_>>().windows(2).map(|w| w[1][0].distance(w[0][0])).sum();
         assert!((arc - 0.1).abs() < 1e-4, "midrib length {arc}");
     }
 
@@ -233,7 +231,8 @@ mod tests {
             assert!(d < 0.0 && d > -2.0 * LEAF_THICKNESS_M, "underside offset {d}");
         }
         // Blades face up overall (towards +z) for a leaf growing outwards.
-        let up: Vec3 = leaf.upper.triangles.iter().map(|&t| face_normal(&leaf.upper, t)).filter(|n| n.is_finite()).sum();
+        let up: Vec3 =
+            leaf.upper.triangles.iter().map(|&t| face_normal(&leaf.upper, t)).filter(|n| n.is_finite()).sum();
         assert!(up.z > 0.0);
     }
 }

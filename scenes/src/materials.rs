@@ -76,7 +76,10 @@ pub const SOIL: MaterialRange =
 /// Bark material (correlated channels: grey with a brown tint).
 pub fn bark_material(rng: &mut impl Rng) -> Material {
     let g = rng.random_range(70..=105u8);
-    Material::new([g + rng.random_range(5..=15), g, g.saturating_sub(rng.random_range(5..=18))], rng.random_range(0.2..0.3))
+    Material::new(
+        [g + rng.random_range(5..=15), g, g.saturating_sub(rng.random_range(5..=18))],
+        rng.random_range(0.2..0.3),
+    )
 }
 
 /// Twig material of an MFBB and its fruit stalks.
@@ -123,7 +126,9 @@ mod tests {
     fn ranges_match_the_reference() {
         // 850 nm: leaves reflect more than bark (lychee.md); every reflectance is a fraction.
         for r in [BARK, TWIG, LEAF_UPPER, LEAF_LOWER, FRUIT_RIPE, FRUIT_UNRIPE, SOIL] {
-            assert!(0.0 < r.nir_reflectance.0 && r.nir_reflectance.0 < r.nir_reflectance.1 && r.nir_reflectance.1 <= 1.0);
+            assert!(
+                0.0 < r.nir_reflectance.0 && r.nir_reflectance.0 < r.nir_reflectance.1 && r.nir_reflectance.1 <= 1.0
+            );
             assert!((0..3).all(|i| r.srgb_min[i] <= r.srgb_max[i]));
         }
         assert!(LEAF_UPPER.nir_reflectance.0 >= BARK.nir_reflectance.1);

@@ -43,14 +43,7 @@ impl SceneMesh {
 
     /// Appends a part given in its own vertex numbering, with one organ, instance and material for all of
     /// its faces. Degenerate (zero-area) triangles are dropped, so ray casting never sees them.
-    pub fn add_part(
-        &mut self,
-        vertices: &[Vec3],
-        triangles: &[[u32; 3]],
-        organ: Organ,
-        instance: u32,
-        material: u32,
-    ) {
+    pub fn add_part(&mut self, vertices: &[Vec3], triangles: &[[u32; 3]], organ: Organ, instance: u32, material: u32) {
         let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(vertices);
         for t in triangles {

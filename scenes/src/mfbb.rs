@@ -279,14 +279,17 @@ mod tests {
     }
 
     fn specs(cfg: &SceneConfig, n: u64) -> impl Iterator<Item = (u64, ClusterSpec)> + '_ {
-        (0..n).map(move |k| (k, ClusterSpec::random(Vec3::new(1.0, 0.0, 0.4), cfg, &mut item_stream(k, 0, "test/spec", 0))))
+        (0..n).map(move |k| {
+            (k, ClusterSpec::random(Vec3::new(1.0, 0.0, 0.4), cfg, &mut item_stream(k, 0, "test/spec", 0)))
+        })
     }
 
     #[test]
     fn skeleton_connects_rachis_laterals_pedicels_and_fruit() {
         let cfg = SceneConfig::default();
         for (k, spec) in specs(&cfg, 60) {
-            let plan = plan_cluster(&cfg, &spec, &mut item_stream(k, 0, "test/g", 0), &mut item_stream(k, 0, "test/s", 0));
+            let plan =
+                plan_cluster(&cfg, &spec, &mut item_stream(k, 0, "test/g", 0), &mut item_stream(k, 0, "test/s", 0));
             let below_junction = &plan.rachis[plan.junction_index..];
             assert!(!plan.fruits.is_empty() && plan.fruits.len() <= spec.fruits as usize);
             // The top fruit hangs from the junction itself, on the rachis.
@@ -319,10 +322,26 @@ mod tests {
 
     #[test]
     fn grown_cluster_is_labelled_and_its_cut_segment_bare() {
-        for cfg in [SceneConfig::default(), SceneConfig { fruit_diameter_min_m: 0.035, fruit_diameter_max_m: 0.04, fruits_max: 18, ..SceneConfig::default() }] {
+        for cfg in [
+            SceneConfig::default(),
+            SceneConfig {
+                fruit_diameter_min_m: 0.035,
+                fruit_diameter_max_m: 0.04,
+                fruits_max: 18,
+                ..SceneConfig::default()
+            },
+        ] {
             for (k, spec) in specs(&cfg, 40) {
                 let mut b = SceneBuilder::new();
-                let t = grow_cluster(&mut b, &cfg, &spec, 0, true, &mut item_stream(k, 0, "test/g", 0), &mut item_stream(k, 0, "test/s", 0));
+                let t = grow_cluster(
+                    &mut b,
+                    &cfg,
+                    &spec,
+                    0,
+                    true,
+                    &mut item_stream(k, 0, "test/g", 0),
+                    &mut item_stream(k, 0, "test/s", 0),
+                );
                 let m = &b.mesh;
                 let organ = |inst: u32| m.face_instance.iter().position(|&i| i == inst).map(|f| m.face_organ[f]);
                 assert_eq!(organ(t.mfbb_instance), Some(Organ::Mfbb));
@@ -332,7 +351,10 @@ mod tests {
                 let [a, c] = t.cut_segment;
                 assert!((a.distance(c) - spec.cut_segment_m).abs() < 1e-5);
                 assert!((cfg.cut_segment_min_m..=cfg.cut_segment_max_m + 1e-6).contains(&a.distance(c)));
-                assert!((2.0 * t.mfbb_radius_m >= cfg.mfbb_diameter_min_m) && (2.0 * t.mfbb_radius_m <= cfg.mfbb_diameter_max_m));
+                assert!(
+                    (2.0 * t.mfbb_radius_m >= cfg.mfbb_diameter_min_m)
+                        && (2.0 * t.mfbb_radius_m <= cfg.mfbb_diameter_max_m)
+                );
                 // No fruit or stalk vertex inside the bare cut segment (a few mm above the junction at most,
                 // the top pedicel's own radius).
                 for (tri, &inst) in m.triangles.iter().zip(&m.face_instance) {

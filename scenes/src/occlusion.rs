@@ -98,7 +98,10 @@ pub fn view_boxes(
     let clip = |x: f32, max: u32| x.clamp(-0.5, max as f32 - 0.5);
     let amodal = [clip(lo[0], w), clip(lo[1], h), clip(hi[0], w), clip(hi[1], h)];
     // `partial_cmp`, not `<=`: a NaN bound must give no box.
-    if !matches!(lo[0].partial_cmp(&hi[0]), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)) || amodal[0] >= amodal[2] || amodal[1] >= amodal[3] {
+    if !matches!(lo[0].partial_cmp(&hi[0]), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal))
+        || amodal[0] >= amodal[2]
+        || amodal[1] >= amodal[3]
+    {
         return ViewBoxes::default();
     }
     let origin = view.origin_in_base();
@@ -349,10 +352,8 @@ pub fn measure_target(
     let per_view: Vec<f32> = views
         .iter()
         .map(|v| {
-            let visible = samples
-                .iter()
-                .filter(|&&s| sample_visible(mesh, raycaster, *v, target.mfbb_instance, s))
-                .count();
+            let visible =
+                samples.iter().filter(|&&s| sample_visible(mesh, raycaster, *v, target.mfbb_instance, s)).count();
             visible as f32 / samples.len() as f32
         })
         .collect();
@@ -378,7 +379,8 @@ mod tests {
         mesh.add_part(&t.vertices, &t.triangles, Organ::Mfbb, 7, m);
         if with_plate {
             // A plate 0.2 m in front of the stem, wide enough to cover all three views.
-            let p = grid_quad(Vec3::new(0.8, -0.5, 0.0), Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, 0.0, 1.2), 2, 2, |_| 0.0);
+            let p =
+                grid_quad(Vec3::new(0.8, -0.5, 0.0), Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, 0.0, 1.2), 2, 2, |_| 0.0);
             mesh.add_part(&p.vertices, &p.triangles, Organ::Leaf, 9, m);
         }
         let target = Target {

@@ -25,15 +25,8 @@ pub enum Organ {
 
 impl Organ {
     /// All organs, in code order.
-    pub const ALL: [Organ; 7] = [
-        Organ::Background,
-        Organ::Ground,
-        Organ::Branch,
-        Organ::Mfbb,
-        Organ::FruitStalk,
-        Organ::Fruit,
-        Organ::Leaf,
-    ];
+    pub const ALL: [Organ; 7] =
+        [Organ::Background, Organ::Ground, Organ::Branch, Organ::Mfbb, Organ::FruitStalk, Organ::Fruit, Organ::Leaf];
 
     /// The integer code written as the PLY `label`.
     pub fn code(self) -> i32 {

@@ -65,7 +65,10 @@ pub struct TargetRecord {
 impl Target {
     /// The instances of the whole cluster: MFBB, stalks and fruit.
     pub fn cluster_instances(&self) -> std::collections::HashSet<u32> {
-        std::iter::once(self.mfbb_instance).chain(self.fruit_instances.iter().copied()).chain(self.stalk_instances.iter().copied()).collect()
+        std::iter::once(self.mfbb_instance)
+            .chain(self.fruit_instances.iter().copied())
+            .chain(self.stalk_instances.iter().copied())
+            .collect()
     }
 
     /// The record written to `targets.json`.

@@ -93,7 +93,10 @@ impl Backdrop {
             return m;
         }
         let k = self.brightness;
-        Material::new(m.albedo_srgb.map(|c| (f32::from(c) * k).round().clamp(0.0, 255.0) as u8), (m.nir_reflectance * k).min(1.0))
+        Material::new(
+            m.albedo_srgb.map(|c| (f32::from(c) * k).round().clamp(0.0, 255.0) as u8),
+            (m.nir_reflectance * k).min(1.0),
+        )
     }
 }
 
@@ -103,9 +106,23 @@ pub fn add_surroundings(b: &mut SceneBuilder, cfg: &SceneConfig, backdrop: &Back
     let g = cfg.ground_height_m;
     let x = backdrop.distance_m;
     let soil = soil_material(rng);
-    let floor = grid_quad(Vec3::new(0.0, -3.0, g), Vec3::new(x + 0.5, 0.0, 0.0), Vec3::new(0.0, 6.0, 0.0), 12, 24, bumps(rng, 0.03));
+    let floor = grid_quad(
+        Vec3::new(0.0, -3.0, g),
+        Vec3::new(x + 0.5, 0.0, 0.0),
+        Vec3::new(0.0, 6.0, 0.0),
+        12,
+        24,
+        bumps(rng, 0.03),
+    );
     b.add(&floor, Organ::Ground, soil);
-    let wall = grid_quad(Vec3::new(x, 3.0, g), Vec3::new(0.0, -6.0, 0.0), Vec3::new(0.0, 0.0, 3.5 - g), 48, 28, bumps(rng, 0.25));
+    let wall = grid_quad(
+        Vec3::new(x, 3.0, g),
+        Vec3::new(0.0, -6.0, 0.0),
+        Vec3::new(0.0, 0.0, 3.5 - g),
+        48,
+        28,
+        bumps(rng, 0.25),
+    );
     b.add(&wall, Organ::Background, backdrop.shade(leaf_material(rng)));
 }
 
@@ -153,7 +170,8 @@ pub fn add_scaffold<R: Rng>(
     let scaffolds = rng.random_range(2..=3);
     for k in 0..scaffolds {
         let h = center.z + 0.12 + 0.45 * (k as f32 + rng.random_range(0.0..1.0)) / scaffolds as f32;
-        let start = trunk_base.lerp(trunk_top, ((h - cfg.ground_height_m) / (top - cfg.ground_height_m)).clamp(0.2, 1.0));
+        let start =
+            trunk_base.lerp(trunk_top, ((h - cfg.ground_height_m) / (top - cfg.ground_height_m)).clamp(0.2, 1.0));
         let side = if k % 2 == 0 { 1.0 } else { -1.0 } * rng.random_range(0.4..0.7);
         let end = Vec3::new(center.x + rng.random_range(0.1..0.25), center.y + side, h + rng.random_range(-0.1..0.1));
         let ctrl = (start + end) * 0.5 + Vec3::new(-0.15, 0.0, rng.random_range(0.0..0.15));
@@ -295,7 +313,8 @@ pub fn add_shoot_wood(
         })
         .collect();
     // Axillary buds at the proximal nodes (not the last three, which carry the leaves under the panicle).
-    let twig_nodes: Vec<usize> = (1..n.saturating_sub(2)).filter(|_| wood.random_bool(f64::from(cfg.twig_probability))).collect();
+    let twig_nodes: Vec<usize> =
+        (1..n.saturating_sub(2)).filter(|_| wood.random_bool(f64::from(cfg.twig_probability))).collect();
     // Pipe model: the tip's cross-section plus each twig's above the point, then a gentle taper.
     let r_tip = wood.random_range(0.0035..0.005f32);
     let r_twig = TWIG_BASE_RADIUS_M;
@@ -357,8 +376,9 @@ pub fn add_shoot_twigs<R: Rng>(
                 path.push(p);
             }
             let r_end = rng.random_range(0.0012..0.0018f32);
-            let radii: Vec<f32> =
-                (0..path.len()).map(|i| TWIG_BASE_RADIUS_M + (r_end - TWIG_BASE_RADIUS_M) * i as f32 / phytomers as f32).collect();
+            let radii: Vec<f32> = (0..path.len())
+                .map(|i| TWIG_BASE_RADIUS_M + (r_end - TWIG_BASE_RADIUS_M) * i as f32 / phytomers as f32)
+                .collect();
             let instance = b.add(&tube(&path, &radii, 5), Organ::Branch, twig_material(rng));
             Twig { path, radii, instance }
         })
@@ -366,7 +386,13 @@ pub fn add_shoot_twigs<R: Rng>(
 }
 
 /// Adds a twig's compound leaves at its distal nodes; leaf `k` draws from `leaf_rng(k)` alone.
-pub fn add_twig_leaves<R: Rng>(b: &mut SceneBuilder, cfg: &SceneConfig, twig: &Twig, leaves: u32, mut leaf_rng: impl FnMut(u32) -> R) {
+pub fn add_twig_leaves<R: Rng>(
+    b: &mut SceneBuilder,
+    cfg: &SceneConfig,
+    twig: &Twig,
+    leaves: u32,
+    mut leaf_rng: impl FnMut(u32) -> R,
+) {
     let n = twig.path.len() - 1;
     for k in 0..leaves {
         let rng = &mut leaf_rng(k);
@@ -382,7 +408,12 @@ pub fn add_twig_leaves<R: Rng>(b: &mut SceneBuilder, cfg: &SceneConfig, twig: &T
 /// Adds a shoot's compound leaves, one per distal node from the tip down (more leaves than nodes wrap
 /// round); leaf `k` draws from `leaf_rng(k)` alone, so the number of leaves, or what one leaf draws, moves
 /// no wood and no other leaf.
-pub fn add_shoot_leaves<R: Rng>(b: &mut SceneBuilder, cfg: &SceneConfig, shoot: &Shoot, mut leaf_rng: impl FnMut(u32) -> R) {
+pub fn add_shoot_leaves<R: Rng>(
+    b: &mut SceneBuilder,
+    cfg: &SceneConfig,
+    shoot: &Shoot,
+    mut leaf_rng: impl FnMut(u32) -> R,
+) {
     let nodes = shoot.path.len() - 2; // nodes 1..=n-1 carry leaves; node n is the panicle's.
     for k in 0..cfg.leaves_per_shoot {
         let rng = &mut leaf_rng(k);
@@ -489,7 +520,11 @@ mod tests {
             assert!(is_non_increasing(trunk_r), "seed {seed}: trunk radii {trunk_r:?}");
             assert!((trunk[0].z - cfg.ground_height_m).abs() < 1e-6, "seed {seed}: trunk stands on the ground");
             assert!((2..=3).contains(&scaffold.branches.len()));
-            let spec = ClusterSpec::random(center + Vec3::new(0.0, 0.05, 0.06), &cfg, &mut item_stream(seed, 0, "test/spec", 0));
+            let spec = ClusterSpec::random(
+                center + Vec3::new(0.0, 0.05, 0.06),
+                &cfg,
+                &mut item_stream(seed, 0, "test/spec", 0),
+            );
             let (mut wood, mut droop) = (item_stream(seed, 0, "test/wood", 0), item_stream(seed, 0, "test/droop", 0));
             let shoot = add_fruiting_shoot(&mut b, &cfg, &scaffold, &spec, &mut wood, &mut droop, |k| {
                 item_stream(seed, 0, "test/leaf", u64::from(k))
@@ -498,11 +533,14 @@ mod tests {
                 assert!(is_non_increasing(r), "seed {seed}: scaffold radii {r:?}");
                 // Thinner than the trunk where it leaves it, and it leaves from the trunk.
                 assert!(r[0] < trunk_r[trunk_r.len() - 1], "seed {seed}: scaffold thicker than the trunk top");
-                let d = trunk.windows(2).map(|w| {
-                    let ab = w[1] - w[0];
-                    let t = ((path[0] - w[0]).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
-                    path[0].distance(w[0] + ab * t)
-                }).fold(f32::MAX, f32::min);
+                let d = trunk
+                    .windows(2)
+                    .map(|w| {
+                        let ab = w[1] - w[0];
+                        let t = ((path[0] - w[0]).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
+                        path[0].distance(w[0] + ab * t)
+                    })
+                    .fold(f32::MAX, f32::min);
                 assert!(d < trunk_r[0], "seed {seed}: scaffold starts {d} m from the trunk axis");
             }
             // The shoot is thinner than any scaffold and tapers towards its cluster.
@@ -510,9 +548,16 @@ mod tests {
             let thinnest_scaffold = scaffold.branches.iter().map(|(_, r)| r[r.len() - 1]).fold(f32::MAX, f32::min);
             assert!(shoot.radii[0] < thinnest_scaffold, "seed {seed}: shoot thicker than its scaffold");
             // It grows from a scaffold point and reaches its cluster's branch node (just above it, on the MFBB axis).
-            assert!(scaffold.branch_points.iter().any(|p| p.distance(shoot.path[0]) < 1e-6) || shoot.path[0].z > spec.node.z);
+            assert!(
+                scaffold.branch_points.iter().any(|p| p.distance(shoot.path[0]) < 1e-6)
+                    || shoot.path[0].z > spec.node.z
+            );
             let end = shoot.path[shoot.path.len() - 1];
-            assert!(end.distance(spec.node) < 0.01, "seed {seed}: shoot ends {} m from the node", end.distance(spec.node));
+            assert!(
+                end.distance(spec.node) < 0.01,
+                "seed {seed}: shoot ends {} m from the node",
+                end.distance(spec.node)
+            );
             assert!((end - spec.node).dot(spec.axis_up) > 0.0, "seed {seed}: shoot ends inside the cut segment");
             let organ = |inst: u32| b.mesh.face_instance.iter().position(|&i| i == inst).map(|f| b.mesh.face_organ[f]);
             assert_eq!(organ(shoot.instance), Some(Organ::Branch));
@@ -526,7 +571,8 @@ mod tests {
         let scaffold = add_scaffold(&mut b, cfg, center, &mut item_stream(seed, 0, "test/tree", 0), |k| {
             item_stream(seed, 0, "test/scaffold-droop", u64::from(k))
         });
-        let spec = ClusterSpec::random(center + Vec3::new(0.0, 0.05, 0.06), cfg, &mut item_stream(seed, 0, "test/spec", 0));
+        let spec =
+            ClusterSpec::random(center + Vec3::new(0.0, 0.05, 0.06), cfg, &mut item_stream(seed, 0, "test/spec", 0));
         (b, scaffold, spec)
     }
 
@@ -550,12 +596,17 @@ mod tests {
             // Internodes shorten towards the tip: the distal half is shorter than the proximal half.
             let l: Vec<f32> = shoot.path.windows(2).map(|w| w[0].distance(w[1])).collect();
             let half = n / 2;
-            let (prox, dist) = (l[..half].iter().sum::<f32>() / half as f32, l[n - half..].iter().sum::<f32>() / half as f32);
+            let (prox, dist) =
+                (l[..half].iter().sum::<f32>() / half as f32, l[n - half..].iter().sum::<f32>() / half as f32);
             assert!(dist < prox, "seed {seed}: internodes {l:?}");
             assert!(l.iter().all(|&x| x > 0.003 && x < 0.12), "seed {seed}: internodes {l:?}");
             // Not a straight tube: the nodes zigzag off the chord.
             let chord = end - shoot.path[0];
-            let off = shoot.path.iter().map(|p| (*p - shoot.path[0]).cross(chord).length() / chord.length()).fold(0.0, f32::max);
+            let off = shoot
+                .path
+                .iter()
+                .map(|p| (*p - shoot.path[0]).cross(chord).length() / chord.length())
+                .fold(0.0, f32::max);
             assert!(off > 0.005, "seed {seed}: the shoot is straight ({off} m off its chord)");
             assert!(is_non_increasing(&shoot.radii) && shoot.radii[0] <= SHOOT_RADIUS_MAX_M);
             // Pipe model: the shoot is thicker below a twig than the tip alone.
@@ -588,7 +639,8 @@ mod tests {
             for node in [n - 1, n - 2, n - 3] {
                 let p = shoot.path[node];
                 assert!(
-                    (before..m.num_triangles()).any(|f| m.triangles[f].iter().any(|&v| m.vertices[v as usize].distance(p) < 0.003)),
+                    (before..m.num_triangles())
+                        .any(|f| m.triangles[f].iter().any(|&v| m.vertices[v as usize].distance(p) < 0.003)),
                     "seed {seed}: no leaf at node {node}"
                 );
             }
@@ -643,7 +695,8 @@ mod tests {
     #[test]
     fn scaffold_droop_bends_the_tips_down() {
         let flat = SceneConfig { scaffold_droop_min_rad: 0.0, scaffold_droop_max_rad: 0.0, ..SceneConfig::default() };
-        let drooping = SceneConfig { scaffold_droop_min_rad: 0.5, scaffold_droop_max_rad: 0.5, ..SceneConfig::default() };
+        let drooping =
+            SceneConfig { scaffold_droop_min_rad: 0.5, scaffold_droop_max_rad: 0.5, ..SceneConfig::default() };
         for seed in 0..10 {
             let (_, a, _) = scaffold_and_spec(&flat, seed);
             let (_, b, _) = scaffold_and_spec(&drooping, seed);
@@ -666,7 +719,8 @@ mod tests {
         let m = &b.mesh;
         assert!(m.face_instance.iter().all(|&i| i == inst) && m.face_organ.iter().all(|&o| o == Organ::Leaf));
         let mats: std::collections::BTreeSet<u32> = m.face_material.iter().copied().collect();
-        let colours: std::collections::HashSet<[u8; 3]> = mats.iter().map(|&k| m.materials[k as usize].albedo_srgb).collect();
+        let colours: std::collections::HashSet<[u8; 3]> =
+            mats.iter().map(|&k| m.materials[k as usize].albedo_srgb).collect();
         assert_eq!(colours.len(), 2, "upper and lower sides have their own colours");
         let upper = colours.iter().filter(|c| crate::materials::LEAF_UPPER.contains(&Material::new(**c, 0.45))).count();
         let lower = colours.iter().filter(|c| crate::materials::LEAF_LOWER.contains(&Material::new(**c, 0.45))).count();
@@ -681,8 +735,12 @@ mod tests {
                 let Some(hit) = ray.cast(from, (c - from).normalize(), 1.0) else { continue };
                 let is_lower = lower_m.contains(&m.materials[m.face_material[hit.triangle as usize] as usize]);
                 let _ = mat;
-                if down && !is_lower { seen.0 += 1 }
-                if !down && is_lower { seen.1 += 1 }
+                if down && !is_lower {
+                    seen.0 += 1
+                }
+                if !down && is_lower {
+                    seen.1 += 1
+                }
             }
         }
         assert!(seen.0 > 0 && seen.1 > 0, "top seen from above {} times, underside from below {}", seen.0, seen.1);
@@ -697,7 +755,8 @@ mod tests {
         let faces = |o: Organ| (0..m.triangles.len()).filter(|&f| m.face_organ[f] == o).collect::<Vec<_>>();
         let (ground, wall) = (faces(Organ::Ground), faces(Organ::Background));
         assert!(!ground.is_empty() && !wall.is_empty());
-        let verts = |fs: &[usize]| fs.iter().flat_map(|&f| m.triangles[f]).map(|v| m.vertices[v as usize]).collect::<Vec<_>>();
+        let verts =
+            |fs: &[usize]| fs.iter().flat_map(|&f| m.triangles[f]).map(|v| m.vertices[v as usize]).collect::<Vec<_>>();
         // The floor lies at ground height under the tree region, the wall stands behind it up to canopy height.
         let g = verts(&ground);
         assert!(g.iter().all(|p| (p.z - cfg.ground_height_m).abs() < 0.05));

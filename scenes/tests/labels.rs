@@ -39,7 +39,9 @@ fn check_scene(scene: &Scene, what: &str) {
         let o = *organ_of.entry(inst).or_insert(organ);
         assert_eq!(o, organ, "{what}: instance {inst} is both {} and {}", o.name(), organ.name());
     }
-    for organ in [Organ::Ground, Organ::Background, Organ::Branch, Organ::Mfbb, Organ::FruitStalk, Organ::Fruit, Organ::Leaf] {
+    for organ in
+        [Organ::Ground, Organ::Background, Organ::Branch, Organ::Mfbb, Organ::FruitStalk, Organ::Fruit, Organ::Leaf]
+    {
         assert!(organ_of.values().any(|&o| o == organ), "{what}: no {} faces", organ.name());
     }
     // Targets: each object is claimed once, by one target, with the right organ.
@@ -85,7 +87,11 @@ fn check_scene(scene: &Scene, what: &str) {
         assert!(!ring.is_empty(), "{what}: target {}: no MFBB vertices along the cut segment", t.id);
         for &p in &ring {
             let (d, _) = to_segment(p, a, b);
-            assert!((d - t.mfbb_radius_m).abs() <= TOLERANCE_M, "{what}: target {} MFBB skin {d} m from the axis", t.id);
+            assert!(
+                (d - t.mfbb_radius_m).abs() <= TOLERANCE_M,
+                "{what}: target {} MFBB skin {d} m from the axis",
+                t.id
+            );
         }
         let mean = ring.iter().sum::<Vec3>() / ring.len() as f32;
         assert!(to_segment(mean, a, b).0 <= TOLERANCE_M, "{what}: target {} MFBB mesh off its centreline", t.id);

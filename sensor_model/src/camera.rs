@@ -451,8 +451,9 @@ mod tests {
 
     #[test]
     fn viewpoint_pixel_rays_and_projection_agree() {
-        let cam = PosedCamera::looking_at(DeviceCalibration::reference(), [0.0, 0.0, 0.5], [1.0, 0.0, 0.5], [0.0, 0.0, 1.0])
-            .expect("pose");
+        let cam =
+            PosedCamera::looking_at(DeviceCalibration::reference(), [0.0, 0.0, 0.5], [1.0, 0.0, 0.5], [0.0, 0.0, 1.0])
+                .expect("pose");
         assert_eq!(cam.image_size_px(), [640, 576]);
         for (u, v) in [(320.0f32, 288.0f32), (10.0, 20.0), (600.0, 500.0)] {
             let d = cam.pixel_ray_in_base(u, v).expect("ray");

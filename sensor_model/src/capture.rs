@@ -61,7 +61,11 @@ impl Capture {
             }
         }
         if !self.instance_gt.is_empty() && self.instance_gt.len() != depth_px {
-            return Err(SensorError::BufferSize { what: "instance_gt", expected: depth_px, found: self.instance_gt.len() });
+            return Err(SensorError::BufferSize {
+                what: "instance_gt",
+                expected: depth_px,
+                found: self.instance_gt.len(),
+            });
         }
         Ok(())
     }

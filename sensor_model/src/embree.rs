@@ -237,9 +237,16 @@ impl EmbreeRaycaster {
                 return Err(device_error(embree, "rtcNewGeometry"));
             }
             // Embree may read 16 bytes at the last vertex: its own buffers are padded for that.
-            let vb = (api.set_new_geometry_buffer)(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv) as *mut f32;
-            let ib = (api.set_new_geometry_buffer)(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, mesh.triangles.len())
-                as *mut u32;
+            let vb = (api.set_new_geometry_buffer)(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv)
+                as *mut f32;
+            let ib = (api.set_new_geometry_buffer)(
+                geometry,
+                RTC_BUFFER_TYPE_INDEX,
+                0,
+                RTC_FORMAT_UINT3,
+                12,
+                mesh.triangles.len(),
+            ) as *mut u32;
             if vb.is_null() || ib.is_null() {
                 (api.release_geometry)(geometry);
                 return Err(device_error(embree, "rtcSetNewGeometryBuffer"));
@@ -270,7 +277,8 @@ impl EmbreeRaycaster {
 
     /// First hit along `origin + t·dir_unit` for `0 ≤ t ≤ max_distance_m` (no back-face culling).
     pub fn cast(&self, origin: Vec3, dir_unit: Vec3, max_distance_m: f32) -> Option<RayHit> {
-        let mut context = RtcIntersectContext { flags: 0, filter: std::ptr::null(), inst_id: [RTC_INVALID_GEOMETRY_ID] };
+        let mut context =
+            RtcIntersectContext { flags: 0, filter: std::ptr::null(), inst_id: [RTC_INVALID_GEOMETRY_ID] };
         let mut rh = RtcRayHit {
             ray: RtcRay {
                 org: origin.to_array(),
@@ -282,7 +290,14 @@ impl EmbreeRaycaster {
                 id: 0,
                 flags: 0,
             },
-            hit: RtcHit { ng: [0.0; 3], u: 0.0, v: 0.0, prim_id: 0, geom_id: RTC_INVALID_GEOMETRY_ID, inst_id: [RTC_INVALID_GEOMETRY_ID] },
+            hit: RtcHit {
+                ng: [0.0; 3],
+                u: 0.0,
+                v: 0.0,
+                prim_id: 0,
+                geom_id: RTC_INVALID_GEOMETRY_ID,
+                inst_id: [RTC_INVALID_GEOMETRY_ID],
+            },
         };
         // SAFETY: the scene is committed; the structures have Embree 3's layout and alignment.
         unsafe { (self.embree.api.intersect1)(self.scene, &mut context, &mut rh) };
@@ -412,7 +427,12 @@ mod tests {
 
     fn two_triangles() -> SceneMesh {
         SceneMesh {
-            vertices: vec![Vec3::new(1.0, -1.0, -1.0), Vec3::new(1.0, 1.0, -1.0), Vec3::new(1.0, 1.0, 1.0), Vec3::new(1.0, -1.0, 1.0)],
+            vertices: vec![
+                Vec3::new(1.0, -1.0, -1.0),
+                Vec3::new(1.0, 1.0, -1.0),
+                Vec3::new(1.0, 1.0, 1.0),
+                Vec3::new(1.0, -1.0, 1.0),
+            ],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             ..SceneMesh::default()
         }
@@ -448,7 +468,8 @@ mod tests {
             return;
         }
         let e = EmbreeRaycaster::new(&two_triangles()).expect("embree scene");
-        let dirs: Vec<Vec3> = (0..37).map(|k| Vec3::new(1.0, k as f32 / 15.0 - 1.2, 0.3 - k as f32 / 40.0).normalize()).collect();
+        let dirs: Vec<Vec3> =
+            (0..37).map(|k| Vec3::new(1.0, k as f32 / 15.0 - 1.2, 0.3 - k as f32 / 40.0).normalize()).collect();
         let mut hits = vec![None; dirs.len()];
         for (d, h) in dirs.chunks(16).zip(hits.chunks_mut(16)) {
             e.cast_packet(Vec3::ZERO, d, 10.0, h);

@@ -129,10 +129,8 @@ impl FactoryCalibration {
         let (r720, r1080) = (ColorResolution::R720p, ColorResolution::R1080p);
         let [cw, ch] = r720.calibration_size_px();
         let [cw2, ch2] = r1080.calibration_size_px();
-        let focal_n = intersect(
-            focal_range_n(COLOR_720P_FOCAL_RANGE_PX, cw),
-            focal_range_n(COLOR_1080P_FOCAL_RANGE_PX, cw2),
-        );
+        let focal_n =
+            intersect(focal_range_n(COLOR_720P_FOCAL_RANGE_PX, cw), focal_range_n(COLOR_1080P_FOCAL_RANGE_PX, cw2));
         let color_fx_px = u(shrink(focal_n.map(|f| f * f64::from(cw)), COLOR_FOCAL_ASPECT_SPREAD_PX));
         let color_fy_px = color_fx_px + u([-COLOR_FOCAL_ASPECT_SPREAD_PX, COLOR_FOCAL_ASPECT_SPREAD_PX]);
         let color_cx_n = u(intersect(
@@ -165,28 +163,19 @@ impl FactoryCalibration {
         // Distortion: redraw (on fresh counter indices) until both lenses are monotonic.
         let (depth, color) = (1..=DISTORTION_ATTEMPTS)
             .map(|attempt| {
-                (
-                    perturb_distortion(&depth, &rng, attempt, 0),
-                    perturb_distortion(&color, &rng, attempt, 16),
-                )
+                (perturb_distortion(&depth, &rng, attempt, 0), perturb_distortion(&color, &rng, attempt, 16))
             })
             .find(|(d, c)| {
                 is_monotonic_within_max_radius(&nfov_lens(d)) && is_monotonic_within_max_radius(&color_720p_lens(c))
             })
             .unwrap_or((depth, color));
-        Self {
-            depth,
-            color,
-            color_from_depth,
-        }
+        Self { depth, color, color_from_depth }
     }
 
     /// The calibration of this device in depth mode `mode` with colour at `color_resolution`, by the SDK's
     /// crop-and-scale rule; the range is the mode's (0 and 0 for the passive-IR mode).
     pub fn for_modes(&self, mode: DepthMode, color_resolution: ColorResolution) -> DeviceCalibration {
-        let depth_lens = self
-            .depth
-            .to_lens(mode.calibration_size_px(), mode.crop_px(), mode.resolution_px());
+        let depth_lens = self.depth.to_lens(mode.calibration_size_px(), mode.crop_px(), mode.resolution_px());
         let color_lens = self.color.to_lens(
             color_resolution.calibration_size_px(),
             color_resolution.crop_px(),
@@ -303,53 +292,30 @@ mod tests {
         assert_eq!(reference.depth_lens, old_depth);
         let old_rotation = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), COLOR_FROM_DEPTH_ROTATION_X_RAD);
         assert_eq!(reference.color_from_depth.rotation, old_rotation);
-        assert_eq!(
-            reference.color_from_depth.translation.vector,
-            Vector3::from(COLOR_FROM_DEPTH_TRANSLATION_M)
-        );
+        assert_eq!(reference.color_from_depth.translation.vector, Vector3::from(COLOR_FROM_DEPTH_TRANSLATION_M));
         assert_eq!((reference.min_range_m, reference.max_range_m), (0.5, 3.86));
         assert!(is_monotonic_within_max_radius(&reference.depth_lens));
         assert!(is_monotonic_within_max_radius(&reference.color_lens));
         // A lens whose distortion turns back inside the radius is caught.
-        let folding = RationalLens {
-            k: [-0.5, 0.0, 0.0, 0.0, 0.0, 0.0],
-            p1: 0.0,
-            p2: 0.0,
-            ..reference.depth_lens
-        };
+        let folding = RationalLens { k: [-0.5, 0.0, 0.0, 0.0, 0.0, 0.0], p1: 0.0, p2: 0.0, ..reference.depth_lens };
         assert!(!is_monotonic_within_max_radius(&folding));
     }
 
     #[test]
     fn sampled_devices_lie_in_the_real_devices_ranges() {
-        let reference_fov = DeviceCalibration::reference()
-            .depth_lens
-            .field_of_view_rad()
-            .expect("fov")
-            .map(f64::to_degrees);
+        let reference_fov =
+            DeviceCalibration::reference().depth_lens.field_of_view_rad().expect("fov").map(f64::to_degrees);
         let mut fov_range = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
         for seed in 0..200u64 {
             let cal = DeviceCalibration::sample(DepthMode::NfovUnbinned, ColorResolution::R720p, seed);
             cal.validate().expect("valid");
             let d = &cal.depth_lens;
-            assert!(
-                within(DEPTH_FOCAL_RANGE_PX, d.fx) && within(DEPTH_FOCAL_RANGE_PX, d.fy),
-                "seed {seed}: {d:?}"
-            );
+            assert!(within(DEPTH_FOCAL_RANGE_PX, d.fx) && within(DEPTH_FOCAL_RANGE_PX, d.fy), "seed {seed}: {d:?}");
             assert!((d.fx - d.fy).abs() <= DEPTH_FOCAL_ASPECT_SPREAD_PX + 1e-9);
-            assert!(
-                within(DEPTH_CX_RANGE_PX, d.cx) && within(DEPTH_CY_RANGE_PX, d.cy),
-                "seed {seed}: {d:?}"
-            );
+            assert!(within(DEPTH_CX_RANGE_PX, d.cx) && within(DEPTH_CY_RANGE_PX, d.cy), "seed {seed}: {d:?}");
             let c = &cal.color_lens;
-            assert!(
-                within(COLOR_720P_FOCAL_RANGE_PX, c.fx) && within(COLOR_720P_FOCAL_RANGE_PX, c.fy),
-                "{c:?}"
-            );
-            assert!(
-                within(COLOR_720P_CX_RANGE_PX, c.cx) && within(COLOR_720P_CY_RANGE_PX, c.cy),
-                "{c:?}"
-            );
+            assert!(within(COLOR_720P_FOCAL_RANGE_PX, c.fx) && within(COLOR_720P_FOCAL_RANGE_PX, c.fy), "{c:?}");
+            assert!(within(COLOR_720P_CX_RANGE_PX, c.cx) && within(COLOR_720P_CY_RANGE_PX, c.cy), "{c:?}");
             let c1080 = cal.clone().with_color_resolution(ColorResolution::R1080p).color_lens;
             assert!(within(COLOR_1080P_FOCAL_RANGE_PX, c1080.fx) && within(COLOR_1080P_FOCAL_RANGE_PX, c1080.fy));
             assert!(
@@ -366,12 +332,7 @@ mod tests {
             }
             // The field of view stays the reference device's (73.1°×65.7° for the 640×576 crop) within 1.5°.
             let [h, v] = d.field_of_view_rad().expect("fov").map(f64::to_degrees);
-            fov_range = [
-                fov_range[0].min(h),
-                fov_range[1].max(h),
-                fov_range[2].min(v),
-                fov_range[3].max(v),
-            ];
+            fov_range = [fov_range[0].min(h), fov_range[1].max(h), fov_range[2].min(v), fov_range[3].max(v)];
             assert!(
                 (h - reference_fov[0]).abs() < 1.5 && (v - reference_fov[1]).abs() < 1.5,
                 "seed {seed}: {h}° × {v}°"
@@ -381,11 +342,7 @@ mod tests {
                 assert!((v - v_ref).abs() <= TRANSLATION_SPREAD_M + 1e-12, "seed {seed}: {t:?}");
             }
             let (roll, pitch, yaw) = cal.color_from_depth.rotation.euler_angles();
-            assert!(
-                within(ROTATION_X_RANGE_RAD, roll),
-                "seed {seed}: roll {}°",
-                roll.to_degrees()
-            );
+            assert!(within(ROTATION_X_RANGE_RAD, roll), "seed {seed}: roll {}°", roll.to_degrees());
             assert!(pitch.abs() <= TILT_SPREAD_RAD + 1e-9 && yaw.abs() <= TILT_SPREAD_RAD + 1e-9);
             // The depth axis still points down in the colour frame, 5–6° off the colour axis.
             let axis = cal.color_from_depth.rotation * Vector3::z();
@@ -426,9 +383,7 @@ mod tests {
         }
         for r in ColorResolution::ALL {
             let direct = factory.for_modes(DepthMode::NfovUnbinned, r);
-            let rebuilt = factory
-                .for_modes(DepthMode::NfovUnbinned, ColorResolution::R720p)
-                .with_color_resolution(r);
+            let rebuilt = factory.for_modes(DepthMode::NfovUnbinned, ColorResolution::R720p).with_color_resolution(r);
             let (a, b) = (direct.color_lens, rebuilt.color_lens);
             assert_eq!((a.width, a.height), (b.width, b.height));
             assert!(

@@ -130,8 +130,7 @@ fn sin_cos_approx(theta: f64) -> (f64, f64) {
     let s = r
         * (1.0
             + r2 * (-1.0 / 6.0
-                + r2 * (1.0 / 120.0
-                    + r2 * (-1.0 / 5_040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
+                + r2 * (1.0 / 120.0 + r2 * (-1.0 / 5_040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
     // Quadrant q: (sin, cos) = (s, c), (c, −s), (−s, −c), (−c, s); written as selects so it vectorises.
     let odd = q & 1 != 0;
     let (sin, cos) = (if odd { c } else { s }, if odd { -s } else { c });
@@ -163,7 +162,10 @@ mod tests {
             let mean = pairs.iter().map(|p| p[c]).sum::<f64>() / n as f64;
             let var = pairs.iter().map(|p| (p[c] - mean).powi(2)).sum::<f64>() / n as f64;
             let kurt = pairs.iter().map(|p| (p[c] - mean).powi(4)).sum::<f64>() / n as f64 / (var * var);
-            assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.01 && (kurt - 3.0).abs() < 0.05, "{c}: {mean} {var} {kurt}");
+            assert!(
+                mean.abs() < 0.01 && (var - 1.0).abs() < 0.01 && (kurt - 3.0).abs() < 0.05,
+                "{c}: {mean} {var} {kurt}"
+            );
             // The share beyond 2σ, against 2·(1 − Φ(2)) = 0.0455.
             let tail = pairs.iter().filter(|p| p[c].abs() > 2.0).count() as f64 / n as f64;
             assert!((tail - 0.0455).abs() < 0.002, "{c}: tail {tail}");

@@ -71,11 +71,7 @@ pub(crate) fn passive_ir_frame(
             };
             let rho = f64::from(material(mesh, h.triangle).nir_reflectance);
             let draw = random_noise.then(|| rng.normal_pair(k as u64, 0)[0]);
-            let instance = mesh
-                .face_instance
-                .get(h.triangle as usize)
-                .copied()
-                .unwrap_or(NO_INSTANCE);
+            let instance = mesh.face_instance.get(h.triangle as usize).copied().unwrap_or(NO_INSTANCE);
             (passive_ir_counts(rho, noise.ambient, draw), instance)
         })
         .unzip();
@@ -96,10 +92,7 @@ mod tests {
     fn two_tone_wall(left_rho: f32, right_rho: f32) -> SceneMesh {
         let mut mesh = SceneMesh::new();
         for (x0, x1, rho, instance) in [(-20.0, 0.0, left_rho, 1), (0.0, 20.0, right_rho, 2)] {
-            let m = mesh.add_material(Material {
-                albedo_srgb: [128, 128, 128],
-                nir_reflectance: rho,
-            });
+            let m = mesh.add_material(Material { albedo_srgb: [128, 128, 128], nir_reflectance: rho });
             let v = [
                 Vec3::new(x0, -20.0, 1.5),
                 Vec3::new(x1, -20.0, 1.5),
@@ -112,10 +105,7 @@ mod tests {
     }
 
     fn passive_camera() -> PosedCamera {
-        PosedCamera::new(
-            DeviceCalibration::reference_for_mode(DepthMode::PassiveIr),
-            Isometry3::identity(),
-        )
+        PosedCamera::new(DeviceCalibration::reference_for_mode(DepthMode::PassiveIr), Isometry3::identity())
     }
 
     #[test]
@@ -126,13 +116,7 @@ mod tests {
         let sun = Vec3::new(0.0, 0.0, -1.0);
         let capture = Renderer::render(&renderer, &mesh, &camera, &NoiseConfig::indoor(), sun, 3, 0).expect("render");
         capture.validate().expect("sizes");
-        assert_eq!(
-            (
-                camera.calibration.depth_lens.width,
-                camera.calibration.depth_lens.height
-            ),
-            (1024, 1024)
-        );
+        assert_eq!((camera.calibration.depth_lens.width, camera.calibration.depth_lens.height), (1024, 1024));
         assert!(capture.depth_mm.iter().all(|&d| d == 0), "passive IR measures no depth");
         assert_eq!(capture.valid_depth_pixels(), 0);
         // Left and right halves of the middle row (away from the seam and the lens's edge).
@@ -142,20 +126,13 @@ mod tests {
         let mean = |v: &[u16]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;
         let (dark_mean, bright_mean) = (mean(dark), mean(bright));
         println!("passive IR indoor: ρ 0.1 → {dark_mean:.1}, ρ 0.6 → {bright_mean:.1} counts");
-        assert!(
-            dark.iter().all(|&x| x > 0) && bright.iter().all(|&x| x > 0),
-            "lit by ambient everywhere"
-        );
+        assert!(dark.iter().all(|&x| x > 0) && bright.iter().all(|&x| x > 0), "lit by ambient everywhere");
         let expected = |rho: f64| passive_ir_counts(rho, Ambient::Indoor, None) as f64;
         assert!((dark_mean - expected(0.1)).abs() < 2.0 && (bright_mean - expected(0.6)).abs() < 2.0);
         assert!(bright_mean > 5.0 * dark_mean, "darker surfaces read darker");
         // Shot noise: the bright half is not flat, with about the expected spread.
-        let sd = (bright
-            .iter()
-            .map(|&x| (f64::from(x) - bright_mean).powi(2))
-            .sum::<f64>()
-            / bright.len() as f64)
-            .sqrt();
+        let sd =
+            (bright.iter().map(|&x| (f64::from(x) - bright_mean).powi(2)).sum::<f64>() / bright.len() as f64).sqrt();
         let sigma = (expected(0.6) / PASSIVE_IR_ELECTRONS_PER_COUNT).sqrt();
         assert!(sd > 0.6 * sigma && sd < 1.4 * sigma, "sd {sd} vs σ {sigma}");
         assert_eq!(capture.instance_gt[512 * w + 300], 1);
@@ -179,7 +156,10 @@ mod tests {
         let gpu = match crate::WgpuRenderer::new(&mesh) {
             Ok(gpu) => gpu,
             Err(crate::error::SensorError::NoGpuAdapter { reason }) => {
-                assert!(std::env::var_os("CI").is_none(), "no wgpu adapter on CI ({reason}): .ci/run installs lavapipe");
+                assert!(
+                    std::env::var_os("CI").is_none(),
+                    "no wgpu adapter on CI ({reason}): .ci/run installs lavapipe"
+                );
                 eprintln!("skipped: no wgpu adapter (install mesa-vulkan-drivers for lavapipe)");
                 return;
             }
@@ -191,11 +171,7 @@ mod tests {
         let (d_cpu, ir_cpu) = cpu.render_depth(&mesh, &camera, &noise, 5, 0);
         assert!(d_gpu.iter().all(|&d| d == 0) && d_cpu.iter().all(|&d| d == 0));
         let same = ir_gpu.iter().zip(&ir_cpu).filter(|(a, b)| a == b).count();
-        assert!(
-            same as f64 > 0.99 * ir_cpu.len() as f64,
-            "{same} of {} pixels agree",
-            ir_cpu.len()
-        );
+        assert!(same as f64 > 0.99 * ir_cpu.len() as f64, "{same} of {} pixels agree", ir_cpu.len());
     }
 
     #[test]
@@ -217,10 +193,7 @@ mod tests {
         assert_eq!(passive_ir_counts(0.5, Ambient::None, Some(3.0)), 0);
         let noisy = passive_ir_counts(0.5, Ambient::Indoor, Some(1.0));
         let sigma = (f64::from(bright) / PASSIVE_IR_ELECTRONS_PER_COUNT).sqrt();
-        assert!(
-            (f64::from(noisy) - f64::from(bright) - sigma).abs() <= 1.0,
-            "{noisy} vs {bright} + {sigma}"
-        );
+        assert!((f64::from(noisy) - f64::from(bright) - sigma).abs() <= 1.0, "{noisy} vs {bright} + {sigma}");
         assert_eq!(passive_ir_counts(1.0, Ambient::Sunlight, Some(1e9)), 65535);
     }
 }

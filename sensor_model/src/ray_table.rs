@@ -71,8 +71,7 @@ impl RayTableCache {
                 }
             }
         });
-        let dirs: Vec<Vec3> =
-            xy.par_iter().map(|&p| if p[0].is_nan() { Vec3::NAN } else { camera_ray(p) }).collect();
+        let dirs: Vec<Vec3> = xy.par_iter().map(|&p| if p[0].is_nan() { Vec3::NAN } else { camera_ray(p) }).collect();
         let entry = (*lens, Arc::new(dirs), Arc::new(xy));
         if let Ok(mut tables) = self.tables.lock() {
             if tables.len() >= RAY_TABLE_CACHE_LEN {

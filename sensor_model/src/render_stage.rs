@@ -76,12 +76,8 @@ pub(crate) struct Primary {
 
 impl Primary {
     /// A pixel outside the illumination mask or the lens's valid radius.
-    pub const UNLIT: Primary = Primary {
-        sample: SubSample::at_range(f32::NAN, 0.0, 0.0),
-        z_m: f32::NAN,
-        cos_axis: 1.0,
-        triangle: u32::MAX,
-    };
+    pub const UNLIT: Primary =
+        Primary { sample: SubSample::at_range(f32::NAN, 0.0, 0.0), z_m: f32::NAN, cos_axis: 1.0, triangle: u32::MAX };
 
     /// The primary of a lit pixel whose centre ray `dir_cam` (camera frame, unit) returned `sample` from
     /// `triangle`.
@@ -375,7 +371,11 @@ pub(crate) fn color_image(
                     let index = mesh.face_material.get(hit.triangle as usize).map_or(fallback, |&i| i as usize);
                     let (linear, no_sun) = palette[index.min(fallback)];
                     let sun_term = band.sun_terms[m];
-                    if sun_term == 0.0 { no_sun } else { shade_linear(linear, sun_term) }
+                    if sun_term == 0.0 {
+                        no_sun
+                    } else {
+                        shade_linear(linear, sun_term)
+                    }
                 }
             };
             if sigma > 0.0 {

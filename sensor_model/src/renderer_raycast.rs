@@ -82,7 +82,11 @@ pub(crate) fn check_mesh_labels(mesh: &SceneMesh, num_triangles: usize) -> Resul
 }
 
 /// The checks of [`Renderer::render`] shared by the renderers: the mesh, the calibration and the pose.
-pub(crate) fn check_render_inputs(mesh: &SceneMesh, num_triangles: usize, camera: &PosedCamera) -> Result<(), SensorError> {
+pub(crate) fn check_render_inputs(
+    mesh: &SceneMesh,
+    num_triangles: usize,
+    camera: &PosedCamera,
+) -> Result<(), SensorError> {
     check_mesh_labels(mesh, num_triangles)?;
     camera.calibration.validate()?;
     if !isometry_is_finite(&camera.base_from_depth) {

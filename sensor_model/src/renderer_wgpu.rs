@@ -69,11 +69,11 @@ use wgpu::util::DeviceExt;
 
 use crate::camera::{isometry_is_finite, PosedCamera};
 use crate::capture::{Capture, NO_INSTANCE};
+use crate::color::SHADOW_RAY_LENGTH_M;
 use crate::error::SensorError;
 use crate::lens::RationalLens;
 use crate::passive_ir;
 use crate::ray_table::RayTableCache;
-use crate::color::SHADOW_RAY_LENGTH_M;
 use crate::render_stage::{self, Primary, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::renderer_raycast::{check_mesh_labels, check_render_inputs, Renderer};
 use crate::tof::{NoiseConfig, TofModel};
@@ -565,7 +565,13 @@ impl WgpuRenderer {
 
     /// Draws every face through `pipeline` (the camera's or the sun's vertex stage) into a new `width × height`
     /// R32Uint visibility buffer (face + 1, 0 = nothing) with a reversed-z depth test, and returns its view.
-    fn raster_pass(&self, pipeline: &wgpu::RenderPipeline, uniform: &ViewUniform, width: u32, height: u32) -> wgpu::TextureView {
+    fn raster_pass(
+        &self,
+        pipeline: &wgpu::RenderPipeline,
+        uniform: &ViewUniform,
+        width: u32,
+        height: u32,
+    ) -> wgpu::TextureView {
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let texture = |label, format, usage| {
             self.device.create_texture(&wgpu::TextureDescriptor {
@@ -584,7 +590,8 @@ impl WgpuRenderer {
             wgpu::TextureFormat::R32Uint,
             wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
         );
-        let depth = texture("visibility depth", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let depth =
+            texture("visibility depth", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let faces_view = faces.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
         let uniform_buffer = self.uniform_buffer(uniform);
@@ -602,7 +609,10 @@ impl WgpuRenderer {
                     depth_slice: None,
                     resolve_target: None,
                     // 0 = no face (faces are stored + 1).
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &depth_view,
@@ -628,7 +638,13 @@ impl WgpuRenderer {
     /// has none), from an orthographic raster along the sun: each shadow ray projects to one point of it, and
     /// the faces stored in the texels around that point (the face nearest the sun in each) are intersected with
     /// the ray analytically, as the camera rays are.
-    fn sun_occlusion(&self, frame: &RayFrame, rays: &[Vec3], hits: &[Option<RayHit>], sun: Vec3) -> Result<Vec<bool>, SensorError> {
+    fn sun_occlusion(
+        &self,
+        frame: &RayFrame,
+        rays: &[Vec3],
+        hits: &[Option<RayHit>],
+        sun: Vec3,
+    ) -> Result<Vec<bool>, SensorError> {
         let queries: Vec<(usize, Vec3)> = hits
             .par_iter()
             .enumerate()
@@ -682,7 +698,12 @@ impl WgpuRenderer {
         });
         let bytes = 4 * u64::from(grid.items);
         let buffer = |label, usage| {
-            self.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes, usage, mapped_at_creation: false })
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: bytes,
+                usage,
+                mapped_at_creation: false,
+            })
         };
         let flags = buffer("shadow flags", wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC);
         let flags_read = buffer("shadow flags read-back", wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
@@ -716,12 +737,15 @@ impl WgpuRenderer {
         let grid = DispatchGrid::new(n, "dirs_cam")?;
         let counts = [grid.items, grid.row_items(), self.search_radius_texels, 0];
         let uniform = ViewUniform { counts, ..raster.uniform };
-        let rays: Vec<[f32; 4]> = dirs_cam
-            .par_iter()
-            .map(|d| if d.is_nan() { [0.0; 4] } else { [d.x, d.y, d.z, 1.0] })
-            .collect();
+        let rays: Vec<[f32; 4]> =
+            dirs_cam.par_iter().map(|d| if d.is_nan() { [0.0; 4] } else { [d.x, d.y, d.z, 1.0] }).collect();
         let storage = |label, bytes: u64, usage| {
-            self.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes, usage, mapped_at_creation: false })
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: bytes,
+                usage,
+                mapped_at_creation: false,
+            })
         };
         let ray_buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("resolve rays"),
@@ -748,7 +772,12 @@ impl WgpuRenderer {
                 wgpu::BindGroupEntry { binding: 5, resource: faces.as_entire_binding() },
             ],
         });
-        self.dispatch(&self.resolve_pipeline, &bind_group, grid, &[(&hits, &hits_read, hit_bytes), (&faces, &faces_read, face_bytes)]);
+        self.dispatch(
+            &self.resolve_pipeline,
+            &bind_group,
+            grid,
+            &[(&hits, &hits_read, hit_bytes), (&faces, &faces_read, face_bytes)],
+        );
         let hit_words: Vec<[f32; 4]> = self.read_back(&hits_read)?;
         let face_ids: Vec<u32> = self.read_back(&faces_read)?;
         self.take_gpu_errors()?;
@@ -956,7 +985,8 @@ mod tests {
 
     /// Share of the pixels valid in both depth images that agree within `tolerance_mm`, and the counts.
     fn agreement(a: &[u16], b: &[u16], tolerance_mm: u16) -> (f64, usize, usize) {
-        let both: Vec<(u16, u16)> = a.iter().zip(b).filter(|(x, y)| **x != 0 && **y != 0).map(|(x, y)| (*x, *y)).collect();
+        let both: Vec<(u16, u16)> =
+            a.iter().zip(b).filter(|(x, y)| **x != 0 && **y != 0).map(|(x, y)| (*x, *y)).collect();
         let close = both.iter().filter(|(x, y)| x.abs_diff(*y) <= tolerance_mm).count();
         let only_one = a.iter().zip(b).filter(|(x, y)| (**x == 0) != (**y == 0)).count();
         (close as f64 / both.len().max(1) as f64, both.len(), only_one)
@@ -1003,7 +1033,8 @@ mod tests {
         let cpu = RaycastRenderer::new(&scene.mesh).expect("ray caster");
         let rgb_cpu = cpu.render_color(&scene.mesh, &camera, &noise, scene.sun_direction, 11, 1);
         let px = rgb_cpu.len() / 3;
-        let same = (0..px).filter(|&k| (0..3).all(|c| rgb_cpu[3 * k + c].abs_diff(a.color_rgb[3 * k + c]) <= 1)).count();
+        let same =
+            (0..px).filter(|&k| (0..3).all(|c| rgb_cpu[3 * k + c].abs_diff(a.color_rgb[3 * k + c]) <= 1)).count();
         println!("colour: {:.3} % of pixels within 1 DN of the ray caster's", 100.0 * same as f64 / px as f64);
         assert!(same as f64 > 0.98 * px as f64, "colour agrees on only {same} of {px} pixels");
         // The checked entry point refuses another mesh, as the ray caster's does.
@@ -1084,4 +1115,3 @@ mod tests {
         );
     }
 }
-

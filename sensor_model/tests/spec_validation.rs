@@ -220,14 +220,16 @@ fn sampled_devices_wall_errors_stay_within_spec_and_read_their_own_bias() {
                 let case = format!("device {seed} ρ {rho} z {z_m}");
                 if !(e.valid_share > 0.3 && e.sigma_mm <= 17.0 && e.bias_mm.abs() <= bias_bound_mm) {
                     let valid = 100.0 * e.valid_share;
-                    failures.push(format!("{case}: σ {:.2} mm, bias {:+.2} mm, {valid:.1} % valid", e.sigma_mm, e.bias_mm));
+                    failures
+                        .push(format!("{case}: σ {:.2} mm, bias {:+.2} mm, {valid:.1} % valid", e.sigma_mm, e.bias_mm));
                 }
                 // Sampling error of the mean: σ over √(valid pixel-frames), plus DEPTH16's 1 mm rounding.
                 let n = e.valid_share * (region.len() as f64) * f64::from(FRAMES);
                 let tolerance_mm = 4.0 * e.sigma_mm / n.max(1.0).sqrt() + 0.05;
                 if !((e.bias_mm - field_mm).abs() <= tolerance_mm) {
                     let bias = e.bias_mm;
-                    failures.push(format!("{case}: bias {bias:+.2} mm, its field {field_mm:+.2} mm (± {tolerance_mm:.2})"));
+                    failures
+                        .push(format!("{case}: bias {bias:+.2} mm, its field {field_mm:+.2} mm (± {tolerance_mm:.2})"));
                 }
             }
         }
@@ -323,7 +325,8 @@ fn nfov_field_of_illumination_is_75_by_65_deg() {
     let lens = DeviceCalibration::reference().depth_lens;
     let (w, h) = (f64::from(lens.width), f64::from(lens.height));
     let mid_row = 0.5 * h - 0.5;
-    let [left, right] = [sensor_model::mask::NFOV_HEXAGON_VERTICES_FRAC[5][0], sensor_model::mask::NFOV_HEXAGON_VERTICES_FRAC[2][0]];
+    let [left, right] =
+        [sensor_model::mask::NFOV_HEXAGON_VERTICES_FRAC[5][0], sensor_model::mask::NFOV_HEXAGON_VERTICES_FRAC[2][0]];
     let horizontal = angle_between_pixels_deg(&lens, [left * w - 0.5, mid_row], [right * w - 0.5, mid_row]);
     let vertical = angle_between_pixels_deg(&lens, [lens.cx, -0.5], [lens.cx, h - 0.5]);
     let _ = writeln!(out, "NFOV field of illumination (mask hexagon): {horizontal:.2}° × {vertical:.2}°");

@@ -238,14 +238,9 @@ impl Arm {
     /// unless there are six joints, and [`ArmError::NonFinite`], [`ArmError::InvalidLimits`],
     /// [`ArmError::InvalidSpeed`] for bad values.
     pub fn from_toml_str(text: &str) -> Result<Arm, ArmError> {
-        let file: ArmFile = toml::from_str(text).map_err(|e| ArmError::Parse {
-            message: e.to_string(),
-        })?;
+        let file: ArmFile = toml::from_str(text).map_err(|e| ArmError::Parse { message: e.to_string() })?;
         if file.joints.len() != N_JOINTS {
-            return Err(ArmError::JointCount {
-                found: file.joints.len(),
-                expected: N_JOINTS,
-            });
+            return Err(ArmError::JointCount { found: file.joints.len(), expected: N_JOINTS });
         }
         let mut arm = Arm {
             joints: Vec::with_capacity(N_JOINTS),
@@ -264,12 +259,7 @@ impl Arm {
                 ("max_speed_deg_s", j.max_speed_deg_s),
             ];
             if let Some((field, value)) = fields.iter().find(|(_, v)| !v.is_finite()) {
-                return Err(ArmError::NonFinite {
-                    joint: i,
-                    name: j.name,
-                    field,
-                    value: *value,
-                });
+                return Err(ArmError::NonFinite { joint: i, name: j.name, field, value: *value });
             }
             if j.lower_limit_rad >= j.upper_limit_rad {
                 return Err(ArmError::InvalidLimits {
@@ -280,11 +270,7 @@ impl Arm {
                 });
             }
             if j.max_speed_deg_s <= 0.0 {
-                return Err(ArmError::InvalidSpeed {
-                    joint: i,
-                    name: j.name,
-                    speed_deg_s: j.max_speed_deg_s,
-                });
+                return Err(ArmError::InvalidSpeed { joint: i, name: j.name, speed_deg_s: j.max_speed_deg_s });
             }
             arm.lower_limits_rad[i] = j.lower_limit_rad;
             arm.upper_limits_rad[i] = j.upper_limit_rad;
@@ -306,9 +292,8 @@ impl Arm {
     /// [`ArmError::Urdf`] when the file cannot be read, and those of [`Arm::from_urdf_str`].
     pub fn from_urdf(path: impl AsRef<std::path::Path>) -> Result<Arm, ArmError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| ArmError::Urdf {
-            reason: format!("cannot read {}: {e}", path.display()),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ArmError::Urdf { reason: format!("cannot read {}: {e}", path.display()) })?;
         Arm::from_urdf_str(&text)
     }
 
@@ -328,18 +313,11 @@ impl Arm {
     pub fn from_urdf_str(text: &str) -> Result<Arm, ArmError> {
         let chain = crate::urdf::UrdfChain::parse(text)?;
         if chain.joints.len() != N_JOINTS {
-            return Err(ArmError::JointCount {
-                found: chain.joints.len(),
-                expected: N_JOINTS,
-            });
+            return Err(ArmError::JointCount { found: chain.joints.len(), expected: N_JOINTS });
         }
         let dh = chain.to_dh()?;
-        let mut arm = Arm {
-            joints: dh,
-            lower_limits_rad: [0.0; 6],
-            upper_limits_rad: [0.0; 6],
-            max_speed_rad_s: [0.0; 6],
-        };
+        let mut arm =
+            Arm { joints: dh, lower_limits_rad: [0.0; 6], upper_limits_rad: [0.0; 6], max_speed_rad_s: [0.0; 6] };
         for (i, j) in chain.joints.iter().enumerate() {
             if j.lower_rad >= j.upper_rad {
                 return Err(ArmError::InvalidLimits {
@@ -385,9 +363,7 @@ impl Arm {
         self.joints
             .iter()
             .zip(q_rad)
-            .fold(Isometry3::identity(), |base_from_prev, (joint, &q)| {
-                base_from_prev * joint.prev_from_this(q)
-            })
+            .fold(Isometry3::identity(), |base_from_prev, (joint, &q)| base_from_prev * joint.prev_from_this(q))
     }
 
     /// The geometric Jacobian at `q_rad`, in the base frame: rows 0–2 map joint rates (rad/s) to the
@@ -477,9 +453,7 @@ impl Arm {
         let goal_finite = base_from_flange_goal.translation.vector.iter().all(|v| v.is_finite())
             && base_from_flange_goal.rotation.coords.iter().all(|v| v.is_finite());
         if !goal_finite {
-            return Err(ArmError::NonFiniteInput {
-                what: "IK goal base_from_flange",
-            });
+            return Err(ArmError::NonFiniteInput { what: "IK goal base_from_flange" });
         }
         if !q_seed.iter().all(|v| v.is_finite()) {
             return Err(ArmError::NonFiniteInput { what: "IK seed" });
@@ -493,10 +467,7 @@ impl Arm {
             }
         }
         if !(opts.max_perturbation_rad >= 0.0 && opts.max_perturbation_rad.is_finite()) {
-            return Err(ArmError::InvalidOptions {
-                field: "max_perturbation_rad",
-                value: opts.max_perturbation_rad,
-            });
+            return Err(ArmError::InvalidOptions { field: "max_perturbation_rad", value: opts.max_perturbation_rad });
         }
 
         let seed = self.wrap_and_clamp(q_seed);
@@ -653,20 +624,11 @@ mod tests {
     fn bad_descriptions_are_errors() {
         assert!(matches!(Arm::from_toml_str("not toml ["), Err(ArmError::Parse { .. })));
         let five = AUBO_I5_TOML.rsplit_once("[[joints]]").map(|(head, _)| head).expect("has joints");
-        assert!(matches!(
-            Arm::from_toml_str(five),
-            Err(ArmError::JointCount { found: 5, expected: 6 })
-        ));
+        assert!(matches!(Arm::from_toml_str(five), Err(ArmError::JointCount { found: 5, expected: 6 })));
         let swapped = AUBO_I5_TOML.replacen("lower_limit_rad = -3.05", "lower_limit_rad = 3.5", 1);
-        assert!(matches!(
-            Arm::from_toml_str(&swapped),
-            Err(ArmError::InvalidLimits { joint: 0, .. })
-        ));
+        assert!(matches!(Arm::from_toml_str(&swapped), Err(ArmError::InvalidLimits { joint: 0, .. })));
         let nan = AUBO_I5_TOML.replacen("d_m = 0.122", "d_m = nan", 1);
-        assert!(matches!(
-            Arm::from_toml_str(&nan),
-            Err(ArmError::NonFinite { joint: 0, field: "d_m", .. })
-        ));
+        assert!(matches!(Arm::from_toml_str(&nan), Err(ArmError::NonFinite { joint: 0, field: "d_m", .. })));
         let slow = AUBO_I5_TOML.replacen("max_speed_deg_s = 150.0", "max_speed_deg_s = 0.0", 1);
         assert!(matches!(Arm::from_toml_str(&slow), Err(ArmError::InvalidSpeed { .. })));
     }
@@ -726,9 +688,7 @@ mod tests {
     fn unreachable_goal_is_an_error() {
         let arm = Arm::aubo_i5();
         let goal = Isometry3::translation(2.0, 0.0, 0.5);
-        let err = arm
-            .inverse_kinematics(&goal, &[0.0; 6], &IkOptions::default())
-            .expect_err("out of reach");
+        let err = arm.inverse_kinematics(&goal, &[0.0; 6], &IkOptions::default()).expect_err("out of reach");
         assert!(matches!(err, ArmError::IkNotConverged { attempts: 13, .. }), "{err}");
         let nan_goal = Isometry3::translation(f64::NAN, 0.0, 0.5);
         assert!(matches!(

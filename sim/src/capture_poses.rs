@@ -123,11 +123,7 @@ pub struct CapturePlanConfig {
 
 impl Default for CapturePlanConfig {
     fn default() -> Self {
-        Self {
-            standoff_m: 0.6,
-            side_angle_rad: std::f64::consts::FRAC_PI_4,
-            elevation_rad: 0.0,
-        }
+        Self { standoff_m: 0.6, side_angle_rad: std::f64::consts::FRAC_PI_4, elevation_rad: 0.0 }
     }
 }
 
@@ -213,13 +209,11 @@ pub fn nominal_camera_poses(
         .map(|&turn_rad| {
             let offset = Rotation3::from_axis_angle(&Vector3::z_axis(), turn_rad) * frontal_offset;
             // Validated config: the view line is never vertical (|elevation| ≤ 85°) nor zero-length.
-            look_at_upright(&(target_in_base + offset), &target_in_base).ok_or(
-                CapturePlanError::InvalidConfig {
-                    field: "elevation_rad",
-                    value: cfg.elevation_rad,
-                    expected: "|elevation| ≤ 85°",
-                },
-            )
+            look_at_upright(&(target_in_base + offset), &target_in_base).ok_or(CapturePlanError::InvalidConfig {
+                field: "elevation_rad",
+                value: cfg.elevation_rad,
+                expected: "|elevation| ≤ 85°",
+            })
         })
         .collect()
 }
@@ -249,11 +243,7 @@ pub fn plan_capture_poses(
             .inverse_kinematics(&base_from_flange, &seed, &opts)
             .map_err(|source| CapturePlanError::Unreachable { pose: name, source })?;
         seed = joints_rad;
-        poses.push(CapturePose {
-            name,
-            base_from_depth,
-            joints_rad,
-        });
+        poses.push(CapturePose { name, base_from_depth, joints_rad });
     }
     Ok(poses)
 }
@@ -271,10 +261,7 @@ mod tests {
     #[test]
     fn views_are_at_standoff_look_at_target_and_are_upright() {
         for elevation_rad in [0.0, 0.3] {
-            let cfg = CapturePlanConfig {
-                elevation_rad,
-                ..CapturePlanConfig::default()
-            };
+            let cfg = CapturePlanConfig { elevation_rad, ..CapturePlanConfig::default() };
             let target = default_target();
             let cams = nominal_camera_poses(target, &cfg).expect("valid");
             assert_eq!(cams.len(), 3);
@@ -313,23 +300,11 @@ mod tests {
     fn bad_config_and_target_are_errors() {
         let target = default_target();
         for cfg in [
-            CapturePlanConfig {
-                standoff_m: 0.0,
-                ..CapturePlanConfig::default()
-            },
-            CapturePlanConfig {
-                side_angle_rad: f64::NAN,
-                ..CapturePlanConfig::default()
-            },
-            CapturePlanConfig {
-                elevation_rad: 1.56,
-                ..CapturePlanConfig::default()
-            },
+            CapturePlanConfig { standoff_m: 0.0, ..CapturePlanConfig::default() },
+            CapturePlanConfig { side_angle_rad: f64::NAN, ..CapturePlanConfig::default() },
+            CapturePlanConfig { elevation_rad: 1.56, ..CapturePlanConfig::default() },
         ] {
-            assert!(matches!(
-                nominal_camera_poses(target, &cfg),
-                Err(CapturePlanError::InvalidConfig { .. })
-            ));
+            assert!(matches!(nominal_camera_poses(target, &cfg), Err(CapturePlanError::InvalidConfig { .. })));
         }
         assert!(matches!(
             nominal_camera_poses(Point3::new(f64::NAN, 0.0, 0.0), &CapturePlanConfig::default()),
@@ -377,10 +352,7 @@ mod tests {
                     );
                     let [s_min, s_max] = REACHABLE_STANDOFF_RANGE_M;
                     for standoff_m in [s_min, 0.5 * (s_min + s_max), s_max] {
-                        let cfg = CapturePlanConfig {
-                            standoff_m,
-                            ..CapturePlanConfig::default()
-                        };
+                        let cfg = CapturePlanConfig { standoff_m, ..CapturePlanConfig::default() };
                         let poses = plan_capture_poses(&arm, target, &flange_from_depth, &cfg)
                             .unwrap_or_else(|e| panic!("target {target}, standoff {standoff_m}: {e}"));
                         assert_eq!(poses.len(), 3);
@@ -402,10 +374,7 @@ mod tests {
     #[test]
     fn standoff_0_8_m_is_out_of_reach_at_the_default_target() {
         // The frontal view's wrist point falls inside the 0.1215 m cylinder about joint 1.
-        let cfg = CapturePlanConfig {
-            standoff_m: 0.8,
-            ..CapturePlanConfig::default()
-        };
+        let cfg = CapturePlanConfig { standoff_m: 0.8, ..CapturePlanConfig::default() };
         let err = plan_capture_poses(&Arm::aubo_i5(), default_target(), &nominal_flange_from_depth(), &cfg)
             .expect_err("0.8 m is beyond the AUBO i5 for this mount");
         assert!(matches!(err, CapturePlanError::Unreachable { .. }), "{err}");

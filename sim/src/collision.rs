@@ -532,7 +532,13 @@ pub struct MotionReport {
 /// [`ArmCollisionModel::reach_beyond_joint_m`] — no point of the model more than
 /// `opts.max_cartesian_step_m` per step; at least 1.
 #[must_use]
-pub fn motion_steps(arm: &Arm, model: &ArmCollisionModel, from_rad: &[f64; 6], to_rad: &[f64; 6], opts: &MotionCheckOptions) -> usize {
+pub fn motion_steps(
+    arm: &Arm,
+    model: &ArmCollisionModel,
+    from_rad: &[f64; 6],
+    to_rad: &[f64; 6],
+    opts: &MotionCheckOptions,
+) -> usize {
     let mut largest = 0.0f64;
     let mut sweep_m = 0.0;
     for i in 0..N_JOINTS {
@@ -543,7 +549,11 @@ pub fn motion_steps(arm: &Arm, model: &ArmCollisionModel, from_rad: &[f64; 6], t
     let by_joint = largest / opts.max_joint_step_rad.max(1e-6);
     let by_point = sweep_m / opts.max_cartesian_step_m.max(1e-6);
     let steps = by_joint.max(by_point).ceil();
-    if steps.is_finite() { (steps as usize).max(1) } else { 1 }
+    if steps.is_finite() {
+        (steps as usize).max(1)
+    } else {
+        1
+    }
 }
 
 /// Checks the straight joint-space motion `from_rad → to_rad` — the path of [`crate::timing::JointMove`],
@@ -628,12 +638,18 @@ pub(crate) mod tests {
             })
             .collect();
         let faces = [
-            [0, 2, 1], [1, 2, 3], // −z
-            [4, 5, 6], [5, 7, 6], // +z
-            [0, 1, 4], [1, 5, 4], // −y
-            [2, 6, 3], [3, 6, 7], // +y
-            [0, 4, 2], [2, 4, 6], // −x
-            [1, 3, 5], [3, 7, 5], // +x
+            [0, 2, 1],
+            [1, 2, 3], // −z
+            [4, 5, 6],
+            [5, 7, 6], // +z
+            [0, 1, 4],
+            [1, 5, 4], // −y
+            [2, 6, 3],
+            [3, 6, 7], // +y
+            [0, 4, 2],
+            [2, 4, 6], // −x
+            [1, 3, 5],
+            [3, 7, 5], // +x
         ];
         mesh.add_part(&corners, &faces, organ, instance, material);
         instance
@@ -707,7 +723,10 @@ pub(crate) mod tests {
         assert_eq!((canopy.num_obstacle_faces(), canopy.num_soft_faces()), (12, 0));
         let r = check_configuration(&arm, &model(), &canopy, &READY_JOINTS_RAD);
         assert!(r.colliding);
-        assert!(r.hits.iter().any(|h| h.part == "upper_arm" && h.organ == Organ::Branch && h.instance == branch), "{r:?}");
+        assert!(
+            r.hits.iter().any(|h| h.part == "upper_arm" && h.organ == Organ::Branch && h.instance == branch),
+            "{r:?}"
+        );
         assert_eq!(r.min_clearance_m, Some(0.0));
 
         // A leaf in the same place is a contact, not a collision.
@@ -721,7 +740,12 @@ pub(crate) mod tests {
         let mut mesh = SceneMesh::new();
         let fruit = add_box(&mut mesh, v(mid), Vec3::splat(0.015), Organ::Fruit);
         let exempt = BTreeSet::from([fruit]);
-        let r = check_configuration(&arm, &model(), &CanopyCollider::with_exempt_instances(&mesh, &exempt), &READY_JOINTS_RAD);
+        let r = check_configuration(
+            &arm,
+            &model(),
+            &CanopyCollider::with_exempt_instances(&mesh, &exempt),
+            &READY_JOINTS_RAD,
+        );
         assert!(!r.colliding);
     }
 
@@ -755,7 +779,8 @@ pub(crate) mod tests {
         let mut mid = READY_JOINTS_RAD;
         mid[0] += 0.3;
         // A thin twig (2 cm) where the camera passes half-way, far from both end poses.
-        let cam_mid = arm.forward_kinematics(&mid) * nominal_flange_from_depth() * nalgebra::Point3::new(0.0, 0.0, -0.06);
+        let cam_mid =
+            arm.forward_kinematics(&mid) * nominal_flange_from_depth() * nalgebra::Point3::new(0.0, 0.0, -0.06);
         let mut mesh = SceneMesh::new();
         add_box(&mut mesh, v(cam_mid), Vec3::new(0.01, 0.01, 0.2), Organ::Branch);
         let canopy = CanopyCollider::new(&mesh);

@@ -92,7 +92,8 @@ impl EndEffector {
     /// The jaw volumes in the jaw frame: `(centre, half-extents)` of the swept blades and of the jaw body.
     fn volumes(&self) -> [(Vec3, Vec3); 2] {
         let [body_len, body_width, body_height] = self.jaw_body_size_m;
-        let blades = (Vec3::ZERO, Vec3::new(self.footprint_half_m().x, self.footprint_half_m().y, 0.5 * self.blade_thickness_m));
+        let blades =
+            (Vec3::ZERO, Vec3::new(self.footprint_half_m().x, self.footprint_half_m().y, 0.5 * self.blade_thickness_m));
         let body = (
             Vec3::new(-0.5 * self.blade_length_m - 0.5 * body_len, 0.0, 0.0),
             Vec3::new(0.5 * body_len, 0.5 * body_width, 0.5 * body_height),
@@ -135,9 +136,9 @@ impl JawFrame {
         }
         let stem = match request.stem_axis_in_base {
             None => Vec3::Z,
-            Some(s) => s.try_normalize().ok_or_else(|| CutError::InvalidRequest {
-                reason: format!("stem axis {s} is zero or not finite"),
-            })?,
+            Some(s) => s
+                .try_normalize()
+                .ok_or_else(|| CutError::InvalidRequest { reason: format!("stem axis {s} is zero or not finite") })?,
         };
         let on_plane = |d: Vec3| (d - stem * d.dot(stem)).try_normalize();
         let approach = [p, Vec3::X, Vec3::Y]
@@ -267,8 +268,10 @@ fn nearest_target(targets: &[Target], p: Vec3) -> &Target {
 /// The vertices of face `f`, or `None` when an index is out of range (a malformed mesh never panics).
 fn face_vertices(mesh: &SceneMesh, f: usize) -> Option<[Vec3; 3]> {
     let t = mesh.triangles.get(f)?;
-    Some([mesh.vertices.get(t[0] as usize)?, mesh.vertices.get(t[1] as usize)?, mesh.vertices.get(t[2] as usize)?]
-        .map(|v| *v))
+    Some(
+        [mesh.vertices.get(t[0] as usize)?, mesh.vertices.get(t[1] as usize)?, mesh.vertices.get(t[2] as usize)?]
+            .map(|v| *v),
+    )
 }
 
 /// Where a triangle (in jaw coordinates) crosses the blade plane `w = 0`: the section's end points in
@@ -471,14 +474,16 @@ mod tests {
 
     #[test]
     fn no_stem_estimate_means_vertical() {
-        let frame = JawFrame::new(&CutRequest { picking_point_in_base: Vec3::new(1.0, 0.0, 0.3), stem_axis_in_base: None })
-            .expect("frame");
+        let frame =
+            JawFrame::new(&CutRequest { picking_point_in_base: Vec3::new(1.0, 0.0, 0.3), stem_axis_in_base: None })
+                .expect("frame");
         assert_eq!(frame.stem_in_base, Vec3::Z);
         // From the base towards the point, made horizontal; the jaws close along y.
         assert!((frame.approach_in_base - Vec3::X).length() < 1e-6);
         assert!((frame.across_in_base - Vec3::Y).length() < 1e-6);
         // A point straight above the base on a vertical stem still gets a frame.
-        let above = JawFrame::new(&CutRequest { picking_point_in_base: Vec3::Z, stem_axis_in_base: None }).expect("frame");
+        let above =
+            JawFrame::new(&CutRequest { picking_point_in_base: Vec3::Z, stem_axis_in_base: None }).expect("frame");
         assert!(above.approach_in_base.dot(Vec3::Z).abs() < 1e-6 && above.approach_in_base.is_normalized());
     }
 
@@ -498,7 +503,10 @@ mod tests {
         let nan = CutRequest { picking_point_in_base: Vec3::new(f32::NAN, 0.0, 0.3), ..ok };
         assert!(matches!(evaluate_cut(&ee, &scene.mesh, &scene.targets, &nan), Err(CutError::InvalidRequest { .. })));
         let zero_axis = CutRequest { stem_axis_in_base: Some(Vec3::ZERO), ..ok };
-        assert!(matches!(evaluate_cut(&ee, &scene.mesh, &scene.targets, &zero_axis), Err(CutError::InvalidRequest { .. })));
+        assert!(matches!(
+            evaluate_cut(&ee, &scene.mesh, &scene.targets, &zero_axis),
+            Err(CutError::InvalidRequest { .. })
+        ));
         assert!(matches!(evaluate_cut(&ee, &scene.mesh, &[], &ok), Err(CutError::NoTargets)));
         // An empty batch is no error; a malformed mesh is no panic.
         assert!(evaluate_cuts(&ee, &scene.mesh, &scene.targets, &[]).expect("empty").is_empty());

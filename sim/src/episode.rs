@@ -205,20 +205,35 @@ pub fn capture(
     let mut rng_enc = ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, 0, "sim/encoder"));
     let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
     // Without wind the clusters hang still, so one renderer serves every view.
-    let shared_renderer = if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
+    let shared_renderer =
+        if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
     let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
         // The camera is where the *true* joints put it.
         let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
         let camera = PosedCamera::new(cfg.calibration.clone(), base_from_flange_true * cfg.flange_from_depth_true);
         let capture = match &shared_renderer {
-            Some(renderer) => {
-                Renderer::render(renderer, &scene.mesh, &camera, &cfg.noise, scene.sun_direction, sensor_seed, k as u32)?
-            }
+            Some(renderer) => Renderer::render(
+                renderer,
+                &scene.mesh,
+                &camera,
+                &cfg.noise,
+                scene.sun_direction,
+                sensor_seed,
+                k as u32,
+            )?,
             None => {
                 // Each capture sees the clusters where they are at its own time stamp.
                 let posed = pose_scene(scene, &state);
                 let renderer = RaycastRenderer::with_backend(&posed.mesh, cfg.raycast_backend)?;
-                Renderer::render(&renderer, &posed.mesh, &camera, &cfg.noise, posed.sun_direction, sensor_seed, k as u32)?
+                Renderer::render(
+                    &renderer,
+                    &posed.mesh,
+                    &camera,
+                    &cfg.noise,
+                    posed.sun_direction,
+                    sensor_seed,
+                    k as u32,
+                )?
             }
         };
         let joints_measured_rad = cfg.encoder.measure(&pose.joints_rad, &mut rng_enc);
@@ -325,9 +340,16 @@ mod tests {
         let sensor_seed = scenes::rng::derive_seed(3, 0, "sensor_model/noise");
         for (k, (c, pose)) in ep.captures.iter().zip(&poses).enumerate() {
             let camera = PosedCamera::new(cfg.calibration.clone(), arm.forward_kinematics(&pose.joints_rad) * x);
-            let direct =
-                Renderer::render(&renderer, &scene.mesh, &camera, &cfg.noise, scene.sun_direction, sensor_seed, k as u32)
-                    .expect("render");
+            let direct = Renderer::render(
+                &renderer,
+                &scene.mesh,
+                &camera,
+                &cfg.noise,
+                scene.sun_direction,
+                sensor_seed,
+                k as u32,
+            )
+            .expect("render");
             assert_eq!(c.capture.depth_mm, direct.depth_mm);
             assert_eq!(c.capture.ir, direct.ir);
             assert_eq!(c.capture.color_rgb, direct.color_rgb);
@@ -416,7 +438,15 @@ mod tests {
                 "{}: picking-point displacement at captures median {:.3} mm (max {:.3}), at cut median {:.3} mm \
                  (max {:.3}); fruit centre of mass at cut median {:.3} mm (max {:.3}); bending f median {:.1} Hz; \
                  simulate_sway {:.3} s",
-                preset.name(), c_med * 1e3, c_max * 1e3, k_med * 1e3, k_max * 1e3, m_med * 1e3, m_max * 1e3, f_med, w_med
+                preset.name(),
+                c_med * 1e3,
+                c_max * 1e3,
+                k_med * 1e3,
+                k_max * 1e3,
+                m_med * 1e3,
+                m_max * 1e3,
+                f_med,
+                w_med
             );
         }
     }

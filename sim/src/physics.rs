@@ -248,7 +248,10 @@ impl ClusterModel {
         // Inertia about the pivot, then about the stem axis and the two axes across it.
         let d = com - pivot;
         let about_pivot = inertia + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * mass;
-        let across1 = stem_axis.cross(&Vector3::x()).try_normalize(1e-6).unwrap_or_else(|| stem_axis.cross(&Vector3::y()).normalize());
+        let across1 = stem_axis
+            .cross(&Vector3::x())
+            .try_normalize(1e-6)
+            .unwrap_or_else(|| stem_axis.cross(&Vector3::y()).normalize());
         let across2 = stem_axis.cross(&across1);
         let bending_inertia = 0.5 * ((about_pivot * across1).dot(&across1) + (about_pivot * across2).dot(&across2));
         let torsion_inertia = (about_pivot * stem_axis).dot(&stem_axis).max(1e-9);
@@ -371,7 +374,9 @@ pub fn simulate_sway_each(
 ) -> Result<(), SimError> {
     cfg.validate()?;
     if let Some(t) = times_s.iter().find(|t| !t.is_finite() || **t < 0.0) {
-        return Err(SimError::InvalidConfig { field: "physics.times_s", reason: format!("{t} is not finite and ≥ 0") });
+        return Err(SimError::InvalidConfig {
+            field: "physics.times_s", reason: format!("{t} is not finite and ≥ 0")
+        });
     }
     if let Some(w) = times_s.windows(2).find(|w| w[1] < w[0]) {
         return Err(SimError::InvalidConfig { field: "physics.times_s", reason: format!("{} after {}", w[1], w[0]) });
@@ -531,7 +536,9 @@ pub fn pose_scene(scene: &Scene, state: &PhysicsState) -> Scene {
         .mesh
         .face_instance
         .iter()
-        .map(|inst| owner.get(inst).copied().filter(|&k| state.cluster_sway.get(k).is_some_and(|s| *s != Isometry3::identity())))
+        .map(|inst| {
+            owner.get(inst).copied().filter(|&k| state.cluster_sway.get(k).is_some_and(|s| *s != Isometry3::identity()))
+        })
         .collect();
     if moved.iter().all(Option::is_none) {
         return out;
@@ -767,7 +774,8 @@ mod tests {
     #[test]
     fn calm_gives_exactly_zero_sway() {
         let scene = toy_scene(8);
-        let states = simulate_sway(&scene, &PhysicsConfig::default(), &WindPreset::Calm.params(), &[0.0, 1.0, 3.0], 1).expect("valid");
+        let states = simulate_sway(&scene, &PhysicsConfig::default(), &WindPreset::Calm.params(), &[0.0, 1.0, 3.0], 1)
+            .expect("valid");
         for s in &states {
             assert!(s.is_at_rest(), "{:?}", s.cluster_sway);
             assert_eq!(s.picking_point_displacement_m(&scene, 0), 0.0);
@@ -801,7 +809,11 @@ mod tests {
             let mut max_disp: f64 = 0.0;
             for s in &states {
                 let sway = &s.cluster_sway[0];
-                assert!((sway * pivot - pivot).norm() < 1e-5, "{preset:?}: pivot moved {}", (sway * pivot - pivot).norm());
+                assert!(
+                    (sway * pivot - pivot).norm() < 1e-5,
+                    "{preset:?}: pivot moved {}",
+                    (sway * pivot - pivot).norm()
+                );
                 max_disp = max_disp.max(s.picking_point_displacement_m(&scene, 0));
             }
             assert!(max_disp > 1e-6 && max_disp < 0.03, "{preset:?}: {max_disp} m");
@@ -812,7 +824,8 @@ mod tests {
     fn sway_is_deterministic_for_a_seed_and_differs_between_seeds() {
         let scene = toy_scene(6);
         let run = |seed| {
-            simulate_sway(&scene, &PhysicsConfig::default(), &WindPreset::Gusty.params(), &[0.5, 1.5], seed).expect("valid")
+            simulate_sway(&scene, &PhysicsConfig::default(), &WindPreset::Gusty.params(), &[0.5, 1.5], seed)
+                .expect("valid")
         };
         let a = run(3);
         let b = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool").install(|| run(3));
@@ -855,7 +868,8 @@ mod tests {
         let mut scene = toy_scene(2);
         // Weld: make the leaf's first face use a vertex of the MFBB.
         let leaf_face = scene.mesh.face_instance.iter().position(|&i| i == 6).expect("leaf");
-        let mfbb_face = scene.mesh.face_instance.iter().position(|&i| i == scene.targets[0].mfbb_instance).expect("mfbb");
+        let mfbb_face =
+            scene.mesh.face_instance.iter().position(|&i| i == scene.targets[0].mfbb_instance).expect("mfbb");
         let shared = scene.mesh.triangles[mfbb_face][0];
         scene.mesh.triangles[leaf_face][0] = shared;
         let sway = Isometry3::rotation_wrt_point(
@@ -867,7 +881,11 @@ mod tests {
         assert_eq!(posed.mesh.vertices[shared as usize], scene.mesh.vertices[shared as usize], "static face keeps it");
         let copy = posed.mesh.triangles[mfbb_face][0];
         assert_ne!(copy, shared);
-        assert!((posed.mesh.vertices[copy as usize] - transform_point(&sway, scene.mesh.vertices[shared as usize])).length() < 1e-6);
+        assert!(
+            (posed.mesh.vertices[copy as usize] - transform_point(&sway, scene.mesh.vertices[shared as usize]))
+                .length()
+                < 1e-6
+        );
     }
 
     #[test]

@@ -244,9 +244,9 @@ pub fn candidate_configs(cfg: &CapturePlanConfig, replan: &ReplanConfig) -> Vec<
 /// every episode move. Cheap enough to run after each scene is generated.
 #[must_use]
 pub fn check_plan(arm: &Arm, poses: &[CapturePose], mesh: &SceneMesh) -> PlanCheck {
-    let flange_from_depth = poses
-        .first()
-        .map_or_else(crate::hand_eye::nominal_flange_from_depth, |p| arm.forward_kinematics(&p.joints_rad).inverse() * p.base_from_depth);
+    let flange_from_depth = poses.first().map_or_else(crate::hand_eye::nominal_flange_from_depth, |p| {
+        arm.forward_kinematics(&p.joints_rad).inverse() * p.base_from_depth
+    });
     let model = ArmCollisionModel::aubo_i5_with_azure_kinect(&flange_from_depth);
     check_plan_with(arm, &model, &CanopyCollider::new(mesh), poses, &PlanCheckOptions::default())
 }
@@ -276,7 +276,11 @@ pub fn check_plan_with(
     }
     let moves: Vec<MoveCheck> = legs
         .into_iter()
-        .map(|(from, q0, to, q1)| MoveCheck { from, to, report: check_motion(arm, model, canopy, &q0, &q1, &opts.motion) })
+        .map(|(from, q0, to, q1)| MoveCheck {
+            from,
+            to,
+            report: check_motion(arm, model, canopy, &q0, &q1, &opts.motion),
+        })
         .collect();
     let clearances = pose_checks
         .iter()
@@ -318,7 +322,11 @@ pub fn plan_capture_poses_collision_free(
 ) -> Result<(Vec<CapturePose>, PlanReport), CapturePlanError> {
     cfg.validate()?;
     if !target_in_base.coords.iter().all(|v| v.is_finite()) {
-        return Err(CapturePlanError::NonFiniteTarget { x: target_in_base.x, y: target_in_base.y, z: target_in_base.z });
+        return Err(CapturePlanError::NonFiniteTarget {
+            x: target_in_base.x,
+            y: target_in_base.y,
+            z: target_in_base.z,
+        });
     }
     // Every candidate starts from the ready configuration: when it collides, nothing can help.
     let ready = check_configuration(arm, model, canopy, &READY_JOINTS_RAD);
@@ -330,7 +338,8 @@ pub fn plan_capture_poses_collision_free(
     }
     let mut attempts: Vec<PlanAttempt> = Vec::new();
     for candidate in candidate_configs(cfg, replan) {
-        let mut attempt = PlanAttempt { standoff_m: candidate.standoff_m, elevation_rad: candidate.elevation_rad, rejection: None };
+        let mut attempt =
+            PlanAttempt { standoff_m: candidate.standoff_m, elevation_rad: candidate.elevation_rad, rejection: None };
         match plan_capture_poses(arm, target_in_base, flange_from_depth, &candidate) {
             Err(e) => attempt.rejection = Some(Rejection::Unreachable { reason: e.to_string() }),
             Ok(poses) => {
@@ -406,8 +415,13 @@ mod tests {
     }
 
     fn default_poses() -> Vec<CapturePose> {
-        plan_capture_poses(&Arm::aubo_i5(), default_target(), &nominal_flange_from_depth(), &CapturePlanConfig::default())
-            .expect("reachable")
+        plan_capture_poses(
+            &Arm::aubo_i5(),
+            default_target(),
+            &nominal_flange_from_depth(),
+            &CapturePlanConfig::default(),
+        )
+        .expect("reachable")
     }
 
     fn model() -> ArmCollisionModel {
@@ -463,7 +477,12 @@ mod tests {
         // (the frontal pose is the ready configuration, which no replanning can move).
         let left45 = nominal_camera_poses(target, &CapturePlanConfig::default()).expect("valid")[1];
         let c = left45 * Point3::new(0.0, 0.0, -0.06);
-        let branch = add_box(&mut mesh, Vec3::new(c.x as f32, c.y as f32, c.z as f32), Vec3::new(0.02, 0.08, 0.02), Organ::Branch);
+        let branch = add_box(
+            &mut mesh,
+            Vec3::new(c.x as f32, c.y as f32, c.z as f32),
+            Vec3::new(0.02, 0.08, 0.02),
+            Organ::Branch,
+        );
         // Leaves nearby are brushed, never a reason to replan.
         add_sheet(&mut mesh, Vec3::new(c.x as f32 + 0.1, c.y as f32, c.z as f32 - 0.1), 0.05, Organ::Leaf);
         let canopy = CanopyCollider::new(&mesh);
@@ -510,7 +529,8 @@ mod tests {
         // reaches through it (the side cameras stand at x ≥ 0.546 m).
         let mut mesh = SceneMesh::new();
         add_box(&mut mesh, Vec3::new(0.56, 0.0, 0.3), Vec3::new(0.01, 1.5, 1.5), Organ::Branch);
-        let replan = ReplanConfig { standoffs_m: vec![0.6, 0.5], elevation_offsets_rad: vec![0.0], ..ReplanConfig::default() };
+        let replan =
+            ReplanConfig { standoffs_m: vec![0.6, 0.5], elevation_offsets_rad: vec![0.0], ..ReplanConfig::default() };
         let err = plan_capture_poses_collision_free(
             &arm,
             &model(),
@@ -544,7 +564,15 @@ mod tests {
         // Bad requests are errors before any attempt.
         let bad = CapturePlanConfig { standoff_m: -1.0, ..CapturePlanConfig::default() };
         assert!(matches!(
-            plan_capture_poses_collision_free(&arm, &model(), &CanopyCollider::empty(), default_target(), &nominal_flange_from_depth(), &bad, &replan),
+            plan_capture_poses_collision_free(
+                &arm,
+                &model(),
+                &CanopyCollider::empty(),
+                default_target(),
+                &nominal_flange_from_depth(),
+                &bad,
+                &replan
+            ),
             Err(CapturePlanError::InvalidConfig { .. })
         ));
     }
@@ -626,7 +654,15 @@ mod tests {
                 }
                 let t = Point3::new(f64::from(target.x), f64::from(target.y), f64::from(target.z));
                 let replan = ReplanConfig::default();
-                match plan_capture_poses_collision_free(&arm, &model, &canopy, t, &cfg.flange_from_depth_true, &cfg.plan, &replan) {
+                match plan_capture_poses_collision_free(
+                    &arm,
+                    &model,
+                    &canopy,
+                    t,
+                    &cfg.flange_from_depth_true,
+                    &cfg.plan,
+                    &replan,
+                ) {
                     Ok((_, report)) => {
                         replanned_ok += 1;
                         println!(
@@ -647,7 +683,11 @@ mod tests {
         }
         let med = |v: &mut Vec<f64>| {
             v.sort_by(f64::total_cmp);
-            if v.is_empty() { (f64::NAN, f64::NAN) } else { (v[v.len() / 2], v[v.len() - 1]) }
+            if v.is_empty() {
+                (f64::NAN, f64::NAN)
+            } else {
+                (v[v.len() / 2], v[v.len() - 1])
+            }
         };
         let (b_med, b_max) = med(&mut build_s);
         let (c_med, c_max) = med(&mut check_s);

@@ -66,7 +66,8 @@ fn mfbb_trimesh(mesh: &SceneMesh, instance: u32) -> Result<TriMesh, StitchMetric
         if mesh.face_instance.get(f) != Some(&instance) {
             continue;
         }
-        let Some(corners) = t.iter().map(|&v| mesh.vertices.get(v as usize).map(|p| (v, *p))).collect::<Option<Vec<_>>>()
+        let Some(corners) =
+            t.iter().map(|&v| mesh.vertices.get(v as usize).map(|p| (v, *p))).collect::<Option<Vec<_>>>()
         else {
             continue; // out-of-range index: a malformed face is skipped, never a panic
         };
@@ -147,7 +148,11 @@ mod tests {
     /// Renders the views and stitches their points into `base` the way the pipeline does, with the hand-eye
     /// estimate off by `hand_eye_offset_in_depth_m` (a translation in the depth frame): `base_from_flange`
     /// exact, `flange_from_depth` estimated. Returns the stitched points and their instances.
-    fn stitched(scene: &scenes::Scene, noise: &NoiseConfig, hand_eye_offset_in_depth_m: [f64; 3]) -> (Vec<Vec3>, Vec<i32>) {
+    fn stitched(
+        scene: &scenes::Scene,
+        noise: &NoiseConfig,
+        hand_eye_offset_in_depth_m: [f64; 3],
+    ) -> (Vec<Vec3>, Vec<i32>) {
         let target = scene.primary().expect("primary").picking_point;
         let renderer = RaycastRenderer::new(&scene.mesh).expect("renderer");
         let flange_from_depth = Isometry3::from_parts(

@@ -250,8 +250,13 @@ mod tests {
 
     fn default_poses(arm: &Arm) -> Vec<CapturePose> {
         let [x, y, z] = DEFAULT_TARGET_IN_BASE_M;
-        plan_capture_poses(arm, nalgebra::Point3::new(x, y, z), &nominal_flange_from_depth(), &CapturePlanConfig::default())
-            .expect("default plan is reachable")
+        plan_capture_poses(
+            arm,
+            nalgebra::Point3::new(x, y, z),
+            &nominal_flange_from_depth(),
+            &CapturePlanConfig::default(),
+        )
+        .expect("default plan is reachable")
     }
 
     /// Samples every move densely and checks the speed and acceleration limits and continuity.

@@ -134,9 +134,7 @@ struct XmlReader<'a> {
 impl XmlReader<'_> {
     fn error(&self, what: &str) -> ArmError {
         let line = self.text.as_bytes()[..self.pos.min(self.text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
-        ArmError::Urdf {
-            reason: format!("XML line {line}: {what}"),
-        }
+        ArmError::Urdf { reason: format!("XML line {line}: {what}") }
     }
 
     fn rest(&self) -> &str {
@@ -275,7 +273,12 @@ impl XmlReader<'_> {
     }
 
     /// Hands a finished element to its parent, or makes it the root.
-    fn attach(&self, element: XmlElement, stack: &mut [XmlElement], root: &mut Option<XmlElement>) -> Result<(), ArmError> {
+    fn attach(
+        &self,
+        element: XmlElement,
+        stack: &mut [XmlElement],
+        root: &mut Option<XmlElement>,
+    ) -> Result<(), ArmError> {
         match stack.last_mut() {
             Some(parent) => parent.children.push(element),
             None if root.is_none() => *root = Some(element),
@@ -377,7 +380,12 @@ fn urdf_error(reason: String) -> ArmError {
 }
 
 /// Reads `n` finite numbers separated by whitespace from attribute `key` of `element` (or `default`).
-fn numbers<const N: usize>(element: Option<&XmlElement>, key: &str, default: [f64; N], joint: &str) -> Result<[f64; N], ArmError> {
+fn numbers<const N: usize>(
+    element: Option<&XmlElement>,
+    key: &str,
+    default: [f64; N],
+    joint: &str,
+) -> Result<[f64; N], ArmError> {
     let Some(text) = element.and_then(|e| e.attribute(key)) else {
         return Ok(default);
     };
@@ -397,7 +405,11 @@ fn numbers<const N: usize>(element: Option<&XmlElement>, key: &str, default: [f6
 
 /// One number attribute of `<limit>` (or `default` when absent).
 fn limit_value(limit: Option<&XmlElement>, key: &str, joint: &str) -> Result<Option<f64>, ArmError> {
-    Ok(if limit.and_then(|l| l.attribute(key)).is_some() { Some(numbers::<1>(limit, key, [0.0], joint)?[0]) } else { None })
+    Ok(if limit.and_then(|l| l.attribute(key)).is_some() {
+        Some(numbers::<1>(limit, key, [0.0], joint)?[0])
+    } else {
+        None
+    })
 }
 
 /// The homogeneous matrix of a URDF `<origin>`: translation `xyz`, rotation `Rz(y)·Ry(p)·Rx(r)` of
@@ -450,12 +462,7 @@ impl UrdfChain {
         if robot.name != "robot" {
             return Err(urdf_error(format!("the root element is <{}>, not <robot>", robot.name)));
         }
-        let raw = robot
-            .children
-            .iter()
-            .filter(|e| e.name == "joint")
-            .map(raw_joint)
-            .collect::<Result<Vec<_>, _>>()?;
+        let raw = robot.children.iter().filter(|e| e.name == "joint").map(raw_joint).collect::<Result<Vec<_>, _>>()?;
         let children: HashSet<&str> = raw.iter().map(|j| j.child.as_str()).collect();
         let mut roots: Vec<&str> = Vec::new();
         for j in &raw {
@@ -684,10 +691,7 @@ fn revolute_below<'a>(raw: &'a [RawJoint], j: &'a RawJoint, seen: &mut HashSet<&
 
 fn raw_joint(e: &XmlElement) -> Result<RawJoint, ArmError> {
     let name = e.attribute("name").ok_or_else(|| urdf_error("a <joint> has no `name`".to_string()))?.to_string();
-    let kind = e
-        .attribute("type")
-        .ok_or_else(|| urdf_error(format!("joint `{name}` has no `type`")))?
-        .to_string();
+    let kind = e.attribute("type").ok_or_else(|| urdf_error(format!("joint `{name}` has no `type`")))?.to_string();
     let link_of = |tag: &str| -> Result<String, ArmError> {
         e.child(tag)
             .and_then(|c| c.attribute("link"))
@@ -737,7 +741,9 @@ mod tests {
         assert_eq!(doc.children.len(), 2);
         assert_eq!(doc.children[0].child("visual").map(|v| v.children.len()), Some(0));
         assert_eq!(doc.children[1].attribute("type"), Some("fixed"));
-        for bad in ["<robot>", "<robot></link>", "<a/><b/>", "<robot name='x>", "<robot name=x/>", "", "<r a='&bogus;'/>"] {
+        for bad in
+            ["<robot>", "<robot></link>", "<a/><b/>", "<robot name='x>", "<robot name=x/>", "", "<r a='&bogus;'/>"]
+        {
             assert!(matches!(parse_xml(bad), Err(ArmError::Urdf { .. })), "{bad:?}");
         }
         let err = parse_xml("<robot>\n<joint>\n</robot>").expect_err("mismatched");
@@ -786,8 +792,10 @@ mod tests {
         assert_eq!(from_urdf.joints[0].name, "shoulder_joint");
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         for _ in 0..500 {
-            let q: [f64; 6] = std::array::from_fn(|i| rng.random_range(arm.lower_limits_rad[i]..=arm.upper_limits_rad[i]));
-            let d = (from_urdf.forward_kinematics(&q).to_homogeneous() - arm.forward_kinematics(&q).to_homogeneous()).norm();
+            let q: [f64; 6] =
+                std::array::from_fn(|i| rng.random_range(arm.lower_limits_rad[i]..=arm.upper_limits_rad[i]));
+            let d = (from_urdf.forward_kinematics(&q).to_homogeneous() - arm.forward_kinematics(&q).to_homogeneous())
+                .norm();
             assert!(d < 1e-12, "{q:?}: {d}");
         }
         // And through a file.
@@ -852,9 +860,13 @@ mod tests {
         let tool = ODD_URDF.replacen(r#"<axis xyz="0 0 2"/>"#, r#"<axis xyz="1 0 0"/>"#, 1);
         let err = Arm::from_urdf_str(&tool).expect_err("flange off axis");
         assert!(err.to_string().contains("tool transform"), "{err}");
-        let five = AUBO_I5_URDF.replacen(r#"type="revolute">
-    <parent link="wrist2_Link"/>"#, r#"type="fixed">
-    <parent link="wrist2_Link"/>"#, 1);
+        let five = AUBO_I5_URDF.replacen(
+            r#"type="revolute">
+    <parent link="wrist2_Link"/>"#,
+            r#"type="fixed">
+    <parent link="wrist2_Link"/>"#,
+            1,
+        );
         assert!(matches!(Arm::from_urdf_str(&five), Err(ArmError::JointCount { found: 5, .. })));
         let no_velocity = AUBO_I5_URDF.replacen(r#" velocity="2.6179938779914944""#, "", 1);
         assert!(matches!(Arm::from_urdf_str(&no_velocity), Err(ArmError::Urdf { .. })));

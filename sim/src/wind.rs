@@ -165,7 +165,9 @@ impl WindField {
     pub fn velocity_m_s(&self) -> Vector3<f64> {
         let along = self.mean_direction;
         let across = Vector3::new(-along.y, along.x, 0.0);
-        along * (self.params.mean_speed_m_s + self.gust_m_s.x) + across * self.gust_m_s.y + Vector3::z() * self.gust_m_s.z
+        along * (self.params.mean_speed_m_s + self.gust_m_s.x)
+            + across * self.gust_m_s.y
+            + Vector3::z() * self.gust_m_s.z
     }
 }
 

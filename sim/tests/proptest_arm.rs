@@ -16,17 +16,8 @@ fn pose_distance(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
 /// A joint vector strictly inside the AUBO i5's limits (a 0.02 rad margin).
 fn joints() -> impl Strategy<Value = [f64; 6]> {
     let arm = Arm::aubo_i5();
-    let ranges: Vec<_> = (0..6)
-        .map(|i| (arm.lower_limits_rad[i] + 0.02)..(arm.upper_limits_rad[i] - 0.02))
-        .collect();
-    (
-        ranges[0].clone(),
-        ranges[1].clone(),
-        ranges[2].clone(),
-        ranges[3].clone(),
-        ranges[4].clone(),
-        ranges[5].clone(),
-    )
+    let ranges: Vec<_> = (0..6).map(|i| (arm.lower_limits_rad[i] + 0.02)..(arm.upper_limits_rad[i] - 0.02)).collect();
+    (ranges[0].clone(), ranges[1].clone(), ranges[2].clone(), ranges[3].clone(), ranges[4].clone(), ranges[5].clone())
         .prop_map(|(a, b, c, d, e, f)| [a, b, c, d, e, f])
 }
 

@@ -97,7 +97,8 @@ pub fn yolo_label(keypoints: &[KeypointRecord], width: u32, height: u32) -> Stri
 
 /// `yolo/data.yaml` (ultralytics pose). No `path` key: ultralytics then resolves `train`/`val` against the
 /// folder holding this file.
-pub const YOLO_DATA_YAML: &str = "# lychee-sim training set, YOLO-pose (ultralytics): one keypoint, the MFBB picking point.\n\
+pub const YOLO_DATA_YAML: &str =
+    "# lychee-sim training set, YOLO-pose (ultralytics): one keypoint, the MFBB picking point.\n\
 # Image folders are relative to this file's folder; labels are in ../labels/<split> beside images/.\n\
 train: images/train\n\
 val: images/val\n\
@@ -161,7 +162,12 @@ pub fn coco_json<'a>(records: impl Iterator<Item = &'a SceneRecord>) -> Result<V
     for r in records {
         for view in &r.views {
             let image_id = images.len() as u64 + 1;
-            images.push(CocoImage { id: image_id, file_name: view.image.clone(), width: view.width, height: view.height });
+            images.push(CocoImage {
+                id: image_id,
+                file_name: view.image.clone(),
+                width: view.width,
+                height: view.height,
+            });
             for k in &view.keypoints {
                 let [_, _, w, h] = k.bbox_px;
                 annotations.push(CocoAnnotation {

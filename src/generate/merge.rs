@@ -29,12 +29,15 @@ pub struct MergeSummary {
 
 fn read_shard_manifests(root: &Path) -> Result<Vec<ShardManifest>> {
     let dir = root.join("shards");
-    let entries = std::fs::read_dir(&dir)
-        .with_context(|| format!("{} has no shards/ folder: run `lychee-sim generate --out {}` first", root.display(), root.display()))?;
+    let entries = std::fs::read_dir(&dir).with_context(|| {
+        format!("{} has no shards/ folder: run `lychee-sim generate --out {}` first", root.display(), root.display())
+    })?;
     let mut paths: Vec<_> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("shard-") && n.ends_with(".json") && !n.ends_with(".timing.json"))
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("shard-") && n.ends_with(".json") && !n.ends_with(".timing.json"))
         })
         .collect();
     paths.sort();
@@ -57,7 +60,11 @@ pub fn merge(root: &Path) -> Result<MergeSummary> {
     };
     let n = first.shard.count;
     for s in &shards {
-        if s.run_seed != first.run_seed || s.scenario != first.scenario || s.count != first.count || s.image_ext != first.image_ext {
+        if s.run_seed != first.run_seed
+            || s.scenario != first.scenario
+            || s.count != first.count
+            || s.image_ext != first.image_ext
+        {
             bail!(
                 "shard {} disagrees with shard {} (seed, scenario, --count or --jpeg): one folder holds one set",
                 s.shard.label(),
@@ -88,7 +95,8 @@ pub fn merge(root: &Path) -> Result<MergeSummary> {
         if record_sha256 != *sum {
             bail!("scene {index}: {} changed since its shard wrote it; rerun that shard", path.display());
         }
-        let r: SceneRecord = serde_json::from_slice(&bytes).with_context(|| format!("{} is not a scene record", path.display()))?;
+        let r: SceneRecord =
+            serde_json::from_slice(&bytes).with_context(|| format!("{} is not a scene record", path.display()))?;
         if let Some(f) = r.files.keys().find(|f| !root.join(f).is_file()) {
             bail!("scene {index}: {f} is missing; rerun its shard");
         }

@@ -20,7 +20,8 @@ pub const FCAF3D_CONFIG: &str = include_str!("../../assets/mmdet3d/fcaf3d_lychee
 pub const DATASET_MODULE: &str = include_str!("../../assets/mmdet3d/lychee_dataset.py");
 
 /// One line of [`super::manifest::Manifest::mmdet3d_frame`].
-pub const FRAME_NOTE: &str = "mmdet3d DEPTH (x right, y forward, z up) = (-y, x, z) of the arm base frame (x forward, y left, z up)";
+pub const FRAME_NOTE: &str =
+    "mmdet3d DEPTH (x right, y forward, z up) = (-y, x, z) of the arm base frame (x forward, y left, z up)";
 
 /// A point of the arm base frame in mmdet3d's DEPTH frame, metres.
 pub fn depth_from_base(p_in_base: Vec3) -> [f32; 3] {
@@ -150,9 +151,11 @@ mod tests {
         };
         let bytes = info_pickle([&record].into_iter()).expect("pickles");
         assert_eq!(bytes[0], 0x80, "a protocol 2+ pickle");
-        let value: serde_pickle::Value = serde_pickle::from_slice(&bytes, serde_pickle::DeOptions::new()).expect("reads back");
+        let value: serde_pickle::Value =
+            serde_pickle::from_slice(&bytes, serde_pickle::DeOptions::new()).expect("reads back");
         let text = format!("{value:?}");
-        for key in ["metainfo", "data_list", "lidar_points", "000004.bin", "bbox_3d", "bbox_label_3d", "picking_point"] {
+        for key in ["metainfo", "data_list", "lidar_points", "000004.bin", "bbox_3d", "bbox_label_3d", "picking_point"]
+        {
             assert!(text.contains(key), "{key} missing from {text}");
         }
         // `bbox_3d` is a list (a Python list, not a tuple).

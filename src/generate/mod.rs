@@ -42,7 +42,9 @@ use sim::calibration::CalibrationReport;
 use crate::evaluate::{build_scene, calibrate, prepare_output_dir, EvalContext};
 use crate::frames::capture_frame;
 use crate::scene_export::row_major;
-use manifest::{sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations};
+use manifest::{
+    sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations,
+};
 use shard::Shard;
 
 /// JPEG quality of `--jpeg` colour images (0–100).
@@ -173,7 +175,13 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
     let scenario = scenario_id(&ctx.scenario)?;
     let levels = ctx.scenario.requested_levels();
     let image_ext = if opts.jpeg { "jpg" } else { "png" };
-    let expected = Expected { scenario_full: &ctx.scenario, run_seed: opts.run_seed, scenario: &scenario, image_ext, levels: &levels };
+    let expected = Expected {
+        scenario_full: &ctx.scenario,
+        run_seed: opts.run_seed,
+        scenario: &scenario,
+        image_ext,
+        levels: &levels,
+    };
     let indices = opts.shard.indices(opts.count);
 
     let existing: Vec<(u64, Option<SceneRecord>)> =
@@ -221,8 +229,18 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
                     let level = scene_level(&levels, index)?;
                     let conditions = ctx.scenario.scene_conditions(opts.run_seed, index);
                     let scene_ctx = contexts.get(&conditions).unwrap_or(ctx);
-                    let r = write_scene(scene_ctx, root, index, opts.run_seed, level, x_hat, &scenario, opts.jpeg, ctx.scenario.mix.is_some())
-                        .with_context(|| format!("scene {index} (seed {})", scene_seed(opts.run_seed, index)));
+                    let r = write_scene(
+                        scene_ctx,
+                        root,
+                        index,
+                        opts.run_seed,
+                        level,
+                        x_hat,
+                        &scenario,
+                        opts.jpeg,
+                        ctx.scenario.mix.is_some(),
+                    )
+                    .with_context(|| format!("scene {index} (seed {})", scene_seed(opts.run_seed, index)));
                     bar.inc(1);
                     r
                 })
@@ -270,7 +288,11 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
         scenes_per_minute: if scenes_s > 0.0 { generated as f64 * 60.0 / scenes_s } else { 0.0 },
         merged,
     };
-    let timing = if merged { root.join("timing.json") } else { root.join(format!("shards/{}.timing.json", opts.shard.file_stem())) };
+    let timing = if merged {
+        root.join("timing.json")
+    } else {
+        root.join(format!("shards/{}.timing.json", opts.shard.file_stem()))
+    };
     scenes::export::write_atomic(&timing, &serde_json::to_vec_pretty(&summary).context("timing.json")?)?;
     Ok(summary)
 }
@@ -364,7 +386,8 @@ property int label\nproperty int instance\nend_header\n"
             .to_vec());
     }
     let mut bytes = Vec::new();
-    detector::ply::write_ply_to(cloud, &mut bytes, detector::ply::PlyFormat::BinaryLittleEndian).context("cloud.ply")?;
+    detector::ply::write_ply_to(cloud, &mut bytes, detector::ply::PlyFormat::BinaryLittleEndian)
+        .context("cloud.ply")?;
     Ok(bytes)
 }
 
@@ -422,7 +445,8 @@ fn write_scene(
     let episode = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, x_hat, seed).context("capture")?;
     let frames: Vec<detector::CaptureFrame> =
         episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
-    let out = detector::run_pipeline(&frames, &episode.flange_from_depth_estimate, &ctx.pipeline).context("pipeline")?;
+    let out =
+        detector::run_pipeline(&frames, &episode.flange_from_depth_estimate, &ctx.pipeline).context("pipeline")?;
     drop(frames);
 
     let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
@@ -440,10 +464,7 @@ fn write_scene(
         let image_rel = format!("{view_rel}/color.{ext}");
         files.put(image_rel.clone(), &color)?;
         files.put(format!("{view_rel}/calibration.json"), cal.to_json()?.as_bytes())?;
-        files.put_json(
-            format!("{view_rel}/intrinsic.json"),
-            &crate::render_cmd::Open3dIntrinsic::of_lens(d),
-        )?;
+        files.put_json(format!("{view_rel}/intrinsic.json"), &crate::render_cmd::Open3dIntrinsic::of_lens(d))?;
         let camera = sensor_model::PosedCamera::new(cal.clone(), cap.base_from_depth);
         files.put_json(
             format!("{view_rel}/view.json"),
@@ -464,7 +485,10 @@ fn write_scene(
         let stem = format!("{index:06}_view_{k}");
         let yolo_image = format!("yolo/images/{split}/{stem}.{ext}");
         files.put(yolo_image.clone(), &color)?;
-        files.put(format!("yolo/labels/{split}/{stem}.txt"), keypoints::yolo_label(&kps, col.width, col.height).as_bytes())?;
+        files.put(
+            format!("yolo/labels/{split}/{stem}.txt"),
+            keypoints::yolo_label(&kps, col.width, col.height).as_bytes(),
+        )?;
         views.push(ViewAnnotations {
             name: c.name.to_string(),
             image: image_rel,
@@ -490,7 +514,8 @@ fn write_scene(
         .iter()
         .map(|t| {
             let inst = t.cluster_instances();
-            let boxes = cameras.iter().map(|c| scenes::occlusion::view_boxes(&scene.mesh, &raycaster, c, &inst)).collect();
+            let boxes =
+                cameras.iter().map(|c| scenes::occlusion::view_boxes(&scene.mesh, &raycaster, c, &inst)).collect();
             scenes::TargetRecord { boxes_per_view: boxes, ..t.record() }
         })
         .collect();

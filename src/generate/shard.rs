@@ -175,7 +175,8 @@ mod tests {
         assert!(Shard::from_vars(vars(&[("JOB_COMPLETION_INDEX", "2")])).is_err());
         let slurm = vars(&[("SLURM_ARRAY_TASK_ID", "3"), ("SLURM_ARRAY_TASK_COUNT", "4")]);
         assert_eq!(Shard::from_vars(slurm), Ok(Some(Shard { index: 3, count: 4 })));
-        let slurm = vars(&[("SLURM_ARRAY_TASK_ID", "11"), ("SLURM_ARRAY_TASK_MIN", "10"), ("SLURM_ARRAY_TASK_MAX", "13")]);
+        let slurm =
+            vars(&[("SLURM_ARRAY_TASK_ID", "11"), ("SLURM_ARRAY_TASK_MIN", "10"), ("SLURM_ARRAY_TASK_MAX", "13")]);
         assert_eq!(Shard::from_vars(slurm), Ok(Some(Shard { index: 1, count: 4 })));
         assert!(Shard::from_vars(vars(&[("SLURM_ARRAY_TASK_ID", "1")])).is_err());
         assert!(Shard::from_vars(vars(&[("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_COUNT", "4")])).is_err());

@@ -36,7 +36,10 @@ pub struct AblationRow {
 /// The rows built from `base` (Fcaf3d-lychee at the base widths: SE on, layer 4 as wide as layer 3, voxels).
 #[must_use]
 pub fn rows(base: &Fcaf3dConfig) -> Vec<AblationRow> {
-    let wide4 = |c: &Fcaf3dConfig| Fcaf3dConfig { channels: [c.channels[0], c.channels[1], c.channels[2], 2 * c.channels[2]], ..c.clone() };
+    let wide4 = |c: &Fcaf3dConfig| Fcaf3dConfig {
+        channels: [c.channels[0], c.channels[1], c.channels[2], 2 * c.channels[2]],
+        ..c.clone()
+    };
     vec![
         AblationRow { name: "fcaf3d-lychee", change: "SE on, layer 4 = layer 3, 1 cm voxels (the paper's choice)", model: base.clone(), input: CloudInput::Voxelised },
         AblationRow { name: "no-voxel", change: "no voxel downsampling of the stitched cloud", model: base.clone(), input: CloudInput::Stitched },
@@ -110,7 +113,10 @@ pub fn ablate(ctx: &EvalContext, opts: &AblateOptions) -> Result<Vec<AblationRes
     let all = rows(&opts.base.model);
     let unknown: Vec<&String> = opts.only.iter().filter(|n| !all.iter().any(|r| r.name == n.as_str())).collect();
     if !unknown.is_empty() {
-        anyhow::bail!("unknown ablation row(s) {unknown:?} (rows: {})", all.iter().map(|r| r.name).collect::<Vec<_>>().join(", "));
+        anyhow::bail!(
+            "unknown ablation row(s) {unknown:?} (rows: {})",
+            all.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
+        );
     }
     let samples_dir = opts.base.out.join("samples");
     let mut results = Vec::new();
@@ -130,11 +136,21 @@ pub fn ablate(ctx: &EvalContext, opts: &AblateOptions) -> Result<Vec<AblationRes
         let Some(best) = best else { anyhow::bail!("row `{}` trained no epoch", row.name) };
         let weights: PathBuf = row_opts.out.join("fcaf3d-lychee.safetensors");
         let det = Fcaf3dDetector::load(&weights)?;
-        let test = load_or_generate(ctx, opts.base.recipe.seed, Split::Test, opts.test_scenes, row.input, &samples_dir, &|| {})?;
+        let test = load_or_generate(
+            ctx,
+            opts.base.recipe.seed,
+            Split::Test,
+            opts.test_scenes,
+            row.input,
+            &samples_dir,
+            &|| {},
+        )?;
         let ti = Instant::now();
         let matches: Vec<_> = test
             .iter()
-            .map(|s: &Sample| -> Result<_> { Ok(match_scene(&s.scored_targets(), &scored_detections(&det, s)?, ctx.scenario.match_radius_m)) })
+            .map(|s: &Sample| -> Result<_> {
+                Ok(match_scene(&s.scored_targets(), &scored_detections(&det, s)?, ctx.scenario.match_radius_m))
+            })
             .collect::<Result<_>>()?;
         let inference_ms = ti.elapsed().as_secs_f64() * 1e3 / test.len().max(1) as f64;
         let sc = score(&matches);

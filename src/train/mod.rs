@@ -27,7 +27,9 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::checkpoint::{load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights};
+use detector::fcaf3d::checkpoint::{
+    load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights,
+};
 use detector::fcaf3d::train::train_step;
 use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
 use scenes::OcclusionLevel;
@@ -38,7 +40,10 @@ use samples::{load_or_generate, CloudInput, Sample, Split};
 
 /// The score thresholds the validation tries (the best by overall F1 is kept with the weights). Down to 0.01,
 /// FCAF3D's own candidate threshold: small training budgets leave the network under-confident.
-pub const SCORE_THRESHOLDS: [f32; 22] = [0.01, 0.02, 0.03, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
+pub const SCORE_THRESHOLDS: [f32; 22] = [
+    0.01, 0.02, 0.03, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85,
+    0.9, 0.95,
+];
 
 /// What `lychee-sim train` is asked to do.
 #[derive(Clone, Debug)]
@@ -169,7 +174,11 @@ pub fn scored_detections(det: &Fcaf3dDetector, sample: &Sample) -> Result<Vec<Sc
 
 /// The validation of `det`'s network: the best threshold of [`SCORE_THRESHOLDS`] by overall F1, that F1, and
 /// the per-level F1 there (`det.min_score` is not used: every threshold is tried).
-pub fn validate(det: &Fcaf3dDetector, val: &[Sample], radius_m: f32) -> Result<(f32, f64, std::collections::BTreeMap<String, f64>)> {
+pub fn validate(
+    det: &Fcaf3dDetector,
+    val: &[Sample],
+    radius_m: f32,
+) -> Result<(f32, f64, std::collections::BTreeMap<String, f64>)> {
     let all: Vec<Vec<ScoredDetection>> = val.iter().map(|s| scored_detections(det, s)).collect::<Result<_>>()?;
     let targets: Vec<_> = val.iter().map(Sample::scored_targets).collect();
     let mut best = (SCORE_THRESHOLDS[0], -1.0, Default::default());
@@ -194,7 +203,9 @@ pub fn validate(det: &Fcaf3dDetector, val: &[Sample], radius_m: f32) -> Result<(
 pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> {
     opts.recipe.validate().context("training recipe")?;
     opts.model.validate().context("model config")?;
-    if (opts.train_scenes == 0 && opts.train_from_set.is_none()) || (opts.val_scenes == 0 && opts.val_from_set.is_none()) {
+    if (opts.train_scenes == 0 && opts.train_from_set.is_none())
+        || (opts.val_scenes == 0 && opts.val_from_set.is_none())
+    {
         anyhow::bail!("--scenes and --val-scenes must be at least 1");
     }
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
@@ -203,7 +214,12 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     let t0 = Instant::now();
     // The bar counts the scenes generated in-process (or read from the cache); a set's scenes load quickly.
     let in_process = |set: &Option<PathBuf>, n: usize| if set.is_some() { 0 } else { n };
-    let bar = crate::progress::bar(opts.progress, in_process(&opts.train_from_set, opts.train_scenes) + in_process(&opts.val_from_set, opts.val_scenes), "scenes", "train");
+    let bar = crate::progress::bar(
+        opts.progress,
+        in_process(&opts.train_from_set, opts.train_scenes) + in_process(&opts.val_from_set, opts.val_scenes),
+        "scenes",
+        "train",
+    );
     let tick = || bar.inc(1);
     let train_set = match &opts.train_from_set {
         Some(dir) => samples::load_set(ctx, dir, opts.input, &|| {}).context("--from-set")?,
@@ -230,10 +246,15 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
     let state_path = opts.out.join("train_state.json");
     let best_path = opts.out.join("fcaf3d-lychee.safetensors");
     let (model, mut opt, mut state) = if opts.resume {
-        let text = std::fs::read_to_string(&state_path).with_context(|| format!("--resume: reading {}", state_path.display()))?;
-        let state: TrainState = serde_json::from_str(&text).with_context(|| format!("{}: not a training state", state_path.display()))?;
+        let text = std::fs::read_to_string(&state_path)
+            .with_context(|| format!("--resume: reading {}", state_path.display()))?;
+        let state: TrainState =
+            serde_json::from_str(&text).with_context(|| format!("{}: not a training state", state_path.display()))?;
         if state.recipe != opts.recipe || state.scenes != scene_counts {
-            anyhow::bail!("--resume: {} was trained with other options (recipe or scene counts differ)", state_path.display());
+            anyhow::bail!(
+                "--resume: {} was trained with other options (recipe or scene counts differ)",
+                state_path.display()
+            );
         }
         // A run killed while saving epoch k + 1 left the state of epoch k: its files may be `previous.*` then.
         let sums = state.checkpoint.as_ref();
@@ -269,24 +290,36 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
 
     let batch = opts.recipe.batch_size;
     let steps_per_epoch = train_samples.len().div_ceil(batch);
-    let last_epoch = opts.stop_after_epochs.map_or(opts.recipe.epochs, |n| (state.epochs_done + n).min(opts.recipe.epochs));
+    let last_epoch =
+        opts.stop_after_epochs.map_or(opts.recipe.epochs, |n| (state.epochs_done + n).min(opts.recipe.epochs));
     for epoch in state.epochs_done..last_epoch {
         opt.lr = opts.recipe.lr_at_epoch(epoch);
         let mut order: Vec<usize> = (0..train_samples.len()).collect();
-        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, epoch as u64, "train/order")));
-        let bar = crate::progress::bar(opts.progress, steps_per_epoch, "steps", &format!("epoch {}/{}", epoch + 1, opts.recipe.epochs));
+        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(
+            seed,
+            epoch as u64,
+            "train/order",
+        )));
+        let bar = crate::progress::bar(
+            opts.progress,
+            steps_per_epoch,
+            "steps",
+            &format!("epoch {}/{}", epoch + 1, opts.recipe.epochs),
+        );
         let te = Instant::now();
         let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 5], 0usize, 0f64, 0usize);
         for (step, chunk) in order.chunks(batch).enumerate() {
             let augmented: Vec<_> = chunk
                 .iter()
                 .map(|&i| {
-                    let aug_seed = scenes::rng::derive_seed(seed, (epoch * train_samples.len() + i) as u64, "train/augment");
+                    let aug_seed =
+                        scenes::rng::derive_seed(seed, (epoch * train_samples.len() + i) as u64, "train/augment");
                     opts.recipe.augmentation.apply(&train_samples[i], aug_seed)
                 })
                 .collect();
             let refs: Vec<_> = augmented.iter().collect();
-            let st = train_step(model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
+            let st =
+                train_step(model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
             for (s, v) in sums.iter_mut().zip([st.loss, st.focal, st.centerness, st.bbox, st.seg]) {
                 *s += f64::from(v);
             }
@@ -340,7 +373,10 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
             state.best_epoch = epoch + 1;
             save_weights(model, &best_path, false)?;
             let settings = DetectorSettings { inference: inference.clone(), min_score: rec.val_threshold };
-            scenes::export::write_atomic(&DetectorSettings::path(&best_path), (serde_json::to_string_pretty(&settings)? + "\n").as_bytes())?;
+            scenes::export::write_atomic(
+                &DetectorSettings::path(&best_path),
+                (serde_json::to_string_pretty(&settings)? + "\n").as_bytes(),
+            )?;
         }
         // The state on disk names its checkpoint by SHA-256 and that checkpoint survives until the next state
         // is written: `last.*` becomes `previous.*`, the new `last.*` is written, then the state.
@@ -348,7 +384,8 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
         for suffix in ROTATED {
             let (cur, prev) = (opts.out.join(format!("last{suffix}")), opts.out.join(format!("previous{suffix}")));
             if cur.exists() {
-                std::fs::rename(&cur, &prev).with_context(|| format!("cannot rename {} to {}", cur.display(), prev.display()))?;
+                std::fs::rename(&cur, &prev)
+                    .with_context(|| format!("cannot rename {} to {}", cur.display(), prev.display()))?;
             }
         }
         fault_point(epoch + 1, "rotated");
@@ -371,11 +408,13 @@ pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>>
 }
 
 fn write_history(out: &Path, state: &TrainState) -> Result<()> {
-    scenes::export::write_atomic(&out.join("history.json"), (serde_json::to_string_pretty(&state.history)? + "\n").as_bytes())?;
+    scenes::export::write_atomic(
+        &out.join("history.json"),
+        (serde_json::to_string_pretty(&state.history)? + "\n").as_bytes(),
+    )?;
     let svg = curve::training_curve_svg(&state.history, state.best_epoch)?;
     scenes::export::write_atomic(&out.join("training_curve.svg"), svg.as_bytes())?;
     let png = curve::training_curve_png(&state.history, state.best_epoch)?;
     scenes::export::write_atomic(&out.join("training_curve.png"), &png)?;
     Ok(())
 }
-

@@ -363,7 +363,11 @@ mod tests {
         use detector::fcaf3d::assigner::seg_labels;
         use detector::fcaf3d::{assign_for, voxelize_kept, Fcaf3d, Fcaf3dConfig};
         const MIN_POSITIVES_PER_BOX: usize = 8;
-        let scenario = crate::scenario::Scenario::from_toml_str(&SCENARIO.replace("[\"slight\"]", "[\"unobstructed\", \"slight\", \"severe\"]"), "test").expect("scenario");
+        let scenario = crate::scenario::Scenario::from_toml_str(
+            &SCENARIO.replace("[\"slight\"]", "[\"unobstructed\", \"slight\", \"severe\"]"),
+            "test",
+        )
+        .expect("scenario");
         let ctx = EvalContext::new(scenario).expect("context");
         let dir = tempfile::tempdir().expect("temp dir");
         let opts = GenerateOptions {
@@ -382,7 +386,12 @@ mod tests {
         let mut per_box_all = Vec::new();
         for sample in &samples {
             let ts = sample.train_sample();
-            assert_eq!(ts.labels.len(), ts.points.len(), "scene seed {}: the set's cloud must carry organ labels", sample.record.seed);
+            assert_eq!(
+                ts.labels.len(),
+                ts.points.len(),
+                "scene seed {}: the set's cloud must carry organ labels",
+                sample.record.seed
+            );
             if ts.boxes.is_empty() {
                 continue;
             }
@@ -399,8 +408,15 @@ mod tests {
                 per_box
             };
             let (finest, per_box) = (count(&targets[..1]), count(&targets));
-            eprintln!("scene seed {}: positives per box {per_box:?}, on the finest level {finest:?}", sample.record.seed);
-            assert!(finest.iter().all(|&n| n >= 1), "scene seed {}: a box without finest-level positives: {finest:?}", sample.record.seed);
+            eprintln!(
+                "scene seed {}: positives per box {per_box:?}, on the finest level {finest:?}",
+                sample.record.seed
+            );
+            assert!(
+                finest.iter().all(|&n| n >= 1),
+                "scene seed {}: a box without finest-level positives: {finest:?}",
+                sample.record.seed
+            );
             assert!(
                 per_box.iter().all(|&n| n >= MIN_POSITIVES_PER_BOX),
                 "scene seed {}: positives per box {per_box:?}",

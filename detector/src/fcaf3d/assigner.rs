@@ -62,7 +62,10 @@ pub fn assign(
         for (r, c) in level.coords.coords().iter().enumerate() {
             let b = c[0] as usize;
             if b >= boxes.len() {
-                return Err(DetectorError::Sparse { operation: "assign", reason: format!("sample {b} has no box list ({} given)", boxes.len()) });
+                return Err(DetectorError::Sparse {
+                    operation: "assign",
+                    reason: format!("sample {b} has no box list ({} given)", boxes.len()),
+                });
             }
             by_sample[b][l].push((r as u32, location_m(c, level.stride, voxel_m)));
         }
@@ -82,13 +85,22 @@ pub fn assign(
         for (j, gt) in sample_boxes.iter().enumerate() {
             let inside: Vec<Vec<(u32, [f32; 6])>> = by_sample[b]
                 .iter()
-                .map(|locs| locs.iter().filter(|(_, p)| gt.contains_strictly(*p)).map(|&(r, p)| (r, gt.face_distances(p))).collect())
+                .map(|locs| {
+                    locs.iter()
+                        .filter(|(_, p)| gt.contains_strictly(*p))
+                        .map(|&(r, p)| (r, gt.face_distances(p)))
+                        .collect()
+                })
                 .collect();
             let mut level = 0;
-            while level + 1 < inside.len() && inside[level + 1].len() >= min_locations && inside[level].len() >= min_locations {
+            while level + 1 < inside.len()
+                && inside[level + 1].len() >= min_locations
+                && inside[level].len() >= min_locations
+            {
                 level += 1;
             }
-            let mut cands: Vec<(f32, u32, [f32; 6])> = inside[level].iter().map(|&(r, d)| (centerness(&d), r, d)).collect();
+            let mut cands: Vec<(f32, u32, [f32; 6])> =
+                inside[level].iter().map(|&(r, d)| (centerness(&d), r, d)).collect();
             cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
             cands.truncate(top_k);
             let vol = gt.volume();
@@ -110,7 +122,11 @@ pub fn assign(
 
 /// The targets of `config`'s supervision for `boxes[b]` (the boxes of sample `b`): [`assign`] for
 /// [`Target::Box`], [`assign_points`] on the boxes' centres (the picking points) for [`Target::Point`].
-pub fn assign_for(config: &Fcaf3dConfig, levels: &[LevelOutput], boxes: &[Vec<Aabb>]) -> Result<Vec<LevelTargets>, DetectorError> {
+pub fn assign_for(
+    config: &Fcaf3dConfig,
+    levels: &[LevelOutput],
+    boxes: &[Vec<Aabb>],
+) -> Result<Vec<LevelTargets>, DetectorError> {
     match config.target {
         Target::Box => assign(levels, boxes, config.voxel_m, config.assigner_min_locations, config.assigner_top_k),
         Target::Point { positive_radius_m, sigma_m } => {
@@ -125,7 +141,13 @@ pub fn assign_for(config: &Fcaf3dConfig, levels: &[LevelOutput], boxes: &[Vec<Aa
 /// lower index); the centerness target is `exp(−d² / 2σ²)` of the distance `d` and the regression target the
 /// offset to the point. The finest level gives the detections' precision; the coarser levels' positives train
 /// the class scores by which the neck prunes generated voxels ([`super::neck_head`]).
-pub fn assign_points(levels: &[LevelOutput], points: &[Vec<[f32; 3]>], voxel_m: f32, radius_m: f32, sigma_m: f32) -> Result<Vec<LevelTargets>, DetectorError> {
+pub fn assign_points(
+    levels: &[LevelOutput],
+    points: &[Vec<[f32; 3]>],
+    voxel_m: f32,
+    radius_m: f32,
+    sigma_m: f32,
+) -> Result<Vec<LevelTargets>, DetectorError> {
     let inv_two_sigma2 = 1.0 / (2.0 * sigma_m * sigma_m);
     levels
         .iter()
@@ -141,7 +163,10 @@ pub fn assign_points(levels: &[LevelOutput], points: &[Vec<[f32; 3]>], voxel_m: 
             let r2 = r * r;
             for (row, c) in level.coords.coords().iter().enumerate() {
                 let Some(sample) = points.get(c[0] as usize) else {
-                    return Err(DetectorError::Sparse { operation: "assign_points", reason: format!("sample {} has no point list ({} given)", c[0], points.len()) });
+                    return Err(DetectorError::Sparse {
+                        operation: "assign_points",
+                        reason: format!("sample {} has no point list ({} given)", c[0], points.len()),
+                    });
                 };
                 let p = location_m(c, level.stride, voxel_m);
                 let mut best: Option<(f32, usize)> = None;
@@ -200,21 +225,40 @@ mod tests {
     /// centerness targets in (0, 1] and positive face distances (issue 7's assigner test).
     #[test]
     fn fcaf3d_assigner_gives_every_picking_box_a_positive() {
-        let config = Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, prune_count: 2000, ..Fcaf3dConfig::cpu() };
+        let config = Fcaf3dConfig {
+            channels: [8, 8, 8, 8],
+            stem_channels: 8,
+            head_channels: 8,
+            prune_count: 2000,
+            ..Fcaf3dConfig::cpu()
+        };
         let model = Fcaf3d::new(config.clone()).expect("model");
         let mut n_boxes = 0;
         for seed in 0..12 {
-            let scene = synthetic_scene(&SceneConfig { n_clusters: 1 + (seed as usize % 5), ..SceneConfig::default() }, seed).expect("scene");
+            let scene =
+                synthetic_scene(&SceneConfig { n_clusters: 1 + (seed as usize % 5), ..SceneConfig::default() }, seed)
+                    .expect("scene");
             let points: Vec<(u32, [f32; 3])> = scene.points.iter().map(|p| (0, *p)).collect();
             let xs = voxelize(&points, &scene.colors, config.voxel_m).expect("voxels");
             let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
-            let targets = assign(&levels, std::slice::from_ref(&scene.boxes), config.voxel_m, config.assigner_min_locations, config.assigner_top_k).expect("assign");
+            let targets = assign(
+                &levels,
+                std::slice::from_ref(&scene.boxes),
+                config.voxel_m,
+                config.assigner_min_locations,
+                config.assigner_top_k,
+            )
+            .expect("assign");
             let mut per_box = vec![0usize; scene.boxes.len()];
             for t in &targets {
                 for (r, b) in t.box_index.iter().enumerate() {
                     if let Some(b) = b {
                         per_box[*b as usize] += 1;
-                        assert!(t.center_targets[r] > 0.0 && t.center_targets[r] <= 1.0, "centerness {}", t.center_targets[r]);
+                        assert!(
+                            t.center_targets[r] > 0.0 && t.center_targets[r] <= 1.0,
+                            "centerness {}",
+                            t.center_targets[r]
+                        );
                         assert!(t.face_targets_m[r].iter().all(|&d| d > 0.0), "{:?}", t.face_targets_m[r]);
                     } else {
                         assert_eq!(t.center_targets[r], 0.0);
@@ -225,9 +269,18 @@ mod tests {
             assert!(targets[1..].iter().all(|t| t.box_index.iter().all(Option::is_none)));
             if per_box.contains(&0) {
                 for (j, b) in scene.boxes.iter().enumerate() {
-                    let inside = xs.coords.coords().iter().filter(|c| b.contains_strictly(location_m(c, 1, 0.01))).count();
-                    let l0 = levels[0].coords.coords().iter().filter(|c| b.contains_strictly(location_m(c, 2, 0.01))).count();
-                    eprintln!("box {j} {b:?}: {inside} input voxels inside, {l0} level-0 locations; level sizes {:?}", levels.iter().map(|l| l.coords.len()).collect::<Vec<_>>());
+                    let inside =
+                        xs.coords.coords().iter().filter(|c| b.contains_strictly(location_m(c, 1, 0.01))).count();
+                    let l0 = levels[0]
+                        .coords
+                        .coords()
+                        .iter()
+                        .filter(|c| b.contains_strictly(location_m(c, 2, 0.01)))
+                        .count();
+                    eprintln!(
+                        "box {j} {b:?}: {inside} input voxels inside, {l0} level-0 locations; level sizes {:?}",
+                        levels.iter().map(|l| l.coords.len()).collect::<Vec<_>>()
+                    );
                 }
             }
             assert!(per_box.iter().all(|&n| n >= 1), "seed {seed}: positives per box {per_box:?}");
@@ -240,14 +293,17 @@ mod tests {
     fn fcaf3d_assigner_gives_shared_locations_to_the_smallest_box() {
         let config = Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, ..Fcaf3dConfig::cpu() };
         let model = Fcaf3d::new(config.clone()).expect("model");
-        let points: Vec<(u32, [f32; 3])> = (0..1000).map(|i| (0, [0.001 * (i % 100) as f32, 0.002 * (i / 100) as f32, 0.05])).collect();
+        let points: Vec<(u32, [f32; 3])> =
+            (0..1000).map(|i| (0, [0.001 * (i % 100) as f32, 0.002 * (i / 100) as f32, 0.05])).collect();
         let xs = voxelize(&points, &vec![[100, 100, 100]; points.len()], 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
         let big = Aabb { center_m: [0.05, 0.01, 0.05], size_m: [0.1, 0.1, 0.1] };
         let small = Aabb { center_m: [0.05, 0.01, 0.05], size_m: [0.04, 0.04, 0.04] };
         let t = assign(&levels, &[vec![big, small]], 0.01, 27, 18).expect("assign");
         let p = &t[0];
-        let inner: Vec<_> = (0..p.box_index.len()).filter(|&r| small.contains_strictly(location_m(&levels[0].coords.coords()[r], 2, 0.01))).collect();
+        let inner: Vec<_> = (0..p.box_index.len())
+            .filter(|&r| small.contains_strictly(location_m(&levels[0].coords.coords()[r], 2, 0.01)))
+            .collect();
         assert!(!inner.is_empty());
         assert!(inner.iter().all(|&r| p.box_index[r] != Some(0)), "a location inside both went to the larger box");
     }

@@ -9,7 +9,10 @@ use candle_core::Var;
 use super::config::Fcaf3dConfig;
 use super::{kaiming_var, tensor_err};
 use crate::error::DetectorError;
-use crate::sparse::{conv, max_pool_k2, ConvStride, CoordinateManager, KernelShape, SeResBlock, SeResConfig, SparseBatchNorm, SparseTensor};
+use crate::sparse::{
+    conv, max_pool_k2, ConvStride, CoordinateManager, KernelShape, SeResBlock, SeResConfig, SparseBatchNorm,
+    SparseTensor,
+};
 
 /// The backbone: stem and four stages.
 #[derive(Debug)]
@@ -51,10 +54,18 @@ impl Backbone {
     /// Runs the backbone on `xs (n, in_channels)` at stride 1. Returns six levels at strides 2, 4, 8, 16, 32,
     /// 64 voxels: the stem conv's output, the max-pool's, and each stage's last block's (channels as
     /// [`Fcaf3dConfig::backbone_channels`]). `train` selects batch statistics in the norms.
-    pub fn forward(&self, xs: &SparseTensor, cm: &CoordinateManager, train: bool) -> Result<Vec<SparseTensor>, DetectorError> {
+    pub fn forward(
+        &self,
+        xs: &SparseTensor,
+        cm: &CoordinateManager,
+        train: bool,
+    ) -> Result<Vec<SparseTensor>, DetectorError> {
         const OP: &str = "Backbone::forward";
         if xs.stride() != 1 {
-            return Err(DetectorError::Sparse { operation: OP, reason: format!("input at stride {}, expected 1", xs.stride()) });
+            return Err(DetectorError::Sparse {
+                operation: OP,
+                reason: format!("input at stride {}, expected 1", xs.stride()),
+            });
         }
         let h = conv(xs, self.stem_conv.as_tensor(), KernelShape::K3, ConvStride::Two, cm)?;
         let h = h.with_features(self.stem_bn.forward(&h.features, train)?.relu().map_err(tensor_err(OP))?)?;
@@ -71,8 +82,11 @@ impl Backbone {
 
     /// The trainable variables with their names, in a fixed order.
     pub fn named_vars(&self) -> Vec<(String, &Var)> {
-        let mut v: Vec<(String, &Var)> =
-            vec![("stem.conv".into(), &self.stem_conv), ("stem.bn.gamma".into(), &self.stem_bn.gamma), ("stem.bn.beta".into(), &self.stem_bn.beta)];
+        let mut v: Vec<(String, &Var)> = vec![
+            ("stem.conv".into(), &self.stem_conv),
+            ("stem.bn.gamma".into(), &self.stem_bn.gamma),
+            ("stem.bn.beta".into(), &self.stem_bn.beta),
+        ];
         for (i, stage) in self.stages.iter().enumerate() {
             for (j, block) in stage.iter().enumerate() {
                 v.extend(block.named_vars().into_iter().map(|(n, var)| (format!("layer{}.{j}.{n}", i + 1), var)));

@@ -48,15 +48,20 @@ pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), Detec
     let tensors = model_tensors(model, if half { DType::F16 } else { DType::F32 })?;
     let config = serde_json::to_string_pretty(&model.config)?;
     let cfg_path = config_path(path);
-    write_atomic(&cfg_path, |tmp| std::fs::write(tmp, config + "\n").map_err(|source| DetectorError::Io { path: tmp.display().to_string(), error: source }))?;
+    write_atomic(&cfg_path, |tmp| {
+        std::fs::write(tmp, config + "\n")
+            .map_err(|source| DetectorError::Io { path: tmp.display().to_string(), error: source })
+    })?;
     write_atomic(path, |tmp| candle_core::safetensors::save(&tensors, tmp).map_err(|e| ckpt_err(path, e.to_string())))
 }
 
 /// Reads the configuration beside `weights` ([`config_path`]).
 pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
     let cfg_path = config_path(weights);
-    let text = std::fs::read_to_string(&cfg_path).map_err(|source| DetectorError::Io { path: cfg_path.display().to_string(), error: source })?;
-    let config: Fcaf3dConfig = serde_json::from_str(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
+    let text = std::fs::read_to_string(&cfg_path)
+        .map_err(|source| DetectorError::Io { path: cfg_path.display().to_string(), error: source })?;
+    let config: Fcaf3dConfig =
+        serde_json::from_str(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
     config.validate().map_err(|e| ckpt_err(&cfg_path, e.to_string()))?;
     Ok(config)
 }
@@ -64,21 +69,31 @@ pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
 /// Loads a model from `weights` and the configuration beside it.
 pub fn load_weights(weights: &Path) -> Result<Fcaf3d, DetectorError> {
     let config = load_config(weights)?;
-    let bytes = std::fs::read(weights).map_err(|source| DetectorError::Io { path: weights.display().to_string(), error: source })?;
+    let bytes = std::fs::read(weights)
+        .map_err(|source| DetectorError::Io { path: weights.display().to_string(), error: source })?;
     load_weights_from_bytes(config, &bytes, weights)
 }
 
 /// Builds a model of `config` and fills it from safetensors `bytes` (`origin` names them in errors).
 pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path) -> Result<Fcaf3d, DetectorError> {
     let model = Fcaf3d::new(config)?;
-    let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| ckpt_err(origin, format!("not a safetensors file: {e}")))?;
+    let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+        .map_err(|e| ckpt_err(origin, format!("not a safetensors file: {e}")))?;
     let mut take = |name: &str, shape: &[usize]| -> Result<Tensor, DetectorError> {
         let x = file.remove(name).ok_or_else(|| ckpt_err(origin, format!("tensor `{name}` is missing")))?;
         if x.dims() != shape {
-            return Err(ckpt_err(origin, format!("tensor `{name}` has shape {:?}, the model needs {shape:?}", x.dims())));
+            return Err(ckpt_err(
+                origin,
+                format!("tensor `{name}` has shape {:?}, the model needs {shape:?}", x.dims()),
+            ));
         }
         let x = x.to_dtype(DType::F32).map_err(|e| ckpt_err(origin, format!("tensor `{name}`: {e}")))?;
-        let finite = x.flatten_all().and_then(|v| v.to_vec1::<f32>()).map_err(|e| ckpt_err(origin, e.to_string()))?.iter().all(|v| v.is_finite());
+        let finite = x
+            .flatten_all()
+            .and_then(|v| v.to_vec1::<f32>())
+            .map_err(|e| ckpt_err(origin, e.to_string()))?
+            .iter()
+            .all(|v| v.is_finite());
         if !finite {
             return Err(ckpt_err(origin, format!("tensor `{name}` holds NaN or infinite values")));
         }
@@ -95,7 +110,10 @@ pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path
         norm.set_running_stats(mean, var)?;
     }
     if let Some(extra) = file.keys().min() {
-        return Err(ckpt_err(origin, format!("tensor `{extra}` is not part of this model configuration ({} unknown)", file.len())));
+        return Err(ckpt_err(
+            origin,
+            format!("tensor `{extra}` is not part of this model configuration ({} unknown)", file.len()),
+        ));
     }
     Ok(model)
 }
@@ -115,13 +133,15 @@ pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
 
 /// Restores what [`save_optimizer`] wrote into `opt` (built over the same model's variables).
 pub fn load_optimizer(opt: &mut AdamW, path: &Path) -> Result<(), DetectorError> {
-    let bytes = std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
+    let bytes =
+        std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
     load_optimizer_from_bytes(opt, &bytes, path)
 }
 
 /// [`load_optimizer`] on the bytes of an optimiser file already read (`path` names it in errors).
 pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> Result<(), DetectorError> {
-    let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
+    let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+        .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
     let n = opt.num_vars();
     let mut m = Vec::with_capacity(n);
     let mut v = Vec::with_capacity(n);
@@ -140,12 +160,18 @@ pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fcaf3d::{assign_for, fcaf3d_loss, voxelize};
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
+    use crate::fcaf3d::{assign_for, fcaf3d_loss, voxelize};
     use crate::sparse::CoordinateManager;
 
     fn tiny() -> Fcaf3dConfig {
-        Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, blocks: [1, 1, 1, 1], ..Fcaf3dConfig::cpu() }
+        Fcaf3dConfig {
+            channels: [8, 8, 8, 8],
+            stem_channels: 8,
+            head_channels: 8,
+            blocks: [1, 1, 1, 1],
+            ..Fcaf3dConfig::cpu()
+        }
     }
 
     #[test]
@@ -167,7 +193,10 @@ mod tests {
         let a = model.forward(&xs, &CoordinateManager::new(), false).expect("fwd");
         let b = back.forward(&xs, &CoordinateManager::new(), false).expect("fwd");
         let bits = |l: &[crate::fcaf3d::LevelOutput]| -> Vec<u32> {
-            l.iter().flat_map(|x| x.cls_logits.flatten_all().and_then(|v| v.to_vec1::<f32>()).expect("v")).map(f32::to_bits).collect()
+            l.iter()
+                .flat_map(|x| x.cls_logits.flatten_all().and_then(|v| v.to_vec1::<f32>()).expect("v"))
+                .map(f32::to_bits)
+                .collect()
         };
         assert_eq!(bits(&a), bits(&b));
 
@@ -199,7 +228,8 @@ mod tests {
     }
 
     fn tempdir() -> PathBuf {
-        let d = std::env::temp_dir().join(format!("fcaf3d-ckpt-{}-{:?}", std::process::id(), std::thread::current().id()));
+        let d =
+            std::env::temp_dir().join(format!("fcaf3d-ckpt-{}-{:?}", std::process::id(), std::thread::current().id()));
         std::fs::create_dir_all(&d).expect("dir");
         d
     }

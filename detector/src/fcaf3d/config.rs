@@ -136,7 +136,14 @@ impl Fcaf3dConfig {
     /// 2 loaded cores, against ≈ 300 ms at 20,000 (measured in `fcaf3d_bench_cpu_preset`).
     #[must_use]
     pub fn cpu() -> Self {
-        Self { stem_channels: 16, channels: [16, 32, 64, 64], blocks: [1, 1, 2, 1], head_channels: 32, prune_count: 5_000, ..Self::paper() }
+        Self {
+            stem_channels: 16,
+            channels: [16, 32, 64, 64],
+            blocks: [1, 1, 2, 1],
+            head_channels: 32,
+            prune_count: 5_000,
+            ..Self::paper()
+        }
     }
 
     /// Looks a preset up by name: `paper`, `fcaf3d` or `cpu`.
@@ -145,7 +152,11 @@ impl Fcaf3dConfig {
             "paper" => Ok(Self::paper()),
             "fcaf3d" => Ok(Self::fcaf3d()),
             "cpu" => Ok(Self::cpu()),
-            _ => Err(DetectorError::InvalidParameter { name: "preset", value: name.into(), reason: "expected paper, fcaf3d or cpu" }),
+            _ => Err(DetectorError::InvalidParameter {
+                name: "preset",
+                value: name.into(),
+                reason: "expected paper, fcaf3d or cpu",
+            }),
         }
     }
 
@@ -163,18 +174,28 @@ impl Fcaf3dConfig {
     /// Index (into [`Self::backbone_strides`]) of the finest head level.
     pub fn first_head_level(&self) -> Result<usize, DetectorError> {
         self.backbone_strides().iter().position(|&s| s == self.head_min_stride).filter(|&i| i <= 2).ok_or(
-            DetectorError::InvalidParameter { name: "head_min_stride", value: self.head_min_stride.to_string(), reason: "must be 2, 4 or 8" },
+            DetectorError::InvalidParameter {
+                name: "head_min_stride",
+                value: self.head_min_stride.to_string(),
+                reason: "must be 2, 4 or 8",
+            },
         )
     }
 
     /// Checks the numbers: positive widths and depths, a valid head stride, a finite positive voxel size.
     pub fn validate(&self) -> Result<(), DetectorError> {
-        let bad = |name: &'static str, value: String, reason: &'static str| Err(DetectorError::InvalidParameter { name, value, reason });
+        let bad = |name: &'static str, value: String, reason: &'static str| {
+            Err(DetectorError::InvalidParameter { name, value, reason })
+        };
         if self.in_channels == 0 || self.stem_channels == 0 || self.head_channels == 0 || self.channels.contains(&0) {
             return bad("channels", format!("{:?}", self.channels), "every width must be at least 1");
         }
         if self.blocks.contains(&0) {
-            return bad("blocks", format!("{:?}", self.blocks), "every stage needs at least one block (its stride-2 block)");
+            return bad(
+                "blocks",
+                format!("{:?}", self.blocks),
+                "every stage needs at least one block (its stride-2 block)",
+            );
         }
         if self.se_reduction == 0 {
             return bad("se_reduction", "0".into(), "must be at least 1");
@@ -183,7 +204,11 @@ impl Fcaf3dConfig {
             return bad("voxel_m", self.voxel_m.to_string(), "must be finite and > 0");
         }
         if self.prune_count == 0 || self.assigner_top_k == 0 {
-            return bad("prune_count / assigner_top_k", format!("{} / {}", self.prune_count, self.assigner_top_k), "must be at least 1");
+            return bad(
+                "prune_count / assigner_top_k",
+                format!("{} / {}", self.prune_count, self.assigner_top_k),
+                "must be at least 1",
+            );
         }
         if let Target::Point { positive_radius_m, sigma_m } = self.target {
             if !(positive_radius_m.is_finite() && positive_radius_m > 0.0 && sigma_m.is_finite() && sigma_m > 0.0) {

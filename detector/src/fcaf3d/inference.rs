@@ -8,8 +8,8 @@
 use super::boxes::Aabb;
 use super::config::InferenceConfig;
 use super::neck_head::{level_to_host, location_m, LevelOutput, Regression};
-use crate::detection::DEFAULT_BOX_SIZE_M;
 use crate::detection::Detection;
+use crate::detection::DEFAULT_BOX_SIZE_M;
 use crate::error::DetectorError;
 
 /// `1 / (1 + e^{−x})` on a scalar.
@@ -50,7 +50,12 @@ pub fn nms_radius(points: &[[f32; 3]], scores: &[f32], radius_m: f32) -> Vec<usi
 /// Detections per sample (`batch_size` lists, each by descending score) from the head outputs of
 /// [`super::Fcaf3d::forward`] (run with `train = false`), locations at voxel size `voxel_m`. Boxes and
 /// picking points in metres, in the cloud's frame (`base` for stitched clouds).
-pub fn detect(levels: &[LevelOutput], config: &InferenceConfig, voxel_m: f32, batch_size: usize) -> Result<Vec<Vec<Detection>>, DetectorError> {
+pub fn detect(
+    levels: &[LevelOutput],
+    config: &InferenceConfig,
+    voxel_m: f32,
+    batch_size: usize,
+) -> Result<Vec<Vec<Detection>>, DetectorError> {
     let mut cands: Vec<(Vec<Aabb>, Vec<f32>)> = vec![(Vec::new(), Vec::new()); batch_size];
     for level in levels {
         let (cls, ctr, dist) = level_to_host(level)?;
@@ -58,7 +63,10 @@ pub fn detect(levels: &[LevelOutput], config: &InferenceConfig, voxel_m: f32, ba
         for (r, c) in level.coords.coords().iter().enumerate() {
             let b = c[0] as usize;
             if b >= batch_size {
-                return Err(DetectorError::Sparse { operation: "detect", reason: format!("sample {b} ≥ batch size {batch_size}") });
+                return Err(DetectorError::Sparse {
+                    operation: "detect",
+                    reason: format!("sample {b} ≥ batch size {batch_size}"),
+                });
             }
             let s = sigmoid(cls[r]) * sigmoid(ctr[r]);
             if s.is_finite() && s >= config.score_threshold {
@@ -72,10 +80,13 @@ pub fn detect(levels: &[LevelOutput], config: &InferenceConfig, voxel_m: f32, ba
                 let p = location_m(&level.coords.coords()[r], level.stride, voxel_m);
                 let d = &dist[r];
                 let bx = match &level.regression {
-                    Regression::FaceDistances(_) => {
-                        Aabb::from_min_max([p[0] - d[0], p[1] - d[2], p[2] - d[4]], [p[0] + d[1], p[1] + d[3], p[2] + d[5]])
+                    Regression::FaceDistances(_) => Aabb::from_min_max(
+                        [p[0] - d[0], p[1] - d[2], p[2] - d[4]],
+                        [p[0] + d[1], p[1] + d[3], p[2] + d[5]],
+                    ),
+                    Regression::Offsets(_) => {
+                        Aabb { center_m: [p[0] + d[0], p[1] + d[1], p[2] + d[2]], size_m: DEFAULT_BOX_SIZE_M }
                     }
-                    Regression::Offsets(_) => Aabb { center_m: [p[0] + d[0], p[1] + d[1], p[2] + d[2]], size_m: DEFAULT_BOX_SIZE_M },
                 };
                 cands[b].0.push(bx);
                 cands[b].1.push(s);
@@ -121,7 +132,8 @@ mod tests {
     fn fcaf3d_detect_returns_sorted_boxes_in_metres() {
         let config = Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, ..Fcaf3dConfig::cpu() };
         let model = Fcaf3d::new(config).expect("model");
-        let points: Vec<(u32, [f32; 3])> = (0..600).map(|i| (i % 2, [0.002 * (i % 50) as f32, 0.003 * (i / 50) as f32, 0.4])).collect();
+        let points: Vec<(u32, [f32; 3])> =
+            (0..600).map(|i| (i % 2, [0.002 * (i % 50) as f32, 0.003 * (i / 50) as f32, 0.4])).collect();
         let xs = voxelize(&points, &vec![[150, 60, 60]; points.len()], 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
         // The untrained class prior is 0.01 and centerness 0.5: a threshold of 0 keeps everything.

@@ -55,7 +55,8 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     if levels.len() != targets.len() || levels.iter().zip(targets).any(|(l, tg)| l.coords.len() != tg.box_index.len()) {
         return Err(DetectorError::Sparse { operation: OP, reason: "targets do not match the head levels".into() });
     }
-    let cat = |f: &dyn Fn(&LevelOutput) -> &Tensor| Tensor::cat(&levels.iter().map(f).collect::<Vec<_>>(), 0).map_err(&t);
+    let cat =
+        |f: &dyn Fn(&LevelOutput) -> &Tensor| Tensor::cat(&levels.iter().map(f).collect::<Vec<_>>(), 0).map_err(&t);
     let cls = cat(&|l| &l.cls_logits)?.flatten_all().map_err(&t)?;
     let ctr = cat(&|l| &l.centerness_logits)?.flatten_all().map_err(&t)?;
     let dist = cat(&|l| l.regression.tensor())?;
@@ -67,9 +68,16 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     let mut labels = Vec::with_capacity(n);
     let (mut pos, mut ctr_t, mut face_t) = (Vec::new(), Vec::new(), Vec::new());
     for tg in targets {
-        let (want, have) = if points { (tg.box_index.len(), tg.offset_targets_m.len()) } else { (tg.box_index.len(), tg.face_targets_m.len()) };
+        let (want, have) = if points {
+            (tg.box_index.len(), tg.offset_targets_m.len())
+        } else {
+            (tg.box_index.len(), tg.face_targets_m.len())
+        };
         if want != have {
-            return Err(DetectorError::Sparse { operation: OP, reason: "the targets are not of the head's regression kind".into() });
+            return Err(DetectorError::Sparse {
+                operation: OP,
+                reason: "the targets are not of the head's regression kind".into(),
+            });
         }
         for (r, b) in tg.box_index.iter().enumerate() {
             if b.is_some() {
@@ -90,19 +98,30 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     // Focal loss.
     let lab = Tensor::from_vec(labels, n, &dev).map_err(&t)?;
     let p = sigmoid(&cls).map_err(&t)?;
-    let one_minus_pt = (p.mul(&lab.affine(-1.0, 1.0).map_err(&t)?).map_err(&t)? + p.affine(-1.0, 1.0).and_then(|q| q.mul(&lab)).map_err(&t)?).map_err(&t)?;
+    let one_minus_pt = (p.mul(&lab.affine(-1.0, 1.0).map_err(&t)?).map_err(&t)?
+        + p.affine(-1.0, 1.0).and_then(|q| q.mul(&lab)).map_err(&t)?)
+    .map_err(&t)?;
     let alpha_t = lab.affine(2.0 * FOCAL_ALPHA - 1.0, 1.0 - FOCAL_ALPHA).map_err(&t)?;
     let focal = bce_with_logits(&cls, &lab)
         .and_then(|ce| ce.mul(&alpha_t)?.mul(&one_minus_pt.powf(FOCAL_GAMMA)?))
         .and_then(|l| l.sum_all()?.affine(1.0 / n_pos.max(1) as f64, 0.0))
         .map_err(&t)?;
     let (focal, seg_v) = match &seg {
-        Some(s) => ((&focal + s.affine(SEG_LOSS_WEIGHT, 0.0).map_err(&t)?).map_err(&t)?, s.to_scalar::<f32>().map_err(&t)?),
+        Some(s) => {
+            ((&focal + s.affine(SEG_LOSS_WEIGHT, 0.0).map_err(&t)?).map_err(&t)?, s.to_scalar::<f32>().map_err(&t)?)
+        }
         None => (focal, 0.0),
     };
     if n_pos == 0 {
         let focal_v = focal.to_scalar::<f32>().map_err(&t)?;
-        return Ok(LossParts { total: focal, focal: focal_v - SEG_LOSS_WEIGHT as f32 * seg_v, centerness: 0.0, bbox: 0.0, seg: seg_v, n_pos });
+        return Ok(LossParts {
+            total: focal,
+            focal: focal_v - SEG_LOSS_WEIGHT as f32 * seg_v,
+            centerness: 0.0,
+            bbox: 0.0,
+            seg: seg_v,
+            n_pos,
+        });
     }
     let idx = Tensor::from_vec(pos, n_pos, &dev).map_err(&t)?;
     // Centerness BCE on the positives.
@@ -116,7 +135,10 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     if points {
         // Offset L1, weighted by the Gaussian centerness targets.
         let td = Tensor::from_vec(face_t, (n_pos, 3), &dev).map_err(&t)?;
-        let l1 = (&pd - &td).and_then(|d| d.abs()?.sum(1)?.affine(1.0 / OFFSET_LOSS_UNIT_M, 0.0)).and_then(weighted_mean).map_err(&t)?;
+        let l1 = (&pd - &td)
+            .and_then(|d| d.abs()?.sum(1)?.affine(1.0 / OFFSET_LOSS_UNIT_M, 0.0))
+            .and_then(weighted_mean)
+            .map_err(&t)?;
         let total = ((&focal + &ctr_loss).and_then(|s| s + &l1)).map_err(&t)?;
         let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
         let focal_v = v(&focal)? - SEG_LOSS_WEIGHT as f32 * seg_v;
@@ -127,7 +149,8 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     let col = |x: &Tensor, k: usize| x.narrow(1, k, 1);
     let extent = |x: &Tensor, axis: usize| -> candle_core::Result<Tensor> { col(x, 2 * axis)? + col(x, 2 * axis + 1)? };
     let overlap = |axis: usize| -> candle_core::Result<Tensor> {
-        col(&pd, 2 * axis)?.minimum(&col(&td, 2 * axis)?)? + col(&pd, 2 * axis + 1)?.minimum(&col(&td, 2 * axis + 1)?)?
+        col(&pd, 2 * axis)?.minimum(&col(&td, 2 * axis)?)?
+            + col(&pd, 2 * axis + 1)?.minimum(&col(&td, 2 * axis + 1)?)?
     };
     let vol = |x: &Tensor| -> candle_core::Result<Tensor> { extent(x, 0)?.mul(&extent(x, 1)?)?.mul(&extent(x, 2)?) };
     let iou = (|| -> candle_core::Result<Tensor> {
@@ -152,7 +175,10 @@ fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<T
     for (l, tg) in levels.iter().zip(targets) {
         let (Some(logits), false) = (&l.seg_logits, tg.seg_labels.is_empty()) else { continue };
         if tg.seg_labels.len() != l.coords.len() {
-            return Err(DetectorError::Sparse { operation: "fcaf3d_loss", reason: "segmentation labels do not match the level".into() });
+            return Err(DetectorError::Sparse {
+                operation: "fcaf3d_loss",
+                reason: "segmentation labels do not match the level".into(),
+            });
         }
         let classes = logits.dims().get(1).copied().unwrap_or(0);
         let rows: Vec<u32> = (0..tg.seg_labels.len() as u32).filter(|&r| tg.seg_labels[r as usize] >= 0).collect();
@@ -160,7 +186,10 @@ fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<T
             continue;
         }
         if rows.iter().any(|&r| tg.seg_labels[r as usize] as usize >= classes) {
-            return Err(DetectorError::Sparse { operation: "fcaf3d_loss", reason: format!("a segmentation label ≥ {classes} classes") });
+            return Err(DetectorError::Sparse {
+                operation: "fcaf3d_loss",
+                reason: format!("a segmentation label ≥ {classes} classes"),
+            });
         }
         let k = rows.len();
         let mut one_hot = vec![0f32; k * classes];
@@ -213,7 +242,11 @@ mod tests {
             ..Fcaf3dConfig::cpu()
         };
         let model = Fcaf3d::new(config).expect("model");
-        let scene = synthetic_scene(&SceneConfig { n_clusters: 3, extent_m: 1.2, leaves_per_cluster: 2, ..SceneConfig::default() }, 3).expect("scene");
+        let scene = synthetic_scene(
+            &SceneConfig { n_clusters: 3, extent_m: 1.2, leaves_per_cluster: 2, ..SceneConfig::default() },
+            3,
+        )
+        .expect("scene");
         let points: Vec<(u32, [f32; 3])> = scene.points.iter().map(|p| (0, *p)).collect();
         let (xs, kept) = crate::fcaf3d::voxelize_kept(&points, &scene.colors, 0.01).expect("voxels");
         let labels = kept.iter().map(|&i| if scene.colors[i][0] > scene.colors[i][1] { 5 } else { 6 }).collect();
@@ -225,7 +258,8 @@ mod tests {
         let levels = model.forward(xs, &cm, true).expect("forward");
         let c = &model.config;
         let mut targets = assign_for(c, &levels, boxes).expect("assign");
-        targets[0].seg_labels = crate::fcaf3d::assigner::seg_labels(&levels[0], xs.coords.coords(), labels, c.seg_classes);
+        targets[0].seg_labels =
+            crate::fcaf3d::assigner::seg_labels(&levels[0], xs.coords.coords(), labels, c.seg_classes);
         fcaf3d_loss(&levels, &targets).expect("loss")
     }
 
@@ -244,7 +278,9 @@ mod tests {
             // positives on every level.
             let n_levels = model.neck_head.scales.len();
             let exempt: Vec<String> = match target {
-                crate::fcaf3d::Target::Box => (1..n_levels).map(|k| format!("head.scale{}", k + model.neck_head.first_level)).collect(),
+                crate::fcaf3d::Target::Box => {
+                    (1..n_levels).map(|k| format!("head.scale{}", k + model.neck_head.first_level)).collect()
+                }
                 crate::fcaf3d::Target::Point { .. } => Vec::new(),
             };
             for (name, var) in model.named_vars() {

@@ -73,6 +73,7 @@ pub(crate) fn kaiming_var(k: usize, c_in: usize, c_out: usize, seed: u64) -> Res
 /// A constant-filled variable of shape `dims`.
 pub(crate) fn const_var(dims: &[usize], value: f32) -> Result<candle_core::Var, DetectorError> {
     let t = tensor_err("fcaf3d::const_var");
-    let x = candle_core::Tensor::from_vec(vec![value; dims.iter().product()], dims, &candle_core::Device::Cpu).map_err(&t)?;
+    let x = candle_core::Tensor::from_vec(vec![value; dims.iter().product()], dims, &candle_core::Device::Cpu)
+        .map_err(&t)?;
     candle_core::Var::from_tensor(&x).map_err(t)
 }

@@ -45,7 +45,12 @@ impl Fcaf3d {
     /// Runs the network on `xs (n, in_channels)` (stride 1, e.g. from [`voxelize`]); returns the head's
     /// outputs per level, finest first. `train` selects batch statistics in the norms (and updates the
     /// running ones); `cm` caches kernel maps for this pass (one per scene batch).
-    pub fn forward(&self, xs: &SparseTensor, cm: &CoordinateManager, train: bool) -> Result<Vec<LevelOutput>, DetectorError> {
+    pub fn forward(
+        &self,
+        xs: &SparseTensor,
+        cm: &CoordinateManager,
+        train: bool,
+    ) -> Result<Vec<LevelOutput>, DetectorError> {
         if xs.channels() != self.config.in_channels {
             return Err(DetectorError::Sparse {
                 operation: "Fcaf3d::forward",
@@ -88,9 +93,16 @@ pub fn voxelize(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) ->
 }
 
 /// [`voxelize`], also returning per voxel the index of the point it kept (to carry per-point labels).
-pub fn voxelize_kept(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) -> Result<(SparseTensor, Vec<usize>), DetectorError> {
+pub fn voxelize_kept(
+    points: &[(u32, [f32; 3])],
+    colors: &[[u8; 3]],
+    voxel_m: f32,
+) -> Result<(SparseTensor, Vec<usize>), DetectorError> {
     if colors.len() != points.len() {
-        return Err(DetectorError::Sparse { operation: "voxelize", reason: format!("{} colours for {} points", colors.len(), points.len()) });
+        return Err(DetectorError::Sparse {
+            operation: "voxelize",
+            reason: format!("{} colours for {} points", colors.len(), points.len()),
+        });
     }
     let (coords, kept) = SparseCoords::from_points(points, voxel_m)?;
     let feats: Vec<f32> = kept.iter().flat_map(|&i| colors[i].map(|c| f32::from(c) / 255.0)).collect();
@@ -114,7 +126,11 @@ mod tests {
             let pts: Vec<(u32, [f32; 3])> = cloud.positions.iter().map(|p| (0, [p.x, p.y, p.z])).collect();
             (voxelize(&pts, &cloud.colors, 0.01).expect("voxels"), "cloud300k.ply")
         } else {
-            let s = synthetic_scene(&SceneConfig { n_clusters: 40, extent_m: 1.5, leaves_per_cluster: 10, ..SceneConfig::default() }, 1).expect("scene");
+            let s = synthetic_scene(
+                &SceneConfig { n_clusters: 40, extent_m: 1.5, leaves_per_cluster: 10, ..SceneConfig::default() },
+                1,
+            )
+            .expect("scene");
             let pts: Vec<(u32, [f32; 3])> = s.points.iter().map(|p| (0, *p)).collect();
             (voxelize(&pts, &s.colors, 0.01).expect("voxels"), "synthetic")
         }
@@ -144,19 +160,27 @@ mod tests {
         }
         let (xs, source) = bench_input();
         println!("input {source}: {} voxels", xs.len());
-        let prune_counts: Vec<usize> =
-            std::env::var("FCAF3D_PRUNE").ok().map(|s| s.split(',').filter_map(|v| v.parse().ok()).collect()).unwrap_or_else(|| vec![Fcaf3dConfig::cpu().prune_count]);
+        let prune_counts: Vec<usize> = std::env::var("FCAF3D_PRUNE")
+            .ok()
+            .map(|s| s.split(',').filter_map(|v| v.parse().ok()).collect())
+            .unwrap_or_else(|| vec![Fcaf3dConfig::cpu().prune_count]);
         for prune_count in prune_counts {
             let model = Fcaf3d::new(Fcaf3dConfig { prune_count, ..Fcaf3dConfig::cpu() }).expect("model");
             let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("fwd");
-            println!("prune_count {prune_count}: level sizes {:?}", levels.iter().map(|l| (l.stride, l.coords.len())).collect::<Vec<_>>());
+            println!(
+                "prune_count {prune_count}: level sizes {:?}",
+                levels.iter().map(|l| (l.stride, l.coords.len())).collect::<Vec<_>>()
+            );
             // Eval outputs on 1 and 2 threads, before any training pass changes the running statistics.
             let bits: Vec<Vec<u32>> = [1, 2]
                 .iter()
                 .map(|&threads| {
                     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
                     let out = pool.install(|| model.forward(&xs, &CoordinateManager::new(), false).expect("fwd"));
-                    out.iter().flat_map(|l| l.cls_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).expect("v")).map(f32::to_bits).collect()
+                    out.iter()
+                        .flat_map(|l| l.cls_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).expect("v"))
+                        .map(f32::to_bits)
+                        .collect()
                 })
                 .collect();
             println!("  head logits bit-identical on 1 and 2 threads: {}", bits[0] == bits[1]);

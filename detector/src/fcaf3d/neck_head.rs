@@ -23,7 +23,8 @@ use super::config::{Fcaf3dConfig, Target};
 use super::{const_var, kaiming_var, normal_var, tensor_err};
 use crate::error::DetectorError;
 use crate::sparse::{
-    conv, generative_conv_transpose, prune, union_add, ConvStride, CoordinateManager, KernelShape, SparseBatchNorm, SparseCoords, SparseTensor,
+    conv, generative_conv_transpose, prune, union_add, ConvStride, CoordinateManager, KernelShape, SparseBatchNorm,
+    SparseCoords, SparseTensor,
 };
 
 /// FCAF3D's class-bias initialisation, `−log((1 − 0.01) / 0.01)`: an initial foreground probability of 0.01.
@@ -142,7 +143,10 @@ impl NeckHead {
                     bn2: SparseBatchNorm::new(ch[i])?,
                 });
             }
-            out_blocks.push(OutBlock { conv: kaiming_var(27, ch[i], h, seed + 10 * i as u64 + 2)?, bn: SparseBatchNorm::new(h)? });
+            out_blocks.push(OutBlock {
+                conv: kaiming_var(27, ch[i], h, seed + 10 * i as u64 + 2)?,
+                bn: SparseBatchNorm::new(h)?,
+            });
         }
         let n_levels = ch.len() - first;
         Ok(Self {
@@ -169,13 +173,22 @@ impl NeckHead {
 
     /// Runs the neck and head on the backbone's six levels. Returns the head's outputs from the finest head
     /// level to the coarsest (stride 64).
-    pub fn forward(&self, levels: &[SparseTensor], cm: &CoordinateManager, train: bool) -> Result<Vec<LevelOutput>, DetectorError> {
+    pub fn forward(
+        &self,
+        levels: &[SparseTensor],
+        cm: &CoordinateManager,
+        train: bool,
+    ) -> Result<Vec<LevelOutput>, DetectorError> {
         const OP: &str = "NeckHead::forward";
         let t = tensor_err(OP);
         if levels.len() != self.strides.len() || levels.iter().zip(&self.strides).any(|(l, &s)| l.stride() != s) {
             return Err(DetectorError::Sparse {
                 operation: OP,
-                reason: format!("backbone levels at strides {:?}, expected {:?}", levels.iter().map(|l| l.stride()).collect::<Vec<_>>(), self.strides),
+                reason: format!(
+                    "backbone levels at strides {:?}, expected {:?}",
+                    levels.iter().map(|l| l.stride()).collect::<Vec<_>>(),
+                    self.strides
+                ),
             });
         }
         let top = levels.len() - 1;
@@ -202,7 +215,8 @@ impl NeckHead {
             let mut out = self.head(&f, o.coords.clone(), self.strides[i], &self.scales[k])?;
             if i == self.first_level {
                 if let Some((w, b)) = &self.seg {
-                    out.seg_logits = Some(f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor())).map_err(&t)?);
+                    out.seg_logits =
+                        Some(f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor())).map_err(&t)?);
                 }
             }
             outputs.push(out);
@@ -212,7 +226,13 @@ impl NeckHead {
     }
 
     /// The shared 1×1 heads on `f (n, head_channels)`.
-    fn head(&self, f: &Tensor, coords: Arc<SparseCoords>, stride: i32, scale: &Var) -> Result<LevelOutput, DetectorError> {
+    fn head(
+        &self,
+        f: &Tensor,
+        coords: Arc<SparseCoords>,
+        stride: i32,
+        scale: &Var,
+    ) -> Result<LevelOutput, DetectorError> {
         let t = tensor_err("NeckHead::head");
         let lin = |(w, b): &(Var, Var)| f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor()));
         let cls_logits = lin(&self.cls).map_err(&t)?;
@@ -238,11 +258,19 @@ impl NeckHead {
     /// (the box would get no positive); (2) pruning before the up-block's k3 conv selects the same
     /// coordinates (the parents' scores are known) but spares that conv the ×8 generated rows, most of the
     /// neck's CPU time.
-    fn prune_generated(&self, u: &SparseTensor, coarser: &LevelOutput, backbone: &SparseTensor) -> Result<SparseTensor, DetectorError> {
+    fn prune_generated(
+        &self,
+        u: &SparseTensor,
+        coarser: &LevelOutput,
+        backbone: &SparseTensor,
+    ) -> Result<SparseTensor, DetectorError> {
         let t = tensor_err("NeckHead::prune");
         let n = u.len();
         if n != 8 * coarser.coords.len() {
-            return Err(DetectorError::Sparse { operation: "NeckHead::prune", reason: format!("{n} children of {} cells", coarser.coords.len()) });
+            return Err(DetectorError::Sparse {
+                operation: "NeckHead::prune",
+                reason: format!("{n} children of {} cells", coarser.coords.len()),
+            });
         }
         let batch = u.coords.batch_size();
         let mut mask = vec![false; n];

@@ -30,7 +30,18 @@ pub struct AdamW {
 impl AdamW {
     /// An optimiser over `vars` (β 0.9 / 0.999, ε 1e-8).
     pub fn new(vars: Vec<Var>, lr: f64, weight_decay: f64, max_grad_norm: f64) -> Self {
-        Self { vars, m: Vec::new(), v: Vec::new(), step: 0, lr, weight_decay, max_grad_norm, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+        Self {
+            vars,
+            m: Vec::new(),
+            v: Vec::new(),
+            step: 0,
+            lr,
+            weight_decay,
+            max_grad_norm,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
     }
 
     /// Steps taken.
@@ -51,11 +62,17 @@ impl AdamW {
     /// Restores moments and the step count saved from an optimiser over the same variables (resume).
     pub fn restore(&mut self, m: Vec<Tensor>, v: Vec<Tensor>, step: u64) -> Result<(), DetectorError> {
         if step > 0 && (m.len() != self.vars.len() || v.len() != self.vars.len()) {
-            return Err(DetectorError::Sparse { operation: "AdamW::restore", reason: format!("{} moments for {} variables", m.len(), self.vars.len()) });
+            return Err(DetectorError::Sparse {
+                operation: "AdamW::restore",
+                reason: format!("{} moments for {} variables", m.len(), self.vars.len()),
+            });
         }
         for (i, var) in self.vars.iter().enumerate().take(m.len()) {
             if m[i].dims() != var.dims() || v[i].dims() != var.dims() {
-                return Err(DetectorError::Sparse { operation: "AdamW::restore", reason: format!("moment {i} has shape {:?}, the variable {:?}", m[i].dims(), var.dims()) });
+                return Err(DetectorError::Sparse {
+                    operation: "AdamW::restore",
+                    reason: format!("moment {i} has shape {:?}, the variable {:?}", m[i].dims(), var.dims()),
+                });
             }
         }
         self.m = m;
@@ -105,12 +122,18 @@ impl AdamW {
         for (i, var) in self.vars.iter().enumerate() {
             let g = gs[i].affine(clip, 0.0).map_err(&t)?;
             let m = (self.m[i].affine(b1, 0.0).map_err(&t)? + g.affine(1.0 - b1, 0.0).map_err(&t)?).map_err(&t)?;
-            let v = (self.v[i].affine(b2, 0.0).map_err(&t)? + g.sqr().and_then(|s| s.affine(1.0 - b2, 0.0)).map_err(&t)?).map_err(&t)?;
+            let v = (self.v[i].affine(b2, 0.0).map_err(&t)?
+                + g.sqr().and_then(|s| s.affine(1.0 - b2, 0.0)).map_err(&t)?)
+            .map_err(&t)?;
             let update = m
                 .affine(1.0 / bc1, 0.0)
                 .and_then(|mh| mh.div(&v.affine(1.0 / bc2, 0.0)?.sqrt()?.affine(1.0, self.eps)?))
                 .map_err(&t)?;
-            let theta = var.as_tensor().affine(1.0 - self.lr * self.weight_decay, 0.0).and_then(|th| th - update.affine(self.lr, 0.0)?).map_err(&t)?;
+            let theta = var
+                .as_tensor()
+                .affine(1.0 - self.lr * self.weight_decay, 0.0)
+                .and_then(|th| th - update.affine(self.lr, 0.0)?)
+                .map_err(&t)?;
             var.set(&theta).map_err(&t)?;
             self.m[i] = m.detach();
             self.v[i] = v.detach();

@@ -102,19 +102,32 @@ pub fn synthetic_scene(config: &SceneConfig, seed: u64) -> Result<SyntheticScene
         for _ in 0..area_samples(std::f32::consts::TAU * rb * lb) {
             let (a, s) = (rng.range(0.0, std::f32::consts::TAU), rng.range(-0.5 * lb, 0.5 * lb));
             let (nx, ny) = (-dir.sin(), dir.cos());
-            let p = [top[0] + s * dir.cos() + rb * a.cos() * nx, top[1] + s * dir.sin() + rb * a.cos() * ny, top[2] + rb * a.sin()];
+            let p = [
+                top[0] + s * dir.cos() + rb * a.cos() * nx,
+                top[1] + s * dir.sin() + rb * a.cos() * ny,
+                top[2] + rb * a.sin(),
+            ];
             push(&mut rng, p, STEM, &mut scene);
         }
         // Fruits hanging below the junction on short stalks.
         for _ in 0..2 + (rng.u64() % 3) as usize {
             let rf = rng.range(0.015, 0.02);
             let a = rng.range(0.0, std::f32::consts::TAU);
-            let c = [junction[0] + 0.025 * a.cos(), junction[1] + 0.025 * a.sin(), junction[2] - rf - rng.range(0.005, 0.02)];
+            let c = [
+                junction[0] + 0.025 * a.cos(),
+                junction[1] + 0.025 * a.sin(),
+                junction[2] - rf - rng.range(0.005, 0.02),
+            ];
             for _ in 0..area_samples(4.0 * std::f32::consts::PI * rf * rf) {
                 let z = rng.range(-1.0, 1.0);
                 let phi = rng.range(0.0, std::f32::consts::TAU);
                 let rho = (1.0 - z * z).max(0.0).sqrt();
-                push(&mut rng, [c[0] + rf * rho * phi.cos(), c[1] + rf * rho * phi.sin(), c[2] + rf * z], FRUIT, &mut scene);
+                push(
+                    &mut rng,
+                    [c[0] + rf * rho * phi.cos(), c[1] + rf * rho * phi.sin(), c[2] + rf * z],
+                    FRUIT,
+                    &mut scene,
+                );
             }
         }
         // Leaves: flat ellipses 8 × 3 cm, tilted, near the branch.

@@ -69,7 +69,13 @@ impl Augmentation {
     /// The paper's (FCAF3D's) augmentations: flips in x/y, ±5°, 0.9–1.1, σ 0.1 m.
     #[must_use]
     pub fn paper() -> Self {
-        Self { flip_x: true, flip_y: true, rotation_max_rad: 5f32.to_radians(), scale_range: [0.9, 1.1], translation_sigma_m: 0.1 }
+        Self {
+            flip_x: true,
+            flip_y: true,
+            rotation_max_rad: 5f32.to_radians(),
+            scale_range: [0.9, 1.1],
+            translation_sigma_m: 0.1,
+        }
     }
 
     /// No augmentation.
@@ -85,7 +91,11 @@ impl Augmentation {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let fx = if self.flip_x && rng.random::<bool>() { -1.0 } else { 1.0 };
         let fy = if self.flip_y && rng.random::<bool>() { -1.0 } else { 1.0 };
-        let angle = if self.rotation_max_rad > 0.0 { rng.random_range(-self.rotation_max_rad..=self.rotation_max_rad) } else { 0.0 };
+        let angle = if self.rotation_max_rad > 0.0 {
+            rng.random_range(-self.rotation_max_rad..=self.rotation_max_rad)
+        } else {
+            0.0
+        };
         let [lo, hi] = self.scale_range;
         let scale = if hi > lo { rng.random_range(lo..=hi) } else { lo };
         let mut gauss = || {
@@ -94,7 +104,11 @@ impl Augmentation {
             let u2: f32 = rng.random();
             (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
         };
-        let shift = [gauss() * self.translation_sigma_m, gauss() * self.translation_sigma_m, gauss() * self.translation_sigma_m];
+        let shift = [
+            gauss() * self.translation_sigma_m,
+            gauss() * self.translation_sigma_m,
+            gauss() * self.translation_sigma_m,
+        ];
         let n = sample.points.len().max(1) as f64;
         let mut c = [0f64; 3];
         for p in &sample.points {
@@ -167,7 +181,9 @@ impl TrainConfig {
 
     /// Checks the recipe, naming the first impossible field.
     pub fn validate(&self) -> Result<(), DetectorError> {
-        let bad = |name: &'static str, value: String, reason: &'static str| Err(DetectorError::InvalidParameter { name, value, reason });
+        let bad = |name: &'static str, value: String, reason: &'static str| {
+            Err(DetectorError::InvalidParameter { name, value, reason })
+        };
         if self.epochs == 0 {
             return bad("epochs", "0".into(), "must be at least 1");
         }
@@ -190,7 +206,11 @@ impl TrainConfig {
         if !(a.scale_range[0] > 0.0 && a.scale_range[0] <= a.scale_range[1] && a.scale_range[1].is_finite()) {
             return bad("augmentation.scale_range", format!("{:?}", a.scale_range), "must be 0 < min ≤ max");
         }
-        if !(a.rotation_max_rad >= 0.0 && a.rotation_max_rad.is_finite() && a.translation_sigma_m >= 0.0 && a.translation_sigma_m.is_finite()) {
+        if !(a.rotation_max_rad >= 0.0
+            && a.rotation_max_rad.is_finite()
+            && a.translation_sigma_m >= 0.0
+            && a.translation_sigma_m.is_finite())
+        {
             return bad("augmentation", format!("{a:?}"), "rotation and translation must be ≥ 0 and finite");
         }
         Ok(())
@@ -252,7 +272,10 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
     let parts = fcaf3d_loss(&levels, &targets)?;
     let loss = parts.total.to_scalar::<f32>().map_err(super::tensor_err("train_step"))?;
     if !loss.is_finite() {
-        return Err(DetectorError::Sparse { operation: "train_step", reason: format!("the loss is {loss} (diverged)") });
+        return Err(DetectorError::Sparse {
+            operation: "train_step",
+            reason: format!("the loss is {loss} (diverged)"),
+        });
     }
     let grad_norm = opt.backward_step(&parts.total)?;
     Ok(StepStats {
@@ -316,7 +339,10 @@ impl Fcaf3dDetector {
             Err(source) => return Err(DetectorError::Io { path: sp.display().to_string(), error: source }),
         };
         if !(0.0..=1.0).contains(&settings.min_score) {
-            return Err(DetectorError::Checkpoint { path: sp.display().to_string(), reason: format!("min_score {} is outside [0, 1]", settings.min_score) });
+            return Err(DetectorError::Checkpoint {
+                path: sp.display().to_string(),
+                reason: format!("min_score {} is outside [0, 1]", settings.min_score),
+            });
         }
         Ok(Self { model, inference: settings.inference, min_score: settings.min_score })
     }
@@ -359,14 +385,20 @@ mod tests {
     #[test]
     fn fcaf3d_augmentation_is_seeded_rigid_up_to_scale_and_moves_boxes_with_points() {
         let s = synthetic_scene(&SceneConfig::default(), 5).expect("scene");
-        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone(), labels: Vec::new() };
+        let sample = TrainSample {
+            points: s.points.clone(),
+            colors: s.colors.clone(),
+            boxes: s.boxes.clone(),
+            labels: Vec::new(),
+        };
         let aug = Augmentation::paper();
         let a = aug.apply(&sample, 9);
         assert_eq!(a, aug.apply(&sample, 9));
         assert_ne!(a, aug.apply(&sample, 10));
         assert_eq!(Augmentation::none().apply(&sample, 9).points.len(), sample.points.len());
         // Distances scale uniformly (rotation, flips and translation are isometries).
-        let d = |p: [f32; 3], q: [f32; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        let d =
+            |p: [f32; 3], q: [f32; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
         let r0 = d(a.points[0], a.points[100]) / d(sample.points[0], sample.points[100]);
         let r1 = d(a.points[5], a.boxes[0].center_m) / d(sample.points[5], sample.boxes[0].center_m);
         assert!((0.9..=1.1).contains(&r0) && (r0 - r1).abs() < 1e-3, "{r0} {r1}");
@@ -378,10 +410,21 @@ mod tests {
 
     #[test]
     fn fcaf3d_training_steps_lower_the_loss_and_the_detector_finds_boxes() {
-        let config = Fcaf3dConfig { channels: [8, 16, 16, 16], stem_channels: 8, head_channels: 16, blocks: [1, 1, 1, 1], ..Fcaf3dConfig::cpu() };
+        let config = Fcaf3dConfig {
+            channels: [8, 16, 16, 16],
+            stem_channels: 8,
+            head_channels: 16,
+            blocks: [1, 1, 1, 1],
+            ..Fcaf3dConfig::cpu()
+        };
         let model = Fcaf3d::new(config).expect("model");
         let s = synthetic_scene(&SceneConfig::default(), 2).expect("scene");
-        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes: s.boxes.clone(), labels: Vec::new() };
+        let sample = TrainSample {
+            points: s.points.clone(),
+            colors: s.colors.clone(),
+            boxes: s.boxes.clone(),
+            labels: Vec::new(),
+        };
         let mut opt = AdamW::new(model.vars(), 3e-3, 1e-4, 10.0);
         let first = train_step(&model, &mut opt, &[&sample]).expect("step");
         assert!(first.n_pos > 0 && first.n_boxes == s.boxes.len());

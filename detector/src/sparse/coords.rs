@@ -87,7 +87,10 @@ impl SparseCoords {
         let mut batch_size = 0usize;
         for (row, c) in coords.iter().enumerate() {
             if c[0] < 0 {
-                return Err(DetectorError::Sparse { operation: OP, reason: format!("row {row}: negative batch index {}", c[0]) });
+                return Err(DetectorError::Sparse {
+                    operation: OP,
+                    reason: format!("row {row}: negative batch index {}", c[0]),
+                });
             }
             if c[1..].iter().any(|v| v.rem_euclid(stride) != 0) {
                 return Err(DetectorError::Sparse {
@@ -96,7 +99,10 @@ impl SparseCoords {
                 });
             }
             if index.insert(*c, row as u32).is_some() {
-                return Err(DetectorError::Sparse { operation: OP, reason: format!("row {row}: coordinate {c:?} repeats") });
+                return Err(DetectorError::Sparse {
+                    operation: OP,
+                    reason: format!("row {row}: coordinate {c:?} repeats"),
+                });
             }
             batch_size = batch_size.max(c[0] as usize + 1);
         }
@@ -185,8 +191,11 @@ impl SparseCoords {
             operation: "SparseCoords::downsampled",
             reason: format!("stride {} overflows", self.stride),
         })?;
-        let mut out: Vec<Coord> =
-            self.coords.iter().map(|c| [c[0], c[1].div_euclid(s2) * s2, c[2].div_euclid(s2) * s2, c[3].div_euclid(s2) * s2]).collect();
+        let mut out: Vec<Coord> = self
+            .coords
+            .iter()
+            .map(|c| [c[0], c[1].div_euclid(s2) * s2, c[2].div_euclid(s2) * s2, c[3].div_euclid(s2) * s2])
+            .collect();
         out.sort_unstable();
         out.dedup();
         Self::new(out, s2)
@@ -256,7 +265,8 @@ mod tests {
 
     #[test]
     fn sparse_downsample_follows_floor_rule() {
-        let c = SparseCoords::new(vec![[0, -1, 0, 3], [0, 0, 1, 2], [1, -2, 0, 2], [0, 1, 0, 3], [0, 5, 5, 5]], 1).expect("coords");
+        let c = SparseCoords::new(vec![[0, -1, 0, 3], [0, 0, 1, 2], [1, -2, 0, 2], [0, 1, 0, 3], [0, 5, 5, 5]], 1)
+            .expect("coords");
         let d = c.downsampled().expect("down");
         assert_eq!(d.stride(), 2);
         assert_eq!(d.coords(), &[[0, -2, 0, 2], [0, 0, 0, 2], [0, 4, 4, 4], [1, -2, 0, 2]]);

@@ -66,7 +66,12 @@ impl OffsetPairs {
     fn finish(mut self, n_in: usize, n_out: usize) -> Self {
         self.identity = n_in == n_out
             && self.in_rows.len() == n_out
-            && self.in_rows.iter().zip(&self.out_rows).enumerate().all(|(r, (&i, &o))| i as usize == r && o as usize == r);
+            && self
+                .in_rows
+                .iter()
+                .zip(&self.out_rows)
+                .enumerate()
+                .all(|(r, (&i, &o))| i as usize == r && o as usize == r);
         self
     }
 }
@@ -97,7 +102,11 @@ impl KernelMap {
         if output.stride() % input.stride() != 0 {
             return Err(DetectorError::Sparse {
                 operation: "KernelMap::build",
-                reason: format!("output stride {} is not a multiple of input stride {}", output.stride(), input.stride()),
+                reason: format!(
+                    "output stride {} is not a multiple of input stride {}",
+                    output.stride(),
+                    input.stride()
+                ),
             });
         }
         let s = input.stride();
@@ -151,7 +160,8 @@ impl KernelMap {
             self.pairs
                 .iter()
                 .map(|p| {
-                    let mut swapped: Vec<(u32, u32)> = p.in_rows.iter().copied().zip(p.out_rows.iter().copied()).collect();
+                    let mut swapped: Vec<(u32, u32)> =
+                        p.in_rows.iter().copied().zip(p.out_rows.iter().copied()).collect();
                     // Input rows are unique per offset too (one output per input and offset), so the order is total.
                     swapped.sort_unstable();
                     OffsetPairs {
@@ -274,7 +284,8 @@ mod tests {
         // Submanifold symmetry: offset k and its mirror 26 − k hold the same pairs swapped.
         for k in 0..27 {
             let mut a: Vec<_> = m.pairs[k].in_rows.iter().zip(&m.pairs[k].out_rows).map(|(&i, &o)| (i, o)).collect();
-            let mut b: Vec<_> = m.pairs[26 - k].in_rows.iter().zip(&m.pairs[26 - k].out_rows).map(|(&i, &o)| (o, i)).collect();
+            let mut b: Vec<_> =
+                m.pairs[26 - k].in_rows.iter().zip(&m.pairs[26 - k].out_rows).map(|(&i, &o)| (o, i)).collect();
             a.sort_unstable();
             b.sort_unstable();
             assert_eq!(a, b);
@@ -285,7 +296,12 @@ mod tests {
     fn sparse_transposed_map_is_swapped_forward_map() {
         let fine = random_coords(300, 2, 1, 11);
         let coarse = fine.downsampled().expect("down");
-        let cases = [(&fine, &coarse, KernelShape::K2), (&fine, &coarse, KernelShape::K3), (&fine, &fine, KernelShape::K3), (&coarse, &coarse, KernelShape::K3)];
+        let cases = [
+            (&fine, &coarse, KernelShape::K2),
+            (&fine, &coarse, KernelShape::K3),
+            (&fine, &fine, KernelShape::K3),
+            (&coarse, &coarse, KernelShape::K3),
+        ];
         for (input, output, kernel) in cases {
             let m = KernelMap::build(input, output, kernel).expect("map");
             let t = m.transposed();

@@ -152,7 +152,10 @@ pub fn union_add(a: &SparseTensor, b: &SparseTensor) -> Result<SparseTensor, Det
     const OP: &str = "union_add";
     let t = tensor_err(OP);
     if a.channels() != b.channels() {
-        return Err(DetectorError::Sparse { operation: OP, reason: format!("channels differ: {} vs {}", a.channels(), b.channels()) });
+        return Err(DetectorError::Sparse {
+            operation: OP,
+            reason: format!("channels differ: {} vs {}", a.channels(), b.channels()),
+        });
     }
     if Arc::ptr_eq(&a.coords, &b.coords) {
         return a.with_features((&a.features + &b.features).map_err(t)?);
@@ -193,7 +196,11 @@ mod tests {
         let ys = conv(&xs, &w, KernelShape::K3, ConvStride::Two, &cm).expect("conv");
         assert_eq!(ys.stride(), 2);
         assert_eq!(ys.features.dims(), &[ys.len(), 8]);
-        let mut expect: Vec<_> = c.coords().iter().map(|v| [v[0], v[1].div_euclid(2) * 2, v[2].div_euclid(2) * 2, v[3].div_euclid(2) * 2]).collect();
+        let mut expect: Vec<_> = c
+            .coords()
+            .iter()
+            .map(|v| [v[0], v[1].div_euclid(2) * 2, v[2].div_euclid(2) * 2, v[3].div_euclid(2) * 2])
+            .collect();
         expect.sort_unstable();
         expect.dedup();
         assert_eq!(ys.coords.coords(), &expect[..]);

@@ -52,8 +52,11 @@ mod tests {
 
     #[test]
     fn sparse_max_pool_takes_child_maximum_and_routes_gradient() {
-        let coords = Arc::new(SparseCoords::new(vec![[0, 0, 0, 0], [0, 1, 1, 1], [0, 2, 0, 0], [1, 0, 0, 0]], 1).expect("c"));
-        let x = Var::from_tensor(&Tensor::new(&[[1f32, -5.], [3., -7.], [-2., -1.], [-4., 0.5]], &Device::Cpu).expect("t")).expect("v");
+        let coords =
+            Arc::new(SparseCoords::new(vec![[0, 0, 0, 0], [0, 1, 1, 1], [0, 2, 0, 0], [1, 0, 0, 0]], 1).expect("c"));
+        let x =
+            Var::from_tensor(&Tensor::new(&[[1f32, -5.], [3., -7.], [-2., -1.], [-4., 0.5]], &Device::Cpu).expect("t"))
+                .expect("v");
         let xs = SparseTensor::new(x.as_tensor().clone(), coords).expect("xs");
         let cm = CoordinateManager::new();
         let ys = max_pool_k2(&xs, &cm).expect("pool");

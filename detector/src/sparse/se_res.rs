@@ -64,19 +64,33 @@ impl SparseBatchNorm {
         let beta = self.beta.as_tensor().reshape((1, c)).map_err(&t)?;
         let (mean, var) = if train {
             if n == 0 {
-                return Err(DetectorError::Sparse { operation: OP, reason: "batch statistics of an empty batch".into() });
+                return Err(DetectorError::Sparse {
+                    operation: OP,
+                    reason: "batch statistics of an empty batch".into(),
+                });
             }
             let mean = xs.mean_keepdim(0).map_err(&t)?;
             let var = xs.broadcast_sub(&mean).and_then(|d| d.sqr()).and_then(|d| d.mean_keepdim(0)).map_err(&t)?;
-            let mut running = self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+            let mut running = self
+                .running
+                .lock()
+                .map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
             let unbiased = if n > 1 { n as f64 / (n - 1) as f64 } else { 1.0 };
             let m = self.momentum;
-            let rm = (running.0.affine(1.0 - m, 0.0).and_then(|r| r + mean.detach().reshape(c)?.affine(m, 0.0)?)).map_err(&t)?;
-            let rv = (running.1.affine(1.0 - m, 0.0).and_then(|r| r + var.detach().reshape(c)?.affine(m * unbiased, 0.0)?)).map_err(&t)?;
+            let rm = (running.0.affine(1.0 - m, 0.0).and_then(|r| r + mean.detach().reshape(c)?.affine(m, 0.0)?))
+                .map_err(&t)?;
+            let rv = (running
+                .1
+                .affine(1.0 - m, 0.0)
+                .and_then(|r| r + var.detach().reshape(c)?.affine(m * unbiased, 0.0)?))
+            .map_err(&t)?;
             *running = (rm, rv);
             (mean, var)
         } else {
-            let running = self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+            let running = self
+                .running
+                .lock()
+                .map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
             (running.0.reshape((1, c)).map_err(&t)?, running.1.reshape((1, c)).map_err(&t)?)
         };
         let inv_std = var.affine(1.0, self.eps).and_then(|v| v.sqrt()).and_then(|v| v.recip()).map_err(&t)?;
@@ -91,19 +105,23 @@ impl SparseBatchNorm {
         const OP: &str = "SparseBatchNorm::set_running_stats";
         let c = self.gamma.elem_count();
         if mean.dims() != [c] || variance.dims() != [c] {
-            return Err(DetectorError::Sparse { operation: OP, reason: format!("statistics {:?} / {:?} for {c} channels", mean.dims(), variance.dims()) });
+            return Err(DetectorError::Sparse {
+                operation: OP,
+                reason: format!("statistics {:?} / {:?} for {c} channels", mean.dims(), variance.dims()),
+            });
         }
-        let mut r = self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+        let mut r =
+            self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
         *r = (mean, variance);
         Ok(())
     }
 
     /// The running `(mean, variance)`, each `(c,)`.
     pub fn running_stats(&self) -> Result<(Tensor, Tensor), DetectorError> {
-        let r = self
-            .running
-            .lock()
-            .map_err(|_| DetectorError::Sparse { operation: "SparseBatchNorm::running_stats", reason: "lock poisoned".into() })?;
+        let r = self.running.lock().map_err(|_| DetectorError::Sparse {
+            operation: "SparseBatchNorm::running_stats",
+            reason: "lock poisoned".into(),
+        })?;
         Ok(r.clone())
     }
 }
@@ -128,7 +146,11 @@ impl SqueezeExcitation {
     /// initialised as PyTorch's `Linear` (uniform in ±1/√fan_in), seeded.
     pub fn new(channels: usize, reduction: usize, seed: u64) -> Result<Self, DetectorError> {
         if reduction == 0 {
-            return Err(DetectorError::InvalidParameter { name: "se_reduction", value: "0".into(), reason: "must be at least 1" });
+            return Err(DetectorError::InvalidParameter {
+                name: "se_reduction",
+                value: "0".into(),
+                reason: "must be at least 1",
+            });
         }
         let hidden = (channels / reduction).max(1);
         let t = tensor_err("SqueezeExcitation::new");
@@ -157,14 +179,19 @@ impl SqueezeExcitation {
             counts[i as usize] += 1.0;
         }
         // An absent sample index gets a zero sum; dividing by 1 keeps it finite.
-        let counts = Tensor::from_vec(counts.iter().map(|&c| c.max(1.0)).collect::<Vec<_>>(), (b, 1), &Device::Cpu).map_err(&t)?;
+        let counts = Tensor::from_vec(counts.iter().map(|&c| c.max(1.0)).collect::<Vec<_>>(), (b, 1), &Device::Cpu)
+            .map_err(&t)?;
         let idx = Tensor::from_vec(batch, xs.len(), &Device::Cpu).map_err(&t)?;
         let c = xs.channels();
         let pooled = Tensor::zeros((b, c), DType::F32, &Device::Cpu)
             .and_then(|z| z.index_add(&idx, &xs.features, 0))
             .and_then(|s| s.broadcast_div(&counts))
             .map_err(&t)?;
-        let hidden = pooled.matmul(self.fc1_weight.as_tensor()).and_then(|h| h.broadcast_add(self.fc1_bias.as_tensor())).and_then(|h| h.relu()).map_err(&t)?;
+        let hidden = pooled
+            .matmul(self.fc1_weight.as_tensor())
+            .and_then(|h| h.broadcast_add(self.fc1_bias.as_tensor()))
+            .and_then(|h| h.relu())
+            .map_err(&t)?;
         let gate = hidden
             .matmul(self.fc2_weight.as_tensor())
             .and_then(|g| g.broadcast_add(self.fc2_bias.as_tensor()))
@@ -246,7 +273,12 @@ impl SeResBlock {
     }
 
     /// Runs the block on `xs (n, c_in)`; `train` selects batch statistics in the norms.
-    pub fn forward(&self, xs: &SparseTensor, cm: &CoordinateManager, train: bool) -> Result<SparseTensor, DetectorError> {
+    pub fn forward(
+        &self,
+        xs: &SparseTensor,
+        cm: &CoordinateManager,
+        train: bool,
+    ) -> Result<SparseTensor, DetectorError> {
         const OP: &str = "SeResBlock::forward";
         let t = tensor_err(OP);
         let imp = self.config.conv_impl;
@@ -265,7 +297,10 @@ impl SeResBlock {
             None => xs.clone(),
         };
         if !Arc::ptr_eq(&h.coords, &residual.coords) {
-            return Err(DetectorError::Sparse { operation: OP, reason: "main path and shortcut landed on different coordinates".into() });
+            return Err(DetectorError::Sparse {
+                operation: OP,
+                reason: "main path and shortcut landed on different coordinates".into(),
+            });
         }
         h.with_features((&h.features + &residual.features).and_then(|s| s.relu()).map_err(t)?)
     }
@@ -313,11 +348,21 @@ mod tests {
         let loss = (&out.features * r).and_then(|l| l.mean_all()).expect("loss");
         let grads = loss.backward().expect("backward");
         let dx = flat(grads.get(x.as_tensor()).expect("dx"));
-        let dv = block.named_vars().iter().map(|(n, v)| flat(grads.get(v.as_tensor()).unwrap_or_else(|| panic!("no grad for {n}")))).collect();
+        let dv = block
+            .named_vars()
+            .iter()
+            .map(|(n, v)| flat(grads.get(v.as_tensor()).unwrap_or_else(|| panic!("no grad for {n}"))))
+            .collect();
         (loss.to_scalar::<f32>().expect("scalar"), dx, dv)
     }
 
-    fn setup(stride: ConvStride, c_in: usize, c_out: usize, imp: ConvImpl, seed: u64) -> (SeResBlock, SparseTensor, Tensor) {
+    fn setup(
+        stride: ConvStride,
+        c_in: usize,
+        c_out: usize,
+        imp: ConvImpl,
+        seed: u64,
+    ) -> (SeResBlock, SparseTensor, Tensor) {
         let coords = Arc::new(random_coords(300, 2, 1, seed));
         let xs = SparseTensor::new(random_tensor((coords.len(), c_in), seed + 1), coords.clone()).expect("xs");
         let mut config = SeResConfig::new(c_in, c_out, stride);
@@ -371,9 +416,13 @@ mod tests {
                     l
                 };
                 let fd = (probe(eps) - probe(-eps)) / (2.0 * eps);
-                var.set(&Tensor::from_vec(base.clone(), var.as_tensor().shape(), &Device::Cpu).expect("t")).expect("set");
+                var.set(&Tensor::from_vec(base.clone(), var.as_tensor().shape(), &Device::Cpu).expect("t"))
+                    .expect("set");
                 let g = grads[vi][j];
-                assert!((fd - g).abs() <= 2e-2 * scale.max(1e-4) + 1e-5, "{name}[{j}]: finite difference {fd} vs autograd {g} (max |grad| {scale})");
+                assert!(
+                    (fd - g).abs() <= 2e-2 * scale.max(1e-4) + 1e-5,
+                    "{name}[{j}]: finite difference {fd} vs autograd {g} (max |grad| {scale})"
+                );
             }
         }
     }

@@ -35,7 +35,11 @@ impl SplitMix64 {
 /// generation order. Same seed → same set.
 pub fn surface_coords(n_voxels: usize, batch_size: usize, seed: u64) -> Result<SparseCoords, DetectorError> {
     if batch_size == 0 {
-        return Err(DetectorError::InvalidParameter { name: "batch_size", value: "0".into(), reason: "must be at least 1" });
+        return Err(DetectorError::InvalidParameter {
+            name: "batch_size",
+            value: "0".into(),
+            reason: "must be at least 1",
+        });
     }
     let mut rng = SplitMix64(seed ^ 0x5eed_5ca1_ab1e_0001);
     let voxel_m = 0.01;
@@ -56,7 +60,12 @@ pub fn surface_coords(n_voxels: usize, batch_size: usize, seed: u64) -> Result<S
                 let phi = std::f64::consts::TAU * rng.next_f64();
                 let rho = (1.0 - z * z).max(0.0).sqrt();
                 let p = [c[0] + r * rho * phi.cos(), c[1] + r * rho * phi.sin(), c[2] + r * z];
-                let v = [b as i32, (p[0] / voxel_m).floor() as i32, (p[1] / voxel_m).floor() as i32, (p[2] / voxel_m).floor() as i32];
+                let v = [
+                    b as i32,
+                    (p[0] / voxel_m).floor() as i32,
+                    (p[1] / voxel_m).floor() as i32,
+                    (p[2] / voxel_m).floor() as i32,
+                ];
                 if let std::collections::hash_map::Entry::Vacant(e) = seen.entry(v) {
                     e.insert(coords.len() as u32);
                     coords.push(v);
@@ -107,9 +116,13 @@ impl ConvBenchCase {
         let xs = Tensor::from_vec(uniform_values(n * channels, seed + 1), (n, channels), &Device::Cpu).map_err(t)?;
         // Kaiming-like scale keeps the values O(1).
         let scale = (2.0 / (27 * channels.max(1)) as f64).sqrt();
-        let weight = Tensor::from_vec(uniform_values(27 * channels * channels, seed + 2), (27, channels, channels), &Device::Cpu)
-            .and_then(|w| w.affine(scale, 0.0))
-            .map_err(t)?;
+        let weight = Tensor::from_vec(
+            uniform_values(27 * channels * channels, seed + 2),
+            (27, channels, channels),
+            &Device::Cpu,
+        )
+        .and_then(|w| w.affine(scale, 0.0))
+        .map_err(t)?;
         let r = Tensor::from_vec(uniform_values(n * channels, seed + 3), (n, channels), &Device::Cpu).map_err(t)?;
         Ok(Self { map, xs: Var::from_tensor(&xs).map_err(t)?, weight: Var::from_tensor(&weight).map_err(t)?, r })
     }
@@ -124,13 +137,19 @@ impl ConvBenchCase {
         self.step(sparse_conv_composed)
     }
 
-    fn step(&self, f: fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, DetectorError>) -> Result<f32, DetectorError> {
+    fn step(
+        &self,
+        f: fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, DetectorError>,
+    ) -> Result<f32, DetectorError> {
         let t = |source| DetectorError::Tensor { operation: "ConvBenchCase::step", source };
         let out = f(self.xs.as_tensor(), self.weight.as_tensor(), &self.map)?;
         let loss = (&out * &self.r).and_then(|l| l.sum_all()).map_err(t)?;
         let grads = loss.backward().map_err(t)?;
         if grads.get(self.xs.as_tensor()).is_none() || grads.get(self.weight.as_tensor()).is_none() {
-            return Err(DetectorError::Sparse { operation: "ConvBenchCase::step", reason: "a gradient is missing".into() });
+            return Err(DetectorError::Sparse {
+                operation: "ConvBenchCase::step",
+                reason: "a gradient is missing".into(),
+            });
         }
         loss.to_scalar::<f32>().map_err(t)
     }

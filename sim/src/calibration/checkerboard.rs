@@ -22,20 +22,11 @@ use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vecto
 use scenes::{Material, Organ, SceneMesh};
 
 /// sRGB albedo and 850 nm reflectance of the black squares (matte printed black).
-pub const BLACK_MATERIAL: Material = Material {
-    albedo_srgb: [24, 24, 24],
-    nir_reflectance: 0.05,
-};
+pub const BLACK_MATERIAL: Material = Material { albedo_srgb: [24, 24, 24], nir_reflectance: 0.05 };
 /// sRGB albedo and 850 nm reflectance of the white squares and border (matte white paper).
-pub const WHITE_MATERIAL: Material = Material {
-    albedo_srgb: [236, 236, 236],
-    nir_reflectance: 0.85,
-};
+pub const WHITE_MATERIAL: Material = Material { albedo_srgb: [236, 236, 236], nir_reflectance: 0.85 };
 /// The grey backing plate behind the board (catches rays through the cracks between the squares' triangles).
-pub const BACKING_MATERIAL: Material = Material {
-    albedo_srgb: [120, 120, 120],
-    nir_reflectance: 0.4,
-};
+pub const BACKING_MATERIAL: Material = Material { albedo_srgb: [120, 120, 120], nir_reflectance: 0.4 };
 /// Thickness of the board: distance of the backing plate behind the printed face, m.
 pub const BOARD_THICKNESS_M: f64 = 0.004;
 /// Instance id of the board's faces in its mesh.
@@ -61,12 +52,7 @@ pub struct Checkerboard {
 
 impl Default for Checkerboard {
     fn default() -> Self {
-        Self {
-            inner_cols: 9,
-            inner_rows: 6,
-            square_m: 0.025,
-            border_m: 0.025,
-        }
+        Self { inner_cols: 9, inner_rows: 6, square_m: 0.025, border_m: 0.025 }
     }
 }
 
@@ -81,10 +67,7 @@ impl Checkerboard {
         if self.inner_cols < 3 || self.inner_rows < 3 {
             return Err((
                 "board.inner_cols/inner_rows",
-                format!(
-                    "need at least 3×3 inner corners, got {}×{}",
-                    self.inner_cols, self.inner_rows
-                ),
+                format!("need at least 3×3 inner corners, got {}×{}", self.inner_cols, self.inner_rows),
             ));
         }
         if (self.inner_cols + self.inner_rows) % 2 == 0 {
@@ -101,10 +84,7 @@ impl Checkerboard {
             return Err(("board.square_m", format!("{} is not a positive size", self.square_m)));
         }
         if !(self.border_m.is_finite() && self.border_m >= 0.0) {
-            return Err((
-                "board.border_m",
-                format!("{} is not a non-negative width", self.border_m),
-            ));
+            return Err(("board.border_m", format!("{} is not a non-negative width", self.border_m)));
         }
         Ok(())
     }
@@ -149,11 +129,7 @@ impl Checkerboard {
     #[must_use]
     pub fn centre_in_board(&self) -> Point3<f64> {
         let s = self.square_m;
-        Point3::new(
-            0.5 * (self.inner_cols as f64 - 1.0) * s,
-            0.5 * (self.inner_rows as f64 - 1.0) * s,
-            0.0,
-        )
+        Point3::new(0.5 * (self.inner_cols as f64 - 1.0) * s, 0.5 * (self.inner_rows as f64 - 1.0) * s, 0.0)
     }
 
     /// The board as a mesh in the arm base frame: one quad per square (black or white), four white border
@@ -170,12 +146,7 @@ impl Checkerboard {
             Vec3::new(p.x as f32, p.y as f32, p.z as f32)
         };
         let rect = |mesh: &mut SceneMesh, [x0, x1]: [f64; 2], [y0, y1]: [f64; 2], z: f64, material: u32| {
-            let v = [
-                to_base(x0, y0, z),
-                to_base(x1, y0, z),
-                to_base(x1, y1, z),
-                to_base(x0, y1, z),
-            ];
+            let v = [to_base(x0, y0, z), to_base(x1, y0, z), to_base(x1, y1, z), to_base(x0, y1, z)];
             mesh.add_part(&v, &[[0, 1, 2], [0, 2, 3]], Organ::Background, BOARD_INSTANCE, material);
         };
         let s = self.square_m;
@@ -230,18 +201,8 @@ mod tests {
         assert_eq!(c.len(), 54);
         assert_eq!(c[1], Point3::new(0.025, 0.0, 0.0));
         assert_eq!(c[9], Point3::new(0.0, 0.025, 0.0));
-        assert!(Checkerboard {
-            inner_cols: 8,
-            ..Checkerboard::default()
-        }
-        .validate()
-        .is_err());
-        assert!(Checkerboard {
-            square_m: f64::NAN,
-            ..Checkerboard::default()
-        }
-        .validate()
-        .is_err());
+        assert!(Checkerboard { inner_cols: 8, ..Checkerboard::default() }.validate().is_err());
+        assert!(Checkerboard { square_m: f64::NAN, ..Checkerboard::default() }.validate().is_err());
     }
 
     #[test]

@@ -77,9 +77,8 @@ impl GreyImage {
             return self.clone();
         }
         let radius = (3.0 * sigma_px).ceil() as isize;
-        let mut kernel: Vec<f32> = (-radius..=radius)
-            .map(|k| (-((k * k) as f64) / (2.0 * sigma_px * sigma_px)).exp() as f32)
-            .collect();
+        let mut kernel: Vec<f32> =
+            (-radius..=radius).map(|k| (-((k * k) as f64) / (2.0 * sigma_px * sigma_px)).exp() as f32).collect();
         let sum: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|k| *k /= sum);
         let (w, h) = (self.width, self.height);
@@ -93,11 +92,7 @@ impl GreyImage {
                 tmp[y * w + x] = acc;
             }
         }
-        let tmp = GreyImage {
-            width: w,
-            height: h,
-            data: tmp,
-        };
+        let tmp = GreyImage { width: w, height: h, data: tmp };
         let mut out = vec![0.0f32; w * h];
         for y in 0..h {
             for x in 0..w {
@@ -108,11 +103,7 @@ impl GreyImage {
                 out[y * w + x] = acc;
             }
         }
-        GreyImage {
-            width: w,
-            height: h,
-            data: out,
-        }
+        GreyImage { width: w, height: h, data: out }
     }
 }
 
@@ -225,20 +216,11 @@ pub fn detect_checkerboard(
     board: &Checkerboard,
     cfg: &CornerDetectorConfig,
 ) -> Result<Vec<[f64; 2]>, CornerError> {
-    board
-        .validate()
-        .map_err(|(field, reason)| CornerError::InvalidBoard { field, reason })?;
-    let grey = GreyImage::from_rgb(rgb, width, height).ok_or(CornerError::BadImage {
-        width,
-        height,
-        found: rgb.len(),
-    })?;
+    board.validate().map_err(|(field, reason)| CornerError::InvalidBoard { field, reason })?;
+    let grey =
+        GreyImage::from_rgb(rgb, width, height).ok_or(CornerError::BadImage { width, height, found: rgb.len() })?;
     let smoothed = grey.gaussian_blur(cfg.smoothing_sigma_px);
-    let refine_image = if cfg.subpix_sigma_px > 0.0 {
-        grey.gaussian_blur(cfg.subpix_sigma_px)
-    } else {
-        grey
-    };
+    let refine_image = if cfg.subpix_sigma_px > 0.0 { grey.gaussian_blur(cfg.subpix_sigma_px) } else { grey };
     let mut corners: Vec<[f64; 2]> = Vec::new();
     for candidate in saddle_candidates(&smoothed, cfg) {
         if !is_x_junction(&smoothed, candidate, cfg) {
@@ -257,19 +239,13 @@ pub fn detect_checkerboard(
         if moved > cfg.subpix_half_window_px as f64 {
             continue; // wandered off: not a corner
         }
-        if corners
-            .iter()
-            .any(|c| (c[0] - refined[0]).hypot(c[1] - refined[1]) < DUPLICATE_RADIUS_PX)
-        {
+        if corners.iter().any(|c| (c[0] - refined[0]).hypot(c[1] - refined[1]) < DUPLICATE_RADIUS_PX) {
             continue;
         }
         corners.push(refined);
     }
     if corners.len() < board.num_corners() {
-        return Err(CornerError::TooFewCorners {
-            found: corners.len(),
-            expected: board.num_corners(),
-        });
+        return Err(CornerError::TooFewCorners { found: corners.len(), expected: board.num_corners() });
     }
     order_into_grid(&corners, board, &smoothed)
 }
@@ -327,10 +303,7 @@ pub fn saddle_candidates(smoothed: &GreyImage, cfg: &CornerDetectorConfig) -> Ve
         }
     }
     peaks.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    peaks
-        .into_iter()
-        .map(|(_, idx)| [(idx % w) as f64, (idx / w) as f64])
-        .collect()
+    peaks.into_iter().map(|(_, idx)| [(idx % w) as f64, (idx / w) as f64]).collect()
 }
 
 /// The X-junction test of a candidate at `p` on the smoothed image (see the module docs).
@@ -342,17 +315,13 @@ pub fn is_x_junction(smoothed: &GreyImage, p: [f64; 2], cfg: &CornerDetectorConf
             smoothed.bilinear(p[0] + cfg.ring_radius_px * a.cos(), p[1] + cfg.ring_radius_px * a.sin())
         })
         .collect();
-    let (lo, hi) = ring.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
-        (lo.min(v), hi.max(v))
-    });
+    let (lo, hi) = ring.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     let contrast = hi - lo;
     if !(contrast >= cfg.min_ring_contrast) {
         return false;
     }
     let mid = 0.5 * (lo + hi);
-    let crossings = (0..RING_SAMPLES)
-        .filter(|&k| (ring[k] > mid) != (ring[(k + 1) % RING_SAMPLES] > mid))
-        .count();
+    let crossings = (0..RING_SAMPLES).filter(|&k| (ring[k] > mid) != (ring[(k + 1) % RING_SAMPLES] > mid)).count();
     let half = RING_SAMPLES / 2;
     let asymmetry = (0..half).map(|k| (ring[k] - ring[k + half]).abs()).sum::<f64>() / half as f64;
     crossings == 4 && asymmetry < 0.25 * contrast
@@ -438,11 +407,7 @@ pub fn order_into_grid(
     smoothed: &GreyImage,
 ) -> Result<Vec<[f64; 2]>, CornerError> {
     let (cols, rows) = (board.inner_cols, board.inner_rows);
-    let no_grid = CornerError::NoGrid {
-        cols,
-        rows,
-        candidates: points.len(),
-    };
+    let no_grid = CornerError::NoGrid { cols, rows, candidates: points.len() };
     if points.len() < cols * rows {
         return Err(no_grid);
     }
@@ -454,11 +419,7 @@ pub fn order_into_grid(
     };
     let centre = [median(0), median(1)];
     let mut seeds: Vec<usize> = (0..points.len()).collect();
-    seeds.sort_by(|&a, &b| {
-        norm(sub(points[a], centre))
-            .total_cmp(&norm(sub(points[b], centre)))
-            .then(a.cmp(&b))
-    });
+    seeds.sort_by(|&a, &b| norm(sub(points[a], centre)).total_cmp(&norm(sub(points[b], centre))).then(a.cmp(&b)));
     for &seed in seeds.iter().take(MAX_GRID_SEEDS) {
         let Some(grid) = grow_grid(points, seed) else { continue };
         let Some(mut indexed) = normalise_grid(&grid, cols, rows) else {
@@ -502,11 +463,7 @@ pub fn order_into_grid(
 fn grow_grid(points: &[[f64; 2]], seed: usize) -> Option<HashMap<(i32, i32), usize>> {
     let origin = points[seed];
     let mut near: Vec<usize> = (0..points.len()).filter(|&k| k != seed).collect();
-    near.sort_by(|&a, &b| {
-        norm(sub(points[a], origin))
-            .total_cmp(&norm(sub(points[b], origin)))
-            .then(a.cmp(&b))
-    });
+    near.sort_by(|&a, &b| norm(sub(points[a], origin)).total_cmp(&norm(sub(points[b], origin))).then(a.cmp(&b)));
     let d1 = sub(points[*near.first()?], origin);
     let d2 = near.iter().take(8).map(|&k| sub(points[k], origin)).find(|d| {
         let cos = (d[0] * d1[0] + d[1] * d1[1]) / (norm(*d) * norm(d1));
@@ -563,12 +520,8 @@ fn grow_grid(points: &[[f64; 2]], seed: usize) -> Option<HashMap<(i32, i32), usi
 /// The grown grid as `rows` rows of `cols` point indices (i along the `cols` side), or `None` unless it
 /// is exactly a complete `cols × rows` (or `rows × cols`) block.
 fn normalise_grid(grid: &HashMap<(i32, i32), usize>, cols: usize, rows: usize) -> Option<Vec<Vec<usize>>> {
-    let (imin, imax) = grid
-        .keys()
-        .fold((i32::MAX, i32::MIN), |(lo, hi), k| (lo.min(k.0), hi.max(k.0)));
-    let (jmin, jmax) = grid
-        .keys()
-        .fold((i32::MAX, i32::MIN), |(lo, hi), k| (lo.min(k.1), hi.max(k.1)));
+    let (imin, imax) = grid.keys().fold((i32::MAX, i32::MIN), |(lo, hi), k| (lo.min(k.0), hi.max(k.0)));
+    let (jmin, jmax) = grid.keys().fold((i32::MAX, i32::MIN), |(lo, hi), k| (lo.min(k.1), hi.max(k.1)));
     let (w, h) = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
     if grid.len() != cols * rows || w * h != cols * rows {
         return None;
@@ -633,12 +586,7 @@ mod tests {
         }
         let truth = (0..board.inner_rows)
             .flat_map(|j| (0..board.inner_cols).map(move |i| (i, j)))
-            .map(|(i, j)| {
-                add(
-                    origin,
-                    add([i as f64 * u[0], i as f64 * u[1]], [j as f64 * v[0], j as f64 * v[1]]),
-                )
-            })
+            .map(|(i, j)| add(origin, add([i as f64 * u[0], i as f64 * u[1]], [j as f64 * v[0], j as f64 * v[1]])))
             .collect();
         (rgb, truth)
     }
@@ -652,19 +600,12 @@ mod tests {
             let u = [s * a.cos(), s * a.sin()];
             let v = [-s * a.sin(), s * a.cos()];
             let centre = [320.0, 240.0];
-            let origin = [
-                centre[0] - 4.0 * u[0] - 2.5 * v[0] + 0.3,
-                centre[1] - 4.0 * u[1] - 2.5 * v[1] + 0.2,
-            ];
+            let origin = [centre[0] - 4.0 * u[0] - 2.5 * v[0] + 0.3, centre[1] - 4.0 * u[1] - 2.5 * v[1] + 0.2];
             let (rgb, truth) = synthetic(&board, origin, u, v);
             let found = detect_checkerboard(&rgb, 640, 480, &board, &CornerDetectorConfig::default())
                 .unwrap_or_else(|e| panic!("{angle_deg}°: {e}"));
             assert_eq!(found.len(), truth.len());
-            let worst = found
-                .iter()
-                .zip(&truth)
-                .map(|(f, t)| norm(sub(*f, *t)))
-                .fold(0.0, f64::max);
+            let worst = found.iter().zip(&truth).map(|(f, t)| norm(sub(*f, *t))).fold(0.0, f64::max);
             assert!(worst < 0.05, "{angle_deg}°: worst corner error {worst} px");
         }
     }

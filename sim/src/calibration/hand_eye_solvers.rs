@@ -27,10 +27,7 @@ pub fn mean_isometry(poses: &[Isometry3<f64>]) -> Option<Isometry3<f64>> {
     let rotations: Vec<Rotation3<f64>> = poses.iter().map(|p| p.rotation.to_rotation_matrix()).collect();
     let rotation = chordal_mean_rotation(&rotations)?;
     let t = poses.iter().fold(Vector3::zeros(), |acc, p| acc + p.translation.vector) / poses.len() as f64;
-    Some(Isometry3::from_parts(
-        Translation3::from(t),
-        UnitQuaternion::from_rotation_matrix(&rotation),
-    ))
+    Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rotation)))
 }
 
 /// The paper's closed-loop hand-eye estimate, eq. (1):
@@ -48,11 +45,8 @@ pub fn closed_loop_flange_from_cam(
         return None;
     }
     let board_from_base = base_from_board.inverse();
-    let per_view: Vec<Isometry3<f64>> = base_from_flange
-        .iter()
-        .zip(cam_from_board)
-        .map(|(bf, cb)| (cb * board_from_base * bf).inverse())
-        .collect();
+    let per_view: Vec<Isometry3<f64>> =
+        base_from_flange.iter().zip(cam_from_board).map(|(bf, cb)| (cb * board_from_base * bf).inverse()).collect();
     mean_isometry(&per_view)
 }
 
@@ -104,8 +98,7 @@ pub fn tsai_lenz_flange_from_cam(
     let mut rhs = DVector::<f64>::zeros(3 * m);
     for (k, (a, b)) in motions.iter().enumerate() {
         let (pa, pb) = (modified_rodrigues(&a.rotation), modified_rodrigues(&b.rotation));
-        lhs.fixed_view_mut::<3, 3>(3 * k, 0)
-            .copy_from(&(pa + pb).cross_matrix());
+        lhs.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(pa + pb).cross_matrix());
         rhs.fixed_rows_mut::<3>(3 * k).copy_from(&(pb - pa));
     }
     let p_prime = least_squares(&lhs, &rhs)?;
@@ -119,16 +112,11 @@ pub fn tsai_lenz_flange_from_cam(
     let mut rhs = DVector::<f64>::zeros(3 * m);
     for (k, (a, b)) in motions.iter().enumerate() {
         let ra = a.rotation.to_rotation_matrix().into_inner();
-        lhs.fixed_view_mut::<3, 3>(3 * k, 0)
-            .copy_from(&(ra - Matrix3::identity()));
-        rhs.fixed_rows_mut::<3>(3 * k)
-            .copy_from(&(r_x * b.translation.vector - a.translation.vector));
+        lhs.fixed_view_mut::<3, 3>(3 * k, 0).copy_from(&(ra - Matrix3::identity()));
+        rhs.fixed_rows_mut::<3>(3 * k).copy_from(&(r_x * b.translation.vector - a.translation.vector));
     }
     let t = least_squares(&lhs, &rhs)?;
-    Some(Isometry3::from_parts(
-        Translation3::new(t[0], t[1], t[2]),
-        UnitQuaternion::from_rotation_matrix(&r_x),
-    ))
+    Some(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_rotation_matrix(&r_x)))
 }
 
 /// Least-squares solution of an over-determined system by SVD; `None` when it is rank deficient.
@@ -152,20 +140,12 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> UnitQuaternion<f64> {
-        let axis = Vector3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
+        let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
         UnitQuaternion::from_scaled_axis(axis.normalize() * rng.random_range(0.0..max_angle))
     }
 
     fn random_pose(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-        let t = Vector3::new(
-            rng.random_range(-0.5..0.5),
-            rng.random_range(-0.5..0.5),
-            rng.random_range(0.2..1.0),
-        );
+        let t = Vector3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(0.2..1.0));
         Isometry3::from_parts(Translation3::from(t), random_rotation(rng, 3.0))
     }
 
@@ -178,9 +158,7 @@ mod tests {
     fn chordal_mean_is_a_rotation_and_fixes_identical_rotations() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         for _ in 0..20 {
-            let rs: Vec<Rotation3<f64>> = (0..7)
-                .map(|_| random_rotation(&mut rng, 3.1).to_rotation_matrix())
-                .collect();
+            let rs: Vec<Rotation3<f64>> = (0..7).map(|_| random_rotation(&mut rng, 3.1).to_rotation_matrix()).collect();
             let mean = chordal_mean_rotation(&rs).expect("mean");
             assert!(is_rotation(&mean), "{mean}");
             let r = random_rotation(&mut rng, 3.1).to_rotation_matrix();
@@ -190,11 +168,9 @@ mod tests {
         // Symmetric spread about a rotation averages back to it.
         let centre = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.2, 1.0));
         let d = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.1, 0.0));
-        let mean = chordal_mean_rotation(&[
-            (centre * d).to_rotation_matrix(),
-            (centre * d.inverse()).to_rotation_matrix(),
-        ])
-        .expect("mean");
+        let mean =
+            chordal_mean_rotation(&[(centre * d).to_rotation_matrix(), (centre * d.inverse()).to_rotation_matrix()])
+                .expect("mean");
         assert!(UnitQuaternion::from_rotation_matrix(&mean).angle_to(&centre) < 1e-12);
         assert!(chordal_mean_rotation(&[]).is_none());
     }
@@ -240,20 +216,16 @@ mod tests {
                 q
             })
             .collect();
-        let cams: Vec<Isometry3<f64>> = joints
-            .iter()
-            .map(|q| (arm.forward_kinematics(q) * x).inverse() * base_from_board)
-            .collect();
+        let cams: Vec<Isometry3<f64>> =
+            joints.iter().map(|q| (arm.forward_kinematics(q) * x).inverse() * base_from_board).collect();
         let error_at = |sigma: f64| {
             let enc = EncoderNoise { sigma_rad: sigma };
             let mut rng = ChaCha8Rng::seed_from_u64(99);
             let (mut rot, mut trans) = (0.0, 0.0);
             let trials = 20;
             for _ in 0..trials {
-                let flanges: Vec<Isometry3<f64>> = joints
-                    .iter()
-                    .map(|q| arm.forward_kinematics(&enc.measure(q, &mut rng)))
-                    .collect();
+                let flanges: Vec<Isometry3<f64>> =
+                    joints.iter().map(|q| arm.forward_kinematics(&enc.measure(q, &mut rng))).collect();
                 let est = closed_loop_flange_from_cam(&flanges, &cams, &base_from_board).expect("estimate");
                 rot += est.rotation.angle_to(&x.rotation);
                 trans += (est.translation.vector - x.translation.vector).norm();

@@ -203,10 +203,7 @@ impl CalibrationConfig {
     /// The default settings with `n_poses` views.
     #[must_use]
     pub fn with_poses(n_poses: usize) -> Self {
-        Self {
-            n_poses,
-            ..Self::default()
-        }
+        Self { n_poses, ..Self::default() }
     }
 
     /// A noise-free variant: no sensor noise, exact encoders, exactly known board pose (the renders still
@@ -230,10 +227,7 @@ impl CalibrationConfig {
             return bad(field, reason);
         }
         if self.n_poses < MIN_VIEWS {
-            return bad(
-                "n_poses",
-                format!("{} views; Zhang's method needs at least {MIN_VIEWS}", self.n_poses),
-            );
+            return bad("n_poses", format!("{} views; Zhang's method needs at least {MIN_VIEWS}", self.n_poses));
         }
         let [d0, d1] = self.distance_range_m;
         if !(d0 > 0.0 && d1 >= d0 && d1.is_finite()) {
@@ -247,16 +241,10 @@ impl CalibrationConfig {
             return bad("max_roll_rad", format!("{} is not in [0, π)", self.max_roll_rad));
         }
         if !self.aim_half_extent_m.iter().all(|v| v.is_finite() && *v >= 0.0) {
-            return bad(
-                "aim_half_extent_m",
-                format!("{:?} must be finite and non-negative", self.aim_half_extent_m),
-            );
+            return bad("aim_half_extent_m", format!("{:?} must be finite and non-negative", self.aim_half_extent_m));
         }
         if !(self.image_margin_px.is_finite() && self.image_margin_px >= 0.0) {
-            return bad(
-                "image_margin_px",
-                format!("{} must be finite and non-negative", self.image_margin_px),
-            );
+            return bad("image_margin_px", format!("{} must be finite and non-negative", self.image_margin_px));
         }
         if !(1..=8).contains(&self.pixel_samples) {
             return bad("pixel_samples", format!("{} is not in 1..=8", self.pixel_samples));
@@ -371,15 +359,7 @@ pub struct LensParameters {
 
 impl From<&RationalLens> for LensParameters {
     fn from(l: &RationalLens) -> Self {
-        Self {
-            fx: l.fx,
-            fy: l.fy,
-            cx: l.cx,
-            cy: l.cy,
-            k: l.k,
-            p1: l.p1,
-            p2: l.p2,
-        }
+        Self { fx: l.fx, fy: l.fy, cx: l.cx, cy: l.cy, k: l.k, p1: l.p1, p2: l.p2 }
     }
 }
 
@@ -433,10 +413,7 @@ impl CalibrationReport {
     /// # Errors
     /// [`CalibrationError::Report`] when the file cannot be written.
     pub fn write_report_to(&self, path: &Path) -> Result<(), CalibrationError> {
-        let fail = |reason: String| CalibrationError::Report {
-            path: path.to_path_buf(),
-            reason,
-        };
+        let fail = |reason: String| CalibrationError::Report { path: path.to_path_buf(), reason };
         let bytes = self.report_json().map_err(|e| fail(e.to_string()))?;
         scenes::export::write_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
     }
@@ -453,10 +430,7 @@ impl CalibrationReport {
     /// # Errors
     /// [`CalibrationError::Report`] when the file cannot be read or parsed.
     pub fn read(path: &Path) -> Result<Self, CalibrationError> {
-        let fail = |reason: String| CalibrationError::Report {
-            path: path.to_path_buf(),
-            reason,
-        };
+        let fail = |reason: String| CalibrationError::Report { path: path.to_path_buf(), reason };
         let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
         serde_json::from_str(&text).map_err(|e| fail(e.to_string()))
     }
@@ -520,11 +494,7 @@ fn plan_views(arm: &Arm, cfg: &CalibrationConfig, rng: &mut ChaCha8Rng) -> Plan 
     let color_from_depth = cfg.calibration.color_from_depth;
     let opts = IkOptions::default();
     let centre = cfg.board.centre_in_board();
-    let mut plan = Plan {
-        views: Vec::new(),
-        unreachable: 0,
-        out_of_view: 0,
-    };
+    let mut plan = Plan { views: Vec::new(), unreachable: 0, out_of_view: 0 };
     let max_draws = cfg.n_poses * cfg.max_draws_per_pose;
     let sym = |rng: &mut ChaCha8Rng, half: f64| {
         if half > 0.0 {
@@ -542,12 +512,7 @@ fn plan_views(arm: &Arm, cfg: &CalibrationConfig, rng: &mut ChaCha8Rng) -> Plan 
         let tilt_x = sym(rng, cfg.max_tilt_rad);
         let tilt_y = sym(rng, cfg.max_tilt_rad);
         let roll = sym(rng, cfg.max_roll_rad);
-        let aim = centre
-            + Vector3::new(
-                sym(rng, cfg.aim_half_extent_m[0]),
-                sym(rng, cfg.aim_half_extent_m[1]),
-                0.0,
-            );
+        let aim = centre + Vector3::new(sym(rng, cfg.aim_half_extent_m[0]), sym(rng, cfg.aim_half_extent_m[1]), 0.0);
         // In the board frame the camera sits on the −z side (the printed face), looking back at `aim`.
         let tilt = Rotation3::from_axis_angle(&Vector3::y_axis(), tilt_y)
             * Rotation3::from_axis_angle(&Vector3::x_axis(), tilt_x);
@@ -576,10 +541,7 @@ fn plan_views(arm: &Arm, cfg: &CalibrationConfig, rng: &mut ChaCha8Rng) -> Plan 
             Ok(joints_rad) => {
                 // The camera is where the true joints put it (IK converges to 1e-6, not exactly).
                 let base_from_depth = arm.forward_kinematics(&joints_rad) * cfg.flange_from_depth_true;
-                plan.views.push(PlannedView {
-                    joints_rad,
-                    base_from_depth,
-                });
+                plan.views.push(PlannedView { joints_rad, base_from_depth });
             }
             Err(_) => plan.unreachable += 1,
         }
@@ -602,11 +564,7 @@ pub fn pixel_sample_offsets(n: u32) -> Vec<[f64; 2]> {
         _ => &[0, 3, 6, 1, 4, 7, 2, 5],
     };
     let k = permutation.len() as f64;
-    permutation
-        .iter()
-        .enumerate()
-        .map(|(s, &p)| [(p as f64 + 0.5) / k - 0.5, (s as f64 + 0.5) / k - 0.5])
-        .collect()
+    permutation.iter().enumerate().map(|(s, &p)| [(p as f64 + 0.5) / k - 0.5, (s as f64 + 0.5) / k - 0.5]).collect()
 }
 
 /// Renders the colour image of the camera at `base_from_depth` integrated over
@@ -623,10 +581,7 @@ fn render_view(
 ) -> Vec<u8> {
     let offsets = pixel_sample_offsets(cfg.pixel_samples);
     let n = offsets.len() as u32;
-    let noise = NoiseConfig {
-        color_noise_sigma_dn: cfg.noise.color_noise_sigma_dn * f64::from(n).sqrt(),
-        ..cfg.noise
-    };
+    let noise = NoiseConfig { color_noise_sigma_dn: cfg.noise.color_noise_sigma_dn * f64::from(n).sqrt(), ..cfg.noise };
     let mut sum: Vec<u16> = Vec::new();
     for (s, [du, dv]) in offsets.into_iter().enumerate() {
         let mut calibration = cfg.calibration.clone();
@@ -674,11 +629,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
 
     let plan = plan_views(arm, cfg, &mut rng_poses);
     if plan.views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews {
-            usable: plan.views.len(),
-            required: MIN_VIEWS,
-        }
-        .into());
+        return Err(CalibrationError::TooFewViews { usable: plan.views.len(), required: MIN_VIEWS }.into());
     }
     let mesh = cfg.board.mesh(&cfg.base_from_board);
     let renderer = RaycastRenderer::new(&mesh)?;
@@ -698,11 +649,8 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
         .collect();
     // The controller's joint readings, one per planned view (drawn for every view, so a failed detection
     // does not shift the others' noise).
-    let readings: Vec<[f64; 6]> = plan
-        .views
-        .iter()
-        .map(|v| cfg.encoder.measure(&v.joints_rad, &mut rng_encoder))
-        .collect();
+    let readings: Vec<[f64; 6]> =
+        plan.views.iter().map(|v| cfg.encoder.measure(&v.joints_rad, &mut rng_encoder)).collect();
 
     let mut used_views = Vec::new();
     let mut corners_px = Vec::new();
@@ -724,27 +672,18 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
     }
     let views_board_not_found = plan.views.len() - used_views.len();
     if used_views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews {
-            usable: used_views.len(),
-            required: MIN_VIEWS,
-        }
-        .into());
+        return Err(CalibrationError::TooFewViews { usable: used_views.len(), required: MIN_VIEWS }.into());
     }
     let camera = calibrate_camera(&cfg.board.corners_in_board(), &corners_px, &lens, &cfg.zhang)?;
 
-    let base_from_flange: Vec<Isometry3<f64>> = used_views
-        .iter()
-        .map(|&k| arm.forward_kinematics(&readings[k]))
-        .collect();
+    let base_from_flange: Vec<Isometry3<f64>> =
+        used_views.iter().map(|&k| arm.forward_kinematics(&readings[k])).collect();
     let board_error = draw_perturbation(&mut rng_board, cfg.board_position_error_m, cfg.board_rotation_error_rad);
     let base_from_board_measured = cfg.base_from_board * board_error;
     let color_from_depth = cfg.calibration.color_from_depth;
     let flange_from_color =
-        closed_loop_flange_from_cam(&base_from_flange, &camera.cam_from_board, &base_from_board_measured).ok_or(
-            CalibrationError::Degenerate {
-                stage: "closed-loop average",
-            },
-        )?;
+        closed_loop_flange_from_cam(&base_from_flange, &camera.cam_from_board, &base_from_board_measured)
+            .ok_or(CalibrationError::Degenerate { stage: "closed-loop average" })?;
     let flange_from_depth = flange_from_color * color_from_depth;
     let classic_flange_from_depth = tsai_lenz_flange_from_cam(&base_from_flange, &camera.cam_from_board)
         .ok_or(CalibrationError::Degenerate { stage: "Tsai–Lenz" })?
@@ -768,10 +707,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
         corner_error_rms_px: if n_err > 0 { (sq_err / n_err as f64).sqrt() } else { 0.0 },
         corner_error_max_px: max_err,
         intrinsics: IntrinsicsReport {
-            distortion_model: format!(
-                "{} (subset of the rational model; k4..k6 = 0)",
-                cfg.zhang.distortion.name()
-            ),
+            distortion_model: format!("{} (subset of the rational model; k4..k6 = 0)", cfg.zhang.distortion.name()),
             estimated: est_lens.into(),
             truth: (&lens).into(),
             fx_error_px: est_lens.fx - lens.fx,
@@ -815,23 +751,10 @@ mod tests {
         let lens = cfg.calibration.color_lens;
         let mut worst = 0.0f64;
         for (k, view) in plan.views.iter().take(4).enumerate() {
-            let rgb = render_view(
-                &renderer,
-                &mesh,
-                &cfg,
-                &view.base_from_depth,
-                Vec3::new(-0.5, 0.2, 0.85),
-                5,
-                k as u32,
-            );
-            let found = detect_checkerboard(
-                &rgb,
-                lens.width as usize,
-                lens.height as usize,
-                &cfg.board,
-                &cfg.detector,
-            )
-            .unwrap_or_else(|e| panic!("view {k}: {e}"));
+            let rgb =
+                render_view(&renderer, &mesh, &cfg, &view.base_from_depth, Vec3::new(-0.5, 0.2, 0.85), 5, k as u32);
+            let found = detect_checkerboard(&rgb, lens.width as usize, lens.height as usize, &cfg.board, &cfg.detector)
+                .unwrap_or_else(|e| panic!("view {k}: {e}"));
             let truth = truth_px(&cfg, view);
             assert_eq!(found.len(), truth.len());
             for (f, t) in found.iter().zip(&truth) {
@@ -848,11 +771,7 @@ mod tests {
         let report = run_calibration(&Arm::aubo_i5(), &cfg, 1).expect("calibrates");
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
         assert_eq!(report.views_used, 16);
-        assert!(
-            report.intrinsics.fx_error_percent < 1.0,
-            "fx error {} %",
-            report.intrinsics.fx_error_percent
-        );
+        assert!(report.intrinsics.fx_error_percent < 1.0, "fx error {} %", report.intrinsics.fx_error_percent);
         assert!(report.translation_error_mm < 0.5, "{} mm", report.translation_error_mm);
         assert!(report.rotation_error_deg < 0.05, "{}°", report.rotation_error_deg);
     }
@@ -868,23 +787,13 @@ mod tests {
         assert!(a.views_used >= 14, "{} views", a.views_used);
         assert!(a.rotation_error_deg < 0.5, "{}°", a.rotation_error_deg);
         assert!(a.translation_error_mm < 3.0, "{} mm", a.translation_error_mm);
-        assert!(
-            a.classic.rotation_error_deg < 0.5 && a.classic.translation_error_mm < 3.0,
-            "{:?}",
-            a.classic
-        );
+        assert!(a.classic.rotation_error_deg < 0.5 && a.classic.translation_error_mm < 3.0, "{:?}", a.classic);
         let b = run_calibration(&arm, &cfg, 1).expect("calibrates");
-        assert_eq!(
-            serde_json::to_string(&a).expect("json"),
-            serde_json::to_string(&b).expect("json")
-        );
+        assert_eq!(serde_json::to_string(&a).expect("json"), serde_json::to_string(&b).expect("json"));
         let dir = std::env::temp_dir().join(format!("sim-calibration-test-{}", std::process::id()));
         let path = a.write_report(&dir).expect("writes");
         let written = std::fs::read_to_string(&path).expect("written");
-        assert_eq!(
-            written,
-            format!("{}\n", serde_json::to_string_pretty(&a).expect("json"))
-        );
+        assert_eq!(written, format!("{}\n", serde_json::to_string_pretty(&a).expect("json")));
         let back = CalibrationReport::read(&path).expect("reads");
         assert_eq!(back.views_used, a.views_used);
         let x = back.flange_from_depth();
@@ -897,19 +806,10 @@ mod tests {
         let arm = Arm::aubo_i5();
         for cfg in [
             CalibrationConfig::with_poses(2),
+            CalibrationConfig { distance_range_m: [0.6, 0.3], ..CalibrationConfig::default() },
+            CalibrationConfig { board_position_error_m: f64::NAN, ..CalibrationConfig::default() },
             CalibrationConfig {
-                distance_range_m: [0.6, 0.3],
-                ..CalibrationConfig::default()
-            },
-            CalibrationConfig {
-                board_position_error_m: f64::NAN,
-                ..CalibrationConfig::default()
-            },
-            CalibrationConfig {
-                board: Checkerboard {
-                    inner_cols: 8,
-                    ..Checkerboard::default()
-                },
+                board: Checkerboard { inner_cols: 8, ..Checkerboard::default() },
                 ..CalibrationConfig::default()
             },
         ] {

@@ -71,10 +71,7 @@ pub struct ZhangConfig {
 
 impl Default for ZhangConfig {
     fn default() -> Self {
-        Self {
-            distortion: DistortionModel::K1K2K3P1P2,
-            max_iterations: 100,
-        }
+        Self { distortion: DistortionModel::K1K2K3P1P2, max_iterations: 100 }
     }
 }
 
@@ -228,10 +225,7 @@ pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Option<Isomet
     let t: Vector3<f64> = m.column(2) * lambda;
     let q = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
     let rotation = nearest_rotation(&q)?;
-    Some(Isometry3::from_parts(
-        Translation3::from(t),
-        UnitQuaternion::from_rotation_matrix(&rotation),
-    ))
+    Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rotation)))
 }
 
 /// The rotation nearest to `m` in Frobenius norm: `U·diag(1, 1, det(UVᵀ))·Vᵀ` from the SVD of `m`.
@@ -241,9 +235,7 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
     let (u, v_t) = (svd.u?, svd.v_t?);
     let d = (u * v_t).determinant();
     let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d.signum())) * v_t;
-    r.iter()
-        .all(|x| x.is_finite())
-        .then(|| Rotation3::from_matrix_unchecked(r))
+    r.iter().all(|x| x.is_finite()).then(|| Rotation3::from_matrix_unchecked(r))
 }
 
 /// Intrinsic parameter vector ↔ lens, for a distortion model: `[fx, fy, cx, cy, k1, k2, (p1, p2), (k3)]`.
@@ -324,21 +316,10 @@ pub fn calibrate_camera(
     cfg: &ZhangConfig,
 ) -> Result<CameraCalibration, CalibrationError> {
     if views_px.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews {
-            usable: views_px.len(),
-            required: MIN_VIEWS,
-        });
+        return Err(CalibrationError::TooFewViews { usable: views_px.len(), required: MIN_VIEWS });
     }
-    if let Some((view, v)) = views_px
-        .iter()
-        .enumerate()
-        .find(|(_, v)| v.len() != points_in_board.len())
-    {
-        return Err(CalibrationError::PointCount {
-            view,
-            found: v.len(),
-            expected: points_in_board.len(),
-        });
+    if let Some((view, v)) = views_px.iter().enumerate().find(|(_, v)| v.len() != points_in_board.len()) {
+        return Err(CalibrationError::PointCount { view, found: v.len(), expected: points_in_board.len() });
     }
     let degenerate = |stage: &'static str| CalibrationError::Degenerate { stage };
     let plane: Vec<[f64; 2]> = points_in_board.iter().map(|p| [p.x, p.y]).collect();
@@ -412,10 +393,7 @@ pub fn calibrate_camera(
                 let rp = view_residuals(&lens_now, &perturb(pose, &d), points_in_board, obs);
                 d[m] = -h;
                 let rm = view_residuals(&lens_now, &perturb(pose, &d), points_in_board, obs);
-                let (rp, rm) = (
-                    rp.ok_or_else(|| degenerate("jacobian"))?,
-                    rm.ok_or_else(|| degenerate("jacobian"))?,
-                );
+                let (rp, rm) = (rp.ok_or_else(|| degenerate("jacobian"))?, rm.ok_or_else(|| degenerate("jacobian"))?);
                 for (k, (a, b)) in rp.iter().zip(&rm).enumerate() {
                     jac[(row0 + k, n_int + 6 * v + m)] = (a - b) / (2.0 * h);
                 }
@@ -533,9 +511,7 @@ mod tests {
     }
 
     fn board_points() -> Vec<Point3<f64>> {
-        (0..6)
-            .flat_map(|j| (0..9).map(move |i| Point3::new(i as f64 * 0.025, j as f64 * 0.025, 0.0)))
-            .collect()
+        (0..6).flat_map(|j| (0..9).map(move |i| Point3::new(i as f64 * 0.025, j as f64 * 0.025, 0.0))).collect()
     }
 
     fn synthetic_views() -> (Vec<Isometry3<f64>>, Vec<Vec<[f64; 2]>>) {
@@ -566,12 +542,7 @@ mod tests {
     #[test]
     fn homography_maps_the_plane_exactly() {
         let (_, views) = synthetic_views();
-        let lens = RationalLens {
-            k: [0.0; 6],
-            p1: 0.0,
-            p2: 0.0,
-            ..true_lens()
-        };
+        let lens = RationalLens { k: [0.0; 6], p1: 0.0, p2: 0.0, ..true_lens() };
         let (poses, _) = synthetic_views();
         let pts = board_points();
         let obs: Vec<[f64; 2]> = pts
@@ -605,12 +576,7 @@ mod tests {
             assert!(est.rotation.angle_to(&truth.rotation) < 1e-7);
         }
         // The closed form alone is already close on distortion-free data.
-        let pinhole = RationalLens {
-            k: [0.0; 6],
-            p1: 0.0,
-            p2: 0.0,
-            ..true_lens()
-        };
+        let pinhole = RationalLens { k: [0.0; 6], p1: 0.0, p2: 0.0, ..true_lens() };
         let pts = board_points();
         let plane: Vec<[f64; 2]> = pts.iter().map(|p| [p.x, p.y]).collect();
         let hs: Vec<Matrix3<f64>> = poses
@@ -627,10 +593,7 @@ mod tests {
             })
             .collect();
         let k = intrinsics_from_homographies(&hs, [1280, 720]).expect("closed form");
-        assert!(
-            (k[(0, 0)] - 607.0).abs() < 1e-6 && (k[(1, 1)] - 606.8).abs() < 1e-6,
-            "{k}"
-        );
+        assert!((k[(0, 0)] - 607.0).abs() < 1e-6 && (k[(1, 1)] - 606.8).abs() < 1e-6, "{k}");
         assert!(k[(0, 1)].abs() < 1e-6 && (k[(0, 2)] - 637.0).abs() < 1e-6 && (k[(1, 2)] - 368.0).abs() < 1e-6);
     }
 
