@@ -1,5 +1,5 @@
 //! `lychee-sim bench ...`: timings of the stages, each printed as one JSON line (`name`, `median_s`, ...,
-//! `threads`), for side-by-side comparison with Open3D (`shared/bench/bench_open3d.py`). Medians of
+//! `threads`), for side-by-side comparison with Open3D (`scripts/bench_vs_open3d.py` runs both). Medians of
 //! repeated runs: these machines are noisy.
 
 use std::time::Instant;
@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, scene_seed, EvalContext};
+use crate::evaluate::{build_scene, scene_seed, RunContext};
 
 /// One benchmark's result line.
 #[derive(Clone, Debug, Serialize)]
@@ -55,7 +55,7 @@ pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Sen
 
 /// `bench scene`: one default scene (geometry, occlusion control and measurement, the capture plan's collision check) for a fixed set of seeds,
 /// cycling through the three levels. `n_out` is the triangle count of the last scene.
-pub fn bench_scene(ctx: &EvalContext, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
+pub fn bench_scene(ctx: &RunContext, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
     let (r, threads) = with_threads(threads, || {
         let mut k = 0u64;
         time_median(runs, || {
@@ -71,7 +71,7 @@ pub fn bench_scene(ctx: &EvalContext, runs: usize, threads: Option<usize>) -> Re
 
 /// `bench capture`: one noisy three-view capture (NFOV depth + IR + 720p colour per view) of the default
 /// scene. `n_out` is the number of valid depth pixels of the three views.
-pub fn bench_capture(ctx: &EvalContext, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
+pub fn bench_capture(ctx: &RunContext, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
     let seed = scene_seed(1, 0);
     let (scene, poses, _) = build_scene(ctx, seed, Some(OcclusionLevel::Slight))?;
     let (r, threads) = with_threads(threads, || {
@@ -139,7 +139,7 @@ pub struct IcpBenchLine {
 }
 
 /// `bench icp --source FILE --target FILE`: point-to-point ICP from identity, exactly 30 iterations,
-/// maximum correspondence distance 0.02 m (as `shared/bench/bench_open3d.py`).
+/// maximum correspondence distance 0.02 m (as the Open3D benchmark does).
 pub fn bench_icp(
     source: &std::path::Path,
     target: &std::path::Path,
@@ -176,7 +176,7 @@ pub fn bench_icp(
     })
 }
 
-/// The cameras of `shared/bench/data/camera.json` that `bench raycast` times, in this order.
+/// The cameras of the Open3D benchmark's `camera.json` that `bench raycast` times, in this order.
 pub const RAYCAST_CAMERAS: [&str; 2] = ["kinect_nfov_640x576", "hd_1280x720"];
 
 /// A pinhole camera of the ray-casting benchmark (`camera.json`), pixels.
@@ -216,7 +216,7 @@ impl BenchCamera {
     }
 }
 
-/// Reads the cameras named in [`RAYCAST_CAMERAS`] from a `camera.json` (`shared/bench/data/camera.json`).
+/// Reads the cameras named in [`RAYCAST_CAMERAS`] from a `camera.json` (the Open3D benchmark's).
 /// Errors are one line: unreadable file, malformed JSON, a missing camera or field, a non-identity pose.
 pub fn read_bench_cameras(path: &std::path::Path) -> Result<Vec<BenchCamera>> {
     let p = path.display();
@@ -450,7 +450,7 @@ pub fn bench_sparse_conv(
 /// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
 /// NMS; `n_out` is the number of input points.
 pub fn bench_fcaf3d(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     input: Option<&std::path::Path>,
     weights: Option<&std::path::Path>,
     runs: usize,

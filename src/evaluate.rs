@@ -22,11 +22,11 @@ use crate::report_plots::ReportFigures;
 use crate::scenario::Scenario;
 use sim::calibration::CalibrationReport;
 
-/// Match radii reported besides the scenario's own (DESIGN.md: 0.01, 0.02, 0.03 m).
+/// Match radii reported besides the scenario's own (0.01, 0.02, 0.03 m; ARCHITECTURE.md, "Scoring").
 pub const REPORTED_RADII_M: [f32; 3] = [0.01, 0.02, 0.03];
 
 /// Everything the loop needs, built once from a scenario.
-pub struct EvalContext {
+pub struct RunContext {
     /// The scenario.
     pub scenario: Scenario,
     /// The arm.
@@ -41,7 +41,7 @@ pub struct EvalContext {
     pub detector: crate::detectors::SceneDetector,
 }
 
-impl EvalContext {
+impl RunContext {
     /// Builds the context of a scenario.
     pub fn new(scenario: Scenario) -> Result<Self> {
         let episode = sim::episode::EpisodeConfig::from_parts(
@@ -164,7 +164,7 @@ const AIM_ATTEMPTS: usize = 8;
 /// at the poses and along the moves; a colliding plan is replanned (other stand-off or elevation) and the
 /// scene regenerated for the new views, so its occlusion is controlled for the views actually used.
 pub fn build_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     level: Option<OcclusionLevel>,
 ) -> Result<(Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan)> {
@@ -221,7 +221,7 @@ pub fn calibration_seed(run_seed: u64, k: u64) -> u64 {
 }
 
 /// Runs (or reads from the cache, [`crate::handeye_cache`]) the run's hand-eye calibrations.
-pub fn calibrate(ctx: &EvalContext, run_seed: u64, progress: bool) -> Result<Vec<CalibrationReport>> {
+pub fn calibrate(ctx: &RunContext, run_seed: u64, progress: bool) -> Result<Vec<CalibrationReport>> {
     let cache = crate::handeye_cache::cache_dir();
     (0..ctx.scenario.hand_eye.calibrations as u64)
         .map(|k| {
@@ -262,7 +262,7 @@ pub struct CapturedScene {
 /// Builds scene `seed` at `requested`, captures it with X̂ = `flange_from_depth_estimate` and runs the
 /// pipeline: everything of [`run_scene`] before the detector (training sets use it too).
 pub fn capture_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
@@ -279,7 +279,7 @@ pub fn capture_scene(
 /// pipeline. The scene may be any scene, e.g. one edited to be degenerate (no targets, everything hidden, a
 /// leaf over the lens); its `times.scene_s` is 0.
 pub fn capture_built_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     (scene, poses, arm_plan): (Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan),
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
@@ -304,7 +304,7 @@ pub fn capture_built_scene(
 
 /// Runs one scene end to end with the hand-eye estimate `flange_from_depth_estimate` (X̂).
 pub fn run_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
@@ -315,7 +315,7 @@ pub fn run_scene(
 /// [`run_scene`], keeping the report's preview of the scene (frontal colour and depth images, the stitched
 /// cloud) when `want_preview` is set.
 pub fn run_scene_with_preview(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
@@ -327,7 +327,7 @@ pub fn run_scene_with_preview(
 
 /// The detector, the cut test and the scoring of a captured scene: the rest of [`run_scene_with_preview`].
 pub fn score_captured_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     captured: CapturedScene,
@@ -388,7 +388,7 @@ pub fn score_captured_scene(
     let records = {
         // The organ under each point of the detector's cloud, for what the false positives lie on.
         let mut labelled = out.cloud_in_base.clone();
-        crate::generate::label_organs(&scene.mesh, &mut labelled)?;
+        crate::organ_labels::label_organs(&scene.mesh, &mut labelled)?;
         let truth_records: Vec<scenes::TargetRecord> = truth.targets.iter().map(scenes::Target::record).collect();
         let facts = crate::records::SceneFacts {
             seed,
@@ -445,7 +445,7 @@ pub struct Timing {
 /// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level. Returns the
 /// report, the timing and the hand-eye calibration reports the episodes used.
 pub fn evaluate(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     scenes_per_level: usize,
     progress: bool,
@@ -457,7 +457,7 @@ pub fn evaluate(
 /// [`evaluate`], also returning what the plots of `report.html` need (TP errors, detection scores and
 /// outcomes, and the previews of the first scene of each requested level).
 pub fn evaluate_with_figures(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     scenes_per_level: usize,
     progress: bool,

@@ -13,6 +13,7 @@ pub mod frames;
 pub mod generate;
 pub mod handeye_cache;
 pub mod metrics;
+pub mod organ_labels;
 pub mod preview;
 pub mod progress;
 pub mod records;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
-use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, EvalContext};
+use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, RunContext};
 use lychee_sim::scenario::Scenario;
 use scenes::OcclusionLevel;
 
@@ -280,7 +280,7 @@ struct TrainArgs {
 }
 
 /// The evaluation context and training options of `args`.
-fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::TrainOptions)> {
+fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
     let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
     model.se = !args.no_se;
@@ -300,7 +300,7 @@ fn train_options(args: TrainArgs) -> Result<(EvalContext, lychee_sim::train::Tra
     if args.no_augment {
         recipe.augmentation = detector::fcaf3d::Augmentation::none();
     }
-    let ctx = EvalContext::new(scenario)?;
+    let ctx = RunContext::new(scenario)?;
     let opts = lychee_sim::train::TrainOptions {
         model,
         recipe,
@@ -344,7 +344,7 @@ fn run(cli: Cli) -> Result<()> {
                 (None, false) => scenario.scenes_per_level,
             };
             let seed = seed.unwrap_or(scenario.seed);
-            let ctx = EvalContext::new(scenario)?;
+            let ctx = RunContext::new(scenario)?;
             prepare_output_dir(&out)?;
             eprintln!(
                 "lychee-sim eval: scenario `{}`, seed {seed}, {n} scenes per level, {} levels, wind `{}`, {} threads",
@@ -432,7 +432,7 @@ fn run(cli: Cli) -> Result<()> {
                     lychee_sim::detectors::LEARNED_NAME
                 );
             }
-            let ctx = EvalContext::new(Scenario::load(&scenario)?)?;
+            let ctx = RunContext::new(Scenario::load(&scenario)?)?;
             let chosen = lychee_sim::detectors::SceneDetector::from_name(
                 &detector,
                 ctx.scenario.detector.timeout(),
@@ -503,7 +503,7 @@ fn run(cli: Cli) -> Result<()> {
                     Some(l) => Some(l),
                 },
             };
-            let ctx = EvalContext::new(Scenario::load(&scenario)?)?;
+            let ctx = RunContext::new(Scenario::load(&scenario)?)?;
             lychee_sim::scene_export::write_scene(&ctx, seed, level, preview, &out)
                 .with_context(|| format!("scene --seed {seed}"))?;
             let extra = if preview { ", preview.png" } else { "" };
@@ -524,7 +524,7 @@ enum BenchWhat {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// `voxel_down_sample(0.01)` on a PLY cloud (e.g. shared/bench/data/cloud300k.ply).
+    /// `voxel_down_sample(0.01)` on a PLY cloud (e.g. the Open3D benchmark's cloud300k.ply).
     Voxel {
         /// The PLY cloud.
         #[arg(long)]
@@ -565,10 +565,10 @@ enum BenchWhat {
     },
     /// The renderer's ray caster on every pixel-centre ray of camera.json's two cameras (one line per camera).
     Raycast {
-        /// The PLY mesh (e.g. shared/bench/data/mesh200k.ply).
+        /// The PLY mesh (e.g. the Open3D benchmark's mesh200k.ply).
         #[arg(long)]
         mesh: PathBuf,
-        /// The cameras (shared/bench/data/camera.json: `kinect_nfov_640x576`, `hd_1280x720`).
+        /// The cameras (the Open3D benchmark's camera.json: `kinect_nfov_640x576`, `hd_1280x720`).
         #[arg(long)]
         camera: PathBuf,
         /// Ray-casting backend: `parry` (default) or `embree` (needs libembree3-3).
@@ -629,20 +629,20 @@ fn bench_command(what: BenchWhat) -> Result<()> {
     use lychee_sim::bench;
     let line = match what {
         BenchWhat::Scene { runs, threads } => {
-            serde_json::to_string(&bench::bench_scene(&EvalContext::new(Scenario::load("paper")?)?, runs, threads)?)?
+            serde_json::to_string(&bench::bench_scene(&RunContext::new(Scenario::load("paper")?)?, runs, threads)?)?
         }
         BenchWhat::Capture { backend, runs, threads } => {
-            // EvalContext::new rejects an unknown backend name.
+            // RunContext::new rejects an unknown backend name.
             let mut scenario = Scenario::load("paper")?;
             scenario.sensor.raycaster = backend;
-            serde_json::to_string(&bench::bench_capture(&EvalContext::new(scenario)?, runs, threads)?)?
+            serde_json::to_string(&bench::bench_capture(&RunContext::new(scenario)?, runs, threads)?)?
         }
         BenchWhat::Voxel { input, runs, threads } => {
             serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?
         }
         BenchWhat::Sor { input, runs, threads } => serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?,
         BenchWhat::Fcaf3d { input, weights, runs, threads } => {
-            let ctx = EvalContext::new(Scenario::load("paper")?)?;
+            let ctx = RunContext::new(Scenario::load("paper")?)?;
             serde_json::to_string(&bench::bench_fcaf3d(&ctx, input.as_deref(), weights.as_deref(), runs, threads)?)?
         }
         BenchWhat::SparseConv { voxels, channels, runs, threads } => {
@@ -671,7 +671,7 @@ fn scene_stats_command(per_level: usize, seed: Option<u64>, scenario: &str, json
     }
     let scenario = Scenario::load(scenario)?;
     let seed = seed.unwrap_or(scenario.seed);
-    let ctx = EvalContext::new(scenario)?;
+    let ctx = RunContext::new(scenario)?;
     eprintln!("lychee-sim scene-stats: scenario `{}`, seed {seed}, {per_level} scenes per level", ctx.scenario.name);
     let stats = lychee_sim::scene_stats::scene_stats(&ctx, seed, per_level)?;
     print!("{}", lychee_sim::scene_stats::stats_table(&stats));
@@ -707,7 +707,7 @@ fn generate_command(
     };
     let scenario = Scenario::load(scenario)?;
     let run_seed = seed.unwrap_or(scenario.seed);
-    let ctx = EvalContext::new(scenario)?;
+    let ctx = RunContext::new(scenario)?;
     prepare_output_dir(&out)?;
     let opts = GenerateOptions { count, run_seed, shard, jpeg, threads, out: out.clone(), progress: !no_progress };
     eprintln!(

@@ -1,4 +1,4 @@
-//! Matching detections to targets and scoring them, exactly as DESIGN.md's "Scoring" section.
+//! Matching detections to targets and scoring them, exactly as ARCHITECTURE.md's "Scoring" section.
 
 use std::collections::BTreeMap;
 

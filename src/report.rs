@@ -36,7 +36,7 @@ pub struct TargetCounts {
     pub scenes_without_scored_targets: usize,
 }
 
-/// `report.json`. Keys are stable (DESIGN.md): add, never rename.
+/// `report.json`. Keys are stable (ARCHITECTURE.md, "Determinism"): add, never rename.
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
     /// Scenario name.

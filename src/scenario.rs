@@ -730,13 +730,12 @@ mod tests {
         let text = "name = \"x\"\n[sensor]\ncolor_resolution = \"1080p\"\ndevice_seed = 3\n";
         let s = Scenario::from_toml_str(text, "t.toml").expect("scenario");
         let expected = s.sensor.device_calibration().expect("device");
-        let ctx = crate::evaluate::EvalContext::new(s).expect("context");
+        let ctx = crate::evaluate::RunContext::new(s).expect("context");
         assert_eq!(ctx.episode.calibration, expected);
         assert_eq!(ctx.calibration.calibration, expected, "the checkerboard is seen by the same device");
         assert_eq!(ctx.episode.calibration.color_lens.width, 1920);
-        let d =
-            crate::evaluate::EvalContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
-                .expect("context");
+        let d = crate::evaluate::RunContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
+            .expect("context");
         assert_eq!(d.episode.calibration, sensor_model::DeviceCalibration::reference());
     }
 

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, EvalContext};
+use crate::evaluate::{build_scene, RunContext};
 
 /// One capture view in `views.json`.
 #[derive(Clone, Debug, Serialize)]
@@ -66,7 +66,7 @@ pub fn row_major(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
 /// Generates scene `seed` at `level` and writes its three files into `dir`; with `preview`, also
 /// `preview.png`, the colour camera's image from the frontal capture pose (noise-free).
 pub fn write_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     seed: u64,
     level: Option<OcclusionLevel>,
     preview: bool,
@@ -76,7 +76,7 @@ pub fn write_scene(
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
     let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
     let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
-    let boxes: Vec<Vec<scenes::occlusion::ViewBoxes>> = scene
+    let boxes: Vec<Vec<scenes::ViewBoxes>> = scene
         .targets
         .iter()
         .map(|t| {

@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, scene_seed, EvalContext};
+use crate::evaluate::{build_scene, scene_seed, RunContext};
 
 /// Measured-ratio summary of one requested level.
 #[derive(Clone, Debug, Serialize)]
@@ -38,7 +38,7 @@ fn quantile(sorted: &[f32], q: f64) -> f32 {
 }
 
 /// Generates `per_level` scenes for every level of the scenario and summarises the primaries' ratios.
-pub fn scene_stats(ctx: &EvalContext, seed: u64, per_level: usize) -> Result<Vec<LevelStats>> {
+pub fn scene_stats(ctx: &RunContext, seed: u64, per_level: usize) -> Result<Vec<LevelStats>> {
     let levels = ctx.scenario.requested_levels();
     let mut out = Vec::new();
     for (li, &level) in levels.iter().enumerate() {

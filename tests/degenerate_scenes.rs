@@ -5,7 +5,7 @@
 //! scene is still stitched from the other two views.
 
 use glam::Vec3;
-use lychee_sim::evaluate::{build_scene, capture_built_scene, score_captured_scene, EvalContext, SceneOutcome};
+use lychee_sim::evaluate::{build_scene, capture_built_scene, score_captured_scene, RunContext, SceneOutcome};
 use lychee_sim::metrics::{match_scene, score};
 use lychee_sim::scenario::Scenario;
 use scenes::{Material, OcclusionLevel, Organ, SceneMesh};
@@ -15,8 +15,8 @@ const SCENARIO: &str =
 [scene]\nclusters_min = 2\nclusters_max = 2\n[hand_eye]\nposes = 8\ncalibrations = 1\n[physics]\nwind = \"calm\"\n";
 const SEED: u64 = 11;
 
-fn context() -> EvalContext {
-    EvalContext::new(Scenario::from_toml_str(SCENARIO, "degenerate").expect("scenario")).expect("context")
+fn context() -> RunContext {
+    RunContext::new(Scenario::from_toml_str(SCENARIO, "degenerate").expect("scenario")).expect("context")
 }
 
 /// Adds a square of half-size `half_m` centred at `centre`, facing `normal` (two triangles).
@@ -36,7 +36,7 @@ fn add_square(mesh: &mut SceneMesh, centre: Vec3, normal: Vec3, half_m: f32, org
 }
 
 /// The scene's outcome through eval's stages, with the nominal hand-eye transform as X̂.
-fn run(ctx: &EvalContext, edit: impl FnOnce(&mut scenes::Scene, &[sim::capture_poses::CapturePose])) -> SceneOutcome {
+fn run(ctx: &RunContext, edit: impl FnOnce(&mut scenes::Scene, &[sim::capture_poses::CapturePose])) -> SceneOutcome {
     let (mut scene, poses, plan) = build_scene(ctx, SEED, Some(OcclusionLevel::Unobstructed)).expect("scene");
     edit(&mut scene, &poses);
     let x_hat = sim::hand_eye::nominal_flange_from_depth();

@@ -1,4 +1,4 @@
-//! DESIGN.md's layering, checked: `detector` (the real-robot stack) depends on none of the simulator crates,
+//! ARCHITECTURE.md's layering, checked: `detector` (the real-robot stack) depends on none of the simulator crates,
 //! and the simulator crates only on the ones the table allows.
 
 fn deps_of(krate: &str) -> Vec<String> {

@@ -1,13 +1,13 @@
 //! Occlusion control through the real capture cameras: over 100 seeds per level, at least 95 % of the
 //! primary targets are *measured* in the requested bucket (issue 3's bar), and the label is the measurement.
 
-use lychee_sim::evaluate::EvalContext;
+use lychee_sim::evaluate::RunContext;
 use lychee_sim::scenario::Scenario;
 use lychee_sim::scene_stats::scene_stats;
 
 #[test]
 fn requested_levels_land_in_their_buckets() {
-    let ctx = EvalContext::new(Scenario::load("paper").expect("paper")).expect("context");
+    let ctx = RunContext::new(Scenario::load("paper").expect("paper")).expect("context");
     let stats = scene_stats(&ctx, 11, 100).expect("scene stats");
     assert_eq!(stats.len(), 3);
     let t = ctx.scenario.scene.occlusion;

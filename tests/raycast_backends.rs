@@ -5,7 +5,7 @@
 //! Embree is optional on a developer machine (the test skips with the reason); `.ci/run` installs it, and under
 //! `CI` a missing library fails the test.
 
-use lychee_sim::evaluate::{build_scene, scene_seed, EvalContext};
+use lychee_sim::evaluate::{build_scene, scene_seed, RunContext};
 use lychee_sim::scenario::Scenario;
 use sensor_model::{NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer};
 
@@ -16,7 +16,7 @@ fn parry_and_embree_render_the_same_depth() {
         eprintln!("skipped: {e}");
         return;
     }
-    let ctx = EvalContext::new(Scenario::load("paper").expect("paper")).expect("context");
+    let ctx = RunContext::new(Scenario::load("paper").expect("paper")).expect("context");
     let (scene, poses, _) = build_scene(&ctx, scene_seed(5, 0), Some(scenes::OcclusionLevel::Slight)).expect("scene");
     let parry = RaycastRenderer::with_backend(&scene.mesh, RaycastBackend::Parry).expect("parry");
     let embree = RaycastRenderer::with_backend(&scene.mesh, RaycastBackend::Embree).expect("embree");

@@ -80,7 +80,12 @@ fn readme_tables_are_the_kept_reports() {
     for k in &kept {
         assert!(shown.contains(k), "{k} is kept but no README table shows it");
     }
-    for default_eval in ["docs/results/eval-geometric-seed2023.json", "docs/results/eval-fcaf3d-lychee-seed2023.json"] {
+    for default_eval in [
+        "docs/results/eval-geometric-seed2023.json",
+        "docs/results/eval-fcaf3d-lychee-seed2023.json",
+        "docs/results/eval-geometric-seed2024.json",
+        "docs/results/eval-fcaf3d-lychee-seed2024.json",
+    ] {
         assert!(
             shown.contains(&default_eval.to_string()),
             "the README shows no table of {default_eval} (the default eval of each detector)"

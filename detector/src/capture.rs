@@ -109,8 +109,8 @@ pub(crate) mod tests {
     #[test]
     fn instance_labels_survive_the_pipeline() {
         use crate::pipeline::{filter_view, run_pipeline, PipelineConfig};
-        use crate::registration::depth_to_point_cloud;
         use crate::stitch::stitch;
+        use crate::unproject::depth_to_point_cloud;
         let (w, h) = (64u32, 48u32);
         // Left half of the image is instance 5, right half 9, the top row nothing.
         let labels: Vec<u32> = (0..w * h)

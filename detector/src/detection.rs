@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::DetectorError;
 
 /// The default box for box-based detectors, full sizes in metres (x, y, z in `base`): 0.02 × 0.02 horizontally,
-/// 0.04 vertically (DESIGN.md, "Ground truth").
+/// 0.04 vertically (ARCHITECTURE.md, "Ground truth").
 pub const DEFAULT_BOX_SIZE_M: [f32; 3] = [0.02, 0.02, 0.04];
 
 /// One detected picking point with its box and confidence.

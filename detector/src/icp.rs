@@ -723,7 +723,7 @@ mod tests {
     }
 
     // ---------------------------------------------------------------------------------------------------
-    // The Open3D reference (shared/bench): point-to-point, 50k vs 50k, exactly 30 iterations.
+    // The Open3D reference (the benchmark data, `crate::bench_data_file`): point-to-point, 50k vs 50k, exactly 30 iterations.
 
     /// Test-only reader for the bench's binary little-endian PLY vertices: float `x y z`, any other scalar
     /// properties (the ICP pair has none, cloud300k has `red green blue` uchar) skipped.

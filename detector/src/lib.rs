@@ -21,14 +21,14 @@ pub mod icp;
 pub mod lens;
 pub mod normals;
 pub mod observed_cloud;
-pub mod outlier;
 pub mod pipeline;
 pub mod ply;
 pub mod point_cloud;
 pub mod radius_outlier;
-pub mod registration;
 pub mod sparse;
+pub mod statistical_outlier;
 pub mod stitch;
+pub mod unproject;
 pub mod voxel;
 
 pub use capture::CaptureFrame;
@@ -46,18 +46,18 @@ pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
 pub use lens::RationalLens;
 pub use normals::{estimate_normals, orient_normals_towards_camera_location, NormalSearch};
 pub use observed_cloud::ObservedCloud;
-pub use outlier::remove_statistical_outlier;
 pub use pipeline::{filter_view, run_pipeline, PipelineConfig, PipelineOutput};
 pub use ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
 pub use point_cloud::PointCloud;
 pub use radius_outlier::remove_radius_outlier;
-pub use registration::{depth_to_point_cloud, depth_to_point_cloud_with_table, UnprojectionTable};
+pub use statistical_outlier::remove_statistical_outlier;
 pub use stitch::{base_from_depth, stitch};
+pub use unproject::{depth_to_point_cloud, depth_to_point_cloud_with_table, UnprojectionTable};
 pub use voxel::voxel_down_sample;
 
 #[cfg(test)]
 mod tests {
-    /// DESIGN.md's layering: the real-robot stack must not reach into the simulator.
+    /// ARCHITECTURE.md's layering: the real-robot stack must not reach into the simulator.
     #[test]
     fn depends_on_no_simulator_crate() {
         let manifest: &str = include_str!("../Cargo.toml");
@@ -97,7 +97,7 @@ pub(crate) fn bench_data_file(name: &str) -> Option<std::path::PathBuf> {
     None
 }
 
-/// Checks against the Open3D reference figures of `shared/bench/README.md` (see [`bench_data_file`]).
+/// Checks against the Open3D reference figures of the benchmark (README, "Benchmarks") (see [`bench_data_file`]).
 #[cfg(test)]
 mod open3d_reference {
     use crate::{read_ply, remove_statistical_outlier, voxel_down_sample, ColorFilter};

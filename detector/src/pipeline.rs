@@ -6,10 +6,10 @@ use serde::{Deserialize, Serialize};
 use crate::capture::{check_finite, CaptureFrame};
 use crate::color_filter::ColorFilter;
 use crate::error::DetectorError;
-use crate::outlier::remove_statistical_outlier;
 use crate::point_cloud::PointCloud;
-use crate::registration::{depth_to_point_cloud_with_table, UnprojectionTable};
+use crate::statistical_outlier::remove_statistical_outlier;
 use crate::stitch::{base_from_depth, stitch};
+use crate::unproject::{depth_to_point_cloud_with_table, UnprojectionTable};
 use crate::voxel::voxel_down_sample;
 
 /// Parameters of [`run_pipeline`].

@@ -1,5 +1,5 @@
 //! PLY point clouds: reading (`ascii`, `binary_little_endian`, `binary_big_endian`) and writing (binary
-//! little-endian or ASCII) the vertex properties of `shared/reference/formats.md`.
+//! little-endian or ASCII) the vertex properties of `docs/reference/formats.md`.
 //!
 //! Read: `x y z` (any scalar type; float or double in practice), `red green blue` (uchar as is; float/double
 //! in 0..1 scaled by 255; ushort scaled from 0..65535; other integers clamped to 0..255), `nx ny nz`, `label`
@@ -800,6 +800,22 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("temp dir");
         dir
+    }
+
+    #[test]
+    fn ply_layout() {
+        let mut cloud = PointCloud::new();
+        cloud.push(Vec3::new(1.0, 2.0, 3.0), [10, 20, 30]);
+        let mut bytes = Vec::new();
+        write_ply_to(&cloud, &mut bytes, PlyFormat::BinaryLittleEndian).expect("write");
+        let header_end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
+        let header = std::str::from_utf8(&bytes[..header_end]).expect("ascii");
+        assert!(header.contains("element vertex 1\n"));
+        assert!(header.contains("format binary_little_endian 1.0"));
+        let body = &bytes[header_end..];
+        assert_eq!(body.len(), 15);
+        assert_eq!(f32::from_le_bytes([body[4], body[5], body[6], body[7]]), 2.0);
+        assert_eq!(&body[12..], &[10, 20, 30]);
     }
 
     #[test]

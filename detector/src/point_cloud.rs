@@ -1,12 +1,9 @@
 //! The point cloud type: positions, colours and optional normals, labels and instances as a structure of arrays.
 
-use std::io::Write;
-
 use glam::Vec3;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::error::DetectorError;
-use crate::ply::{write_ply_to, PlyFormat};
 
 /// A coloured point cloud, stored as a structure of arrays.
 ///
@@ -208,13 +205,6 @@ impl PointCloud {
             None => Ok(()),
         }
     }
-
-    /// Writes the cloud as a binary little-endian PLY to `w`: [`crate::ply::write_ply_to`] with
-    /// [`PlyFormat::BinaryLittleEndian`] (`x y z` float, `red green blue` uchar, then `nx ny nz` float,
-    /// `int label`, `int instance` when present). To write a file atomically use [`crate::ply::write_ply`].
-    pub fn write_ply(&self, w: &mut impl Write) -> Result<(), DetectorError> {
-        write_ply_to(self, w, PlyFormat::BinaryLittleEndian)
-    }
 }
 
 #[cfg(test)]
@@ -246,26 +236,10 @@ mod tests {
     }
 
     #[test]
-    fn ply_layout() {
-        let mut cloud = PointCloud::new();
-        cloud.push(Vec3::new(1.0, 2.0, 3.0), [10, 20, 30]);
-        let mut bytes = Vec::new();
-        cloud.write_ply(&mut bytes).expect("write");
-        let header_end = bytes.windows(11).position(|w| w == b"end_header\n").expect("header") + 11;
-        let header = std::str::from_utf8(&bytes[..header_end]).expect("ascii");
-        assert!(header.contains("element vertex 1\n"));
-        assert!(header.contains("format binary_little_endian 1.0"));
-        let body = &bytes[header_end..];
-        assert_eq!(body.len(), 15);
-        assert_eq!(f32::from_le_bytes([body[4], body[5], body[6], body[7]]), 2.0);
-        assert_eq!(&body[12..], &[10, 20, 30]);
-    }
-
-    #[test]
     fn mismatched_lengths_are_errors() {
         assert!(PointCloud::from_parts(vec![Vec3::ZERO], vec![]).is_err());
         let bad = PointCloud { positions: vec![Vec3::ZERO], colors: vec![], ..PointCloud::default() };
-        assert!(bad.write_ply(&mut Vec::new()).is_err());
+        assert!(bad.check_lengths().is_err());
         let nan = PointCloud { positions: vec![Vec3::NAN], colors: vec![[0; 3]], ..PointCloud::default() };
         assert!(matches!(nan.validate(), Err(DetectorError::NonFinitePoint { index: 0 })));
     }
@@ -339,6 +313,5 @@ mod tests {
         let mut bad = cloud.clone();
         bad.labels = Some(vec![1]);
         assert!(bad.validate().is_err());
-        assert!(bad.write_ply(&mut Vec::new()).is_err());
     }
 }

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::SceneError;
 use crate::occlusion::OcclusionThresholds;
 
-/// Parameters of the procedural lychee-tree region (defaults: cultivar 'Huaizhi', `shared/reference/lychee.md`).
+/// Parameters of the procedural lychee-tree region (defaults: cultivar 'Huaizhi', `docs/reference/lychee.md`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {

@@ -143,7 +143,7 @@ pub fn write_targets_json(targets: &[Target], path: &Path) -> Result<(), SceneEr
 /// Writes `targets.json` with each target's per-view boxes (`boxes[i]` for target `i`; missing → none).
 pub fn write_targets_json_with_boxes(
     targets: &[Target],
-    boxes: &[Vec<crate::occlusion::ViewBoxes>],
+    boxes: &[Vec<crate::target::ViewBoxes>],
     path: &Path,
 ) -> Result<(), SceneError> {
     let records: Vec<TargetRecord> = targets

@@ -35,7 +35,7 @@ pub fn fruit_mesh(shape: &FruitShape, center: Vec3, hang_dir: Vec3, phase: f32) 
 }
 
 /// sRGB skin colour for a ripeness in 0 (light green) … 1 (red), with per-fruit variation
-/// (ranges from `shared/reference/lychee.md`).
+/// (ranges from `docs/reference/lychee.md`).
 pub fn skin_color(ripeness: f32, rng: &mut impl Rng) -> [u8; 3] {
     let ripe = [rng.random_range(150.0..210.0), rng.random_range(20.0..60.0), rng.random_range(30.0..70.0)];
     let unripe = [rng.random_range(110.0..160.0), rng.random_range(140.0..180.0), rng.random_range(50.0..90.0)];

@@ -1,5 +1,5 @@
 //! Scene generation: grow the tree region, then place occluders until the primary target's *measured*
-//! occlusion reaches the requested level (DESIGN.md, "Occlusion"), then label every target by measurement.
+//! occlusion reaches the requested level (ARCHITECTURE.md, "Occlusion"), then label every target by measurement.
 //!
 //! Random streams ([`crate::rng`]); `L` is the layout attempt, `i` a cluster / shoot, `j` a twig, `k` a leaf:
 //!
@@ -34,13 +34,13 @@ use crate::materials::Material;
 use crate::mesh::SceneMesh;
 use crate::mfbb::{grow_cluster, ClusterSpec};
 use crate::occlusion::{
-    cut_segment_samples, first_blocker, measure_target, OcclusionLevel, OcclusionRays, Viewpoint, CUT_SEGMENT_SAMPLES,
+    cut_segment_samples, first_blocker, measure_target, OcclusionRays, Viewpoint, CUT_SEGMENT_SAMPLES,
 };
 use crate::organ::Organ;
 use crate::primitives::{any_perpendicular, Part};
 use crate::raycast::SceneRaycaster;
 use crate::rng::{item_stream, stream};
-use crate::target::Target;
+use crate::target::{OcclusionLevel, Target};
 use crate::tree::{
     add_canopy_leaves, add_leaf_geometry, add_scaffold, add_shoot_leaves, add_shoot_twigs, add_shoot_wood,
     add_surroundings, add_twig_leaves, leaf_material, leaf_underside_material, Backdrop, Shoot, Twig,

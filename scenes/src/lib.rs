@@ -27,10 +27,10 @@ pub use error::SceneError;
 pub use generate::{generate, primary_picking_point};
 pub use materials::Material;
 pub use mesh::SceneMesh;
-pub use occlusion::{OcclusionLevel, OcclusionMeasurement, OcclusionThresholds, RangeViewpoint, Viewpoint};
+pub use occlusion::{OcclusionThresholds, RangeViewpoint, Viewpoint};
 pub use organ::Organ;
 pub use raycast::{RayHit, SceneRaycaster};
-pub use target::{Target, TargetRecord};
+pub use target::{OcclusionLevel, OcclusionMeasurement, Target, TargetRecord, ViewBoxes};
 
 use glam::Vec3;
 

@@ -1,6 +1,6 @@
 //! Surface materials: visible albedo for the colour camera and 850 nm reflectance for the ToF signal.
 //!
-//! Each organ's material is drawn within a [`MaterialRange`] from `shared/reference/lychee.md` (sRGB albedo,
+//! Each organ's material is drawn within a [`MaterialRange`] from `docs/reference/lychee.md` (sRGB albedo,
 //! and the 850 nm reflectance marked [est] there), so the ranges are the one place to tune them.
 
 use rand::Rng;

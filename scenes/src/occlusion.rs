@@ -1,11 +1,11 @@
-//! Occlusion of a target's cut segment, measured by ray casting from the capture viewpoints (DESIGN.md).
+//! Occlusion of a target's cut segment, measured by ray casting from the capture viewpoints (ARCHITECTURE.md).
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::mesh::SceneMesh;
 use crate::raycast::SceneRaycaster;
-use crate::target::Target;
+use crate::target::{OcclusionLevel, OcclusionMeasurement, Target, ViewBoxes};
 
 /// A capture viewpoint as occlusion measurement needs it: where the camera centre is, and whether a point
 /// falls inside its image, illumination mask and range. `sensor_model` implements it for a posed camera.
@@ -62,18 +62,6 @@ impl Viewpoint for RangeViewpoint {
     }
 }
 
-/// A target's 2-D boxes in one view, `[u_min, v_min, u_max, v_max]` in pixels (depth image).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct ViewBoxes {
-    /// Amodal box: every vertex of the cluster (MFBB, stalks, fruit) projected, clipped to the image;
-    /// `None` when nothing of it falls inside the image.
-    pub amodal_px: Option<[f32; 4]>,
-    /// Visible-only box: the pixels whose ray first meets the cluster; `None` when none does.
-    pub visible_px: Option<[f32; 4]>,
-    /// Number of pixels whose ray first meets the cluster.
-    pub visible_pixels: u32,
-}
-
 /// Amodal and visible-only boxes of the objects `instances` (one cluster) in `view`. The visible box ray
 /// casts every pixel of the amodal box, so it is exact at pixel resolution.
 pub fn view_boxes(
@@ -123,48 +111,7 @@ pub fn view_boxes(
     ViewBoxes { amodal_px: Some(amodal), visible_px, visible_pixels: count }
 }
 
-/// Occlusion levels of DESIGN.md.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
-#[serde(rename_all = "snake_case")]
-pub enum OcclusionLevel {
-    /// `o` below the slight threshold.
-    Unobstructed,
-    /// Between the slight and severe thresholds.
-    Slight,
-    /// Between the severe and hidden thresholds.
-    Severe,
-    /// `o` at or above the hidden threshold: not scored.
-    Hidden,
-}
-
-impl OcclusionLevel {
-    /// The three scored levels in report order.
-    pub const SCORED: [OcclusionLevel; 3] =
-        [OcclusionLevel::Unobstructed, OcclusionLevel::Slight, OcclusionLevel::Severe];
-
-    /// The level's name as used in files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            OcclusionLevel::Unobstructed => "unobstructed",
-            OcclusionLevel::Slight => "slight",
-            OcclusionLevel::Severe => "severe",
-            OcclusionLevel::Hidden => "hidden",
-        }
-    }
-
-    /// Parses a level name (`unobstructed`, `slight`, `severe`, `hidden`).
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "unobstructed" => Some(OcclusionLevel::Unobstructed),
-            "slight" => Some(OcclusionLevel::Slight),
-            "severe" => Some(OcclusionLevel::Severe),
-            "hidden" => Some(OcclusionLevel::Hidden),
-            _ => None,
-        }
-    }
-}
-
-/// Thresholds on the occlusion ratio `o` (DESIGN.md defaults 0.15 / 0.5 / 0.85).
+/// Thresholds on the occlusion ratio `o` (defaults 0.15 / 0.5 / 0.85; ARCHITECTURE.md, "Occlusion").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OcclusionThresholds {
@@ -207,18 +154,7 @@ impl OcclusionThresholds {
     }
 }
 
-/// A target's measured occlusion.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct OcclusionMeasurement {
-    /// `o = 1 − mean over views of the visible fraction`.
-    pub ratio: f32,
-    /// The level of `ratio`.
-    pub level: OcclusionLevel,
-    /// Visible fraction of the samples per view, in view order.
-    pub visible_fraction_per_view: Vec<f32>,
-}
-
-/// Number of samples along the cut segment (DESIGN.md asks for at least 64).
+/// Number of samples along the cut segment (ARCHITECTURE.md, "Occlusion": at least 64).
 pub const CUT_SEGMENT_SAMPLES: usize = 64;
 
 /// Sample points along the cut segment's centreline: `n` points at the centres of `n` equal pieces.
@@ -340,7 +276,7 @@ impl OcclusionRays {
     }
 }
 
-/// Measures one target's occlusion from the given views (DESIGN.md, "Occlusion").
+/// Measures one target's occlusion from the given views (ARCHITECTURE.md, "Occlusion").
 pub fn measure_target(
     mesh: &SceneMesh,
     raycaster: &SceneRaycaster,

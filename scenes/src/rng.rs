@@ -1,5 +1,5 @@
 //! Random streams: every subsystem draws from its own stream derived from (seed, scene index, name), so
-//! re-rolling one subsystem (say, leaves) never moves another (branches). DESIGN.md, "Determinism".
+//! re-rolling one subsystem (say, leaves) never moves another (branches). ARCHITECTURE.md, "Determinism".
 
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -1,11 +1,10 @@
-//! Ground truth of one target: a cluster's cutting place on its main fruit-bearing branch (MFBB).
+//! Ground truth of one target: a cluster's cutting place on its main fruit-bearing branch (MFBB), and the records
+//! of what was measured of it (its occlusion level and ratio, its boxes per view); `crate::occlusion` measures them.
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
-use crate::occlusion::OcclusionMeasurement;
-
-/// One cluster's cutting place (DESIGN.md, "Ground truth").
+/// One cluster's cutting place (ARCHITECTURE.md, "Ground truth").
 #[derive(Clone, Debug, PartialEq)]
 pub struct Target {
     /// Index of the target in its scene.
@@ -28,7 +27,7 @@ pub struct Target {
     pub stalk_instances: Vec<u32>,
     /// Axis-aligned bounds `(min, max)` of the whole cluster (MFBB, stalks, fruit), `base`.
     pub cluster_bounds: (Vec3, Vec3),
-    /// Measured occlusion, once [`crate::occlusion::measure_target`] has run.
+    /// Measured occlusion, once the occlusion measurement (`occlusion::measure_target`) has run.
     pub occlusion: Option<OcclusionMeasurement>,
 }
 
@@ -51,7 +50,7 @@ pub struct TargetRecord {
     pub mfbb_instance: u32,
     /// `instance` of each fruit of the cluster.
     pub fruit_instances: Vec<u32>,
-    /// Measured occlusion ratio `o` (DESIGN.md), 0–1.
+    /// Measured occlusion ratio `o` (ARCHITECTURE.md), 0–1.
     pub occlusion_ratio: f32,
     /// Level of the measured ratio: `unobstructed`, `slight`, `severe` or `hidden`.
     pub occlusion_level: String,
@@ -59,7 +58,7 @@ pub struct TargetRecord {
     pub visible_fraction_per_view: Vec<f32>,
     /// Amodal and visible-only boxes of the whole cluster in each view's depth image (empty when not computed).
     #[serde(default)]
-    pub boxes_per_view: Vec<crate::occlusion::ViewBoxes>,
+    pub boxes_per_view: Vec<ViewBoxes>,
 }
 
 impl Target {
@@ -92,4 +91,68 @@ impl Target {
             boxes_per_view: Vec::new(),
         }
     }
+}
+
+/// Occlusion levels (ARCHITECTURE.md, "Occlusion").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum OcclusionLevel {
+    /// `o` below the slight threshold.
+    Unobstructed,
+    /// Between the slight and severe thresholds.
+    Slight,
+    /// Between the severe and hidden thresholds.
+    Severe,
+    /// `o` at or above the hidden threshold: not scored.
+    Hidden,
+}
+
+impl OcclusionLevel {
+    /// The three scored levels in report order.
+    pub const SCORED: [OcclusionLevel; 3] =
+        [OcclusionLevel::Unobstructed, OcclusionLevel::Slight, OcclusionLevel::Severe];
+
+    /// The level's name as used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            OcclusionLevel::Unobstructed => "unobstructed",
+            OcclusionLevel::Slight => "slight",
+            OcclusionLevel::Severe => "severe",
+            OcclusionLevel::Hidden => "hidden",
+        }
+    }
+
+    /// Parses a level name (`unobstructed`, `slight`, `severe`, `hidden`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "unobstructed" => Some(OcclusionLevel::Unobstructed),
+            "slight" => Some(OcclusionLevel::Slight),
+            "severe" => Some(OcclusionLevel::Severe),
+            "hidden" => Some(OcclusionLevel::Hidden),
+            _ => None,
+        }
+    }
+}
+
+/// A target's measured occlusion.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OcclusionMeasurement {
+    /// `o = 1 − mean over views of the visible fraction`.
+    pub ratio: f32,
+    /// The level of `ratio`.
+    pub level: OcclusionLevel,
+    /// Visible fraction of the samples per view, in view order.
+    pub visible_fraction_per_view: Vec<f32>,
+}
+
+/// A target's 2-D boxes in one view, `[u_min, v_min, u_max, v_max]` in pixels (depth image).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ViewBoxes {
+    /// Amodal box: every vertex of the cluster (MFBB, stalks, fruit) projected, clipped to the image;
+    /// `None` when nothing of it falls inside the image.
+    pub amodal_px: Option<[f32; 4]>,
+    /// Visible-only box: the pixels whose ray first meets the cluster; `None` when none does.
+    pub visible_px: Option<[f32; 4]>,
+    /// Number of pixels whose ray first meets the cluster.
+    pub visible_pixels: u32,
 }

@@ -4,7 +4,7 @@
 //!
 //! # Architecture: a phytomer growth model
 //!
-//! The tree is grown by rules in the manner of Helios (`shared/reference/lychee.md`, "Procedural plants"):
+//! The tree is grown by rules in the manner of Helios (`docs/reference/lychee.md`, "Procedural plants"):
 //! an axis is a chain of *phytomers*, each an internode (a tapered tube) ending in a node that carries a
 //! compound leaf and, sometimes, an axillary bud that grows into a lateral twig.
 //!

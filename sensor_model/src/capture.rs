@@ -18,10 +18,11 @@ use image::{ImageBuffer, ImageFormat, Luma, Rgb};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{isometry_is_finite, DepthMode, DeviceCalibration};
 use crate::color_resolution::ColorResolution;
 use crate::error::SensorError;
+use crate::factory_calibration::{isometry_is_finite, DeviceCalibration};
 use crate::lens::RationalLens;
+use crate::reference::DepthMode;
 
 /// [`Capture::instance_gt`] of a pixel whose centre ray hit nothing (or that is outside the illumination mask).
 pub const NO_INSTANCE: u32 = u32::MAX;

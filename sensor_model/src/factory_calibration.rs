@@ -4,18 +4,19 @@
 //!
 //! Every mode and colour resolution of one device derives from this one record by the SDK's crop-and-scale
 //! rule ([`FactoryCalibration::for_modes`]), so a sampled device is consistent across modes. The spreads of
-//! [`FactoryCalibration::sample`] come from the \[dev\] ranges of `shared/reference/azure-kinect.md` (three real
+//! [`FactoryCalibration::sample`] come from the \[dev\] ranges of `docs/reference/azure-kinect.md` (three real
 //! devices) where the reference gives them, and are marked \[est\] where it gives a single device's value.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::camera::{
-    DepthMode, DeviceCalibration, NormalisedIntrinsics, COLOR_FROM_DEPTH_ROTATION_X_RAD,
-    COLOR_FROM_DEPTH_TRANSLATION_M, REFERENCE_COLOR_INTRINSICS, REFERENCE_DEPTH_INTRINSICS,
-};
 use crate::color_resolution::ColorResolution;
+use crate::error::SensorError;
 use crate::lens::RationalLens;
 use crate::noise::{stream_id, CounterRng};
+use crate::reference::{
+    DepthMode, NormalisedIntrinsics, COLOR_FROM_DEPTH_ROTATION_X_RAD, COLOR_FROM_DEPTH_TRANSLATION_M,
+    REFERENCE_COLOR_INTRINSICS, REFERENCE_DEPTH_INTRINSICS,
+};
 
 /// Depth focal lengths fx, fy of real devices in NFOV unbinned (1024² calibration), pixels \[dev\].
 pub const DEPTH_FOCAL_RANGE_PX: [f64; 2] = [504.0, 505.0];
@@ -271,6 +272,135 @@ fn shrink(range: [f64; 2], margin: f64) -> [f64; 2] {
     [range[0] + margin, (range[1] - margin).max(range[0] + margin)]
 }
 
+/// One device's calibration for one depth mode and one colour resolution: the lenses in pixels, the
+/// extrinsics and the depth range.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeviceCalibration {
+    /// The depth mode the depth lens belongs to.
+    pub depth_mode: DepthMode,
+    /// Depth camera intrinsics for `depth_mode`.
+    pub depth_lens: RationalLens,
+    /// The colour resolution the colour lens belongs to.
+    pub color_resolution: ColorResolution,
+    /// Colour camera intrinsics for `color_resolution`.
+    pub color_lens: RationalLens,
+    /// Rigid transform mapping points in the depth frame to the colour frame, metres.
+    pub color_from_depth: Isometry3<f64>,
+    /// Minimum valid depth (z), metres (0 in the passive-IR mode, which measures no depth).
+    pub min_range_m: f64,
+    /// Maximum valid depth (z), metres (0 in the passive-IR mode).
+    pub max_range_m: f64,
+    /// The seed this device was drawn from ([`Self::sample`]); `None` for the reference device and for a
+    /// calibration read from a file. It also draws the device's systematic depth bias
+    /// ([`crate::systematic_bias::SystematicBias::sample`]), which no calibration file records.
+    pub device_seed: Option<u64>,
+}
+
+impl DeviceCalibration {
+    /// The reference device in NFOV unbinned mode with 720p colour.
+    pub fn reference() -> Self {
+        Self::reference_for_mode(DepthMode::NfovUnbinned)
+    }
+
+    /// The reference device in `mode` with 720p colour.
+    pub fn reference_for_mode(mode: DepthMode) -> Self {
+        FactoryCalibration::reference().for_modes(mode, ColorResolution::R720p)
+    }
+
+    /// A plausible device drawn around the reference from `seed` (same seed → the same device), in `mode`
+    /// with colour at `color_resolution`; the spreads are [`FactoryCalibration::sample`]'s.
+    pub fn sample(mode: DepthMode, color_resolution: ColorResolution, seed: u64) -> Self {
+        Self { device_seed: Some(seed), ..FactoryCalibration::sample(seed).for_modes(mode, color_resolution) }
+    }
+
+    /// The same device with its colour lens re-derived for `color_resolution` (the SDK's crop-and-scale rule
+    /// applied to this calibration's colour lens, so a sampled device stays the same device).
+    #[must_use]
+    pub fn with_color_resolution(mut self, color_resolution: ColorResolution) -> Self {
+        let from = self.color_resolution;
+        if from == color_resolution {
+            return self;
+        }
+        let [w_from, h_from] = from.calibration_size_px().map(f64::from);
+        let [cx_from, cy_from] = from.crop_px().map(f64::from);
+        let l = self.color_lens;
+        // Back to the normalised calibration, then forward to the new size.
+        let normalised = NormalisedIntrinsics {
+            cx: (l.cx + cx_from + 0.5) / w_from,
+            cy: (l.cy + cy_from + 0.5) / h_from,
+            fx: l.fx / w_from,
+            fy: l.fy / h_from,
+            k: l.k,
+            p1: l.p1,
+            p2: l.p2,
+            max_radius: l.max_radius,
+        };
+        self.color_lens = normalised.to_lens(
+            color_resolution.calibration_size_px(),
+            color_resolution.crop_px(),
+            color_resolution.resolution_px(),
+        );
+        self.color_resolution = color_resolution;
+        self
+    }
+
+    /// `depth_from_color = color_from_depth⁻¹`.
+    pub fn depth_from_color(&self) -> Isometry3<f64> {
+        self.color_from_depth.inverse()
+    }
+
+    /// Checks that the calibration can be rendered: positive finite focal lengths, non-empty images, a finite
+    /// extrinsic and `0 < min_range_m < max_range_m` (both 0 in the passive-IR mode).
+    pub fn validate(&self) -> Result<(), SensorError> {
+        for (field, lens) in [("depth_lens", &self.depth_lens), ("color_lens", &self.color_lens)] {
+            let finite = [lens.fx, lens.fy, lens.cx, lens.cy, lens.p1, lens.p2, lens.max_radius]
+                .iter()
+                .chain(lens.k.iter())
+                .all(|v| v.is_finite());
+            if !finite || !(lens.fx > 0.0) || !(lens.fy > 0.0) || !(lens.max_radius > 0.0) {
+                return Err(SensorError::InvalidParameter {
+                    field,
+                    reason: "focal lengths and max_radius must be positive and all parameters finite".into(),
+                });
+            }
+            if lens.width == 0 || lens.height == 0 || lens.width > 8192 || lens.height > 8192 {
+                return Err(SensorError::InvalidParameter {
+                    field,
+                    reason: format!("image size {}×{} is not in 1..=8192", lens.width, lens.height),
+                });
+            }
+        }
+        if !self.depth_mode.has_depth() {
+            if self.min_range_m != 0.0 || self.max_range_m != 0.0 {
+                return Err(SensorError::InvalidParameter {
+                    field: "min_range_m/max_range_m",
+                    reason: format!(
+                        "passive IR has no depth range: need 0 and 0, got {} and {}",
+                        self.min_range_m, self.max_range_m
+                    ),
+                });
+            }
+        } else if !(self.min_range_m > 0.0) || !(self.max_range_m > self.min_range_m) || !self.max_range_m.is_finite() {
+            return Err(SensorError::InvalidParameter {
+                field: "min_range_m/max_range_m",
+                reason: format!("need 0 < min < max, got {} and {}", self.min_range_m, self.max_range_m),
+            });
+        }
+        if !isometry_is_finite(&self.color_from_depth) {
+            return Err(SensorError::InvalidParameter {
+                field: "color_from_depth",
+                reason: "non-finite transform".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Whether every component of an isometry is finite.
+pub(crate) fn isometry_is_finite(iso: &Isometry3<f64>) -> bool {
+    iso.translation.vector.iter().all(|v| v.is_finite()) && iso.rotation.coords.iter().all(|v| v.is_finite())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,7 +414,7 @@ mod tests {
         let reference = FactoryCalibration::reference().for_modes(DepthMode::NfovUnbinned, ColorResolution::R720p);
         assert_eq!(reference, DeviceCalibration::reference());
         // Bit for bit the derivation the reference device always had, so default outputs keep their bytes.
-        use crate::camera::{COLOR_720P_CALIBRATION_SIZE_PX, COLOR_720P_CROP_PX, COLOR_720P_SIZE_PX};
+        use crate::reference::{COLOR_720P_CALIBRATION_SIZE_PX, COLOR_720P_CROP_PX, COLOR_720P_SIZE_PX};
         let old_color =
             REFERENCE_COLOR_INTRINSICS.to_lens(COLOR_720P_CALIBRATION_SIZE_PX, COLOR_720P_CROP_PX, COLOR_720P_SIZE_PX);
         assert_eq!(reference.color_lens, old_color);

@@ -280,7 +280,8 @@ mod proptests {
     use proptest::prelude::*;
 
     use super::RationalLens;
-    use crate::camera::{DepthMode, DeviceCalibration};
+    use crate::factory_calibration::DeviceCalibration;
+    use crate::reference::DepthMode;
 
     /// The reference lenses: the depth lens of every mode, then the 720p colour lens.
     fn reference_lenses() -> Vec<RationalLens> {

@@ -19,7 +19,7 @@
 //!   renderer behind the same [`Renderer`] trait. Both hand their hits to one shared ToF / colour stage, so
 //!   they differ only in how visibility is found. [`capture`]: the capture and its files.
 //!
-//! Frames follow DESIGN.md: OpenCV camera frames (x right, y down, z forward), transforms named `a_from_b`,
+//! Frames follow ARCHITECTURE.md: OpenCV camera frames (x right, y down, z forward), transforms named `a_from_b`,
 //! SI units inside and millimetres only in DEPTH16.
 //!
 //! ```
@@ -46,22 +46,25 @@ pub mod noise;
 pub mod passive_ir;
 pub mod ray_caster;
 pub mod ray_table;
+pub mod reference;
 mod render_stage;
 pub mod renderer_raycast;
 #[cfg(feature = "wgpu")]
 pub mod renderer_wgpu;
+pub mod sample;
 pub mod systematic_bias;
 pub mod tof;
 
-pub use camera::{DepthMode, DeviceCalibration, NormalisedIntrinsics, PosedCamera};
+pub use camera::PosedCamera;
 pub use capture::{write_rgb_png, CalibrationRecord, Capture, LensRecord};
 pub use color_resolution::ColorResolution;
 pub use error::SensorError;
-pub use factory_calibration::FactoryCalibration;
+pub use factory_calibration::{DeviceCalibration, FactoryCalibration};
 pub use lens::RationalLens;
 pub use mask::IlluminationMask;
 pub use noise::CounterRng;
 pub use ray_caster::{RayCaster, RaycastBackend};
+pub use reference::{DepthMode, NormalisedIntrinsics};
 pub use renderer_raycast::{RaycastRenderer, Renderer};
 #[cfg(feature = "wgpu")]
 pub use renderer_wgpu::WgpuRenderer;

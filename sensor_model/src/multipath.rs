@@ -34,8 +34,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::render_stage::Primary;
-use crate::tof::{SubSample, TofModel};
+use crate::sample::{Primary, SubSample, SurfacePoint};
+use crate::tof::TofModel;
 
 /// Side of the square pixel patches that act as secondary emitters, pixels.
 pub const EMITTER_PATCH_PX: usize = 8;
@@ -46,40 +46,11 @@ pub const WINDOW_PATCHES: usize = 6;
 /// Patches whose emission or incidence cosine is at most this are skipped (facing away, or on the receiver's
 /// own plane).
 pub const MIN_COSINE: f32 = 0.02;
-/// Indirect/direct amplitude ratio above which a pixel is invalidated by the multipath-ambiguity filter
-/// \[est\]: the AMCW depth engine rejects pixels whose phases disagree between modulation frequencies, which
-/// a second return of a fifth of the direct one's amplitude does in a concave corner (a 90° corner of two
-/// ρ = 0.5 walls reaches ≈ 0.25 next to its crease).
-pub const MULTIPATH_AMBIGUITY_RATIO: f64 = 0.15;
 /// A cell lends its indirect light to a pixel only when their ranges differ by at most this share of the
 /// pixel's range plus [`CELL_RANGE_TOLERANCE_M`].
 pub const CELL_RANGE_TOLERANCE_REL: f32 = 0.03;
 /// Absolute part of the cell range tolerance, metres.
 pub const CELL_RANGE_TOLERANCE_M: f32 = 0.01;
-
-/// Where a ToF ray met a surface and how that surface faces the camera: what the multipath estimate needs of
-/// each hit. Vectors have `base`'s orientation, positions are `range·direction` from the camera centre (the
-/// geometry is rotation-invariant, so no camera frame is needed).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SurfacePoint {
-    /// Unit direction of the ray in `base` (zero where unknown; not NaN, so returns compare equal).
-    pub direction: Vec3,
-    /// Unit normal of the surface hit, in `base`, facing the camera (zero for a miss).
-    pub normal: Vec3,
-    /// 850 nm reflectance of the surface hit (0 for a miss).
-    pub reflectance: f32,
-}
-
-impl SurfacePoint {
-    /// No ray known.
-    pub const NONE: SurfacePoint = SurfacePoint { direction: Vec3::ZERO, normal: Vec3::ZERO, reflectance: 0.0 };
-
-    /// Whether the ray direction is known (a unit vector, not [`Self::NONE`]'s zero).
-    #[inline]
-    pub fn has_direction(&self) -> bool {
-        self.direction.length_squared() > 0.5
-    }
-}
 
 /// The indirect light of one frame, gathered per receiver cell; [`Self::at`] reads a pixel's indirect return.
 pub(crate) struct IndirectField {
@@ -345,7 +316,7 @@ impl IndirectField {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::camera::DeviceCalibration;
+    use crate::factory_calibration::DeviceCalibration;
     use crate::ray_table::RayTableCache;
     use crate::tof::Ambient;
 

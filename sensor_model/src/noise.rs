@@ -3,7 +3,7 @@
 //! Every random number is a pure function of `(seed, stream, frame index, pixel index, draw index)`, hashed
 //! with the SplitMix64 finaliser (Steele, Lea & Flood, "Fast splittable pseudorandom number generators",
 //! OOPSLA 2014). Pixels can therefore be rendered in any order on any number of threads and still give the
-//! same bytes — the determinism rule of DESIGN.md.
+//! same bytes — the determinism rule of ARCHITECTURE.md.
 
 /// SplitMix64's output function: a bijective 64-bit mixer with full avalanche.
 #[inline]
@@ -15,7 +15,7 @@ pub fn mix64(mut z: u64) -> u64 {
 }
 
 /// A 64-bit id of a named stream (FNV-1a of the name), so each subsystem draws from its own stream
-/// (DESIGN.md: streams derive from (seed, scene index, subsystem name)).
+/// (ARCHITECTURE.md: streams derive from (seed, scene index, subsystem name)).
 pub fn stream_id(name: &str) -> u64 {
     name.bytes().fold(0xCBF2_9CE4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01B3))
 }

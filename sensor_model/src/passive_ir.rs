@@ -81,7 +81,9 @@ pub(crate) fn passive_ir_frame(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::{DepthMode, DeviceCalibration, PosedCamera};
+    use crate::camera::PosedCamera;
+    use crate::factory_calibration::DeviceCalibration;
+    use crate::reference::DepthMode;
     use crate::renderer_raycast::{RaycastRenderer, Renderer};
     use crate::tof::TofModel;
     use nalgebra::Isometry3;

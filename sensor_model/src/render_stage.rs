@@ -21,12 +21,13 @@ use scenes::{Material, RayHit, SceneMesh};
 use crate::capture::NO_INSTANCE;
 use crate::color::{shade_linear, srgb_to_linear, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
 use crate::lens::RationalLens;
-use crate::multipath::{IndirectField, SurfacePoint};
+use crate::multipath::IndirectField;
 use crate::noise::{stream_id, CounterRng};
 use crate::ray_caster::{tile_order, RayCaster, PACKET_TILE};
 use crate::ray_table::camera_ray;
+use crate::sample::{Primary, SubSample, SurfacePoint};
 use crate::systematic_bias::normalised_image_uv;
-use crate::tof::{Ambient, NoiseConfig, SubSample, TofModel};
+use crate::tof::{Ambient, NoiseConfig, TofModel};
 
 /// Sub-rays per axis of a supersampled edge pixel (3×3 = 9; odd, so the centre sub-ray is the primary ray and
 /// only 8 new rays are cast).
@@ -58,32 +59,6 @@ impl RayFrame {
             origin: Vec3::new(t.x as f32, t.y as f32, t.z as f32),
             rotation: Mat3::from_cols(col(0), col(1), col(2)),
         }
-    }
-}
-
-/// Primary-ray result of one depth pixel.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Primary {
-    /// What the pixel-centre ray returned (`NaN` range when the pixel is not lit).
-    pub sample: SubSample,
-    /// z in metres (`INFINITY` for a miss, `NaN` when unlit).
-    pub z_m: f32,
-    /// Cosine between the pixel-centre ray and the optical axis.
-    pub cos_axis: f32,
-    /// Triangle hit by the pixel-centre ray (`u32::MAX` for a miss or an unlit pixel): the ground-truth label.
-    pub triangle: u32,
-}
-
-impl Primary {
-    /// A pixel outside the illumination mask or the lens's valid radius.
-    pub const UNLIT: Primary =
-        Primary { sample: SubSample::at_range(f32::NAN, 0.0, 0.0), z_m: f32::NAN, cos_axis: 1.0, triangle: u32::MAX };
-
-    /// The primary of a lit pixel whose centre ray `dir_cam` (camera frame, unit) returned `sample` from
-    /// `triangle`.
-    #[inline]
-    pub fn lit(sample: SubSample, triangle: u32, dir_cam: Vec3) -> Self {
-        Primary { sample, z_m: sample.range_m * dir_cam.z, cos_axis: dir_cam.z, triangle }
     }
 }
 
@@ -491,7 +466,7 @@ pub(crate) fn shadow_ray(frame: &RayFrame, ray_cam: Vec3, hit: &RayHit, sun: Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::DeviceCalibration;
+    use crate::factory_calibration::DeviceCalibration;
     use crate::multipath::tests::{corner, primaries, wall};
     use crate::ray_table::RayTableCache;
     use crate::systematic_bias::SystematicBias;

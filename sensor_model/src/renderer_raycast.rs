@@ -18,14 +18,16 @@ use glam::Vec3;
 use rayon::prelude::*;
 use scenes::{RayHit, SceneMesh};
 
-use crate::camera::{isometry_is_finite, PosedCamera};
+use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::error::SensorError;
+use crate::factory_calibration::isometry_is_finite;
 use crate::passive_ir;
 use crate::ray_caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
 use crate::ray_table::RayTableCache;
-use crate::render_stage::{self, Primary, RayFrame};
-use crate::tof::{NoiseConfig, SubSample, TofModel};
+use crate::render_stage::{self, RayFrame};
+use crate::sample::{Primary, SubSample};
+use crate::tof::{NoiseConfig, TofModel};
 
 pub use crate::render_stage::{COLOR_MAX_DISTANCE_M, EDGE_SUBSAMPLES_PER_AXIS, FALLBACK_MATERIAL};
 
@@ -330,7 +332,7 @@ impl Renderer for RaycastRenderer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::DeviceCalibration;
+    use crate::factory_calibration::DeviceCalibration;
     use scenes::Organ;
 
     const GREY: Material = Material { albedo_srgb: [128, 128, 128], nir_reflectance: 0.5 };

@@ -67,15 +67,17 @@ use rayon::prelude::*;
 use scenes::{RayHit, SceneMesh};
 use wgpu::util::DeviceExt;
 
-use crate::camera::{isometry_is_finite, PosedCamera};
+use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::color::SHADOW_RAY_LENGTH_M;
 use crate::error::SensorError;
+use crate::factory_calibration::isometry_is_finite;
 use crate::lens::RationalLens;
 use crate::passive_ir;
 use crate::ray_table::RayTableCache;
-use crate::render_stage::{self, Primary, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
+use crate::render_stage::{self, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::renderer_raycast::{check_mesh_labels, check_render_inputs, Renderer};
+use crate::sample::Primary;
 use crate::tof::{NoiseConfig, TofModel};
 
 /// Raster focal length as a multiple of the lens's central focal length. 2 keeps triangles down to about half
@@ -945,7 +947,7 @@ fn request_device() -> Result<(wgpu::Device, wgpu::Queue, wgpu::AdapterInfo), Se
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::DeviceCalibration;
+    use crate::factory_calibration::DeviceCalibration;
     use crate::RaycastRenderer;
     use std::time::Instant;
 

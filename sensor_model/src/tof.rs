@@ -27,9 +27,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::DeviceCalibration;
-use crate::multipath::{SurfacePoint, MULTIPATH_AMBIGUITY_RATIO};
+use crate::factory_calibration::DeviceCalibration;
+use crate::sample::SubSample;
 use crate::systematic_bias::SystematicBias;
+
+/// Indirect/direct amplitude ratio above which a pixel is invalidated by the multipath-ambiguity filter
+/// \[est\]: the AMCW depth engine rejects pixels whose phases disagree between modulation frequencies, which
+/// a second return of a fifth of the direct one's amplitude does in a concave corner (a 90° corner of two
+/// ρ = 0.5 walls reaches ≈ 0.25 next to its crease).
+pub const MULTIPATH_AMBIGUITY_RATIO: f64 = 0.15;
 
 /// Speed of light in vacuum, m/s.
 pub const SPEED_OF_LIGHT_M_PER_S: f64 = 299_792_458.0;
@@ -162,31 +168,6 @@ impl NoiseConfig {
 impl Default for NoiseConfig {
     fn default() -> Self {
         Self::indoor()
-    }
-}
-
-/// One sub-sample of a pixel: what a single ray returned.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SubSample {
-    /// Range along the ray, metres; `f32::INFINITY` when the ray hit nothing.
-    pub range_m: f32,
-    /// Returned signal `S` (0 for a miss).
-    pub signal: f32,
-    /// Collected ambient `B` in the units of `S` (0 for a miss).
-    pub ambient_signal: f32,
-    /// The ray and the surface it met, for the multipath estimate ([`SurfacePoint::NONE`] where unknown).
-    pub surface: SurfacePoint,
-}
-
-impl SubSample {
-    /// A ray that hit nothing.
-    pub const MISS: SubSample =
-        SubSample { range_m: f32::INFINITY, signal: 0.0, ambient_signal: 0.0, surface: SurfacePoint::NONE };
-
-    /// A return of `signal` from range `range_m` (metres) with ambient `ambient_signal` and no surface record
-    /// (a mixed or indirect return).
-    pub const fn at_range(range_m: f32, signal: f32, ambient_signal: f32) -> Self {
-        SubSample { range_m, signal, ambient_signal, surface: SurfacePoint::NONE }
     }
 }
 

@@ -2,7 +2,7 @@
 //! against the spec"), through the public API only: scenes built from a [`SceneMesh`], rendered by the CPU
 //! [`RaycastRenderer`] for the reference device in NFOV unbinned.
 //!
-//! Sources (see `shared/reference/azure-kinect.md`):
+//! Sources (see `docs/reference/azure-kinect.md`):
 //! - *Hardware specification* — Microsoft Learn, "Azure Kinect DK hardware specifications",
 //!   <https://learn.microsoft.com/azure/kinect-dk/hardware-specification>: the depth-mode table (resolution,
 //!   **FoI**, operating range) and the depth accuracy figures (random error σ ≤ 17 mm, systematic error

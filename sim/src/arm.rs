@@ -15,10 +15,13 @@
 //! # Ok::<(), sim::arm::ArmError>(())
 //! ```
 
-use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
+
+pub use crate::dh::DhJoint;
+use crate::urdf::UrdfError;
 
 /// The AUBO i5 description shipped in `assets/robots/aubo_i5.toml`, embedded at compile time.
 pub const AUBO_I5_TOML: &str = include_str!("../../assets/robots/aubo_i5.toml");
@@ -116,36 +119,9 @@ pub enum ArmError {
     },
 }
 
-/// One joint in the modified (Craig) Denavit–Hartenberg convention:
-/// `prev_from_this = RotX(alpha_prev_rad) · TransX(a_prev_m) · RotZ(q + theta_offset_rad) · TransZ(d_m)`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DhJoint {
-    /// Joint name (from the URDF, snake case).
-    pub name: String,
-    /// α_{i−1}: twist about the previous x axis, rad.
-    pub alpha_prev_rad: f64,
-    /// a_{i−1}: link length along the previous x axis, m.
-    pub a_prev_m: f64,
-    /// d_i: offset along this joint's z axis, m.
-    pub d_m: f64,
-    /// θ offset added to the joint angle, rad (the joint reads 0 where θ_i = offset).
-    pub theta_offset_rad: f64,
-}
-
-impl DhJoint {
-    /// The transform `prev_from_this` of this joint at joint angle `q_rad`.
-    #[must_use]
-    pub fn prev_from_this(&self, q_rad: f64) -> Isometry3<f64> {
-        // RotX and TransX commute, as do RotZ and TransZ: each pair is one isometry.
-        let rot_x_trans_x = Isometry3::from_parts(
-            Translation3::new(self.a_prev_m, 0.0, 0.0),
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.alpha_prev_rad),
-        );
-        let rot_z_trans_z = Isometry3::from_parts(
-            Translation3::new(0.0, 0.0, self.d_m),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q_rad + self.theta_offset_rad),
-        );
-        rot_x_trans_x * rot_z_trans_z
+impl From<UrdfError> for ArmError {
+    fn from(e: UrdfError) -> Self {
+        ArmError::Urdf { reason: e.reason }
     }
 }
 

@@ -1,4 +1,4 @@
-//! The cutting end effector and the cut test (DESIGN.md, "Scoring": the end effector closes at the detected
+//! The cutting end effector and the cut test (ARCHITECTURE.md, "Scoring": the end effector closes at the detected
 //! point; success if its jaws sever the MFBB cut segment and touch no fruit).
 //!
 //! The end effector is a pair of scissor jaws. For one [`CutRequest`] (a picking point and an estimated stem
@@ -26,7 +26,7 @@ use thiserror::Error;
 
 /// A scissor-type lychee cutting end effector. Lengths in metres; sizes are full sizes, not half-extents.
 ///
-/// Defaults are estimates for a compact scissor cutter on a 6-DOF arm: `shared/reference/lychee.md` gives the
+/// Defaults are estimates for a compact scissor cutter on a 6-DOF arm: `docs/reference/lychee.md` gives the
 /// across-stem tolerance as about half the capture width, 5–10 mm, so the opening is 20 mm; the blades are
 /// 30 mm long, 1.5 mm thick stainless steel, 6 mm wide; the pivot and actuator housing behind them is
 /// 40 × 32 × 16 mm. None of these come from a measured device.

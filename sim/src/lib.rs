@@ -6,6 +6,7 @@ pub mod calibration;
 pub mod capture_poses;
 pub mod collision;
 pub mod cut;
+pub mod dh;
 pub mod encoder;
 pub mod episode;
 pub mod error;

@@ -3,7 +3,7 @@
 //!
 //! It lives in `sim`, beside the cut test, because it is simulation-only evaluation: it needs the true
 //! geometry (`scenes`) and the ground-truth labels that only a simulated capture has, and `detector` may not
-//! see either (DESIGN.md). Points and labels come in as plain slices, so the caller hands over a
+//! see either (ARCHITECTURE.md). Points and labels come in as plain slices, so the caller hands over a
 //! `detector::PointCloud`'s `positions` and `instances` without this crate depending on `detector`.
 
 use glam::Vec3;

@@ -18,17 +18,25 @@
 //! let from_matrices = chain.forward_kinematics(&q);
 //! let from_dh = arm.forward_kinematics(&q).to_homogeneous();
 //! assert!((from_matrices - from_dh).norm() < 1e-12);
-//! # Ok::<(), sim::arm::ArmError>(())
+//! # Ok::<(), sim::arm::UrdfError>(())
 //! ```
 
 use std::collections::HashSet;
 
 use nalgebra::{Matrix3, Matrix4, Unit, Vector3};
 
-use crate::arm::{ArmError, DhJoint};
+use crate::dh::DhJoint;
+
+/// A URDF robot description that could not be parsed, is not a serial chain, or has no modified-DH form.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("URDF: {reason}")]
+pub struct UrdfError {
+    /// What is wrong, with the line, joint or element named.
+    pub reason: String,
+}
 
 /// The AUBO i5 as a URDF chain, written from the joint-origin table of
-/// `shared/reference/robot-physics-gpu.md` ("AUBO i5 kinematics", from AuboRobot/aubo_robot's
+/// `docs/reference/robot-physics-gpu.md` ("AUBO i5 kinematics", from AuboRobot/aubo_robot's
 /// `aubo_i5.urdf`): origins, axes and the ±3.05 rad limits are the vendor file's; the velocities are
 /// the datasheet figures of `assets/robots/aubo_i5.toml` (150°/s joints 1–3, 180°/s joints 4–6).
 /// Links carry no geometry. It is the independent description the DH table is tested against.
@@ -119,9 +127,9 @@ impl XmlElement {
 /// Parses an XML document into its root element (see the module docs for what is supported).
 ///
 /// # Errors
-/// [`ArmError::Urdf`] naming the line of the first syntax error: an unterminated tag, comment or
+/// [`UrdfError`] naming the line of the first syntax error: an unterminated tag, comment or
 /// attribute value, a mismatched end tag, an unknown entity, no root or more than one.
-pub fn parse_xml(text: &str) -> Result<XmlElement, ArmError> {
+pub fn parse_xml(text: &str) -> Result<XmlElement, UrdfError> {
     XmlReader { text, pos: 0 }.document()
 }
 
@@ -132,9 +140,9 @@ struct XmlReader<'a> {
 }
 
 impl XmlReader<'_> {
-    fn error(&self, what: &str) -> ArmError {
+    fn error(&self, what: &str) -> UrdfError {
         let line = self.text.as_bytes()[..self.pos.min(self.text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
-        ArmError::Urdf { reason: format!("XML line {line}: {what}") }
+        UrdfError { reason: format!("XML line {line}: {what}") }
     }
 
     fn rest(&self) -> &str {
@@ -142,7 +150,7 @@ impl XmlReader<'_> {
     }
 
     /// Moves past the next occurrence of `end`, or fails with `what`.
-    fn skip_past(&mut self, end: &str, what: &str) -> Result<(), ArmError> {
+    fn skip_past(&mut self, end: &str, what: &str) -> Result<(), UrdfError> {
         match self.rest().find(end) {
             Some(i) => {
                 self.pos += i + end.len();
@@ -157,7 +165,7 @@ impl XmlReader<'_> {
         self.pos += skipped;
     }
 
-    fn name(&mut self) -> Result<String, ArmError> {
+    fn name(&mut self) -> Result<String, UrdfError> {
         let rest = self.rest();
         let end = rest
             .find(|c: char| c.is_whitespace() || matches!(c, '/' | '>' | '=' | '<' | '"' | '\''))
@@ -170,7 +178,7 @@ impl XmlReader<'_> {
         Ok(name)
     }
 
-    fn document(mut self) -> Result<XmlElement, ArmError> {
+    fn document(mut self) -> Result<XmlElement, UrdfError> {
         let mut stack: Vec<XmlElement> = Vec::new();
         let mut root: Option<XmlElement> = None;
         while let Some(i) = self.rest().find('<') {
@@ -216,7 +224,7 @@ impl XmlReader<'_> {
     }
 
     /// Skips `<!DOCTYPE …>` and similar declarations, including a bracketed internal subset.
-    fn skip_declaration(&mut self) -> Result<(), ArmError> {
+    fn skip_declaration(&mut self) -> Result<(), UrdfError> {
         let mut depth = 0i32;
         for (i, c) in self.rest().char_indices() {
             match c {
@@ -233,7 +241,7 @@ impl XmlReader<'_> {
     }
 
     /// Reads a start tag after its `<`: the element (no children yet) and whether it ended in `/>`.
-    fn start_tag(&mut self) -> Result<(XmlElement, bool), ArmError> {
+    fn start_tag(&mut self) -> Result<(XmlElement, bool), UrdfError> {
         let name = self.name()?;
         let mut attributes = Vec::new();
         loop {
@@ -278,7 +286,7 @@ impl XmlReader<'_> {
         element: XmlElement,
         stack: &mut [XmlElement],
         root: &mut Option<XmlElement>,
-    ) -> Result<(), ArmError> {
+    ) -> Result<(), UrdfError> {
         match stack.last_mut() {
             Some(parent) => parent.children.push(element),
             None if root.is_none() => *root = Some(element),
@@ -375,8 +383,8 @@ struct RawJoint {
     velocity: Option<f64>,
 }
 
-fn urdf_error(reason: String) -> ArmError {
-    ArmError::Urdf { reason }
+fn urdf_error(reason: String) -> UrdfError {
+    UrdfError { reason }
 }
 
 /// Reads `n` finite numbers separated by whitespace from attribute `key` of `element` (or `default`).
@@ -385,7 +393,7 @@ fn numbers<const N: usize>(
     key: &str,
     default: [f64; N],
     joint: &str,
-) -> Result<[f64; N], ArmError> {
+) -> Result<[f64; N], UrdfError> {
     let Some(text) = element.and_then(|e| e.attribute(key)) else {
         return Ok(default);
     };
@@ -404,7 +412,7 @@ fn numbers<const N: usize>(
 }
 
 /// One number attribute of `<limit>` (or `default` when absent).
-fn limit_value(limit: Option<&XmlElement>, key: &str, joint: &str) -> Result<Option<f64>, ArmError> {
+fn limit_value(limit: Option<&XmlElement>, key: &str, joint: &str) -> Result<Option<f64>, UrdfError> {
     Ok(if limit.and_then(|l| l.attribute(key)).is_some() {
         Some(numbers::<1>(limit, key, [0.0], joint)?[0])
     } else {
@@ -452,12 +460,12 @@ impl UrdfChain {
     /// whatever follows it (a `tool0` frame, gripper fingers) is ignored.
     ///
     /// # Errors
-    /// [`ArmError::Urdf`] for malformed XML, a root element other than `<robot>`, a joint without a
+    /// [`UrdfError`] for malformed XML, a root element other than `<robot>`, a joint without a
     /// name, type, parent or child, non-numeric `xyz`/`rpy`/limits, a zero axis, a revolute joint
     /// without `<limit velocity>`, no single root link, no revolute joint, or a joint type other than
     /// `revolute` or `fixed` on the chain (continuous, prismatic, planar and floating joints are not
     /// modelled).
-    pub fn parse(text: &str) -> Result<UrdfChain, ArmError> {
+    pub fn parse(text: &str) -> Result<UrdfChain, UrdfError> {
         let robot = parse_xml(text)?;
         if robot.name != "robot" {
             return Err(urdf_error(format!("the root element is <{}>, not <robot>", robot.name)));
@@ -565,11 +573,11 @@ impl UrdfChain {
     /// frame is the flange link. The base frame's x axis plays the previous normal of joint 1.
     ///
     /// # Errors
-    /// [`ArmError::Urdf`] when the chain is empty, when the flange link's z axis is not the last joint
+    /// [`UrdfError`] when the chain is empty, when the flange link's z axis is not the last joint
     /// axis through its origin (modified DH would need a tool transform, which `Arm` does not carry),
     /// or when the base frame's x axis does not meet the first joint axis at a right angle (it would
     /// need a base transform).
-    pub fn to_dh(&self) -> Result<Vec<DhJoint>, ArmError> {
+    pub fn to_dh(&self) -> Result<Vec<DhJoint>, UrdfError> {
         let n = self.joints.len();
         if n == 0 {
             return Err(urdf_error("the chain has no joints".to_string()));
@@ -689,10 +697,10 @@ fn revolute_below<'a>(raw: &'a [RawJoint], j: &'a RawJoint, seen: &mut HashSet<&
     own + raw.iter().filter(|c| c.parent == j.child).map(|c| revolute_below(raw, c, seen)).max().unwrap_or(0)
 }
 
-fn raw_joint(e: &XmlElement) -> Result<RawJoint, ArmError> {
+fn raw_joint(e: &XmlElement) -> Result<RawJoint, UrdfError> {
     let name = e.attribute("name").ok_or_else(|| urdf_error("a <joint> has no `name`".to_string()))?.to_string();
     let kind = e.attribute("type").ok_or_else(|| urdf_error(format!("joint `{name}` has no `type`")))?.to_string();
-    let link_of = |tag: &str| -> Result<String, ArmError> {
+    let link_of = |tag: &str| -> Result<String, UrdfError> {
         e.child(tag)
             .and_then(|c| c.attribute("link"))
             .map(str::to_string)
@@ -720,7 +728,7 @@ fn raw_joint(e: &XmlElement) -> Result<RawJoint, ArmError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::Arm;
+    use crate::arm::{Arm, ArmError};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -744,7 +752,7 @@ mod tests {
         for bad in
             ["<robot>", "<robot></link>", "<a/><b/>", "<robot name='x>", "<robot name=x/>", "", "<r a='&bogus;'/>"]
         {
-            assert!(matches!(parse_xml(bad), Err(ArmError::Urdf { .. })), "{bad:?}");
+            assert!(parse_xml(bad).is_err(), "{bad:?}");
         }
         let err = parse_xml("<robot>\n<joint>\n</robot>").expect_err("mismatched");
         assert!(err.to_string().contains("line 3"), "{err}");

@@ -3,10 +3,10 @@
 //!
 //! Each target's picking point is projected into each colour image through the colour camera (rational lens,
 //! pose `base_from_depth · depth_from_color` of the true camera). Its visibility flag is the occlusion
-//! measurement's test (DESIGN.md, "Occlusion") applied to the picking point itself from that view: 2 when it
+//! measurement's test (ARCHITECTURE.md, "Occlusion") applied to the picking point itself from that view: 2 when it
 //! lies inside the depth camera's image, mask and range and the ray from the depth camera meets nothing before
 //! it but the target's own MFBB; 1 when that fails but the point is inside the colour image; targets whose
-//! point falls outside the colour image get no label. The box is the projected DESIGN.md picking-point box
+//! point falls outside the colour image get no label. The box is the projected picking-point box (ARCHITECTURE.md, "Ground truth")
 //! (axis-aligned in `base`), clipped to the image.
 //!
 //! Pixel coordinates: COCO and YOLO use pixel corners (the top-left pixel spans 0..1); the lens model uses
@@ -25,7 +25,7 @@ use sensor_model::PosedCamera;
 use super::manifest::{KeypointRecord, SceneRecord};
 
 /// The picking points of `targets` in the colour image of `camera` (the true depth-camera pose and its
-/// calibration), with the DESIGN.md box of full sizes `box_size_m` (base x, y, z).
+/// calibration), with the picking-point box (ARCHITECTURE.md, "Ground truth") of full sizes `box_size_m` (base x, y, z).
 pub fn view_keypoints(
     mesh: &SceneMesh,
     raycaster: &SceneRaycaster,

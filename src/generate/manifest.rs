@@ -66,7 +66,7 @@ pub struct KeypointRecord {
     pub xy_px: [f64; 2],
     /// COCO visibility: 2 = visible (the occlusion measurement's ray test from this view), 1 = hidden.
     pub v: u8,
-    /// Box `[x, y, w, h]` of the projected DESIGN.md picking-point box, clipped to the image, pixels.
+    /// Box `[x, y, w, h]` of the projected picking-point box (ARCHITECTURE.md, "Ground truth"), clipped to the image, pixels.
     pub bbox_px: [f64; 4],
 }
 

@@ -1,6 +1,6 @@
 //! The mmdetection3d (v1.x, SUN RGB-D style) layout of a training set, `DIR/mmdet3d/`: `points/NNNNNN.bin`,
 //! `lychee_infos_{train,val}.pkl`, and the example `fcaf3d_lychee.py` with its one-class dataset
-//! `lychee_dataset.py` (shared/reference/formats.md).
+//! `lychee_dataset.py` (docs/reference/formats.md).
 //!
 //! Frame: mmdet3d "DEPTH" is x right, y forward, z up. The arm base frame has x forward (towards the tree),
 //! y to the robot's left and z up, so a point in `base` maps to DEPTH as `(x, y, z)_depth = (−y, x, z)_base`
@@ -41,7 +41,7 @@ pub fn points_bin(positions_in_base: &[Vec3], colors: &[[u8; 3]]) -> Vec<u8> {
     out
 }
 
-/// The DESIGN.md box of a picking point as mmdet3d's `bbox_3d`: gravity centre in DEPTH (metres), full sizes
+/// The picking-point box (ARCHITECTURE.md, "Ground truth") as mmdet3d's `bbox_3d`: gravity centre in DEPTH (metres), full sizes
 /// along DEPTH x, y, z (metres; the base frame's y and x sizes swap), yaw 0. `size_in_base_m` are the full
 /// sizes along base x, y, z.
 pub fn bbox_3d(picking_point_in_base: Vec3, size_in_base_m: [f32; 3]) -> Vec<f64> {

@@ -25,7 +25,7 @@ pub mod merge;
 pub mod mmdet3d;
 pub mod shard;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -39,7 +39,7 @@ use serde::Serialize;
 use scenes::OcclusionLevel;
 use sim::calibration::CalibrationReport;
 
-use crate::evaluate::{build_scene, calibrate, prepare_output_dir, EvalContext};
+use crate::evaluate::{build_scene, calibrate, prepare_output_dir, RunContext};
 use crate::frames::capture_frame;
 use crate::scene_export::row_major;
 use manifest::{
@@ -153,7 +153,7 @@ impl Expected<'_> {
 }
 
 /// Runs `generate` for `opts.shard` of the set (see the module docs).
-pub fn generate(ctx: &EvalContext, opts: &GenerateOptions) -> Result<GenerateSummary> {
+pub fn generate(ctx: &RunContext, opts: &GenerateOptions) -> Result<GenerateSummary> {
     if opts.count == 0 {
         bail!("--count must be at least 1");
     }
@@ -170,7 +170,7 @@ pub fn generate(ctx: &EvalContext, opts: &GenerateOptions) -> Result<GenerateSum
     pool.install(|| run_shard(ctx, opts, start))
 }
 
-fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Result<GenerateSummary> {
+fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result<GenerateSummary> {
     let root = opts.out.as_path();
     let scenario = scenario_id(&ctx.scenario)?;
     let levels = ctx.scenario.requested_levels();
@@ -209,13 +209,13 @@ fn run_shard(ctx: &EvalContext, opts: &GenerateOptions, start: Instant) -> Resul
         }
         // One context per `[mix]` combination (the run's hand-eye estimates serve them all: the arm is
         // calibrated once, whatever the orchard's conditions).
-        let mut contexts: BTreeMap<crate::scenario::Conditions, EvalContext> = BTreeMap::new();
+        let mut contexts: BTreeMap<crate::scenario::Conditions, RunContext> = BTreeMap::new();
         if ctx.scenario.mix.is_some() {
             for &index in &todo {
                 let c = ctx.scenario.scene_conditions(opts.run_seed, index);
                 if let std::collections::btree_map::Entry::Vacant(slot) = contexts.entry(c) {
                     let scenario = ctx.scenario.with_conditions(slot.key())?;
-                    slot.insert(EvalContext::new(scenario)?);
+                    slot.insert(RunContext::new(scenario)?);
                 }
             }
         }
@@ -391,31 +391,10 @@ property int label\nproperty int instance\nend_header\n"
     Ok(bytes)
 }
 
-/// Sets `cloud.labels` to each point's organ code (−1 where it hit nothing) from its instance id, which the
-/// capture's instance image carries through the pipeline (an instance has one organ in the scene mesh); a cloud
-/// without instances gets −1 everywhere, and keeps an instance array of −1.
-pub fn label_organs(mesh: &scenes::SceneMesh, cloud: &mut detector::PointCloud) -> Result<()> {
-    let mut organ_of: HashMap<u32, i32> = HashMap::new();
-    for (&i, o) in mesh.face_instance.iter().zip(&mesh.face_organ) {
-        if *organ_of.entry(i).or_insert(o.code()) != o.code() {
-            bail!("instance {i} has faces of two organs: per-point labels would be ambiguous");
-        }
-    }
-    let n = cloud.len();
-    let instances = cloud.instances.take().unwrap_or_else(|| vec![-1; n]);
-    let labels: Vec<i32> = instances
-        .iter()
-        .map(|&i| u32::try_from(i).ok().and_then(|i| organ_of.get(&i).copied()).unwrap_or(-1))
-        .collect();
-    cloud.labels = Some(labels);
-    cloud.instances = Some(instances);
-    Ok(())
-}
-
 /// Makes scene `index` and writes its files under `root`; returns its record (already written, last).
 #[allow(clippy::too_many_arguments)]
 fn write_scene(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     root: &Path,
     index: u64,
     run_seed: u64,
@@ -502,7 +481,7 @@ fn write_scene(
     // The stitched, filtered cloud with each point's organ and instance from the exact ray hits.
     let mut cloud = out.stitched_in_base;
     let n = cloud.len();
-    label_organs(&scene.mesh, &mut cloud)?;
+    crate::organ_labels::label_organs(&scene.mesh, &mut cloud)?;
     cloud.normals = None;
     files.put(format!("{dir_rel}/cloud.ply"), &cloud_ply(&cloud)?)?;
     files.put(mmdet3d::points_path(index), &mmdet3d::points_bin(&cloud.positions, &cloud.colors))?;

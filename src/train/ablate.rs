@@ -17,7 +17,7 @@ use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};
 use super::{scored_detections, train, TrainOptions};
-use crate::evaluate::EvalContext;
+use crate::evaluate::RunContext;
 use crate::metrics::{match_scene, score};
 
 /// One row of the ablation: a name, what it changes, the model and its input.
@@ -109,7 +109,7 @@ pub struct AblateOptions {
 }
 
 /// Runs the rows; writes `OUT/ablation.json` and `OUT/ablation.md`; returns the results.
-pub fn ablate(ctx: &EvalContext, opts: &AblateOptions) -> Result<Vec<AblationResult>> {
+pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResult>> {
     let all = rows(&opts.base.model);
     let unknown: Vec<&String> = opts.only.iter().filter(|n| !all.iter().any(|r| r.name == n.as_str())).collect();
     if !unknown.is_empty() {

@@ -34,7 +34,7 @@ use detector::fcaf3d::train::train_step;
 use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
 use scenes::OcclusionLevel;
 
-use crate::evaluate::EvalContext;
+use crate::evaluate::RunContext;
 use crate::metrics::{match_scene, score, ScoredDetection};
 use samples::{load_or_generate, CloudInput, Sample, Split};
 
@@ -200,7 +200,7 @@ pub fn validate(
 }
 
 /// Runs the training; returns the history.
-pub fn train(ctx: &EvalContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> {
+pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> {
     opts.recipe.validate().context("training recipe")?;
     opts.model.validate().context("model config")?;
     if (opts.train_scenes == 0 && opts.train_from_set.is_none())

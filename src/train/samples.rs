@@ -20,7 +20,7 @@ use detector::fcaf3d::TrainSample;
 use detector::{PlyFormat, PointCloud, DEFAULT_BOX_SIZE_M};
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{calibrate, capture_scene, EvalContext};
+use crate::evaluate::{calibrate, capture_scene, RunContext};
 use crate::metrics::ScoredTarget;
 
 /// Which set a scene belongs to.
@@ -156,7 +156,7 @@ fn read_cached(dir: &Path, split: Split, index: usize, seed: u64, input: CloudIn
 /// parallel) and cached. The requested level cycles over the scenario's levels. `on_scene` is called once per
 /// scene (progress).
 pub fn load_or_generate(
-    ctx: &EvalContext,
+    ctx: &RunContext,
     run_seed: u64,
     split: Split,
     count: usize,
@@ -185,8 +185,8 @@ pub fn load_or_generate(
             let x_hat = &estimates[index % estimates.len()];
             let mut captured = capture_scene(ctx, seed, requested, x_hat)?;
             // Organ labels for the auxiliary segmentation, as a generated set's cloud.ply has them.
-            crate::generate::label_organs(&captured.scene.mesh, &mut captured.out.cloud_in_base)?;
-            crate::generate::label_organs(&captured.scene.mesh, &mut captured.out.stitched_in_base)?;
+            crate::organ_labels::label_organs(&captured.scene.mesh, &mut captured.out.cloud_in_base)?;
+            crate::organ_labels::label_organs(&captured.scene.mesh, &mut captured.out.stitched_in_base)?;
             let targets = captured
                 .scene
                 .targets
@@ -228,7 +228,7 @@ pub fn load_or_generate(
 /// same centroids, bit for bit) and used as is for [`CloudInput::Stitched`]; every target of `targets.json`
 /// with its level from the measured ratio and the scenario's thresholds. Files are checked against the SHA-256
 /// sums of `scene.json`; incomplete scenes (no `scene.json` yet) are skipped. `on_scene` is called per scene.
-pub fn load_set(ctx: &EvalContext, dir: &Path, input: CloudInput, on_scene: &(dyn Fn() + Sync)) -> Result<Vec<Sample>> {
+pub fn load_set(ctx: &RunContext, dir: &Path, input: CloudInput, on_scene: &(dyn Fn() + Sync)) -> Result<Vec<Sample>> {
     use crate::generate::manifest::{sha256_hex, SceneRecord, SCENE_RECORD_FORMAT};
     let scenes_dir = dir.join("scenes");
     let entries = std::fs::read_dir(&scenes_dir).with_context(|| {
@@ -313,7 +313,7 @@ mod tests {
     #[test]
     fn train_samples_from_a_generated_set_match_the_in_process_ones() {
         let scenario = crate::scenario::Scenario::from_toml_str(SCENARIO, "test").expect("scenario");
-        let ctx = EvalContext::new(scenario).expect("context");
+        let ctx = RunContext::new(scenario).expect("context");
         let dir = tempfile::tempdir().expect("temp dir");
         let run_seed = 3;
         let opts = GenerateOptions {
@@ -368,7 +368,7 @@ mod tests {
             "test",
         )
         .expect("scenario");
-        let ctx = EvalContext::new(scenario).expect("context");
+        let ctx = RunContext::new(scenario).expect("context");
         let dir = tempfile::tempdir().expect("temp dir");
         let opts = GenerateOptions {
             count: 6,

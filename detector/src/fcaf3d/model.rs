@@ -117,7 +117,7 @@ mod tests {
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
     use std::time::Instant;
 
-    /// A ~40k-voxel input: `shared/bench/data/cloud300k.ply` (39,128 voxels at 1 cm) when present, else a
+    /// A ~40k-voxel input: the Open3D benchmark's `cloud300k.ply` (39,128 voxels at 1 cm; `LYCHEE_SIM_BENCH_DATA`) when present, else a
     /// synthetic scene of similar size.
     fn bench_input() -> (SparseTensor, &'static str) {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/bench/data/cloud300k.ply");

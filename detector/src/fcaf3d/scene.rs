@@ -2,7 +2,7 @@
 //! benchmarks, not for training data — that comes from the simulator): per cluster a vertical peduncle
 //! (cylinder, radius 2 mm) from the fruit-stalk junction up to a horizontal branch, 2–4 fruits (spheres,
 //! radius 1.5–2 cm) hanging around the junction, leaves (flat ellipses) near the branch, surface points with
-//! Gaussian noise; the picking point on the peduncle's axis with a DESIGN.md box centred on it.
+//! Gaussian noise; the picking point on the peduncle's axis with a picking-point box (ARCHITECTURE.md) centred on it.
 
 use super::boxes::Aabb;
 use crate::detection::DEFAULT_BOX_SIZE_M;

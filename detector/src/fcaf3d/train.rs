@@ -1,7 +1,7 @@
 //! Training of the Fcaf3d-lychee network: samples, FCAF3D's augmentations, the step learning-rate schedule and
 //! one optimisation step; plus [`Fcaf3dDetector`], the trained network as a picking-point detector.
 //!
-//! FCAF3D's recipe (Rukhovich et al. 2022; `shared/reference/fcaf3d.md`): AdamW lr 1e-3, weight decay 1e-4,
+//! FCAF3D's recipe (Rukhovich et al. 2022; `docs/reference/fcaf3d.md`): AdamW lr 1e-3, weight decay 1e-4,
 //! gradient clipping at L2 norm 10, 12 epochs with the learning rate ×0.1 after epochs 8 and 11; augmentation by
 //! flips in x and y, a rotation of ±5° about the vertical, scaling 0.9–1.1 and a translation of σ 0.1 m.
 

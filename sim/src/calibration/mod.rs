@@ -62,7 +62,6 @@ use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, Ra
 use crate::arm::{Arm, IkOptions};
 use crate::capture_poses::READY_JOINTS_RAD;
 use crate::encoder::EncoderNoise;
-use crate::error::SimError;
 use crate::hand_eye::{nominal_flange_from_depth, rotation_error_rad, translation_error_m};
 
 use checkerboard::{default_base_from_board, Checkerboard};
@@ -116,6 +115,9 @@ pub enum CalibrationError {
         /// What went wrong.
         reason: String,
     },
+    /// Rendering a board view failed.
+    #[error(transparent)]
+    Sensor(#[from] sensor_model::SensorError),
 }
 
 /// Settings of [`run_calibration`].
@@ -618,8 +620,8 @@ fn draw_perturbation(rng: &mut ChaCha8Rng, t_rms: f64, r_rms: f64) -> Isometry3<
 /// # Errors
 /// [`CalibrationError::InvalidConfig`] for bad settings, [`CalibrationError::TooFewViews`] when fewer than
 /// three views are planned and detected, [`CalibrationError::Degenerate`] when a solver fails, and render
-/// errors as [`SimError::Sensor`].
-pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<CalibrationReport, SimError> {
+/// errors as [`CalibrationError::Sensor`].
+pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<CalibrationReport, CalibrationError> {
     cfg.validate()?;
     let derive = |name: &str| scenes::rng::derive_seed(seed, 0, name);
     let mut rng_poses = ChaCha8Rng::seed_from_u64(derive("sim/calibration/poses"));
@@ -629,7 +631,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
 
     let plan = plan_views(arm, cfg, &mut rng_poses);
     if plan.views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews { usable: plan.views.len(), required: MIN_VIEWS }.into());
+        return Err(CalibrationError::TooFewViews { usable: plan.views.len(), required: MIN_VIEWS });
     }
     let mesh = cfg.board.mesh(&cfg.base_from_board);
     let renderer = RaycastRenderer::new(&mesh)?;
@@ -672,7 +674,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
     }
     let views_board_not_found = plan.views.len() - used_views.len();
     if used_views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews { usable: used_views.len(), required: MIN_VIEWS }.into());
+        return Err(CalibrationError::TooFewViews { usable: used_views.len(), required: MIN_VIEWS });
     }
     let camera = calibrate_camera(&cfg.board.corners_in_board(), &corners_px, &lens, &cfg.zhang)?;
 
@@ -813,10 +815,7 @@ mod tests {
                 ..CalibrationConfig::default()
             },
         ] {
-            assert!(matches!(
-                run_calibration(&arm, &cfg, 1),
-                Err(SimError::Calibration(CalibrationError::InvalidConfig { .. }))
-            ));
+            assert!(matches!(run_calibration(&arm, &cfg, 1), Err(CalibrationError::InvalidConfig { .. })));
         }
         // A board out of reach leaves no views.
         let far = CalibrationConfig {
@@ -824,9 +823,6 @@ mod tests {
             max_draws_per_pose: 2,
             ..CalibrationConfig::default()
         };
-        assert!(matches!(
-            run_calibration(&arm, &far, 1),
-            Err(SimError::Calibration(CalibrationError::TooFewViews { .. }))
-        ));
+        assert!(matches!(run_calibration(&arm, &far, 1), Err(CalibrationError::TooFewViews { .. })));
     }
 }
