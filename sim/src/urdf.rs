@@ -18,7 +18,7 @@
 //! let from_matrices = chain.forward_kinematics(&q);
 //! let from_dh = arm.forward_kinematics(&q).to_homogeneous();
 //! assert!((from_matrices - from_dh).norm() < 1e-12);
-//! # Ok::<(), sim::arm::UrdfError>(())
+//! # Ok::<(), sim::arm::ArmError>(())
 //! ```
 
 use std::collections::HashSet;
