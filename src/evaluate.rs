@@ -387,8 +387,10 @@ pub fn score_captured_scene(
         .collect();
     let records = {
         // The organ under each point of the detector's cloud, for what the false positives lie on.
-        let mut labelled = out.cloud_in_base.clone();
-        crate::organ_labels::label_organs(&scene.mesh, &mut labelled)?;
+        let organ_codes = match &out.cloud_in_base.instances {
+            Some(instances) => crate::organ_labels::organ_codes(&scene.mesh, instances)?,
+            None => vec![-1; out.cloud_in_base.len()],
+        };
         let truth_records: Vec<scenes::TargetRecord> = truth.targets.iter().map(scenes::Target::record).collect();
         let facts = crate::records::SceneFacts {
             seed,
@@ -396,8 +398,8 @@ pub fn score_captured_scene(
             cultivar: &ctx.scenario.cultivar,
             wind: &ctx.scenario.physics.wind,
             truth: &truth_records,
-            cloud_m: &labelled.positions,
-            organ_codes: labelled.labels.as_deref().unwrap_or(&[]),
+            cloud_m: &out.cloud_in_base.positions,
+            organ_codes: &organ_codes,
         };
         let radius = ctx.scenario.match_radius_m;
         crate::records::scene_records(

@@ -106,22 +106,16 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
         .and_then(|ce| ce.mul(&alpha_t)?.mul(&one_minus_pt.powf(FOCAL_GAMMA)?))
         .and_then(|l| l.sum_all()?.affine(1.0 / n_pos.max(1) as f64, 0.0))
         .map_err(&t)?;
-    let (focal, seg_v) = match &seg {
+    let focal_v = focal.to_scalar::<f32>().map_err(&t)?;
+    // The classification terms of the total: focal plus the weighted segmentation, added once here.
+    let (classification, seg_v) = match &seg {
         Some(s) => {
             ((&focal + s.affine(SEG_LOSS_WEIGHT, 0.0).map_err(&t)?).map_err(&t)?, s.to_scalar::<f32>().map_err(&t)?)
         }
         None => (focal, 0.0),
     };
     if n_pos == 0 {
-        let focal_v = focal.to_scalar::<f32>().map_err(&t)?;
-        return Ok(LossParts {
-            total: focal,
-            focal: focal_v - SEG_LOSS_WEIGHT as f32 * seg_v,
-            centerness: 0.0,
-            bbox: 0.0,
-            seg: seg_v,
-            n_pos,
-        });
+        return Ok(LossParts { total: classification, focal: focal_v, centerness: 0.0, bbox: 0.0, seg: seg_v, n_pos });
     }
     let idx = Tensor::from_vec(pos, n_pos, &dev).map_err(&t)?;
     // Centerness BCE on the positives.
@@ -139,9 +133,8 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
             .and_then(|d| d.abs()?.sum(1)?.affine(1.0 / OFFSET_LOSS_UNIT_M, 0.0))
             .and_then(weighted_mean)
             .map_err(&t)?;
-        let total = ((&focal + &ctr_loss).and_then(|s| s + &l1)).map_err(&t)?;
+        let total = ((&classification + &ctr_loss).and_then(|s| s + &l1)).map_err(&t)?;
         let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
-        let focal_v = v(&focal)? - SEG_LOSS_WEIGHT as f32 * seg_v;
         return Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&l1)?, seg: seg_v, total, n_pos });
     }
     // 1 − IoU, weighted by the centerness targets.
@@ -160,9 +153,8 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     })()
     .map_err(&t)?;
     let bbox = iou.affine(-1.0, 1.0).and_then(weighted_mean).map_err(&t)?;
-    let total = ((&focal + &ctr_loss).and_then(|s| s + &bbox)).map_err(&t)?;
+    let total = ((&classification + &ctr_loss).and_then(|s| s + &bbox)).map_err(&t)?;
     let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
-    let focal_v = v(&focal)? - SEG_LOSS_WEIGHT as f32 * seg_v;
     Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&bbox)?, seg: seg_v, total, n_pos })
 }
 
