@@ -325,35 +325,31 @@ impl Breakdown {
     /// The Markdown tables of `report.md`.
     #[must_use]
     pub fn to_markdown(&self) -> String {
-        let mut s = String::from("\n## Where the detector fails\n\nFalse positives by what they lie on (`detections.jsonl`'s `fp_kind`):\n\n| level |");
-        for k in FpKind::ALL {
-            s.push_str(&format!(" {} |", k.name()));
-        }
-        s.push_str("\n|---|");
-        s.push_str(&"---:|".repeat(FpKind::ALL.len()));
-        s.push('\n');
-        for (level, kinds) in &self.fp_kinds {
-            s.push_str(&format!("| {level} |"));
-            for k in FpKind::ALL {
-                s.push_str(&format!(" {} |", kinds.get(k.name()).copied().unwrap_or(0)));
-            }
-            s.push('\n');
-        }
-        s.push_str("\nMissed targets by reason (`targets.jsonl`'s `fn_reason`):\n\n| level |");
-        for r in FnReason::ALL {
-            s.push_str(&format!(" {} |", r.name()));
-        }
-        s.push_str("\n|---|");
-        s.push_str(&"---:|".repeat(FnReason::ALL.len()));
-        s.push('\n');
-        for (level, reasons) in &self.fn_reasons {
-            s.push_str(&format!("| {level} |"));
-            for r in FnReason::ALL {
-                s.push_str(&format!(" {} |", reasons.get(r.name()).copied().unwrap_or(0)));
-            }
-            s.push('\n');
-        }
+        let mut s = String::from("\n## Where the detector fails\n\nFalse positives by what they lie on (`detections.jsonl`'s `fp_kind`):\n\n");
+        let fp_names: Vec<&str> = FpKind::ALL.iter().map(|k| k.name()).collect();
+        markdown_count_table(&mut s, &fp_names, &self.fp_kinds);
+        s.push_str("\nMissed targets by reason (`targets.jsonl`'s `fn_reason`):\n\n");
+        let fn_names: Vec<&str> = FnReason::ALL.iter().map(|r| r.name()).collect();
+        markdown_count_table(&mut s, &fn_names, &self.fn_reasons);
         s
+    }
+}
+
+/// A Markdown table of `per_level` counts: one row per level, one column per name of `names` (0 when absent).
+fn markdown_count_table(s: &mut String, names: &[&str], per_level: &BTreeMap<String, BTreeMap<String, usize>>) {
+    s.push_str("| level |");
+    for name in names {
+        s.push_str(&format!(" {name} |"));
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---:|".repeat(names.len()));
+    s.push('\n');
+    for (level, counts) in per_level {
+        s.push_str(&format!("| {level} |"));
+        for name in names {
+            s.push_str(&format!(" {} |", counts.get(*name).copied().unwrap_or(0)));
+        }
+        s.push('\n');
     }
 }
 

@@ -125,34 +125,40 @@ fn score_row(s: &mut String, name: &str, l: &LevelScore) {
 /// The FP kinds and FN reasons per level, as two tables.
 fn breakdown_section(s: &mut String, b: &crate::records::Breakdown) {
     use crate::records::{FnReason, FpKind};
-    let _ = writeln!(s, "<section id=\"breakdown\">\n<h2>Where the detector fails</h2>\n<p>False positives by what they lie on:</p>\n<table><tr><th>level</th>");
-    for k in FpKind::ALL {
-        let _ = write!(s, "<th>{}</th>", k.name());
-    }
-    let _ = writeln!(s, "</tr>");
-    for (level, kinds) in &b.fp_kinds {
-        let _ = write!(s, "<tr><td>{}</td>", escape(level));
-        for k in FpKind::ALL {
-            let _ = write!(s, "<td>{}</td>", kinds.get(k.name()).copied().unwrap_or(0));
-        }
-        let _ = writeln!(s, "</tr>");
-    }
-    let _ = writeln!(s, "</table>\n<p>Missed targets by reason:</p>\n<table><tr><th>level</th>");
-    for r in FnReason::ALL {
-        let _ = write!(s, "<th>{}</th>", r.name());
-    }
-    let _ = writeln!(s, "</tr>");
-    for (level, reasons) in &b.fn_reasons {
-        let _ = write!(s, "<tr><td>{}</td>", escape(level));
-        for r in FnReason::ALL {
-            let _ = write!(s, "<td>{}</td>", reasons.get(r.name()).copied().unwrap_or(0));
-        }
-        let _ = writeln!(s, "</tr>");
-    }
+    let _ = writeln!(
+        s,
+        "<section id=\"breakdown\">\n<h2>Where the detector fails</h2>\n<p>False positives by what they lie on:</p>"
+    );
+    let fp_names: Vec<&str> = FpKind::ALL.iter().map(|k| k.name()).collect();
+    count_table(s, &fp_names, &b.fp_kinds);
+    let _ = writeln!(s, "</table>\n<p>Missed targets by reason:</p>");
+    let fn_names: Vec<&str> = FnReason::ALL.iter().map(|r| r.name()).collect();
+    count_table(s, &fn_names, &b.fn_reasons);
     let _ = writeln!(
         s,
         "</table>\n<p class=\"note\">duplicate: within the match radius of a target another detection matched; near_target: within twice the radius of a target; on_*: the organ of the nearest labelled point of the stitched cloud within 1.5 cm; not_in_cloud: no stitched point within the radius of the picking point; too_far: a detection within twice the radius. One line per target and per detection in <code>targets.jsonl</code> and <code>detections.jsonl</code>.</p>\n</section>"
     );
+}
+
+/// An HTML table of `per_level` counts (one row per level, one column per name; 0 when absent), left open for
+/// the caller to close.
+fn count_table(
+    s: &mut String,
+    names: &[&str],
+    per_level: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, usize>>,
+) {
+    let _ = writeln!(s, "<table><tr><th>level</th>");
+    for name in names {
+        let _ = write!(s, "<th>{name}</th>");
+    }
+    let _ = writeln!(s, "</tr>");
+    for (level, counts) in per_level {
+        let _ = write!(s, "<tr><td>{}</td>", escape(level));
+        for name in names {
+            let _ = write!(s, "<td>{}</td>", counts.get(*name).copied().unwrap_or(0));
+        }
+        let _ = writeln!(s, "</tr>");
+    }
 }
 
 fn page(
