@@ -3,7 +3,8 @@
 //! two shards (one named by `--shard`, one by the Kubernetes variables) plus `merge` give the same bytes;
 //! the set passes the Python format check (`scripts/check_dataset.py`); bad input fails with one line.
 
-use std::collections::BTreeMap;
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::{Mutex, OnceLock};
@@ -97,38 +98,6 @@ fn baseline() -> &'static Path {
 }
 
 /// Every file under `root` except wall times (`timing.json`) and the shard records (`shards/`), by relative path.
-fn files(root: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        for e in std::fs::read_dir(dir).expect("read dir").flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(root).expect("under root").to_string_lossy().replace('\\', "/");
-            if p.is_dir() {
-                if rel != "shards" {
-                    walk(root, &p, out);
-                }
-            } else if rel != "timing.json" {
-                out.insert(rel, std::fs::read(&p).expect("read file"));
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(root, root, &mut out);
-    out
-}
-
-fn assert_same_files(a: &Path, b: &Path, what: &str) {
-    let (fa, fb) = (files(a), files(b));
-    let only_a: Vec<&String> = fa.keys().filter(|k| !fb.contains_key(*k)).collect();
-    let only_b: Vec<&String> = fb.keys().filter(|k| !fa.contains_key(*k)).collect();
-    assert!(
-        only_a.is_empty() && only_b.is_empty(),
-        "{what}: files only in the baseline {only_a:?}, only in the other {only_b:?}"
-    );
-    let differ: Vec<&String> = fa.iter().filter(|(k, v)| fb.get(*k) != Some(v)).map(|(k, _)| k).collect();
-    assert!(differ.is_empty(), "{what}: files differ: {differ:?}");
-    assert!(fa.len() > 60, "{what}: only {} files", fa.len());
-}
-
 #[test]
 fn killed_and_resumed_run_matches_an_uninterrupted_one() {
     let _g = serial();
@@ -152,13 +121,13 @@ fn killed_and_resumed_run_matches_an_uninterrupted_one() {
     assert!(!out.join("manifest.json").exists(), "killed before the set-level files");
     let stdout = run_ok(generate(&out, 1, &[]), "resumed run, 1 thread");
     assert!(stdout.contains("3 scenes") && !stdout.contains("0 already complete"), "{stdout}");
-    assert_same_files(base, &out, "killed + resumed (1 thread) vs uninterrupted (2 threads)");
+    common::assert_same_set(base, &out, "killed + resumed (1 thread) vs uninterrupted (2 threads)");
     // Damage one file of a complete scene: its checksum fails, that scene alone is made again.
     let victim = out.join("scenes/000001/targets.json");
     std::fs::write(&victim, b"[]\n").expect("corrupt");
     let stdout = run_ok(generate(&out, 2, &[]), "resume after a corrupted file");
     assert!(stdout.contains("1 made, 2 already complete"), "{stdout}");
-    assert_same_files(base, &out, "after redoing the corrupted scene");
+    common::assert_same_set(base, &out, "after redoing the corrupted scene");
 }
 
 #[test]
@@ -178,7 +147,7 @@ fn two_shards_and_merge_match_an_unsharded_run() {
     let mut m = Command::new(bin());
     m.args(["merge", "--out"]).arg(&out);
     run_ok(m, "merge");
-    assert_same_files(base, &out, "2 shards + merge vs unsharded");
+    common::assert_same_set(base, &out, "2 shards + merge vs unsharded");
     for f in [
         "manifest.json",
         "mmdet3d/lychee_infos_train.pkl",
