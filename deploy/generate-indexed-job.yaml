@@ -9,6 +9,7 @@
 #     --overrides='{"spec":{"volumes":[{"name":"sets","persistentVolumeClaim":{"claimName":"lychee-sets"}}],
 #       "containers":[{"name":"m","image":"lychee-sim:latest","args":["merge","--out","/sets/lychee-10k"],
 #       "volumeMounts":[{"name":"sets","mountPath":"/sets"}]}]}}'
+# Checked against the Kubernetes API schema of 1.33 and 1.37 (kubernetes-validate --strict): tests/deploy_manifests.rs.
 apiVersion: batch/v1
 kind: Job
 metadata:
