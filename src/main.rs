@@ -488,6 +488,7 @@ fn run(cli: Cli) -> Result<()> {
                 m.keypoints_by_visibility.get(&1).copied().unwrap_or(0),
                 out.display()
             );
+            println!("disk: {}", m.disk.summary());
             Ok(())
         }
         Command::SceneStats { per_level, seed, scenario, json } => {
@@ -732,6 +733,9 @@ fn generate_command(
         s.threads,
         s.scenes_per_minute
     );
+    if let Some(disk) = &s.disk {
+        println!("disk: {}", disk.summary());
+    }
     Ok(())
 }
 

@@ -97,7 +97,38 @@ fn baseline() -> &'static Path {
     })
 }
 
-/// Every file under `root` except wall times (`timing.json`) and the shard records (`shards/`), by relative path.
+#[cfg(unix)]
+#[test]
+fn yolo_images_are_links_to_the_scene_images_and_the_set_reports_its_size() {
+    use std::os::unix::fs::MetadataExt;
+    let _g = serial();
+    let base = baseline();
+    let mut linked = 0;
+    for i in 0..3 {
+        let record: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(base.join(format!("scenes/{i:06}/scene.json"))).expect("scene.json"))
+                .expect("scene.json is JSON");
+        for view in record["views"].as_array().expect("views") {
+            let (image, yolo) = (view["image"].as_str().expect("image"), view["yolo_image"].as_str().expect("yolo"));
+            let (a, b) =
+                (std::fs::metadata(base.join(image)).expect(image), std::fs::metadata(base.join(yolo)).expect(yolo));
+            assert_eq!((a.dev(), a.ino()), (b.dev(), b.ino()), "{yolo} is a copy of {image}, not a link");
+            linked += 1;
+        }
+    }
+    assert_eq!(linked, 9);
+    let timing: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(base.join("timing.json")).expect("timing.json")).expect("JSON");
+    let bytes = timing["disk"]["bytes"].as_object().expect("timing.json has disk.bytes");
+    let colour = bytes["colour"].as_u64().expect("colour bytes");
+    let on_disk: u64 = (0..3)
+        .flat_map(|i| (0..3).map(move |k| format!("scenes/{i:06}/view_{k}/color.png")))
+        .map(|p| std::fs::metadata(base.join(p)).expect("colour image").len())
+        .sum();
+    assert_eq!(colour, on_disk, "the colour images are counted once");
+    assert!(bytes["yolo"].as_u64().expect("yolo bytes") < colour / 100, "YOLO's images are counted again: {bytes:?}");
+}
+
 #[test]
 fn killed_and_resumed_run_matches_an_uninterrupted_one() {
     let _g = serial();

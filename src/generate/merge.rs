@@ -25,6 +25,8 @@ pub struct MergeSummary {
     pub boxes: usize,
     /// 2-D keypoint labels per COCO visibility flag.
     pub keypoints_by_visibility: BTreeMap<u8, usize>,
+    /// The set's size on disk.
+    pub disk: super::disk_usage::DiskUsage,
 }
 
 fn read_shard_manifests(root: &Path) -> Result<Vec<ShardManifest>> {
@@ -157,5 +159,6 @@ pub fn merge(root: &Path) -> Result<MergeSummary> {
         splits,
         boxes: records.iter().map(|r| r.boxes_3d.len()).sum(),
         keypoints_by_visibility: keypoints::visibility_counts(records.iter()),
+        disk: super::disk_usage::disk_usage(root, first.count)?,
     })
 }

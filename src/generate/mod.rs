@@ -12,6 +12,9 @@
 //! DIR/yolo/images/<split>/NNNNNN_view_K.<ext>, DIR/yolo/labels/<split>/NNNNNN_view_K.txt
 //! ```
 //!
+//! YOLO's images are hard links to the scenes' colour images (copies only where the filesystem has no hard
+//! links), so the set stores each image once.
+//!
 //! Every file is written to a temporary name and renamed. A scene whose `scene.json` exists, matches the run
 //! (seed, scenario, image format) and whose files all match its checksums is skipped; any other scene is
 //! removed and made again, so a killed run resumed with the same command ends with the bytes of an
@@ -19,6 +22,7 @@
 //! memory stays bounded by a few scenes whatever `--count` is. Once the shard's scenes are done it writes
 //! `shards/shard-I-of-N.json`; an unsharded run then builds the set-level files ([`merge::merge`]).
 
+pub mod disk_usage;
 pub mod keypoints;
 pub mod manifest;
 pub mod merge;
@@ -88,6 +92,8 @@ pub struct GenerateSummary {
     pub scenes_per_minute: f64,
     /// The set-level files were written (unsharded runs).
     pub merged: bool,
+    /// The whole set's size on disk, once merged.
+    pub disk: Option<disk_usage::DiskUsage>,
 }
 
 /// The seed of scene `index` of a training-set run: its own stream (`generate/scene`), so training scenes are
@@ -274,9 +280,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     scenes::export::write_atomic(&path, &bytes)?;
 
     let merged = opts.shard.count == 1;
-    if merged {
-        merge::merge(root)?;
-    }
+    let disk = if merged { Some(merge::merge(root)?.disk) } else { None };
     let generated = todo.len();
     let summary = GenerateSummary {
         scenes: indices.len(),
@@ -287,6 +291,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
         scenes_s,
         scenes_per_minute: if scenes_s > 0.0 { generated as f64 * 60.0 / scenes_s } else { 0.0 },
         merged,
+        disk,
     };
     let timing = if merged {
         root.join("timing.json")
@@ -316,6 +321,25 @@ impl FileSet<'_> {
         create_parent(&path)?;
         scenes::export::write_atomic(&path, bytes)?;
         self.files.insert(rel, sha256_hex(bytes));
+        Ok(())
+    }
+
+    /// `rel` as a second name of `existing` (already put): a hard link, so the set stores the bytes once, or a
+    /// copy where the filesystem has no hard links. Either way `rel` holds `existing`'s bytes and checksum.
+    fn put_link(&mut self, rel: String, existing: &str, bytes: &[u8]) -> Result<()> {
+        let Some(sha) = self.files.get(existing).cloned() else { bail!("{existing} was not written before {rel}") };
+        let path = self.root.join(&rel);
+        create_parent(&path)?;
+        let tmp = path.with_extension("link.partial");
+        let _ = std::fs::remove_file(&tmp);
+        if std::fs::hard_link(self.root.join(existing), &tmp).is_ok() {
+            std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))?;
+            // rename() leaves both names when they already were links to one file.
+            let _ = std::fs::remove_file(&tmp);
+        } else {
+            scenes::export::write_atomic(&path, bytes)?;
+        }
+        self.files.insert(rel, sha);
         Ok(())
     }
 
@@ -463,7 +487,7 @@ fn write_scene(
         let kps = keypoints::view_keypoints(&scene.mesh, &raycaster, &camera, &scene.targets, box_size);
         let stem = format!("{index:06}_view_{k}");
         let yolo_image = format!("yolo/images/{split}/{stem}.{ext}");
-        files.put(yolo_image.clone(), &color)?;
+        files.put_link(yolo_image.clone(), &image_rel, &color)?;
         files.put(
             format!("yolo/labels/{split}/{stem}.txt"),
             keypoints::yolo_label(&kps, col.width, col.height).as_bytes(),
