@@ -11,7 +11,7 @@
 #   scontrol requeue <array job id>_<task>
 #
 # it skips the scenes it already finished, and submits one more merge after itself.
-# tests/slurm_cluster.rs runs this file, unchanged, on a one-node cluster (README, "Clusters").
+# tests/slurm_cluster.rs runs this file, unchanged, on a one-node cluster (docs/datasets.md, "Clusters").
 #SBATCH --job-name=lychee-generate
 #SBATCH --array=0-15
 #SBATCH --cpus-per-task=8

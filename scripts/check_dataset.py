@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Format check of a `lychee-sim generate` set (README, "Training sets").
+"""Format check of a `lychee-sim generate` set (docs/datasets.md).
 
     python3 scripts/check_dataset.py DIR
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped fcaf3d-lychee weights (README, "Learned detector"): two generated sets of the
+# The recipe of the shipped fcaf3d-lychee weights (docs/learned-detector.md): two generated sets of the
 # mixed-conditions scenario, then training on one and validation on the other. Every step resumes: re-run
 # the script after an interruption and it continues where it stopped (generate skips complete scenes, train
 # continues from its last finished epoch).

@@ -20,7 +20,7 @@ pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee` or `cmd:\"PROGRAM
 pub const LEARNED_NAME: &str = "fcaf3d-lychee";
 
 /// The weights `fcaf3d-lychee` uses when none are given: the CPU config trained by `lychee-sim train`
-/// (README "Learned detector"), with `.json` (model config) and `.detector.json` (score threshold) beside it.
+/// (docs/learned-detector.md), with `.json` (model config) and `.detector.json` (score threshold) beside it.
 #[must_use]
 pub fn shipped_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/fcaf3d-lychee-cpu.safetensors")

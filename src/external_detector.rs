@@ -1,7 +1,7 @@
 //! External detectors: `eval --detector cmd:"PROGRAM ARGS"` runs any program once per scene on the
-//! stitched, voxelised cloud and reads its picking points back (README, "External detectors").
+//! stitched, voxelised cloud and reads its picking points back (docs/eval.md, "External detectors").
 //!
-//! The contract, per scene (README, "External detectors", says what a program may rely on):
+//! The contract, per scene (docs/eval.md, "External detectors", says what a program may rely on):
 //! - a fresh temporary folder holds `cloud.ply` (binary little-endian PLY with exactly `x y z` float metres in
 //!   the arm base frame and `red green blue` uchar: an [`ObservedCloud`], which has no truth to leak) and is
 //!   where the program writes `detections.json`;

@@ -30,8 +30,8 @@ enum Command {
         /// Run seed (default: the scenario's).
         #[arg(long)]
         seed: Option<u64>,
-        /// Detector: `geometric`, `fcaf3d-lychee` (learned; README "Learned detector") or `cmd:"PROGRAM ARGS"` (an
-        /// external program per scene; README "External detectors").
+        /// Detector: `geometric`, `fcaf3d-lychee` (learned; docs/learned-detector.md) or `cmd:"PROGRAM ARGS"` (an
+        /// external program per scene; docs/eval.md, "External detectors").
         #[arg(long)]
         detector: Option<String>,
         /// Weights of `fcaf3d-lychee` (`.safetensors`, with its `.json` beside it; default: the shipped ones).
@@ -177,7 +177,7 @@ enum Command {
     },
     /// Write a synthetic training set: per scene the three captures (colour, DEPTH16, IR16, calibrations, arm
     /// poses), the labelled stitched cloud and ground truth, plus mmdetection3d, COCO-keypoint and YOLO-pose
-    /// layouts and a manifest with checksums. Resumable; shardable (README, "Training sets").
+    /// layouts and a manifest with checksums. Resumable; shardable (docs/datasets.md).
     Generate {
         /// Scenario: `paper` (embedded) or a TOML file.
         #[arg(long, default_value = "paper")]
@@ -744,7 +744,7 @@ fn generate_command(
 /// fragment them), and a fixed 256 KiB mmap threshold (glibc raises its threshold each time a mapped buffer is
 /// freed, up to 32 MiB, after which the multi-megabyte images and meshes of every scene land in the arenas).
 /// `generate`'s peak RSS crept 330 → 377 MB over 60 scenes with glibc's defaults and stays flat with both
-/// (RELIABILITY.md).
+/// (docs/reliability.md).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_malloc() {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);

@@ -308,7 +308,7 @@ impl Default for PipelineSection {
 #[serde(deny_unknown_fields, default)]
 pub struct DetectorSection {
     /// Detector name: `geometric` (the baseline) or `cmd:PROGRAM ARGS` (an external program per scene,
-    /// README "External detectors").
+    /// docs/eval.md, "External detectors").
     pub name: String,
     /// Wall-clock limit of an external detector per scene, seconds.
     pub timeout_s: f64,

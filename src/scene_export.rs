@@ -1,6 +1,6 @@
 //! `lychee-sim scene`: one scene's files — `scene.ply`, `scene.obj` + `scene.mtl`, `targets.json` and
 //! `views.json` — the contract for
-//! anyone checking our occlusion labels with their own ray caster (README, "Scene files").
+//! anyone checking our occlusion labels with their own ray caster (docs/scenes.md).
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """An adversarial external detector: it hunts for scene truth wherever a program run by
 `lychee-sim eval --detector cmd:"..."` could find it, and fails (exit 1, one line per finding on stderr)
-when it finds any. Used by tests/external_detector.rs; README "External detectors" is the contract it checks.
+when it finds any. Used by tests/external_detector.rs; docs/eval.md, "External detectors" is the contract it checks.
 
 It looks at:
 - the PLY header of its input: any property besides `x y z` float and `red green blue` uchar (labels,

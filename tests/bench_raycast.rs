@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// Open3D 0.20's `cast_rays` hit counts on `mesh200k.ply` (README, "Benchmarks").
+/// Open3D 0.20's `cast_rays` hit counts on `mesh200k.ply` (docs/benchmarks.md).
 const OPEN3D_HITS: [(&str, usize, u64); 2] =
     [("kinect_nfov_640x576", 368_640, 114_777), ("hd_1280x720", 921_600, 233_856)];
 

@@ -1,7 +1,8 @@
-//! The README's result tables are the `report.json` files kept in `docs/results/`: every block between
-//! `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->` must be the table this test renders from
-//! that file, and every file there must be shown. `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures`
-//! rewrites the blocks from the files (after a new measurement is copied into `docs/results/`).
+//! The result tables of the README and the guides in `docs/` are the `report.json` files kept in
+//! `docs/results/`: every block between `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->`
+//! must be the table this test renders from that file, and every file there must be shown somewhere.
+//! `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures` rewrites the blocks from the files (after a new
+//! measurement is copied into `docs/results/`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -36,7 +37,7 @@ fn table(report: &serde_json::Value) -> String {
     s
 }
 
-/// The README with every results block rendered from its file, and the files it shows.
+/// The page with every results block rendered from its file, and the files it shows.
 fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
     let mut out = String::new();
     let mut shown = Vec::new();
@@ -61,13 +62,43 @@ fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
     (out, shown)
 }
 
+/// The README and every guide in `docs/`, relative to the repository root.
+fn pages(root: &Path) -> Vec<String> {
+    let mut pages: Vec<String> = std::fs::read_dir(root.join("docs"))
+        .expect("docs/")
+        .filter_map(|e| e.ok())
+        .map(|e| format!("docs/{}", e.file_name().to_string_lossy()))
+        .filter(|n| n.ends_with(".md"))
+        .collect();
+    pages.sort();
+    pages.insert(0, "README.md".into());
+    pages
+}
+
 #[test]
 fn readme_tables_are_the_kept_reports() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let readme = std::fs::read_to_string(root.join("README.md")).expect("README.md");
-    let (want, shown) = rendered(root, &readme);
-    if std::env::var("LYCHEE_SIM_BLESS").is_ok_and(|v| v == "1") {
-        std::fs::write(root.join("README.md"), &want).expect("rewrite README.md");
+    let bless = std::env::var("LYCHEE_SIM_BLESS").is_ok_and(|v| v == "1");
+    let mut shown = Vec::new();
+    let mut stale = Vec::new();
+    let mut readme_shows = Vec::new();
+    for page in pages(root) {
+        let text = std::fs::read_to_string(root.join(&page)).unwrap_or_else(|e| panic!("{page}: {e}"));
+        let (want, names) = rendered(root, &text);
+        if page == "README.md" {
+            readme_shows.clone_from(&names);
+        }
+        shown.extend(names);
+        if want != text {
+            if bless {
+                std::fs::write(root.join(&page), &want).unwrap_or_else(|e| panic!("rewrite {page}: {e}"));
+            } else {
+                let line = want.lines().zip(text.lines()).position(|(a, b)| a != b).map_or(0, |i| i + 1);
+                stale.push(format!("{page} (first at line {line})"));
+            }
+        }
+    }
+    if bless {
         return;
     }
     let mut kept: Vec<String> = std::fs::read_dir(root.join("docs/results"))
@@ -78,7 +109,7 @@ fn readme_tables_are_the_kept_reports() {
         .collect();
     kept.sort();
     for k in &kept {
-        assert!(shown.contains(k), "{k} is kept but no README table shows it");
+        assert!(shown.contains(k), "{k} is kept but no table of the README or docs/ shows it");
     }
     for default_eval in [
         "docs/results/eval-geometric-seed2023.json",
@@ -88,11 +119,15 @@ fn readme_tables_are_the_kept_reports() {
     ] {
         assert!(
             shown.contains(&default_eval.to_string()),
-            "the README shows no table of {default_eval} (the default eval of each detector)"
+            "no table shows {default_eval} (a default eval of a detector)"
         );
     }
-    if want != readme {
-        let line = want.lines().zip(readme.lines()).position(|(a, b)| a != b).map_or(0, |i| i + 1);
-        panic!("README.md's result tables differ from docs/results/ (first at line {line}); re-measure, or bless with LYCHEE_SIM_BLESS=1");
+    for headline in ["docs/results/eval-geometric-seed2023.json", "docs/results/eval-fcaf3d-lychee-seed2023.json"] {
+        assert!(readme_shows.contains(&headline.to_string()), "the README's headline table of {headline} is missing");
     }
+    assert!(
+        stale.is_empty(),
+        "result tables differ from docs/results/ in {}; re-measure, or bless with LYCHEE_SIM_BLESS=1",
+        stale.join(", ")
+    );
 }

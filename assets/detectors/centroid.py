@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """An example external detector for `lychee-sim eval --detector cmd:"python3 assets/detectors/centroid.py"`.
 
-It shows the contract (README, "External detectors"), not a useful detector: it reads the stitched cloud
+It shows the contract (docs/eval.md, "External detectors"), not a useful detector: it reads the stitched cloud
 (binary little-endian PLY, x y z float32 metres in the arm base frame, then colour), and reports one picking
 point at the mean of the reddish (fruit-coloured) points lifted by `--lift` metres, score 0.5. Standard library
 only, so it runs wherever Python 3 does.

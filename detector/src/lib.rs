@@ -97,7 +97,7 @@ pub(crate) fn bench_data_file(name: &str) -> Option<std::path::PathBuf> {
     None
 }
 
-/// Checks against the Open3D reference figures of the benchmark (README, "Benchmarks") (see [`bench_data_file`]).
+/// Checks against the Open3D reference figures of the benchmark (docs/benchmarks.md) (see [`bench_data_file`]).
 #[cfg(test)]
 mod open3d_reference {
     use crate::{read_ply, remove_statistical_outlier, voxel_down_sample, ColorFilter};

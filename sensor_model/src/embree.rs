@@ -1,6 +1,6 @@
 //! Ray casting through Intel Embree 3 (the BVH Open3D's `RaycastingScene` uses), loaded at run time.
 //!
-//! parry's BVH traces one ray at a time at a fifth of Open3D's rays/s (README, "Benchmarks"); Embree's SIMD
+//! parry's BVH traces one ray at a time at a fifth of Open3D's rays/s (docs/benchmarks.md); Embree's SIMD
 //! BVH closes that gap behind the same [`crate::RayCaster`] trait. The library is opened with `dlopen`
 //! (`libembree3.so.3`, Debian package `libembree3-3`) rather than linked, so the workspace builds and runs on a
 //! machine without it; asking for Embree there is a clear error ([`SensorError::EmbreeUnavailable`]).

@@ -1,4 +1,4 @@
-//! What a training set takes on disk, by what its files hold (README, "Training sets"). A file with several
+//! What a training set takes on disk, by what its files hold (docs/datasets.md). A file with several
 //! names (YOLO's images are hard links to the scenes' colour images) counts once, under the first name met:
 //! `scenes/` is walked first.
 

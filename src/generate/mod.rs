@@ -1,4 +1,4 @@
-//! `lychee-sim generate`: synthetic training sets, streamed scene by scene (README, "Training sets").
+//! `lychee-sim generate`: synthetic training sets, streamed scene by scene (docs/datasets.md).
 //!
 //! Scene `i` (global index) gets the seed [`scene_seed`]`(run seed, i)` and the requested occlusion level
 //! `levels[i % levels.len()]` of the scenario; it is built, captured from the three arm poses and run through
