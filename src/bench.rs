@@ -100,7 +100,7 @@ fn cloud_line(name: &str, r: (f64, f64, usize), runs: usize, threads: usize) -> 
 
 /// `bench voxel --input FILE`: `voxel_down_sample(0.01)` (Open3D semantics) on a PLY cloud.
 pub fn bench_voxel(input: &std::path::Path, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
-    let cloud = detector::ply::read_ply(input)?;
+    let cloud = detector::io::ply::read_ply(input)?;
     let (r, threads) =
         with_threads(threads, || time_median(runs, || Ok(detector::voxel_down_sample(&cloud, 0.01)?.len())))?;
     Ok(cloud_line("voxel_down_sample_0.01", r?, runs, threads))
@@ -108,7 +108,7 @@ pub fn bench_voxel(input: &std::path::Path, runs: usize, threads: Option<usize>)
 
 /// `bench sor --input FILE`: `remove_statistical_outlier(20, 2.0)` (Open3D semantics) on a PLY cloud.
 pub fn bench_sor(input: &std::path::Path, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
-    let cloud = detector::ply::read_ply(input)?;
+    let cloud = detector::io::ply::read_ply(input)?;
     let (r, threads) = with_threads(threads, || {
         time_median(runs, || Ok(detector::remove_statistical_outlier(&cloud, 20, 2.0)?.0.len()))
     })?;
@@ -146,8 +146,8 @@ pub fn bench_icp(
     runs: usize,
     threads: Option<usize>,
 ) -> Result<IcpBenchLine> {
-    let src = detector::ply::read_ply(source)?;
-    let tgt = detector::ply::read_ply(target)?;
+    let src = detector::io::ply::read_ply(source)?;
+    let tgt = detector::io::ply::read_ply(target)?;
     let config = detector::IcpConfig { relative_fitness: 0.0, relative_rmse: 0.0, ..detector::IcpConfig::default() };
     let init = nalgebra::Isometry3::identity();
     let run = || detector::registration_icp(&src.positions, &tgt.positions, None, &init, &config);
@@ -465,7 +465,7 @@ pub fn bench_fcaf3d(
         _ => anyhow::bail!("bench fcaf3d: not the learned detector"),
     };
     let cloud = match input {
-        Some(path) => detector::ply::read_ply(path)?,
+        Some(path) => detector::io::ply::read_ply(path)?,
         None => {
             let estimates = crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?;
             let x_hat = estimates

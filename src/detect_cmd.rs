@@ -57,7 +57,7 @@ pub fn detect(
             if !p.exists() {
                 bail!("--input {}: no such file or folder", p.display());
             }
-            let c = detector::ply::read_ply(p)?;
+            let c = detector::io::ply::read_ply(p)?;
             cloud.append(&c);
         }
         let filtered = detector::filter_view(&cloud, pipeline)?;
@@ -66,7 +66,9 @@ pub fn detect(
     }
     let poses: Vec<Option<Isometry3<f64>>> = inputs
         .iter()
-        .map(|d| detector::capture_io::read_flange_pose(&d.join(detector::capture_io::FLANGE_POSE_FILE)))
+        .map(|d| {
+            detector::io::capture_folder::read_flange_pose(&d.join(detector::io::capture_folder::FLANGE_POSE_FILE))
+        })
         .collect::<Result<_, _>>()?;
     let all_posed = poses.iter().all(Option::is_some);
     let (flange_from_depth, frame) = match (all_posed, hand_eye) {
@@ -78,13 +80,13 @@ pub fn detect(
         (false, _) => bail!(
             "stitching {} capture folders needs {} in each (the controller's base_from_flange)",
             inputs.len(),
-            detector::capture_io::FLANGE_POSE_FILE
+            detector::io::capture_folder::FLANGE_POSE_FILE
         ),
     };
     let frames = inputs
         .iter()
         .zip(&poses)
-        .map(|(d, p)| detector::capture_io::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
+        .map(|(d, p)| detector::io::capture_folder::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
         .collect::<Result<Vec<_>, _>>()?;
     let out = detector::run_pipeline(&frames, &flange_from_depth, pipeline)?;
     Ok((detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?, frame))

@@ -14,11 +14,11 @@ use scenes::{OcclusionLevel, Scene};
 
 use crate::frames::capture_frame;
 use crate::metrics::{match_scene, score, SceneMatch, ScoredDetection, ScoredTarget};
+use crate::report::plots::ReportFigures;
 use crate::report::{
     radius_map, ArmPlanSummary, HandEyeCalibration, HandEyeSummary, Report, StitchSummary, TargetCounts,
     ACCURACY_DEFINITION,
 };
-use crate::report_plots::ReportFigures;
 use crate::scenario::Scenario;
 use sim::calibration::CalibrationReport;
 
@@ -133,9 +133,9 @@ pub struct SceneOutcome {
     /// Stage wall times.
     pub times: StageTimes,
     /// What the report shows of this scene (only for the preview scenes: [`run_scene_with_preview`]).
-    pub preview: Option<crate::preview::ScenePreview>,
+    pub preview: Option<crate::report::preview::ScenePreview>,
     /// Its lines of `targets.jsonl` and `detections.jsonl` (matched at the scenario's radius).
-    pub records: (Vec<crate::records::TargetLine>, Vec<crate::records::DetectionLine>),
+    pub records: (Vec<crate::report::records::TargetLine>, Vec<crate::report::records::DetectionLine>),
 }
 
 /// The seed of scene `index` of a run.
@@ -392,7 +392,7 @@ pub fn score_captured_scene(
             None => vec![-1; out.cloud_in_base.len()],
         };
         let truth_records: Vec<scenes::TargetRecord> = truth.targets.iter().map(scenes::Target::record).collect();
-        let facts = crate::records::SceneFacts {
+        let facts = crate::report::records::SceneFacts {
             seed,
             requested,
             cultivar: &ctx.scenario.cultivar,
@@ -402,7 +402,7 @@ pub fn score_captured_scene(
             organ_codes: &organ_codes,
         };
         let radius = ctx.scenario.match_radius_m;
-        crate::records::scene_records(
+        crate::report::records::scene_records(
             &facts,
             &targets,
             &detections,
@@ -412,7 +412,9 @@ pub fn score_captured_scene(
     };
     let preview = if want_preview {
         let frontal = episode.captures.iter().find(|c| c.name == "frontal").or(episode.captures.first());
-        frontal.map(|c| crate::preview::ScenePreview::from_capture(requested, seed, &c.capture, &out.cloud_in_base))
+        frontal.map(|c| {
+            crate::report::preview::ScenePreview::from_capture(requested, seed, &c.capture, &out.cloud_in_base)
+        })
     } else {
         None
     };
@@ -499,7 +501,7 @@ pub fn evaluate_with_figures(
     }
     let by_radius = radius_map(radii.iter().map(|&r| (r, score(&matches_at(r)))).collect());
     let figures = gather_figures(&mut outcomes, &headline, radius);
-    let breakdown = crate::records::Breakdown::of(&figures.records.0, &figures.records.1);
+    let breakdown = crate::report::records::Breakdown::of(&figures.records.0, &figures.records.1);
 
     let mut counts = TargetCounts::default();
     for o in &outcomes {
@@ -638,14 +640,17 @@ pub fn write_outputs_with_figures(
     let timing_json = serde_json::to_vec_pretty(timing).context("timing.json")?;
     let mut markdown = report.to_markdown();
     if let Some(figures) = figures {
-        let rendered = crate::report_html::render(report, figures)?;
+        let rendered = crate::report::html::render(report, figures)?;
         files.extend(rendered.files.into_iter().map(|(name, bytes)| (dir.join(name), bytes)));
         files.push((dir.join("report.html"), rendered.html.into_bytes()));
         markdown.push_str(&rendered.markdown);
-        files.push((dir.join("targets.jsonl"), crate::records::jsonl(&figures.records.0).context("targets.jsonl")?));
+        files.push((
+            dir.join("targets.jsonl"),
+            crate::report::records::jsonl(&figures.records.0).context("targets.jsonl")?,
+        ));
         files.push((
             dir.join("detections.jsonl"),
-            crate::records::jsonl(&figures.records.1).context("detections.jsonl")?,
+            crate::report::records::jsonl(&figures.records.1).context("detections.jsonl")?,
         ));
     }
     files.push((dir.join("report.json"), report.to_json()));

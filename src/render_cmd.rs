@@ -199,11 +199,14 @@ pub fn render(
     let mut files: Vec<(&str, Vec<u8>)> = capture.encode_files()?;
     files.push(("intrinsic.json", serde_json::to_vec_pretty(&Open3dIntrinsic::of_lens(&calibration.depth_lens))?));
     if let Some(pose) = base_from_flange {
-        files.push((detector::capture_io::FLANGE_POSE_FILE, detector::capture_io::flange_pose_json(&pose)?));
+        files.push((
+            detector::io::capture_folder::FLANGE_POSE_FILE,
+            detector::io::capture_folder::flange_pose_json(&pose)?,
+        ));
     }
     if let Some(cloud) = &cloud {
         let mut ply = Vec::new();
-        detector::ply::write_ply_to(cloud, &mut ply, detector::ply::PlyFormat::BinaryLittleEndian)?;
+        detector::io::ply::write_ply_to(cloud, &mut ply, detector::io::ply::PlyFormat::BinaryLittleEndian)?;
         files.push(("points.ply", ply));
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;

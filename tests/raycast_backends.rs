@@ -11,7 +11,7 @@ use sensor_model::{NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer};
 
 #[test]
 fn parry_and_embree_render_the_same_depth() {
-    if let Err(e) = sensor_model::embree::embree_available() {
+    if let Err(e) = sensor_model::ray::embree::embree_available() {
         assert!(std::env::var_os("CI").is_none(), "CI is set but {e}");
         eprintln!("skipped: {e}");
         return;

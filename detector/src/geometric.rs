@@ -441,8 +441,8 @@ fn sort_detections(detections: &mut [Detection]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::filter::voxel::voxel_down_sample;
     use crate::point_cloud::PointCloud;
-    use crate::voxel::voxel_down_sample;
 
     const FRUIT_RGB: [f32; 3] = [180.0, 40.0, 50.0];
     const STEM_RGB: [f32; 3] = [130.0, 85.0, 55.0];

@@ -4,56 +4,49 @@
 //!
 //! It depends on none of the simulator crates: it takes captures, calibrations and point clouds only.
 
-mod neighbor_grid;
 mod spatial;
 
-mod atomic_file;
 pub mod capture;
-pub mod capture_io;
 pub mod cluster;
-pub mod color_filter;
-pub mod crop;
 pub mod detection;
 pub mod error;
 pub mod fcaf3d;
+pub mod filter;
 pub mod geometric;
 pub mod icp;
+pub mod io;
 pub mod lens;
 pub mod normals;
 pub mod observed_cloud;
 pub mod pipeline;
-pub mod ply;
 pub mod point_cloud;
-pub mod radius_outlier;
 pub mod sparse;
-pub mod statistical_outlier;
 pub mod stitch;
 pub mod unproject;
-pub mod voxel;
 
 pub use capture::CaptureFrame;
-pub use capture_io::{
+pub use cluster::euclidean_clusters;
+pub use detection::{read_detections_json, write_detections_json, Detection, DEFAULT_BOX_SIZE_M};
+pub use error::DetectorError;
+pub use filter::color_filter::{ColorFilter, HsvFilter};
+pub use filter::crop::crop_aabb;
+pub use filter::radius_outlier::remove_radius_outlier;
+pub use filter::statistical_outlier::remove_statistical_outlier;
+pub use filter::voxel::voxel_down_sample;
+pub use geometric::{GeometricConfig, GeometricDetector};
+pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
+pub use io::capture_folder::{
     read_calibration_json, read_capture_dir, read_flange_pose, read_open3d_intrinsic, read_open3d_rgbd_dir,
     write_flange_pose, CaptureCalibration,
 };
-pub use cluster::euclidean_clusters;
-pub use color_filter::{ColorFilter, HsvFilter};
-pub use crop::crop_aabb;
-pub use detection::{read_detections_json, write_detections_json, Detection, DEFAULT_BOX_SIZE_M};
-pub use error::DetectorError;
-pub use geometric::{GeometricConfig, GeometricDetector};
-pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
+pub use io::ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
 pub use lens::RationalLens;
 pub use normals::{estimate_normals, orient_normals_towards_camera_location, NormalSearch};
 pub use observed_cloud::ObservedCloud;
 pub use pipeline::{filter_view, run_pipeline, PipelineConfig, PipelineOutput};
-pub use ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
 pub use point_cloud::PointCloud;
-pub use radius_outlier::remove_radius_outlier;
-pub use statistical_outlier::remove_statistical_outlier;
 pub use stitch::{base_from_depth, stitch};
 pub use unproject::{depth_to_point_cloud, depth_to_point_cloud_with_table, UnprojectionTable};
-pub use voxel::voxel_down_sample;
 
 #[cfg(test)]
 mod tests {

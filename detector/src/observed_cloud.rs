@@ -11,7 +11,7 @@ use std::path::Path;
 use glam::Vec3;
 
 use crate::error::DetectorError;
-use crate::ply::{write_ply, write_ply_to, PlyFormat};
+use crate::io::ply::{write_ply, write_ply_to, PlyFormat};
 use crate::point_cloud::PointCloud;
 
 /// A detector's input cloud: point positions (metres, in the frame the producer names, `base` for stitched

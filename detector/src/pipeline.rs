@@ -4,13 +4,13 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::capture::{check_finite, CaptureFrame};
-use crate::color_filter::ColorFilter;
 use crate::error::DetectorError;
+use crate::filter::color_filter::ColorFilter;
+use crate::filter::statistical_outlier::remove_statistical_outlier;
+use crate::filter::voxel::voxel_down_sample;
 use crate::point_cloud::PointCloud;
-use crate::statistical_outlier::remove_statistical_outlier;
 use crate::stitch::{base_from_depth, stitch};
 use crate::unproject::{depth_to_point_cloud_with_table, UnprojectionTable};
-use crate::voxel::voxel_down_sample;
 
 /// Parameters of [`run_pipeline`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -20,7 +20,7 @@
 //! supersampled and its sub-samples' phasors `A·e^{i·4π f r / c}` are summed ([`TofModel::resolve_mixed`]).
 //!
 //! Light that reaches a pixel's surface through one other visible surface (one-bounce multipath,
-//! [`crate::multipath`]) adds a longer-path phasor ([`TofModel::with_indirect`]): the pixel reads farther than
+//! [`crate::render::multipath`]) adds a longer-path phasor ([`TofModel::with_indirect`]): the pixel reads farther than
 //! true, and is invalid where the indirect share exceeds [`TofModel::multipath_ambiguity_ratio`]. Each device
 //! adds its own smooth systematic bias field ([`TofModel::systematic_bias`], [`crate::systematic_bias`]) to
 //! the measured depth ([`TofModel::measure_with_bias`]).
@@ -110,7 +110,7 @@ pub struct NoiseConfig {
     /// Supersample depth edges and mix their phasors (flying pixels, edge dropout). Systematic, not random:
     /// on even when the ambient is `None`.
     pub mixed_pixels: bool,
-    /// One-bounce multipath between visible surfaces ([`crate::multipath`]): longer depths and invalid pixels
+    /// One-bounce multipath between visible surfaces ([`crate::render::multipath`]): longer depths and invalid pixels
     /// in concave corners. Off for `none`, whose depths are exact geometry.
     pub multipath: bool,
     /// Add the device's systematic depth bias ([`TofModel::systematic_bias`]; zero for the reference device).

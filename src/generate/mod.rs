@@ -410,7 +410,7 @@ property int label\nproperty int instance\nend_header\n"
             .to_vec());
     }
     let mut bytes = Vec::new();
-    detector::ply::write_ply_to(cloud, &mut bytes, detector::ply::PlyFormat::BinaryLittleEndian)
+    detector::io::ply::write_ply_to(cloud, &mut bytes, detector::io::ply::PlyFormat::BinaryLittleEndian)
         .context("cloud.ply")?;
     Ok(bytes)
 }

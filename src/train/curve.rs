@@ -8,7 +8,7 @@ use scenes::OcclusionLevel;
 
 use super::raster::{RasterBackend, RgbCanvas};
 use super::EpochRecord;
-use crate::report_plots::{level_color, plot_err, FONT};
+use crate::report::plots::{level_color, plot_err, FONT};
 
 /// Size of the training curve, pixels (both files).
 pub const CURVE_SIZE_PX: (u32, u32) = (900, 380);
@@ -31,7 +31,7 @@ pub fn training_curve_png(history: &[EpochRecord], best_epoch: usize) -> Result<
         let root = RasterBackend::new(&mut canvas).into_drawing_area();
         draw_curve(&root, history, best_epoch)?;
     }
-    crate::preview::encode_png(canvas.width, canvas.height, &canvas.rgb)
+    crate::report::preview::encode_png(canvas.width, canvas.height, &canvas.rgb)
 }
 
 /// Both panels on `root`: loss parts per epoch (left), validation F1 overall and per level with the best epoch

@@ -14,8 +14,8 @@ use candle_core::{DType, Device, Tensor};
 use super::config::Fcaf3dConfig;
 use super::model::Fcaf3d;
 use super::optim::AdamW;
-use crate::atomic_file::write_atomic;
 use crate::error::DetectorError;
+use crate::io::atomic_file::write_atomic;
 
 /// The config file beside a weights file: same stem, `.json`.
 #[must_use]

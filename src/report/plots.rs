@@ -13,7 +13,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use scenes::OcclusionLevel;
 
 use crate::metrics::{average_precision, pr_curve, DetectionOutcome, PrPoint};
-use crate::preview::ScenePreview;
+use crate::report::preview::ScenePreview;
 use crate::report::Report;
 
 /// What the plots need beyond `report.json`, gathered by the evaluation at the headline match radius.
@@ -30,7 +30,7 @@ pub struct ReportFigures {
     /// Preview scenes: the first scene of each requested level, in level order.
     pub previews: Vec<ScenePreview>,
     /// Every target's and every detection's record, in scene order (`targets.jsonl`, `detections.jsonl`).
-    pub records: (Vec<crate::records::TargetLine>, Vec<crate::records::DetectionLine>),
+    pub records: (Vec<crate::report::records::TargetLine>, Vec<crate::report::records::DetectionLine>),
 }
 
 /// A named precision–recall curve with its average precision.

@@ -672,7 +672,7 @@ fn color_channel(t: ScalarType, v: f64) -> u8 {
 pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(), DetectorError> {
     let io = |p: &Path, source| DetectorError::Io { path: p.display().to_string(), error: source };
     check_writable(cloud, &path.display().to_string())?;
-    crate::atomic_file::write_atomic(path, |tmp| {
+    crate::io::atomic_file::write_atomic(path, |tmp| {
         let file = File::create(tmp).map_err(|e| io(tmp, e))?;
         let mut w = BufWriter::new(file);
         write_records(cloud, &mut w, format).map_err(|e| io(tmp, e))?;

@@ -3,7 +3,7 @@
 use std::num::NonZeroUsize;
 
 use crate::error::DetectorError;
-use crate::neighbor_grid::knn_mean_distances;
+use crate::filter::neighbor_grid::knn_mean_distances;
 use crate::point_cloud::PointCloud;
 use crate::spatial::PointIndex;
 

@@ -22,14 +22,14 @@ use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::error::SensorError;
 use crate::factory_calibration::isometry_is_finite;
-use crate::passive_ir;
-use crate::ray_caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
-use crate::ray_table::RayTableCache;
-use crate::render_stage::{self, RayFrame};
+use crate::ray::caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
+use crate::ray::table::RayTableCache;
+use crate::render::passive_ir;
+use crate::render::stage::{self, RayFrame};
 use crate::sample::{Primary, SubSample};
 use crate::tof::{NoiseConfig, TofModel};
 
-pub use crate::render_stage::{COLOR_MAX_DISTANCE_M, EDGE_SUBSAMPLES_PER_AXIS, FALLBACK_MATERIAL};
+pub use crate::render::stage::{COLOR_MAX_DISTANCE_M, EDGE_SUBSAMPLES_PER_AXIS, FALLBACK_MATERIAL};
 
 #[cfg(test)]
 use crate::color::SKY_SRGB;
@@ -202,27 +202,26 @@ impl RaycastRenderer {
             scratch.cast(raycaster, &frame, &rays[j0 * w..j0 * w + out.len()], w, max_distance_m, lit);
             for (&k, (dir, hit)) in scratch.pixels.iter().zip(scratch.dirs.iter().zip(&scratch.hits)) {
                 let dir_cam = rays[j0 * w + k];
-                let sample = render_stage::tof_sample(mesh, &model, ambient, dir_cam, *dir, hit.as_ref());
+                let sample = stage::tof_sample(mesh, &model, ambient, dir_cam, *dir, hit.as_ref());
                 out[k] = Primary::lit(sample, hit.map_or(u32::MAX, |h| h.triangle), dir_cam);
             }
         });
-        let instance_gt = render_stage::instance_labels(mesh, &primary);
+        let instance_gt = stage::instance_labels(mesh, &primary);
 
         // Pass 2: edges (supersampled with more rays), mixing, noise, invalidation. An edge pixel's 8 sub-rays
         // lie within its footprint and edge pixels come in runs, so consecutive sub-rays make coherent packets.
-        let plan = render_stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
+        let plan = stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
         let mut sub_samples = vec![SubSample::MISS; plan.sub_rays.len()];
         sub_samples.par_chunks_mut(SUB_RAYS_PER_TASK).zip(plan.sub_rays.par_chunks(SUB_RAYS_PER_TASK)).for_each_init(
             BandRays::default,
             |scratch, (out, dirs_cam)| {
                 scratch.cast(raycaster, &frame, dirs_cam, dirs_cam.len(), max_distance_m, |_| true);
                 for (&k, (dir, hit)) in scratch.pixels.iter().zip(scratch.dirs.iter().zip(&scratch.hits)) {
-                    out[k] = render_stage::tof_sample(mesh, &model, ambient, dirs_cam[k], *dir, hit.as_ref());
+                    out[k] = stage::tof_sample(mesh, &model, ambient, dirs_cam[k], *dir, hit.as_ref());
                 }
             },
         );
-        let (depth, ir) =
-            render_stage::finish_depth(&primary, &plan, &sub_samples, &model, noise, seed, frame_index, w);
+        let (depth, ir) = stage::finish_depth(&primary, &plan, &sub_samples, &model, noise, seed, frame_index, w);
         (depth, ir, instance_gt)
     }
 
@@ -253,9 +252,9 @@ impl RaycastRenderer {
                 hits[k] = *hit;
             }
         };
-        render_stage::color_image(
+        stage::color_image(
             mesh,
-            render_stage::SunShadows::Traced(raycaster),
+            stage::SunShadows::Traced(raycaster),
             lens,
             &frame,
             &rays,
@@ -571,7 +570,7 @@ mod tests {
         let scene = scenes::generate(&cfg, seed, None, &views).expect("scene");
         let mesh = &scene.mesh;
         let mut backends = vec![RaycastBackend::Parry];
-        match crate::embree::embree_available() {
+        match crate::ray::embree::embree_available() {
             Ok(()) => backends.push(RaycastBackend::Embree),
             Err(e) if std::env::var_os("CI").is_none() => eprintln!("Embree skipped: {e}"),
             Err(e) => panic!("CI is set but {e}"),

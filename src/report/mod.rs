@@ -1,6 +1,11 @@
 //! The evaluation report: `report.json` (results only, byte-deterministic), `report.md`, the terminal
 //! table, and `timing.json` (wall times, which vary run to run).
 
+pub mod html;
+pub mod plots;
+pub mod preview;
+pub mod records;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -74,7 +79,7 @@ pub struct Report {
     pub arm_plans: ArmPlanSummary,
     /// False positives by what they lie on and missed targets by reason, per level (`targets.jsonl` and
     /// `detections.jsonl` hold them one by one).
-    pub breakdown: crate::records::Breakdown,
+    pub breakdown: crate::report::records::Breakdown,
 }
 
 /// How the capture plans fared in the collision check.

@@ -1,6 +1,6 @@
 //! Preview images of one evaluated scene for the report: the frontal colour image, the frontal depth image
 //! colour-mapped (turbo, invalid pixels black), and the stitched cloud with the ground truth and the
-//! detections, from which [`crate::report_plots::top_view_svg`] draws a top view.
+//! detections, from which [`crate::report::plots::top_view_svg`] draws a top view.
 //!
 //! Only the scenes the report shows carry a preview (the first scene of each requested level), so memory stays
 //! bounded whatever the number of scenes.

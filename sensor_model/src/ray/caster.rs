@@ -1,12 +1,12 @@
 //! The ray-casting backends of [`crate::RaycastRenderer`]: parry's BVH ([`scenes::SceneRaycaster`], the
-//! default, the same code the occlusion measurement uses) or Intel Embree ([`crate::embree`], loaded at run
+//! default, the same code the occlusion measurement uses) or Intel Embree ([`crate::ray::embree`], loaded at run
 //! time). Both give the first hit with the same semantics; Embree is several times faster.
 
 use glam::Vec3;
 use scenes::{RayHit, SceneMesh, SceneRaycaster};
 
-use crate::embree::EmbreeRaycaster;
 use crate::error::SensorError;
+use crate::ray::embree::EmbreeRaycaster;
 
 /// First-hit ray casting against one scene mesh.
 pub trait RayCaster: Send + Sync {

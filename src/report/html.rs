@@ -9,8 +9,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 
 use crate::metrics::LevelScore;
+use crate::report::plots::{loc_error_svg, pr_curve_svg, prf_bars_svg, top_view_svg, NamedCurve, ReportFigures};
 use crate::report::Report;
-use crate::report_plots::{loc_error_svg, pr_curve_svg, prf_bars_svg, top_view_svg, NamedCurve, ReportFigures};
 
 /// Widest colour preview embedded, px (the 720p image is scaled down to keep the page light).
 pub const PREVIEW_COLOR_WIDTH: u32 = 640;
@@ -123,8 +123,8 @@ fn score_row(s: &mut String, name: &str, l: &LevelScore) {
 }
 
 /// The FP kinds and FN reasons per level, as two tables.
-fn breakdown_section(s: &mut String, b: &crate::records::Breakdown) {
-    use crate::records::{FnReason, FpKind};
+fn breakdown_section(s: &mut String, b: &crate::report::records::Breakdown) {
+    use crate::report::records::{FnReason, FpKind};
     let _ = writeln!(
         s,
         "<section id=\"breakdown\">\n<h2>Where the detector fails</h2>\n<p>False positives by what they lie on:</p>"

@@ -3,12 +3,12 @@
 //!
 //! A renderer only decides *visibility* — which triangle a camera ray meets first, how far along the ray and
 //! with which normal. Everything after that lives here once, so the CPU ray caster
-//! ([`crate::renderer_raycast`]) and the wgpu renderer produce their images through the same code:
+//! ([`crate::render::raycast_renderer`]) and the wgpu renderer produce their images through the same code:
 //!
 //! 1. [`tof_sample`]: a hit's range, returned signal and ambient ([`TofModel::signal`]).
 //! 2. [`plan_edges`]: which pixels are depth edges and the 3×3 sub-ray directions they need (the renderer
 //!    then resolves those rays in one batch, which suits a GPU as well as a ray caster).
-//! 3. [`finish_depth`]: phasor mixing of edge pixels, one-bounce multipath ([`crate::multipath`]), shot noise,
+//! 3. [`finish_depth`]: phasor mixing of edge pixels, one-bounce multipath ([`crate::render::multipath`]), shot noise,
 //!    the device's systematic bias and invalidation ([`TofModel::measure_with_bias`]), with every random draw
 //!    from [`CounterRng`] keyed by pixel, so the bytes do not depend on scheduling.
 //! 4. [`color_image`]: Lambertian shading with cast shadows ([`crate::color`]) and colour sensor noise.
@@ -21,10 +21,10 @@ use scenes::{Material, RayHit, SceneMesh};
 use crate::capture::NO_INSTANCE;
 use crate::color::{shade_linear, srgb_to_linear, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
 use crate::lens::RationalLens;
-use crate::multipath::IndirectField;
 use crate::noise::{stream_id, CounterRng};
-use crate::ray_caster::{tile_order, RayCaster, PACKET_TILE};
-use crate::ray_table::camera_ray;
+use crate::ray::caster::{tile_order, RayCaster, PACKET_TILE};
+use crate::ray::table::camera_ray;
+use crate::render::multipath::IndirectField;
 use crate::sample::{Primary, SubSample, SurfacePoint};
 use crate::systematic_bias::normalised_image_uv;
 use crate::tof::{Ambient, NoiseConfig, TofModel};
@@ -129,7 +129,7 @@ impl EdgePlan {
 /// Finds the depth edges among the lit pixels (none when mixed pixels are off) and lays out their sub-rays:
 /// sub-sample `s` of pixel `(i, j)` looks through `(i + du, j + dv)`, `du, dv ∈ {−⅓, 0, ⅓}`, placed with the
 /// lens's local Jacobian (cheap, and exact to ~1e-4 px at a third of a pixel) at the pixel's normalised
-/// coordinates `pixel_xy[k]` ([`crate::ray_table::RayTableCache::normalised`]: the lens is not solved again).
+/// coordinates `pixel_xy[k]` ([`crate::ray::table::RayTableCache::normalised`]: the lens is not solved again).
 pub(crate) fn plan_edges(
     primary: &[Primary],
     lens: &RationalLens,
@@ -467,8 +467,8 @@ pub(crate) fn shadow_ray(frame: &RayFrame, ray_cam: Vec3, hit: &RayHit, sun: Vec
 mod tests {
     use super::*;
     use crate::factory_calibration::DeviceCalibration;
-    use crate::multipath::tests::{corner, primaries, wall};
-    use crate::ray_table::RayTableCache;
+    use crate::ray::table::RayTableCache;
+    use crate::render::multipath::tests::{corner, primaries, wall};
     use crate::systematic_bias::SystematicBias;
 
     #[test]

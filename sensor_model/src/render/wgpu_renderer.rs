@@ -14,7 +14,7 @@
 //!    Depth32Float). At scale 2 a texel is half a lens pixel at the image centre and less towards the edges,
 //!    where the barrel distortion makes the lens's pixels cover more angle.
 //! 2. **Resolve** (compute shader). Each exact lens ray — the ray caster's own per-pixel directions from
-//!    [`crate::ray_table`] — is projected into the raster; the faces in the 3×3 texels around it are
+//!    [`crate::ray::table`] — is projected into the raster; the faces in the 3×3 texels around it are
 //!    intersected with the ray analytically (Möller–Trumbore) and the nearest hit wins. Out come, per ray, the
 //!    **metric range along the ray**, the **face normal** and the **face index** (the material follows).
 //!
@@ -50,7 +50,7 @@
 //! any hit within range shadows the pixel. Default scene, frontal view: 99.93 % of the 628,308 shadow rays
 //! agree with the ray caster's (the rest: an occluder that is nearest the sun in no texel around the ray, at
 //! leaf edges). Shadow rays are cast only from sun-facing hits, with the same origins as the ray caster's
-//! (`render_stage::shadow_ray`).
+//! (`stage::shadow_ray`).
 //!
 //! # Adapters
 //!
@@ -73,10 +73,10 @@ use crate::color::SHADOW_RAY_LENGTH_M;
 use crate::error::SensorError;
 use crate::factory_calibration::isometry_is_finite;
 use crate::lens::RationalLens;
-use crate::passive_ir;
-use crate::ray_table::RayTableCache;
-use crate::render_stage::{self, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
-use crate::renderer_raycast::{check_mesh_labels, check_render_inputs, Renderer};
+use crate::ray::table::RayTableCache;
+use crate::render::passive_ir;
+use crate::render::raycast_renderer::{check_mesh_labels, check_render_inputs, Renderer};
+use crate::render::stage::{self, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::sample::Primary;
 use crate::tof::{NoiseConfig, TofModel};
 
@@ -109,7 +109,7 @@ const SUN_DEPTH_MARGIN_M: f32 = 0.01;
 pub type DepthFrame = (Vec<u16>, Vec<u16>, Vec<u32>);
 
 /// The shaders of both passes.
-const SHADER_WGSL: &str = include_str!("renderer_wgpu.wgsl");
+const SHADER_WGSL: &str = include_str!("wgpu_renderer.wgsl");
 
 /// The `View` uniform of the shaders: one camera pose and its raster.
 #[repr(C)]
@@ -454,7 +454,7 @@ impl WgpuRenderer {
         });
         let hits = self.resolve(&raster, &lit)?;
         let sample = |dir_cam: Vec3, hit: Option<&RayHit>| {
-            render_stage::tof_sample(mesh, &model, ambient, dir_cam, frame.rotation * dir_cam, hit)
+            stage::tof_sample(mesh, &model, ambient, dir_cam, frame.rotation * dir_cam, hit)
         };
         let primary: Vec<Primary> = lit
             .par_iter()
@@ -464,15 +464,14 @@ impl WgpuRenderer {
                 false => Primary::lit(sample(dir_cam, hit.as_ref()), hit.map_or(u32::MAX, |h| h.triangle), dir_cam),
             })
             .collect();
-        let instance_gt = render_stage::instance_labels(mesh, &primary);
+        let instance_gt = stage::instance_labels(mesh, &primary);
 
         // Pass 2: the edge pixels' sub-rays against the same raster, then the shared ToF stage.
-        let plan = render_stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
+        let plan = stage::plan_edges(&primary, lens, &self.ray_tables.normalised(lens), &model, noise);
         let sub_hits = if plan.sub_rays.is_empty() { Vec::new() } else { self.resolve(&raster, &plan.sub_rays)? };
         let sub_samples: Vec<_> =
             plan.sub_rays.par_iter().zip(&sub_hits).map(|(&dir_cam, hit)| sample(dir_cam, hit.as_ref())).collect();
-        let (depth, ir) =
-            render_stage::finish_depth(&primary, &plan, &sub_samples, &model, noise, seed, frame_index, w);
+        let (depth, ir) = stage::finish_depth(&primary, &plan, &sub_samples, &model, noise, seed, frame_index, w);
         Ok((depth, ir, instance_gt))
     }
 
@@ -503,7 +502,7 @@ impl WgpuRenderer {
             Some(sun) => self.sun_occlusion(&frame, &rays, &hits, sun)?,
             None => Vec::new(),
         };
-        Ok(render_stage::color_image(
+        Ok(stage::color_image(
             mesh,
             SunShadows::Resolved(&occluded),
             lens,
@@ -636,7 +635,7 @@ impl WgpuRenderer {
     }
 
     /// For each pixel of a colour image (`rays`: its camera-frame rays from `frame`, `hits`: their first hits),
-    /// whether its shadow ray towards `sun` (unit) meets a face ([`render_stage::shadow_ray`]; false where it
+    /// whether its shadow ray towards `sun` (unit) meets a face ([`stage::shadow_ray`]; false where it
     /// has none), from an orthographic raster along the sun: each shadow ray projects to one point of it, and
     /// the faces stored in the texels around that point (the face nearest the sun in each) are intersected with
     /// the ray analytically, as the camera rays are.
@@ -652,7 +651,7 @@ impl WgpuRenderer {
             .enumerate()
             .filter_map(|(k, hit)| {
                 let hit = hit.as_ref().filter(|_| !rays[k].is_nan())?;
-                render_stage::shadow_ray(frame, rays[k], hit, sun).map(|(origin, _)| (k, origin))
+                stage::shadow_ray(frame, rays[k], hit, sun).map(|(origin, _)| (k, origin))
             })
             .collect();
         let mut occluded = vec![false; hits.len()];
@@ -1062,7 +1061,7 @@ mod tests {
         let (mut rays_cast, mut agree, mut shadowed) = (0usize, 0usize, 0usize);
         for (k, hit) in hits.iter().enumerate() {
             let Some(hit) = hit.filter(|_| !rays[k].is_nan()) else { continue };
-            let Some((origin, _)) = render_stage::shadow_ray(&frame, rays[k], &hit, sun) else {
+            let Some((origin, _)) = stage::shadow_ray(&frame, rays[k], &hit, sun) else {
                 assert!(!resolved[k], "pixel {k} has no shadow ray but reads occluded");
                 continue;
             };

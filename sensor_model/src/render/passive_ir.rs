@@ -16,7 +16,7 @@ use scenes::{RayHit, SceneMesh};
 
 use crate::capture::NO_INSTANCE;
 use crate::noise::{stream_id, CounterRng};
-use crate::render_stage::{material, RayFrame, COLOR_MAX_DISTANCE_M};
+use crate::render::stage::{material, RayFrame, COLOR_MAX_DISTANCE_M};
 use crate::tof::{
     Ambient, NoiseConfig, ILLUMINATOR_IRRADIANCE_AT_1M_UW_PER_CM2, IR_COUNTS_PER_SIGNAL, RECEIVE_FILTER_BANDWIDTH_NM,
 };
@@ -84,7 +84,7 @@ mod tests {
     use crate::camera::PosedCamera;
     use crate::factory_calibration::DeviceCalibration;
     use crate::reference::DepthMode;
-    use crate::renderer_raycast::{RaycastRenderer, Renderer};
+    use crate::render::raycast_renderer::{RaycastRenderer, Renderer};
     use crate::tof::TofModel;
     use nalgebra::Isometry3;
     use scenes::{Material, Organ};

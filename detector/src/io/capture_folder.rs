@@ -343,7 +343,7 @@ pub fn flange_pose_json(base_from_flange: &Isometry3<f64>) -> Result<Vec<u8>, De
 /// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
 pub fn write_flange_pose(path: &Path, base_from_flange: &Isometry3<f64>) -> Result<(), DetectorError> {
     let bytes = flange_pose_json(base_from_flange)?;
-    crate::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
+    crate::io::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
 }
 
 /// Decodes an image file (format from its content).

@@ -1,0 +1,10 @@
+//! The renderers behind one [`Renderer`](raycast_renderer::Renderer) trait, the CPU ray caster and the wgpu
+//! rasteriser, and the image formation both feed: the ToF/colour stage, one-bounce multipath and the passive
+//! IR of sunlight.
+
+pub mod multipath;
+pub mod passive_ir;
+pub mod raycast_renderer;
+pub(crate) mod stage;
+#[cfg(feature = "wgpu")]
+pub mod wgpu_renderer;
