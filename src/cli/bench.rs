@@ -1,0 +1,165 @@
+//! `lychee-sim bench`: time one stage and print one JSON line (docs/benchmarks.md).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use lychee_sim::evaluate::RunContext;
+use lychee_sim::scenario::Scenario;
+
+use super::choices::{self, Backend};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand)]
+pub enum What {
+    /// One default scene: geometry, occlusion control and measurement.
+    Scene {
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 20)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// `voxel_down_sample(0.01)` on a PLY cloud (e.g. the Open3D benchmark's cloud300k.ply).
+    Voxel {
+        /// The PLY cloud.
+        #[arg(long)]
+        input: PathBuf,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// `remove_statistical_outlier(20, 2.0)` on a PLY cloud.
+    Sor {
+        /// The PLY cloud.
+        #[arg(long)]
+        input: PathBuf,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Point-to-point ICP, 30 iterations, max correspondence 0.02 m, from identity.
+    Icp {
+        /// Source PLY cloud.
+        #[arg(long)]
+        source: PathBuf,
+        /// Target PLY cloud.
+        #[arg(long)]
+        target: PathBuf,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// The renderer's ray caster on every pixel-centre ray of camera.json's two cameras (one line per camera).
+    Raycast {
+        /// The PLY mesh (e.g. the Open3D benchmark's mesh200k.ply).
+        #[arg(long)]
+        mesh: PathBuf,
+        /// The cameras (the Open3D benchmark's camera.json: `kinect_nfov_640x576`, `hd_1280x720`).
+        #[arg(long)]
+        camera: PathBuf,
+        /// Ray-casting backend.
+        #[arg(long, value_enum, default_value_t = Backend::Parry)]
+        backend: Backend,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// One noisy three-view capture of the default scene (NFOV depth + IR + 720p colour per view).
+    Capture {
+        /// Ray-casting backend.
+        #[arg(long, value_enum, default_value_t = Backend::Parry)]
+        backend: Backend,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// The learned detector on one stitched cloud (default: the default eval's first scene).
+    Fcaf3d {
+        /// A stitched cloud in the base frame (PLY); default: captured from the default scenario.
+        #[arg(long)]
+        input: Option<PathBuf>,
+        /// Weights (default: the shipped ones).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Timed runs (after one warm-up).
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
+    SparseConv {
+        /// Voxels of the seeded surface-like test tensor (1 cm voxels).
+        #[arg(long, default_value_t = 4900)]
+        voxels: usize,
+        /// Channels in and out.
+        #[arg(long, default_value_t = 64)]
+        channels: usize,
+        /// Timed runs per variant (after one warm-up).
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let what = args.what;
+    use lychee_sim::bench;
+    let line = match what {
+        What::Scene { runs, threads } => {
+            serde_json::to_string(&bench::bench_scene(&RunContext::new(Scenario::load("paper")?)?, runs, threads)?)?
+        }
+        What::Capture { backend, runs, threads } => {
+            let mut scenario = Scenario::load("paper")?;
+            scenario.sensor.raycaster = choices::name(&backend);
+            serde_json::to_string(&bench::bench_capture(&RunContext::new(scenario)?, runs, threads)?)?
+        }
+        What::Voxel { input, runs, threads } => serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?,
+        What::Sor { input, runs, threads } => serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?,
+        What::Fcaf3d { input, weights, runs, threads } => {
+            let ctx = RunContext::new(Scenario::load("paper")?)?;
+            serde_json::to_string(&bench::bench_fcaf3d(&ctx, input.as_deref(), weights.as_deref(), runs, threads)?)?
+        }
+        What::SparseConv { voxels, channels, runs, threads } => {
+            serde_json::to_string(&bench::bench_sparse_conv(voxels, channels, runs, threads)?)?
+        }
+        What::Icp { source, target, runs, threads } => {
+            serde_json::to_string(&bench::bench_icp(&source, &target, runs, threads)?)?
+        }
+        What::Raycast { mesh, camera, backend, runs, threads } => {
+            let backend = sensor_model::RaycastBackend::from_name(&choices::name(&backend)).context("backend")?;
+            bench::bench_raycast(&mesh, &camera, backend, runs, threads)?
+                .iter()
+                .map(serde_json::to_string)
+                .collect::<Result<Vec<_>, _>>()?
+                .join("\n")
+        }
+    };
+    println!("{line}");
+    Ok(())
+}

@@ -1,0 +1,49 @@
+//! `lychee-sim detect`: picking points in PLY clouds or capture folders, written as detections.json
+//! (docs/sensor.md).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use lychee_sim::evaluate::RunContext;
+use lychee_sim::scenario::Scenario;
+
+use super::choices::{self, BuiltInDetector};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// PLY clouds (one frame) or capture folders (depth.png, color.png, calibration.json, flange_pose.json).
+    #[arg(long, num_args = 1.., required = true)]
+    input: Vec<PathBuf>,
+    /// Hand-eye estimate for capture folders: JSON with `flange_from_depth` (4×4 row-major), or calibrate's
+    /// handeye_report.json.
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
+    /// Detector.
+    #[arg(long, value_enum, default_value_t = BuiltInDetector::Geometric)]
+    detector: BuiltInDetector,
+    /// Weights of `fcaf3d-lychee` (default: the shipped ones).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Scenario whose [pipeline] parameters apply (`paper` or a TOML file).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Output file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args { input, hand_eye, detector, weights, scenario, out } = args;
+    let ctx = RunContext::new(Scenario::load(&scenario)?)?;
+    let chosen = lychee_sim::detectors::SceneDetector::from_name(
+        &choices::name(&detector),
+        ctx.scenario.detector.timeout(),
+        weights.as_deref(),
+    )?;
+    let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
+    let mut bytes = Vec::new();
+    detector::write_detections_json(&dets, &mut bytes)?;
+    scenes::export::write_atomic(&out, &bytes)?;
+    println!("{} detections ({:?} frame) → {}", dets.len(), frame, out.display());
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! `lychee-sim eval`: generate scenes at every requested occlusion level, capture, detect and score them.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, RunContext};
+use lychee_sim::scenario::Scenario;
+
+use super::choices::{self, Wind};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scenario: `paper` (embedded) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Scenes per requested level (default: the scenario's).
+    #[arg(long)]
+    scenes_per_level: Option<usize>,
+    /// Run seed (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Detector: `geometric`, `fcaf3d-lychee` (learned; docs/learned-detector.md) or `cmd:"PROGRAM ARGS"` (an
+    /// external program per scene; docs/eval.md, "External detectors").
+    #[arg(long)]
+    detector: Option<String>,
+    /// Weights of `fcaf3d-lychee` (`.safetensors`, with its `.json` beside it; default: the shipped ones).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Wind between the captures and the cut (default: the scenario's).
+    #[arg(long, value_enum)]
+    wind: Option<Wind>,
+    /// Output folder for report.json, report.md and timing.json.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+    /// A small run (the scenario's quick_scenes_per_level) for smoke tests.
+    #[arg(long)]
+    quick: bool,
+    /// No progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args { scenario, scenes_per_level, seed, detector, weights, wind, out, quick, no_progress } = args;
+    let mut scenario = Scenario::load(&scenario)?;
+    if scenario.mix.is_some() {
+        bail!(
+            "scenario `{}` has a [mix] section, which only `generate` uses: eval scores one cultivar, wind and ambient per run",
+            scenario.name
+        );
+    }
+    if let Some(w) = wind {
+        scenario.physics.wind = choices::name(&w);
+    }
+    if let Some(d) = detector {
+        scenario.detector.name = d;
+    }
+    if weights.is_some() {
+        scenario.detector.weights = weights;
+    }
+    let n = match (scenes_per_level, quick) {
+        (Some(0), _) => bail!("--scenes-per-level must be at least 1"),
+        (Some(n), _) => n,
+        (None, true) => scenario.quick_scenes_per_level,
+        (None, false) => scenario.scenes_per_level,
+    };
+    let seed = seed.unwrap_or(scenario.seed);
+    let ctx = RunContext::new(scenario)?;
+    prepare_output_dir(&out)?;
+    eprintln!(
+        "lychee-sim eval: scenario `{}`, seed {seed}, {n} scenes per level, {} levels, wind `{}`, {} threads",
+        ctx.scenario.name,
+        ctx.scenario.levels.len(),
+        ctx.scenario.physics.wind,
+        rayon::current_num_threads()
+    );
+    let (report, timing, calibrations, figures) = evaluate_with_figures(&ctx, seed, n, !no_progress)?;
+    write_outputs_with_figures(&out, &report, &timing, &calibrations, Some(&figures))?;
+    println!("{}", report.table());
+    let e = &report.loc_error_m;
+    let mm = |v: [f64; 3]| format!("{:.1}/{:.1}/{:.1}", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);
+    println!(
+        "localisation error of TPs (mm, x/y/z): mean {}, std {}, p95 |e| {}; within ±15 mm: {:.1} %",
+        mm(e.mean),
+        mm(e.std),
+        mm(e.p95_abs),
+        e.within_15mm * 100.0
+    );
+    println!(
+        "{} ({} scenes in {:.1} s); wrote {}/report.json, report.md, report.html, figures/, timing.json",
+        report.accuracy_definition,
+        timing.scenes,
+        timing.total_s,
+        out.display()
+    );
+    Ok(())
+}

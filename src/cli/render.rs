@@ -1,0 +1,61 @@
+//! `lychee-sim render`: one capture of a scene folder's view or of a PLY mesh from a pose (docs/sensor.md).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use lychee_sim::render_cmd::{device_calibration, output_files, render, RenderInput, RendererKind};
+
+use super::choices::{self, ColorResolution, DepthMode, Noise, Renderer};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A `lychee-sim scene` folder (scene.ply + views.json).
+    #[arg(long, conflicts_with = "mesh")]
+    scene: Option<PathBuf>,
+    /// The view of the scene folder (0 = frontal, 1 = left45, 2 = right45).
+    #[arg(long, default_value_t = 0)]
+    view: usize,
+    /// Any PLY mesh in the base frame (metres).
+    #[arg(long, requires = "pose")]
+    mesh: Option<PathBuf>,
+    /// JSON file with `base_from_depth` (4×4 row-major), for --mesh.
+    #[arg(long)]
+    pose: Option<PathBuf>,
+    /// Depth mode (passive-ir: no depth, IR from ambient light only).
+    #[arg(long, value_enum, default_value_t = DepthMode::NfovUnbinned)]
+    mode: DepthMode,
+    /// Colour resolution (1536p and 3072p are 4:3).
+    #[arg(long, value_enum, default_value_t = ColorResolution::P720)]
+    color_resolution: ColorResolution,
+    /// Draw the device's factory calibration from this seed (around the reference device); absent: the
+    /// reference device.
+    #[arg(long)]
+    device_seed: Option<u64>,
+    /// Sensor noise.
+    #[arg(long, value_enum, default_value_t = Noise::Indoor)]
+    noise: Noise,
+    /// Noise seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Renderer.
+    #[arg(long, value_enum, default_value_t = Renderer::Raycast)]
+    renderer: Renderer,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out } = args;
+    let kind = RendererKind::from_name(&choices::name(&renderer)).context("renderer")?;
+    let input = match (scene, mesh, pose) {
+        (Some(dir), None, _) => RenderInput::SceneView { dir, view },
+        (None, Some(mesh), Some(pose)) => RenderInput::MeshPose { mesh, pose },
+        _ => bail!("give --scene DIR [--view K], or --mesh FILE.ply --pose FILE.json"),
+    };
+    let calibration = device_calibration(&choices::name(&mode), &choices::name(&color_resolution), device_seed)?;
+    let noise = sensor_model::NoiseConfig::from_name(&choices::name(&noise)).context("noise")?;
+    render(&input, &calibration, &noise, seed, kind, &out)?;
+    println!("wrote {}/{}", out.display(), output_files(&calibration).join(", "));
+    Ok(())
+}

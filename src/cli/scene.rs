@@ -1,0 +1,38 @@
+//! `lychee-sim scene`: one scene's files (scene.ply, targets.json, views.json; docs/scenes.md).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use lychee_sim::evaluate::RunContext;
+use lychee_sim::scenario::Scenario;
+
+use super::choices::Level;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene seed.
+    #[arg(long)]
+    seed: u64,
+    /// Requested occlusion level of the primary target; none: natural.
+    #[arg(long, value_enum)]
+    occlusion: Option<Level>,
+    /// Scenario: `paper` (embedded) or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write preview.png: the colour camera's view from the frontal capture pose.
+    #[arg(long)]
+    preview: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args { seed, occlusion, scenario, out, preview } = args;
+    let ctx = RunContext::new(Scenario::load(&scenario)?)?;
+    lychee_sim::scene_export::write_scene(&ctx, seed, occlusion.map(Level::occlusion_level), preview, &out)
+        .with_context(|| format!("scene --seed {seed}"))?;
+    let extra = if preview { ", preview.png" } else { "" };
+    println!("wrote {}/scene.ply, scene.obj, scene.mtl, targets.json, views.json{extra}", out.display());
+    Ok(())
+}

@@ -1,0 +1,130 @@
+//! `lychee-sim train`: the learned Fcaf3d-lychee detector (docs/learned-detector.md), and the options it
+//! shares with `ablate`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use lychee_sim::evaluate::RunContext;
+use lychee_sim::scenario::Scenario;
+
+use super::choices::{self, Preset};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    train: TrainArgs,
+    /// Continue an interrupted run in OUT (same options).
+    #[arg(long)]
+    resume: bool,
+    /// Stop after this many epochs of this invocation (continue later with --resume).
+    #[arg(long)]
+    stop_after: Option<usize>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args { train, resume, stop_after } = args;
+    let (ctx, mut opts) = train_options(train)?;
+    opts.resume = resume;
+    opts.stop_after_epochs = stop_after;
+    let history = lychee_sim::train::train(&ctx, &opts)?;
+    if let Some(best) = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1)) {
+        println!(
+            "best epoch {}: validation F1 {:.3} at score ≥ {:.2} → {}",
+            best.epoch,
+            best.val_f1,
+            best.val_threshold,
+            opts.out.join("fcaf3d-lychee.safetensors").display()
+        );
+    }
+    Ok(())
+}
+
+/// The options `train` and `ablate` share.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Model preset.
+    #[arg(long, value_enum, default_value_t = Preset::Cpu)]
+    preset: Preset,
+    /// Turn the squeeze-excitation blocks off (the paper's ablation).
+    #[arg(long)]
+    no_se: bool,
+    /// Turn the auxiliary organ segmentation head off (its labels come from the simulator).
+    #[arg(long)]
+    no_aux_seg: bool,
+    /// Training scenes.
+    #[arg(long, default_value_t = 120)]
+    scenes: usize,
+    /// Validation scenes (choose the best epoch and the score threshold).
+    #[arg(long, default_value_t = 30)]
+    val_scenes: usize,
+    /// Epochs (FCAF3D: 12, learning rate ×0.1 after 8 and 11; milestones scale with --epochs).
+    #[arg(long, default_value_t = 12)]
+    epochs: usize,
+    /// Scenes per optimisation step.
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// Initial learning rate (AdamW).
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Train without the augmentations (flips, ±5°, scale 0.9–1.1, σ 0.1 m translation).
+    #[arg(long)]
+    no_augment: bool,
+    /// Run seed: scene seeds, order, augmentations (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output folder.
+    #[arg(long, default_value = "out/train")]
+    out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    no_progress: bool,
+    /// Train on the scenes of a set `lychee-sim generate` wrote to DIR (all its complete scenes) instead of
+    /// --scenes scenes generated in-process.
+    #[arg(long, value_name = "DIR", conflicts_with = "scenes")]
+    from_set: Option<PathBuf>,
+    /// Validate on the scenes of a generated set in DIR instead of --val-scenes scenes generated in-process.
+    #[arg(long, value_name = "DIR", conflicts_with = "val_scenes")]
+    val_from_set: Option<PathBuf>,
+}
+
+/// The evaluation context and training options of `args`.
+pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
+    let scenario = Scenario::load(&args.scenario)?;
+    let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&choices::name(&args.preset)).context("--preset")?;
+    model.se = !args.no_se;
+    if args.no_aux_seg {
+        model.seg_classes = 0;
+    }
+    let epochs = args.epochs;
+    let mut recipe = detector::fcaf3d::TrainConfig {
+        epochs,
+        batch_size: args.batch_size,
+        lr: args.lr,
+        seed: args.seed.unwrap_or(scenario.seed),
+        ..Default::default()
+    };
+    // FCAF3D's milestones (after epochs 8 and 11 of 12), scaled to the requested length.
+    recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
+    if args.no_augment {
+        recipe.augmentation = detector::fcaf3d::Augmentation::none();
+    }
+    let ctx = RunContext::new(scenario)?;
+    let opts = lychee_sim::train::TrainOptions {
+        model,
+        recipe,
+        train_scenes: args.scenes,
+        val_scenes: args.val_scenes,
+        out: args.out,
+        resume: false,
+        progress: !args.no_progress,
+        stop_after_epochs: None,
+        samples_dir: None,
+        input: lychee_sim::train::samples::CloudInput::Voxelised,
+        train_from_set: args.from_set,
+        val_from_set: args.val_from_set,
+    };
+    Ok((ctx, opts))
+}
