@@ -236,19 +236,29 @@ pub struct InferenceConfig {
     /// 0.7 cm, so the IoU rule keeps near-duplicates of one picking point.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nms_radius_m: Option<f32>,
+    /// Fusion of a kept detection (metres): its point becomes the score-weighted mean of the candidate points
+    /// within this distance of it that score at least [`FUSE_MIN_RELATIVE_SCORE`] of its score; absent: the
+    /// kept candidate's own point. One location's offset is shrunk towards that location, and the best-scoring
+    /// locations lie below the picking point (on the stalks and fruit), so a single one biases the point down.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fuse_radius_m: Option<f32>,
 }
+
+/// The share of a kept detection's score a candidate needs to join its fusion ([`InferenceConfig::fuse_radius_m`]).
+pub const FUSE_MIN_RELATIVE_SCORE: f32 = 0.5;
 
 impl Default for InferenceConfig {
     fn default() -> Self {
-        Self { top_k_per_level: 1000, nms_iou: 0.5, score_threshold: 0.01, nms_radius_m: None }
+        Self { top_k_per_level: 1000, nms_iou: 0.5, score_threshold: 0.01, nms_radius_m: None, fuse_radius_m: None }
     }
 }
 
 impl InferenceConfig {
-    /// The inference of a picking-point network: NMS by distance, twice the default match radius (4 cm).
+    /// The inference of a picking-point network: NMS by distance, twice the default match radius (4 cm), and
+    /// fusion within the match radius (2 cm).
     #[must_use]
     pub fn picking_point() -> Self {
-        Self { nms_radius_m: Some(0.04), ..Self::default() }
+        Self { nms_radius_m: Some(0.04), fuse_radius_m: Some(0.02), ..Self::default() }
     }
 
     /// The inference that suits a network trained for `target`.

@@ -3,10 +3,11 @@
 //! (location ± predicted face distances), then greedy axis-aligned 3D NMS (not mmdet3d's bird's-eye one:
 //! picking points stack vertically) at `nms_iou`. The picking point is the box centre. A picking-point network
 //! ([`super::Target::Point`]) predicts the point itself (location + offset); its box is the DESIGN box
-//! ([`crate::DEFAULT_BOX_SIZE_M`]) around it, and its NMS may suppress by distance (`nms_radius_m`).
+//! ([`crate::DEFAULT_BOX_SIZE_M`]) around it, its NMS may suppress by distance (`nms_radius_m`), and a kept
+//! point may be fused with the good candidates around it (`fuse_radius_m`).
 
 use super::boxes::Aabb;
-use super::config::InferenceConfig;
+use super::config::{InferenceConfig, FUSE_MIN_RELATIVE_SCORE};
 use super::neck_head::{level_to_host, location_m, LevelOutput, Regression};
 use crate::detection::Detection;
 use crate::detection::DEFAULT_BOX_SIZE_M;
@@ -45,6 +46,27 @@ pub fn nms_radius(points: &[[f32; 3]], scores: &[f32], radius_m: f32) -> Vec<usi
         }
     }
     kept
+}
+
+/// The score-weighted mean of the centres of `boxes` within `radius_m` of box `kept` that score at least
+/// [`FUSE_MIN_RELATIVE_SCORE`] of its score (`kept` among them), metres.
+fn fused_point(boxes: &[Aabb], scores: &[f32], kept: usize, radius_m: f32) -> [f32; 3] {
+    let c = boxes[kept].center_m;
+    let (mut weight, mut sum) = (0.0f64, [0.0f64; 3]);
+    for (b, &s) in boxes.iter().zip(scores) {
+        let d2: f32 = (0..3).map(|k| (b.center_m[k] - c[k]).powi(2)).sum();
+        if d2 <= radius_m * radius_m && s >= FUSE_MIN_RELATIVE_SCORE * scores[kept] {
+            weight += f64::from(s);
+            for k in 0..3 {
+                sum[k] += f64::from(s) * f64::from(b.center_m[k]);
+            }
+        }
+    }
+    if weight > 0.0 {
+        [(sum[0] / weight) as f32, (sum[1] / weight) as f32, (sum[2] / weight) as f32]
+    } else {
+        c
+    }
 }
 
 /// Detections per sample (`batch_size` lists, each by descending score) from the head outputs of
@@ -101,9 +123,16 @@ pub fn detect(
                 None => nms_3d(&boxes, &scores, config.nms_iou),
             };
             kept.into_iter()
-                .map(|i| Detection {
-                    picking_point_in_base: boxes[i].center_m,
-                    box_center_in_base: boxes[i].center_m,
+                .map(|i| {
+                    let point = match config.fuse_radius_m {
+                        Some(radius) => fused_point(&boxes, &scores, i, radius),
+                        None => boxes[i].center_m,
+                    };
+                    (i, point)
+                })
+                .map(|(i, point)| Detection {
+                    picking_point_in_base: point,
+                    box_center_in_base: point,
                     box_size_m: boxes[i].size_m,
                     score: scores[i],
                     stem_axis_in_base: None,
@@ -116,6 +145,17 @@ pub fn detect(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fusion_weights_the_good_candidates_within_the_radius() {
+        let at = |z: f32| Aabb { center_m: [0.0, 0.0, z], size_m: DEFAULT_BOX_SIZE_M };
+        // Kept (1.0); joins (0.6); too far (0.9 at 3 cm); too weak (0.4 < half of 1.0).
+        let boxes = [at(0.0), at(0.01), at(0.03), at(0.005)];
+        let scores = [1.0, 0.6, 0.9, 0.4];
+        let p = fused_point(&boxes, &scores, 0, 0.02);
+        assert!((p[2] - 0.006 / 1.6).abs() < 1e-6, "{p:?}");
+        assert_eq!(fused_point(&boxes[..1], &scores[..1], 0, 0.02), [0.0, 0.0, 0.0]);
+    }
     use crate::fcaf3d::{voxelize, Fcaf3d, Fcaf3dConfig};
     use crate::sparse::CoordinateManager;
 
@@ -137,7 +177,13 @@ mod tests {
         let xs = voxelize(&points, &vec![[150, 60, 60]; points.len()], 0.01).expect("voxels");
         let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
         // The untrained class prior is 0.01 and centerness 0.5: a threshold of 0 keeps everything.
-        let inf = InferenceConfig { score_threshold: 0.0, top_k_per_level: 50, nms_iou: 0.5, nms_radius_m: None };
+        let inf = InferenceConfig {
+            score_threshold: 0.0,
+            top_k_per_level: 50,
+            nms_iou: 0.5,
+            nms_radius_m: None,
+            fuse_radius_m: None,
+        };
         let dets = detect(&levels, &inf, 0.01, 2).expect("detect");
         assert_eq!(dets.len(), 2);
         for d in &dets {
