@@ -10,8 +10,7 @@ use clap::Parser;
 /// set): at most one arena per core (glibc allows 8 per core, and scene-sized buffers freed on other threads
 /// fragment them), and a fixed 256 KiB mmap threshold (glibc raises its threshold each time a mapped buffer is
 /// freed, up to 32 MiB, after which the multi-megabyte images and meshes of every scene land in the arenas).
-/// `generate`'s peak RSS crept 330 → 377 MB over 60 scenes with glibc's defaults and stays flat with both
-/// (docs/reliability.md).
+/// docs/reliability.md has the memory traces with and without them.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn tune_malloc() {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
@@ -47,8 +46,7 @@ fn main() -> ExitCode {
         }
     };
     // Only the long runs of many scenes: one-shot commands and `bench` keep glibc's defaults, whose dynamic mmap
-    // threshold reuses a freed large buffer instead of mapping (and faulting in) a new one — the fixed 256 KiB
-    // threshold made `voxel_down_sample` on 300k points 35 % slower (7.7 → 10.6 ms, 2 threads).
+    // threshold reuses a freed large buffer instead of mapping (and faulting in) a new one (docs/reliability.md).
     if cli.command.is_long_run() {
         tune_malloc();
     }

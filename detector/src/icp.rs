@@ -230,7 +230,7 @@ pub fn registration_icp(
 }
 
 /// The points sorted along a Morton curve ([`morton_order`]), so that consecutive nearest-neighbour
-/// queries walk the same part of the kd-tree: about 10 % faster than the input's (random) order.
+/// queries walk the same part of the kd-tree, which is faster than the input's (random) order.
 fn spatially_ordered(points: &[Vec3]) -> Vec<Vec3> {
     morton_order(points).iter().map(|&i| points[i]).collect()
 }

@@ -132,8 +132,8 @@ impl Fcaf3dConfig {
     /// whose context is a few centimetres, so one block per stage (two at stride 32, the paper's deepest stage)
     /// keeps the receptive field of MinkResNet's strides at a fraction of the parameters (1.07 M). SE reduction
     /// stays 16 (a hidden width of 1 on the 16-channel stage). Pruning keeps 5,000 generated voxels per level
-    /// and sample (besides the observed ones): on a 39k-voxel stitched cloud that is ≈ 160 ms per forward pass on
-    /// 2 loaded cores, against ≈ 300 ms at 20,000 (measured in `fcaf3d_bench_cpu_preset`).
+    /// and sample (besides the observed ones), which about halves a forward pass against 20,000
+    /// (`fcaf3d_bench_cpu_preset` times a forward pass).
     #[must_use]
     pub fn cpu() -> Self {
         Self {
