@@ -6,7 +6,7 @@
 #
 #   scripts/train_recipe.sh [DATA_DIR] [STEP]     STEP: all (default), generate or train
 #
-# Environment: THREADS (default: all cores), EPOCHS (default 4, the shipped run), STOP_AFTER (epochs per invocation, optional).
+# Environment: THREADS (default: all cores), EPOCHS (default 8, the shipped run), STOP_AFTER (epochs per invocation, optional).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 data="${1:-out/recipe}"
@@ -29,6 +29,6 @@ if [ "$step" = all ] || [ "$step" = train ]; then
     stop=()
     [ -n "${STOP_AFTER:-}" ] && stop=(--stop-after "$STOP_AFTER")
     [ -n "${THREADS:-}" ] && export RAYON_NUM_THREADS="$THREADS"
-    "$bin" train --scenario "$scenario" --preset cpu --epochs "${EPOCHS:-4}" \
+    "$bin" train --scenario "$scenario" --preset cpu --epochs "${EPOCHS:-8}" \
         --from-set "$data/train" --val-from-set "$data/val" --out "$data/model" --no-progress "${resume[@]}" "${stop[@]}"
 fi
