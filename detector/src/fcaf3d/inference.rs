@@ -57,8 +57,8 @@ fn fused_point(boxes: &[Aabb], scores: &[f32], kept: usize, radius_m: f32) -> [f
         let d2: f32 = (0..3).map(|k| (b.center_m[k] - c[k]).powi(2)).sum();
         if d2 <= radius_m * radius_m && s >= FUSE_MIN_RELATIVE_SCORE * scores[kept] {
             weight += f64::from(s);
-            for k in 0..3 {
-                sum[k] += f64::from(s) * f64::from(b.center_m[k]);
+            for (total, &x) in sum.iter_mut().zip(&b.center_m) {
+                *total += f64::from(s) * f64::from(x);
             }
         }
     }
