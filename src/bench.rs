@@ -171,7 +171,7 @@ pub fn bench_icp(
         fitness: res.fitness,
         rmse: res.inlier_rmse,
         iterations: res.iterations,
-        target_from_source: crate::scene_export::row_major(&res.target_from_source),
+        target_from_source: interchange::rows_from_isometry(&res.target_from_source),
         threads,
     })
 }
@@ -179,35 +179,28 @@ pub fn bench_icp(
 /// The cameras of the Open3D benchmark's `camera.json` that `bench raycast` times, in this order.
 pub const RAYCAST_CAMERAS: [&str; 2] = ["kinect_nfov_640x576", "hd_1280x720"];
 
-/// A pinhole camera of the ray-casting benchmark (`camera.json`), pixels.
+/// A camera of the ray-casting benchmark (`camera.json`): a pinhole lens in our pixel convention.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchCamera {
     /// Name under `cameras` in `camera.json`.
     pub name: String,
-    /// Image width, pixels.
-    pub width: usize,
-    /// Image height, pixels.
-    pub height: usize,
-    /// Focal length along x, pixels.
-    pub fx: f64,
-    /// Focal length along y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels.
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
+    /// Its lens (no distortion). `camera.json` puts pixel `(0, 0)`'s corner at the origin, we put its centre
+    /// there, so the principal point is `camera.json`'s less half a pixel.
+    pub lens: interchange::RationalLens,
 }
 
 impl BenchCamera {
     /// The unit ray directions of every pixel centre, row-major (v outer, u inner), camera frame (OpenCV axes):
-    /// `d = normalize(((u+0.5-cx)/fx, (v+0.5-cy)/fy, 1))` in f64, then cast to f32 (`camera.json`'s convention,
-    /// so the rays are bit-for-bit Open3D's).
+    /// `d = normalize(((u-cx)/fx, (v-cy)/fy, 1))` in f64, then cast to f32. That is `camera.json`'s
+    /// `(u+0.5-cx)/fx` of its own `cx`, bit for bit where its principal point is a whole or half pixel (the
+    /// bench's are), so the rays are Open3D's.
     pub fn rays(&self) -> Vec<glam::Vec3> {
-        let mut out = Vec::with_capacity(self.width * self.height);
-        for v in 0..self.height {
-            for u in 0..self.width {
-                let x = (u as f64 + 0.5 - self.cx) / self.fx;
-                let y = (v as f64 + 0.5 - self.cy) / self.fy;
+        let l = &self.lens;
+        let mut out = Vec::with_capacity(l.num_pixels());
+        for v in 0..l.height {
+            for u in 0..l.width {
+                let x = (f64::from(u) - l.cx) / l.fx;
+                let y = (f64::from(v) - l.cy) / l.fy;
                 let n = (x * x + y * y + 1.0).sqrt();
                 out.push(glam::Vec3::new((x / n) as f32, (y / n) as f32, (1.0 / n) as f32));
             }
@@ -247,22 +240,23 @@ pub fn read_bench_cameras(path: &std::path::Path) -> Result<Vec<BenchCamera>> {
                 c.get(k)
                     .and_then(|x| x.as_u64())
                     .filter(|&x| x > 0)
-                    .map(|x| x as usize)
+                    .and_then(|x| u32::try_from(x).ok())
                     .with_context(|| format!("{p}: camera `{name}` lacks a positive integer `{k}`"))
             };
-            let cam = BenchCamera {
-                name: name.to_string(),
-                width: size("width")?,
-                height: size("height")?,
-                fx: num("fx")?,
-                fy: num("fy")?,
-                cx: num("cx")?,
-                cy: num("cy")?,
-            };
-            if cam.fx <= 0.0 || cam.fy <= 0.0 {
+            let (width, height, fx, fy) = (size("width")?, size("height")?, num("fx")?, num("fy")?);
+            if fx <= 0.0 || fy <= 0.0 {
                 anyhow::bail!("{p}: camera `{name}` has a non-positive focal length");
             }
-            Ok(cam)
+            let lens = interchange::RationalLens::pinhole(
+                width,
+                height,
+                fx,
+                fy,
+                num("cx")? - 0.5,
+                num("cy")? - 0.5,
+                f64::INFINITY,
+            );
+            Ok(BenchCamera { name: name.to_string(), lens })
         })
         .collect()
 }
@@ -313,7 +307,7 @@ pub fn bench_raycast(
     let mut lines = Vec::with_capacity(cams.len());
     for cam in &cams {
         let rays = cam.rays();
-        let w = cam.width;
+        let w = cam.lens.width as usize;
         let mut t_hit: Vec<f32> = Vec::new();
         let (r, threads) = with_threads(threads, || {
             time_median(runs, || {
@@ -467,11 +461,9 @@ pub fn bench_fcaf3d(
     let cloud = match input {
         Some(path) => detector::io::ply::read_ply(path)?,
         None => {
-            let estimates = crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?;
-            let x_hat = estimates
-                .first()
-                .map(sim::calibration::CalibrationReport::flange_from_depth)
-                .context("no hand-eye calibration")?;
+            let estimates =
+                crate::evaluate::hand_eye_estimates(&crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?)?;
+            let x_hat = *estimates.first().context("no hand-eye calibration")?;
             crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?
                 .out
                 .cloud_in_base
@@ -495,13 +487,14 @@ mod tests {
 
     #[test]
     fn bench_camera_rays_are_unit_row_major_and_centred() {
-        let cam = BenchCamera { name: "c".into(), width: 4, height: 2, fx: 2.0, fy: 2.0, cx: 2.0, cy: 1.0 };
+        let lens = interchange::RationalLens::pinhole(4, 2, 2.0, 2.0, 1.5, 0.5, f64::INFINITY);
+        let cam = BenchCamera { name: "c".into(), lens };
         let r = cam.rays();
         assert_eq!(r.len(), 8);
         for d in &r {
             assert!((d.length() - 1.0).abs() < 1e-6);
         }
-        // Pixel (u=0, v=0): ((0.5-2)/2, (0.5-1)/2, 1) normalised; pixel (u=3, v=1) mirrors it.
+        // Pixel (u=0, v=0): ((0-1.5)/2, (0-0.5)/2, 1) normalised; pixel (u=3, v=1) mirrors it.
         let (x, y) = (-0.75f64, -0.25f64);
         let n = (x * x + y * y + 1.0).sqrt();
         assert_eq!(r[0], glam::Vec3::new((x / n) as f32, (y / n) as f32, (1.0 / n) as f32));

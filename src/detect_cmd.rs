@@ -11,7 +11,7 @@ use detector::{Detection, PipelineConfig};
 
 use crate::detectors::SceneDetector;
 
-use crate::render_cmd::isometry_from_rows;
+use crate::render_cmd::isometry_from_json;
 
 /// Where the detections are expressed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,7 +34,7 @@ pub fn read_hand_eye(path: &Path) -> Result<Isometry3<f64>> {
         .get("flange_from_depth")
         .or_else(|| v.get("flange_from_depth_estimate"))
         .with_context(|| format!("{}: no `flange_from_depth` (4×4 row-major) field", path.display()))?;
-    isometry_from_rows(rows, &format!("{} flange_from_depth", path.display()))
+    isometry_from_json(rows, &format!("{} flange_from_depth", path.display()))
 }
 
 /// Runs the stack on `inputs` and returns the detections and their frame.

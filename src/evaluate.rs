@@ -220,6 +220,16 @@ pub fn calibration_seed(run_seed: u64, k: u64) -> u64 {
     scenes::rng::derive_seed(run_seed, k, "eval/hand_eye")
 }
 
+/// X̂ = `flange_from_depth` of each report, in order; an error where a cached report's rows are not rigid.
+pub fn hand_eye_estimates(calibrations: &[CalibrationReport]) -> Result<Vec<nalgebra::Isometry3<f64>>> {
+    calibrations
+        .iter()
+        .map(|c| {
+            c.flange_from_depth().map_err(|reason| anyhow::anyhow!("hand-eye report of seed {}: {reason}", c.seed))
+        })
+        .collect()
+}
+
 /// Runs (or reads from the cache, [`crate::handeye_cache`]) the run's hand-eye calibrations.
 pub fn calibrate(ctx: &RunContext, run_seed: u64, progress: bool) -> Result<Vec<CalibrationReport>> {
     let cache = crate::handeye_cache::cache_dir();
@@ -468,8 +478,7 @@ pub fn evaluate_with_figures(
 ) -> Result<(Report, Timing, Vec<CalibrationReport>, ReportFigures)> {
     let start = Instant::now();
     let calibrations = calibrate(ctx, seed, progress)?;
-    let estimates: Vec<nalgebra::Isometry3<f64>> =
-        calibrations.iter().map(CalibrationReport::flange_from_depth).collect();
+    let estimates = hand_eye_estimates(&calibrations)?;
     let levels = ctx.scenario.requested_levels();
     let jobs: Vec<(u64, OcclusionLevel)> = levels
         .iter()
@@ -664,7 +673,7 @@ pub fn write_outputs_with_figures(
             created.push(folder);
         }
     }
-    if let Err(e) = scenes::export::write_all_atomic(&files) {
+    if let Err(e) = interchange::write_all_atomic(&files) {
         for folder in &created {
             let _ = std::fs::remove_dir(folder); // only if still empty
         }

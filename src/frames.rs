@@ -3,22 +3,6 @@
 
 use nalgebra::Isometry3;
 
-/// The detector's lens record of a sensor-model lens (same parameters, OpenCV order).
-pub fn detector_lens(l: &sensor_model::RationalLens) -> detector::RationalLens {
-    detector::RationalLens {
-        width: l.width,
-        height: l.height,
-        fx: l.fx,
-        fy: l.fy,
-        cx: l.cx,
-        cy: l.cy,
-        k: l.k,
-        p1: l.p1,
-        p2: l.p2,
-        max_radius: l.max_radius,
-    }
-}
-
 /// A simulated capture as a `detector::CaptureFrame`, with the flange pose the controller reports.
 ///
 /// The capture's ground-truth instance image goes along as the frame's `instance_labels` (the same `u32`s,
@@ -33,9 +17,9 @@ pub fn capture_frame(
     const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture::NO_INSTANCE_LABEL);
     detector::CaptureFrame {
         depth_mm: capture.depth_mm.clone(),
-        depth_lens: detector_lens(&capture.calibration.depth_lens),
+        depth_lens: capture.calibration.depth_lens,
         color_rgb: capture.color_rgb.clone(),
-        color_lens: detector_lens(&capture.calibration.color_lens),
+        color_lens: capture.calibration.color_lens,
         color_from_depth: capture.calibration.color_from_depth,
         base_from_flange: base_from_flange_measured,
         instance_labels: (!capture.instance_gt.is_empty()).then(|| capture.instance_gt.clone()),

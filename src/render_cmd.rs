@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use glam::Vec3;
-use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use serde::Serialize;
 
 use sensor_model::{
@@ -42,29 +42,13 @@ pub enum RenderInput {
 /// Sun direction for meshes that carry none (unit, towards the sun: high and to the robot's left).
 pub const DEFAULT_SUN_DIRECTION: [f32; 3] = [-0.3, 0.4, 0.866];
 
-/// Parses a 4×4 row-major rigid transform from JSON, checking it is one.
-pub fn isometry_from_rows(rows: &serde_json::Value, what: &str) -> Result<Isometry3<f64>> {
-    let arr = rows.as_array().filter(|a| a.len() == 4).with_context(|| format!("{what}: expected 4 rows"))?;
-    let mut m = Matrix4::<f64>::zeros();
-    for (r, row) in arr.iter().enumerate() {
-        let row =
-            row.as_array().filter(|a| a.len() == 4).with_context(|| format!("{what}: row {r} needs 4 numbers"))?;
-        for (c, v) in row.iter().enumerate() {
-            m[(r, c)] = v
-                .as_f64()
-                .filter(|x| x.is_finite())
-                .with_context(|| format!("{what}: [{r}][{c}] is not a finite number"))?;
-        }
-    }
-    let rot: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    if (rot.transpose() * rot - Matrix3::identity()).abs().max() > 1e-4 || rot.determinant() < 0.0 {
-        bail!("{what}: the upper-left 3×3 is not a rotation");
-    }
-    if (m.fixed_view::<1, 4>(3, 0) - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0)).abs().max() > 1e-9 {
-        bail!("{what}: the last row must be [0, 0, 0, 1]");
-    }
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot));
-    Ok(Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), q))
+/// Parses a 4×4 row-major rigid transform from JSON, checking it is one ([`interchange::isometry_from_rows`]);
+/// `what` names it in errors.
+pub fn isometry_from_json(rows: &serde_json::Value, what: &str) -> Result<Isometry3<f64>> {
+    let rows: [[f64; 4]; 4] = serde_json::from_value(rows.clone())
+        .map_err(|e| anyhow::anyhow!("{what}: expected 4 rows of 4 finite numbers ({e})"))?;
+    interchange::isometry_from_rows(&rows, interchange::frames::ROTATION_TOLERANCE, interchange::RotationFit::AsWritten)
+        .map_err(|reason| anyhow::anyhow!("{what}: {reason}"))
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value> {
@@ -160,7 +144,7 @@ pub fn render(
                     views.len().saturating_sub(1)
                 )
             })?;
-            let pose = isometry_from_rows(
+            let pose = isometry_from_json(
                 &v["base_from_depth"],
                 &format!("{} view {view} base_from_depth", views_path.display()),
             )?;
@@ -170,7 +154,7 @@ pub fn render(
         RenderInput::MeshPose { mesh, pose } => {
             let m = scenes::import::read_mesh_ply(mesh)?;
             let p = read_json(pose)?;
-            let pose = isometry_from_rows(&p["base_from_depth"], &format!("{} base_from_depth", pose.display()))?;
+            let pose = isometry_from_json(&p["base_from_depth"], &format!("{} base_from_depth", pose.display()))?;
             (m, pose, Vec3::from_array(DEFAULT_SUN_DIRECTION).normalize(), None)
         }
     };
@@ -211,6 +195,6 @@ pub fn render(
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
     let files: Vec<(PathBuf, Vec<u8>)> = files.into_iter().map(|(name, bytes)| (out.join(name), bytes)).collect();
-    scenes::export::write_all_atomic(&files)?;
+    interchange::write_all_atomic(&files)?;
     Ok(())
 }

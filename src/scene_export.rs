@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nalgebra::Isometry3;
 use serde::Serialize;
 
 use scenes::OcclusionLevel;
@@ -21,46 +20,13 @@ pub struct ViewRecord {
     pub base_from_depth: [[f64; 4]; 4],
     /// Arm joints of the capture, radians.
     pub joints_rad: [f64; 6],
-    /// Image width, pixels.
-    pub width: u32,
-    /// Image height, pixels.
-    pub height: u32,
-    /// Focal length x, pixels.
-    pub fx: f64,
-    /// Focal length y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels (pixel centres at integer coordinates).
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
-    /// Radial k1 (rational model numerator).
-    pub k1: f64,
-    /// Radial k2.
-    pub k2: f64,
-    /// Radial k3.
-    pub k3: f64,
-    /// Radial k4 (denominator).
-    pub k4: f64,
-    /// Radial k5.
-    pub k5: f64,
-    /// Radial k6.
-    pub k6: f64,
-    /// Tangential p1.
-    pub p1: f64,
-    /// Tangential p2.
-    pub p2: f64,
-    /// Metric radius of validity of the lens model (normalised image plane).
-    pub max_radius: f64,
+    /// The depth lens (keys [`interchange::lens_keys::VIEWS_JSON`], flat in the view).
+    #[serde(flatten, with = "interchange::lens_keys::views_json")]
+    pub depth_lens: interchange::RationalLens,
     /// Nearest valid depth, metres.
     pub min_range_m: f64,
     /// Farthest valid depth, metres.
     pub max_range_m: f64,
-}
-
-/// A 4×4 row-major matrix of an isometry.
-pub fn row_major(iso: &Isometry3<f64>) -> [[f64; 4]; 4] {
-    let m = iso.to_homogeneous();
-    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
 /// Generates scene `seed` at `level` and writes its three files into `dir`; with `preview`, also
@@ -91,23 +57,9 @@ pub fn write_scene(
         .iter()
         .map(|p| ViewRecord {
             name: p.name.to_string(),
-            base_from_depth: row_major(&p.base_from_depth),
+            base_from_depth: interchange::rows_from_isometry(&p.base_from_depth),
             joints_rad: p.joints_rad,
-            width: l.width,
-            height: l.height,
-            fx: l.fx,
-            fy: l.fy,
-            cx: l.cx,
-            cy: l.cy,
-            k1: l.k[0],
-            k2: l.k[1],
-            k3: l.k[2],
-            k4: l.k[3],
-            k5: l.k[4],
-            k6: l.k[5],
-            p1: l.p1,
-            p2: l.p2,
-            max_radius: l.max_radius,
+            depth_lens: *l,
             min_range_m: cal.min_range_m,
             max_range_m: cal.max_range_m,
         })
@@ -117,7 +69,7 @@ pub fn write_scene(
     scenes::export::write_scene_ply(&scene.mesh, &dir.join("scene.ply"))?;
     scenes::export::write_scene_obj(&scene.mesh, &dir.join("scene.obj"))?;
     scenes::export::write_targets_json_with_boxes(&scene.targets, &boxes, &dir.join("targets.json"))?;
-    scenes::export::write_atomic(&dir.join("views.json"), &views_json)?;
+    interchange::write_atomic(&dir.join("views.json"), &views_json)?;
     if preview {
         let frontal = poses.first().context("no capture pose planned")?;
         let camera = sensor_model::PosedCamera::new(cal.clone(), frontal.base_from_depth);

@@ -1,5 +1,5 @@
 //! ARCHITECTURE.md's layering, checked: `detector` (the real-robot stack) depends on none of the simulator crates,
-//! and the simulator crates only on the ones the table allows.
+//! the simulator crates only on the ones the table allows, and the foundation `interchange` on none of ours.
 
 fn deps_of(krate: &str) -> Vec<String> {
     let path = format!("{}/{krate}/Cargo.toml", env!("CARGO_MANIFEST_DIR"));
@@ -24,10 +24,16 @@ fn detector_depends_on_no_simulator_crate() {
 
 #[test]
 fn simulator_crates_follow_the_table() {
-    let allowed = [("scenes", vec![]), ("sensor_model", vec!["scenes"]), ("sim", vec!["scenes", "sensor_model"])];
+    let allowed = [
+        ("interchange", vec![]),
+        ("scenes", vec!["interchange"]),
+        ("sensor_model", vec!["interchange", "scenes"]),
+        ("sim", vec!["interchange", "scenes", "sensor_model"]),
+        ("detector", vec!["interchange"]),
+    ];
     for (krate, ok) in allowed {
         for d in deps_of(krate) {
-            if ["scenes", "sensor_model", "sim", "detector"].contains(&d.as_str()) {
+            if ["interchange", "scenes", "sensor_model", "sim", "detector"].contains(&d.as_str()) {
                 assert!(ok.contains(&d.as_str()), "{krate} may not depend on {d}");
             }
         }

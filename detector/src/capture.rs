@@ -3,7 +3,7 @@
 use nalgebra::Isometry3;
 
 use crate::error::DetectorError;
-use crate::lens::RationalLens;
+use interchange::RationalLens;
 
 /// One RGB-D capture with its calibration and the arm pose it was taken at.
 #[derive(Clone, Debug)]
@@ -43,8 +43,8 @@ impl CaptureFrame {
     /// Checks that both lenses are valid, the images (and labels, when present) have the sizes the lenses say,
     /// and the transforms are finite.
     pub fn validate(&self) -> Result<(), DetectorError> {
-        self.depth_lens.validate("depth_lens")?;
-        self.color_lens.validate("color_lens")?;
+        crate::error::check_lens(&self.depth_lens, "depth_lens")?;
+        crate::error::check_lens(&self.color_lens, "color_lens")?;
         check_size("depth_mm", self.depth_mm.len(), &self.depth_lens, 1)?;
         check_size("color_rgb", self.color_rgb.len(), &self.color_lens, 3)?;
         if let Some(labels) = &self.instance_labels {
@@ -91,11 +91,19 @@ pub(crate) mod tests {
     /// everywhere, identical colour and depth cameras.
     pub(crate) fn flat_wall_frame(width: u32, height: u32, depth_mm: u16, rgb: [u8; 3]) -> CaptureFrame {
         let f = f64::from(width);
-        let lens = RationalLens::pinhole(width, height, f, f, f64::from(width - 1) / 2.0, f64::from(height - 1) / 2.0);
+        let lens = RationalLens::pinhole(
+            width,
+            height,
+            f,
+            f,
+            f64::from(width - 1) / 2.0,
+            f64::from(height - 1) / 2.0,
+            f64::INFINITY,
+        );
         let n = (width * height) as usize;
         CaptureFrame {
             depth_mm: vec![depth_mm; n],
-            depth_lens: lens.clone(),
+            depth_lens: lens,
             color_rgb: rgb.iter().copied().cycle().take(3 * n).collect(),
             color_lens: lens,
             color_from_depth: Isometry3::identity(),

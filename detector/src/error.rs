@@ -177,3 +177,14 @@ pub enum DetectorError {
         source: serde_json::Error,
     },
 }
+
+impl From<interchange::AtomicWriteError> for DetectorError {
+    fn from(e: interchange::AtomicWriteError) -> Self {
+        Self::Io { path: e.path, error: e.error }
+    }
+}
+
+/// Checks `lens` ([`interchange::RationalLens::validate`]); `name` names it in the error.
+pub(crate) fn check_lens(lens: &interchange::RationalLens, name: &'static str) -> Result<(), DetectorError> {
+    lens.validate().map_err(|reason| DetectorError::InvalidLens { lens: name, reason })
+}

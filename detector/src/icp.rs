@@ -725,57 +725,19 @@ mod tests {
     // ---------------------------------------------------------------------------------------------------
     // The Open3D reference (the benchmark data, `crate::bench_data_file`): point-to-point, 50k vs 50k, exactly 30 iterations.
 
-    /// Test-only reader for the bench's binary little-endian PLY vertices: float `x y z`, any other scalar
-    /// properties (the ICP pair has none, cloud300k has `red green blue` uchar) skipped.
+    /// The positions of a bench PLY, or `None` where the file is absent (one that is there must read).
     fn read_bench_positions(path: &std::path::Path) -> Option<Vec<Vec3>> {
-        let bytes = std::fs::read(path).ok()?;
-        let end = bytes.windows(11).position(|w| w == b"end_header\n")? + 11;
-        let header = std::str::from_utf8(&bytes[..end]).ok()?;
-        assert!(header.contains("format binary_little_endian 1.0"), "{path:?}: {header}");
-        let mut n = None;
-        let (mut stride, mut xyz) = (0, [usize::MAX; 3]);
-        for line in header.lines() {
-            let words: Vec<&str> = line.split_whitespace().collect();
-            match words.as_slice() {
-                ["element", "vertex", count] => n = count.parse::<usize>().ok(),
-                ["element", ..] if n.is_some() => break,
-                ["property", ty, name] if n.is_some() => {
-                    let size = match *ty {
-                        "char" | "uchar" | "int8" | "uint8" => 1,
-                        "short" | "ushort" | "int16" | "uint16" => 2,
-                        "int" | "uint" | "float" | "int32" | "uint32" | "float32" => 4,
-                        "double" | "float64" => 8,
-                        _ => return None,
-                    };
-                    if let Some(axis) = ["x", "y", "z"].iter().position(|a| a == name) {
-                        assert!(matches!(*ty, "float" | "float32"), "{path:?}: {line}");
-                        xyz[axis] = stride;
-                    }
-                    stride += size;
-                }
-                _ => {}
-            }
-        }
-        let n = n?;
-        assert!(xyz.iter().all(|&o| o != usize::MAX), "{path:?}: no x y z");
-        let body = &bytes[end..];
-        assert!(body.len() >= n * stride, "{path:?}: {n} vertices of {stride} bytes");
-        Some(
-            body.chunks_exact(stride)
-                .take(n)
-                .map(|r| {
-                    let f = |k: usize| f32::from_le_bytes([r[k], r[k + 1], r[k + 2], r[k + 3]]);
-                    Vec3::new(f(xyz[0]), f(xyz[1]), f(xyz[2]))
-                })
-                .collect(),
-        )
+        path.exists().then(|| crate::read_ply(path).unwrap_or_else(|e| panic!("{e}")).positions)
     }
 
     fn isometry_from_rows(m: &serde_json::Value) -> Isometry3<f64> {
-        let at = |i: usize, j: usize| m[i][j].as_f64().expect("number");
-        let r = Matrix3::from_fn(at);
-        let t = Vector3::new(at(0, 3), at(1, 3), at(2, 3));
-        Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_matrix(&r))
+        let rows: [[f64; 4]; 4] = serde_json::from_value(m.clone()).expect("a 4×4 matrix");
+        interchange::isometry_from_rows(
+            &rows,
+            interchange::frames::ROTATION_TOLERANCE,
+            interchange::RotationFit::AsWritten,
+        )
+        .expect("a rigid transform")
     }
 
     struct Bench {

@@ -15,7 +15,6 @@ pub mod filter;
 pub mod geometric;
 pub mod icp;
 pub mod io;
-pub mod lens;
 pub mod normals;
 pub mod observed_cloud;
 pub mod pipeline;
@@ -35,32 +34,18 @@ pub use filter::statistical_outlier::remove_statistical_outlier;
 pub use filter::voxel::voxel_down_sample;
 pub use geometric::{GeometricConfig, GeometricDetector};
 pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
+pub use interchange::RationalLens;
 pub use io::capture_folder::{
     read_calibration_json, read_capture_dir, read_flange_pose, read_open3d_intrinsic, read_open3d_rgbd_dir,
     write_flange_pose, CaptureCalibration,
 };
 pub use io::ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
-pub use lens::RationalLens;
 pub use normals::{estimate_normals, orient_normals_towards_camera_location, NormalSearch};
 pub use observed_cloud::ObservedCloud;
 pub use pipeline::{filter_view, run_pipeline, PipelineConfig, PipelineOutput};
 pub use point_cloud::PointCloud;
 pub use stitch::{base_from_depth, stitch};
 pub use unproject::{depth_to_point_cloud, depth_to_point_cloud_with_table, UnprojectionTable};
-
-#[cfg(test)]
-mod tests {
-    /// ARCHITECTURE.md's layering: the real-robot stack must not reach into the simulator.
-    #[test]
-    fn depends_on_no_simulator_crate() {
-        let manifest: &str = include_str!("../Cargo.toml");
-        let deps = manifest.split("[dependencies]").nth(1).unwrap_or("");
-        for line in deps.lines().take_while(|l| !l.starts_with('[')) {
-            let name = line.split(['=', '.']).next().unwrap_or("").trim();
-            assert!(!["scenes", "sensor_model", "sim"].contains(&name), "detector depends on {name}");
-        }
-    }
-}
 
 /// The Open3D benchmark files the reference tests compare against (not part of the repository): `name` in
 /// `$LYCHEE_SIM_BENCH_DATA`, else in the team's `shared/bench/data` beside the workspace. Where the file is

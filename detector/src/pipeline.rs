@@ -164,8 +164,8 @@ mod tests {
 mod synthetic_scene {
     use super::*;
     use crate::geometric::GeometricDetector;
-    use crate::lens::RationalLens;
     use glam::{DMat3, DVec3};
+    use interchange::RationalLens;
     use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
 
     enum Shape {
@@ -279,7 +279,7 @@ mod synthetic_scene {
             p2: 1e-4,
             max_radius: 1.74,
         };
-        let color_lens = RationalLens::pinhole(640, 360, 450.0, 450.0, 319.5, 179.5);
+        let color_lens = RationalLens::pinhole(640, 360, 450.0, 450.0, 319.5, 179.5, f64::INFINITY);
         let forward = DVec3::new(yaw.sin(), yaw.cos(), 0.0);
         // Columns: camera x (right), y (down), z (forward) in base.
         let base_rot_depth = DMat3::from_cols(forward.cross(DVec3::Z), -DVec3::Z, forward);

@@ -8,8 +8,8 @@ use rayon::prelude::*;
 
 use crate::capture::{instance_of_label, CaptureFrame};
 use crate::error::DetectorError;
-use crate::lens::RationalLens;
 use crate::point_cloud::PointCloud;
+use interchange::RationalLens;
 
 /// Minimum z-buffer tolerance, metres.
 const ZBUFFER_MIN_TOLERANCE_M: f64 = 0.01;
@@ -28,7 +28,7 @@ pub struct UnprojectionTable {
 impl UnprojectionTable {
     /// Unprojects every pixel centre of `lens` (rows in parallel).
     pub fn new(lens: &RationalLens) -> Result<Self, DetectorError> {
-        lens.validate("depth_lens")?;
+        crate::error::check_lens(lens, "depth_lens")?;
         let width = lens.width as usize;
         let xy = (0..lens.height as usize)
             .into_par_iter()
@@ -39,7 +39,7 @@ impl UnprojectionTable {
                 })
             })
             .collect();
-        Ok(Self { lens: lens.clone(), xy })
+        Ok(Self { lens: *lens, xy })
     }
 
     /// The lens this table was built for.
@@ -104,7 +104,7 @@ pub fn depth_to_point_cloud_with_table(
             let z_m = f64::from(d_mm) / 1000.0;
             let p_in_depth = DVec3::new(f64::from(x) * z_m, f64::from(y) * z_m, z_m);
             let q = frame.color_from_depth * Point3::new(p_in_depth.x, p_in_depth.y, p_in_depth.z);
-            let [u, v] = color_lens.project(DVec3::new(q.x, q.y, q.z))?;
+            let [u, v] = color_lens.project([q.x, q.y, q.z])?;
             // Pixel centres are at integers, so the pixel holding (u, v) is the rounded one.
             let (i, j) = (u.round() as i64, v.round() as i64);
             if !(0..cw).contains(&i) || !(0..ch).contains(&j) {

@@ -39,3 +39,9 @@ pub enum SceneError {
         error: std::io::Error,
     },
 }
+
+impl From<interchange::AtomicWriteError> for SceneError {
+    fn from(e: interchange::AtomicWriteError) -> Self {
+        Self::Io { path: e.path, error: e.error }
+    }
+}

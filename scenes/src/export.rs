@@ -1,49 +1,13 @@
 //! Scene files: `scene.ply` (binary little-endian mesh with per-face organ `label` and `instance`) and
 //! `targets.json`. Each file is written to a temporary name and renamed, so a failed write leaves nothing.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use interchange::write_atomic;
 
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
 use crate::target::{Target, TargetRecord};
-
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
-    write_all_atomic(&[(path, bytes)])
-}
-
-/// The temporary name [`write_atomic`] writes `path` under before renaming it (`NAME.EXT.partial`).
-fn partial_path(path: &Path) -> PathBuf {
-    path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")))
-}
-
-/// Writes several files as one unit: every file is written whole (and synced) under its temporary name
-/// first, and only when all of them are on disk are they renamed into place. A failure (full disk,
-/// read-only folder) removes the temporary files and leaves no file of the set written or replaced.
-pub fn write_all_atomic<P: AsRef<Path>, B: AsRef<[u8]>>(files: &[(P, B)]) -> Result<(), SceneError> {
-    let tmps: Vec<PathBuf> = files.iter().map(|(p, _)| partial_path(p.as_ref())).collect();
-    let result = (|| {
-        for ((path, bytes), tmp) in files.iter().zip(&tmps) {
-            let (path, bytes) = (path.as_ref(), bytes.as_ref());
-            let io = |error| SceneError::Io { path: path.display().to_string(), error };
-            let mut f = std::fs::File::create(tmp).map_err(io)?;
-            f.write_all(bytes).map_err(io)?;
-            f.sync_all().map_err(io)?;
-        }
-        for ((path, _), tmp) in files.iter().zip(&tmps) {
-            let path = path.as_ref();
-            std::fs::rename(tmp, path).map_err(|error| SceneError::Io { path: path.display().to_string(), error })?;
-        }
-        Ok(())
-    })();
-    if result.is_err() {
-        for tmp in &tmps {
-            let _ = std::fs::remove_file(tmp);
-        }
-    }
-    result
-}
 
 /// The scene mesh as binary little-endian PLY bytes: vertices `x y z` (float, metres, `base`), faces
 /// `vertex_indices` (list uchar int), `int label` (organ code), `int instance`, and `uchar red green blue`
@@ -78,7 +42,7 @@ pub fn scene_ply_bytes(mesh: &SceneMesh) -> Vec<u8> {
 
 /// Writes `scene.ply`.
 pub fn write_scene_ply(mesh: &SceneMesh, path: &Path) -> Result<(), SceneError> {
-    write_atomic(path, &scene_ply_bytes(mesh))
+    Ok(write_atomic(path, &scene_ply_bytes(mesh))?)
 }
 
 /// The scene mesh as Wavefront OBJ + MTL text (for Blender and Gazebo): one `g <organ>` group per organ and
@@ -132,7 +96,7 @@ pub fn write_scene_obj(mesh: &SceneMesh, obj_path: &Path) -> Result<(), SceneErr
     let mtl_name = mtl_path.file_name().and_then(|n| n.to_str()).unwrap_or("scene.mtl").to_string();
     let (obj, mtl) = scene_obj_mtl(mesh, &mtl_name);
     write_atomic(&mtl_path, mtl.as_bytes())?;
-    write_atomic(obj_path, obj.as_bytes())
+    Ok(write_atomic(obj_path, obj.as_bytes())?)
 }
 
 /// Writes `targets.json`: an array of [`TargetRecord`]s.
@@ -154,7 +118,7 @@ pub fn write_targets_json_with_boxes(
     let mut bytes = serde_json::to_vec_pretty(&records)
         .map_err(|e| SceneError::Io { path: path.display().to_string(), error: std::io::Error::other(e) })?;
     bytes.push(b'\n');
-    write_atomic(path, &bytes)
+    Ok(write_atomic(path, &bytes)?)
 }
 
 #[cfg(test)]
@@ -172,26 +136,6 @@ mod tests {
         m.add_part(&tri, &[[0, 1, 2]], Organ::Leaf, 2, green);
         m.add_part(&tri, &[[0, 1, 2]], Organ::Fruit, 1, red);
         m
-    }
-
-    #[test]
-    fn a_failed_file_leaves_none_of_the_set_written() {
-        let dir = std::env::temp_dir().join(format!("lychee-write-all-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("test file I/O");
-        let a = dir.join("a.json");
-        std::fs::write(&a, b"old").expect("test file I/O");
-        let unwritable = dir.join("missing-folder").join("b.json");
-        let err =
-            write_all_atomic(&[(&a, &b"new"[..]), (&unwritable, &b"x"[..])]).expect_err("the unwritable file fails");
-        assert!(err.to_string().contains("b.json"), "{err}");
-        assert_eq!(std::fs::read(&a).expect("test file I/O"), b"old", "the first file was replaced");
-        let left: Vec<_> =
-            std::fs::read_dir(&dir).expect("test file I/O").map(|e| e.expect("entry").file_name()).collect();
-        assert_eq!(left, vec![std::ffi::OsString::from("a.json")], "temporary files left behind");
-        write_all_atomic(&[(a.clone(), &b"new"[..]), (dir.join("c.json"), &b"c"[..])]).expect("test file I/O");
-        assert_eq!(std::fs::read(&a).expect("test file I/O"), b"new");
-        std::fs::remove_dir_all(&dir).expect("test file I/O");
     }
 
     #[test]

@@ -1,9 +1,11 @@
-//! Reading meshes back: our own `scene.ply` or any triangle/polygon PLY mesh (ASCII or binary little-endian),
+//! Reading meshes back: our own `scene.ply` or any triangle/polygon PLY mesh (ASCII or binary, either byte order),
 //! so that `lychee-sim render` can image a scene folder or a user's mesh.
 
 use std::path::Path;
 
 use glam::Vec3;
+
+use interchange::ply::{parse_header, Encoding, PropertyKind, ScalarType};
 
 use crate::error::SceneError;
 use crate::materials::Material;
@@ -20,67 +22,6 @@ pub fn default_nir_reflectance(organ: Organ) -> f32 {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Scalar {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
-}
-
-impl Scalar {
-    fn parse(name: &str) -> Option<Self> {
-        Some(match name {
-            "char" | "int8" => Scalar::I8,
-            "uchar" | "uint8" => Scalar::U8,
-            "short" | "int16" => Scalar::I16,
-            "ushort" | "uint16" => Scalar::U16,
-            "int" | "int32" => Scalar::I32,
-            "uint" | "uint32" => Scalar::U32,
-            "float" | "float32" => Scalar::F32,
-            "double" | "float64" => Scalar::F64,
-            _ => return None,
-        })
-    }
-    fn size(self) -> usize {
-        match self {
-            Scalar::I8 | Scalar::U8 => 1,
-            Scalar::I16 | Scalar::U16 => 2,
-            Scalar::I32 | Scalar::U32 | Scalar::F32 => 4,
-            Scalar::F64 => 8,
-        }
-    }
-    fn read_le(self, b: &[u8]) -> f64 {
-        match self {
-            Scalar::I8 => b[0] as i8 as f64,
-            Scalar::U8 => b[0] as f64,
-            Scalar::I16 => i16::from_le_bytes([b[0], b[1]]) as f64,
-            Scalar::U16 => u16::from_le_bytes([b[0], b[1]]) as f64,
-            Scalar::I32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
-            Scalar::U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
-            Scalar::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
-            Scalar::F64 => f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
-        }
-    }
-}
-
-#[derive(Clone, Debug)]
-enum Property {
-    Scalar { name: String, ty: Scalar },
-    List { name: String, count: Scalar, item: Scalar },
-}
-
-#[derive(Clone, Debug)]
-struct Element {
-    name: String,
-    count: usize,
-    properties: Vec<Property>,
-}
-
 /// Reads a PLY mesh. Faces may be polygons (triangulated as fans); per-face `label` (organ code), `instance`
 /// and `red green blue` are used when present, otherwise faces are `background`, instance 0, grey.
 pub fn read_mesh_ply(path: &Path) -> Result<SceneMesh, SceneError> {
@@ -90,60 +31,27 @@ pub fn read_mesh_ply(path: &Path) -> Result<SceneMesh, SceneError> {
 
 /// Parses PLY mesh bytes (see [`read_mesh_ply`]); errors say what is wrong.
 pub fn parse_mesh_ply(bytes: &[u8]) -> Result<SceneMesh, String> {
-    let end = bytes.windows(11).position(|w| w == b"end_header\n").ok_or("no `end_header` line: not a PLY file")?;
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| "header is not text")?;
-    let mut lines = header.lines();
-    if lines.next().map(str::trim) != Some("ply") {
-        return Err("missing the `ply` magic line".into());
-    }
-    let mut ascii = None;
-    let mut elements: Vec<Element> = Vec::new();
-    for line in lines {
-        let w: Vec<&str> = line.split_whitespace().collect();
-        match w.as_slice() {
-            ["format", "ascii", _] => ascii = Some(true),
-            ["format", "binary_little_endian", _] => ascii = Some(false),
-            ["format", other, _] => return Err(format!("unsupported format `{other}`")),
-            ["element", name, count] => elements.push(Element {
-                name: name.to_string(),
-                count: count.parse().map_err(|_| format!("bad element count `{count}`"))?,
-                properties: Vec::new(),
-            }),
-            ["property", "list", c, i, name] => {
-                let e = elements.last_mut().ok_or("property before any element")?;
-                let count = Scalar::parse(c).ok_or(format!("unsupported list count type `{c}`"))?;
-                let item = Scalar::parse(i).ok_or(format!("unsupported list item type `{i}`"))?;
-                e.properties.push(Property::List { name: name.to_string(), count, item });
-            }
-            ["property", t, name] => {
-                let e = elements.last_mut().ok_or("property before any element")?;
-                let ty = Scalar::parse(t).ok_or(format!("unsupported property type `{t}`"))?;
-                e.properties.push(Property::Scalar { name: name.to_string(), ty });
-            }
-            ["comment", ..] | ["obj_info", ..] | [] => {}
-            _ => return Err(format!("unexpected header line `{line}`")),
-        }
-    }
-    let ascii = ascii.ok_or("missing `format` line")?;
-    let mut reader = Reader { bytes: &bytes[end + 11..], pos: 0, ascii, tokens: None };
-    if ascii {
+    let header = parse_header(bytes)?;
+    let big_endian = header.encoding == Encoding::BinaryBigEndian;
+    let mut reader = Reader { bytes: &bytes[header.body_start..], pos: 0, big_endian, tokens: None };
+    if header.encoding == Encoding::Ascii {
         let text = std::str::from_utf8(reader.bytes).map_err(|_| "ASCII body is not text")?;
         reader.tokens = Some(text.split_ascii_whitespace().collect());
     }
     let mut mesh = SceneMesh::new();
     let mut material_of: std::collections::HashMap<([u8; 3], Organ), u32> = Default::default();
-    for e in &elements {
+    for e in &header.elements {
         for k in 0..e.count {
             let mut vals: Vec<(String, f64)> = Vec::new();
             let mut list: Option<(String, Vec<f64>)> = None;
             for p in &e.properties {
-                match p {
-                    Property::Scalar { name, ty } => vals.push((name.clone(), reader.scalar(*ty, &e.name, k)?)),
-                    Property::List { name, count, item } => {
-                        let n = reader.scalar(*count, &e.name, k)? as usize;
-                        let items = (0..n).map(|_| reader.scalar(*item, &e.name, k)).collect::<Result<Vec<_>, _>>()?;
-                        if name == "vertex_indices" || name == "vertex_index" {
-                            list = Some((name.clone(), items));
+                match p.kind {
+                    PropertyKind::Scalar(ty) => vals.push((p.name.clone(), reader.scalar(ty, &e.name, k)?)),
+                    PropertyKind::List { count, item } => {
+                        let n = reader.scalar(count, &e.name, k)? as usize;
+                        let items = (0..n).map(|_| reader.scalar(item, &e.name, k)).collect::<Result<Vec<_>, _>>()?;
+                        if p.name == "vertex_indices" || p.name == "vertex_index" {
+                            list = Some((p.name.clone(), items));
                         }
                     }
                 }
@@ -204,17 +112,17 @@ pub fn parse_mesh_ply(bytes: &[u8]) -> Result<SceneMesh, String> {
     Ok(mesh)
 }
 
+/// The body read in header order: ASCII tokens, or binary values of either byte order.
 struct Reader<'a> {
     bytes: &'a [u8],
     pos: usize,
-    ascii: bool,
+    big_endian: bool,
     tokens: Option<Vec<&'a str>>,
 }
 
 impl Reader<'_> {
-    fn scalar(&mut self, ty: Scalar, element: &str, index: usize) -> Result<f64, String> {
-        if self.ascii {
-            let tokens = self.tokens.as_ref().ok_or("no ASCII body")?;
+    fn scalar(&mut self, ty: ScalarType, element: &str, index: usize) -> Result<f64, String> {
+        if let Some(tokens) = &self.tokens {
             let t = tokens.get(self.pos).ok_or(format!("file ends inside {element} {index}"))?;
             self.pos += 1;
             return t.parse::<f64>().map_err(|_| format!("bad number `{t}` in {element} {index}"));
@@ -225,7 +133,7 @@ impl Reader<'_> {
             .get(self.pos..self.pos + n)
             .ok_or(format!("truncated: file ends inside {element} {index} (byte {} of the body)", self.pos))?;
         self.pos += n;
-        Ok(ty.read_le(b))
+        Ok(ty.decode(b, self.big_endian))
     }
 }
 
@@ -265,6 +173,6 @@ mod tests {
             assert!(parse_mesh_ply(&bytes[..cut]).is_err(), "cut at {cut} must fail");
         }
         assert!(parse_mesh_ply(b"not a ply\nend_header\n").is_err());
-        assert!(parse_mesh_ply(b"ply\nformat binary_big_endian 1.0\nend_header\n").is_err());
+        assert!(parse_mesh_ply(b"ply\nformat binary_middle_endian 1.0\nend_header\n").is_err());
     }
 }

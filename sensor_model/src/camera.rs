@@ -105,8 +105,8 @@ impl scenes::Viewpoint for PosedCamera {
 mod tests {
     use super::*;
     use crate::color_resolution::ColorResolution;
-    use crate::lens::RationalLens;
     use crate::reference::*;
+    use interchange::RationalLens;
     use scenes::Viewpoint;
 
     #[test]

@@ -15,14 +15,14 @@
 use std::path::{Path, PathBuf};
 
 use image::{ImageBuffer, ImageFormat, Luma, Rgb};
-use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::color_resolution::ColorResolution;
 use crate::error::SensorError;
-use crate::factory_calibration::{isometry_is_finite, DeviceCalibration};
-use crate::lens::RationalLens;
+use crate::factory_calibration::DeviceCalibration;
 use crate::reference::DepthMode;
+use interchange::RationalLens;
 
 /// [`Capture::instance_gt`] of a pixel whose centre ray hit nothing (or that is outside the illumination mask).
 pub const NO_INSTANCE: u32 = u32::MAX;
@@ -99,12 +99,12 @@ impl Capture {
     }
 
     /// Writes [`Self::encode_files`] into `dir` (created if missing) as one unit
-    /// ([`scenes::export::write_all_atomic`]): a failure leaves no file of the capture written or replaced.
+    /// ([`interchange::write_all_atomic`]): a failure leaves no file of the capture written or replaced.
     pub fn write_to_dir(&self, dir: &Path) -> Result<(), SensorError> {
         let files: Vec<(PathBuf, Vec<u8>)> =
             self.encode_files()?.into_iter().map(|(name, bytes)| (dir.join(name), bytes)).collect();
         std::fs::create_dir_all(dir).map_err(|source| io_error(dir, source))?;
-        scenes::export::write_all_atomic(&files).map_err(SensorError::from_write)
+        Ok(interchange::write_all_atomic(&files)?)
     }
 
     /// Back-projects every valid depth pixel to a point in the depth camera frame, metres (row-major order;
@@ -137,13 +137,13 @@ impl Capture {
 }
 
 /// Writes an 8-bit sRGB image (row-major RGB, `width × height`) as a PNG, through a temporary file and a
-/// rename ([`scenes::export::write_atomic`]) so that a failure leaves nothing under `path`.
+/// rename ([`interchange::write_atomic`]) so that a failure leaves nothing under `path`.
 pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), SensorError> {
     let expected = width as usize * height as usize * 3;
     let img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(width, height, rgb)
         .filter(|_| rgb.len() == expected)
         .ok_or(SensorError::BufferSize { what: "rgb image", expected, found: rgb.len() })?;
-    scenes::export::write_atomic(path, &png_bytes(&img, path)?).map_err(SensorError::from_write)
+    Ok(interchange::write_atomic(path, &png_bytes(&img, path)?)?)
 }
 
 /// `img` encoded as PNG; `path` names it in errors.
@@ -165,82 +165,6 @@ fn image_error(path: &Path, e: image::ImageError) -> SensorError {
     SensorError::Image { path: path.display().to_string(), reason: e.to_string() }
 }
 
-/// One lens in `calibration.json`. Pixel `(0, 0)` is the centre of the top-left pixel.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LensRecord {
-    /// Image width, pixels.
-    pub width_px: u32,
-    /// Image height, pixels.
-    pub height_px: u32,
-    /// Focal length x, pixels.
-    pub fx_px: f64,
-    /// Focal length y, pixels.
-    pub fy_px: f64,
-    /// Principal point x, pixels.
-    pub cx_px: f64,
-    /// Principal point y, pixels.
-    pub cy_px: f64,
-    /// Rational radial coefficient k1 (dimensionless).
-    pub k1: f64,
-    /// k2.
-    pub k2: f64,
-    /// k3.
-    pub k3: f64,
-    /// k4 (denominator).
-    pub k4: f64,
-    /// k5 (denominator).
-    pub k5: f64,
-    /// k6 (denominator).
-    pub k6: f64,
-    /// Tangential p1 (OpenCV order).
-    pub p1: f64,
-    /// Tangential p2 (OpenCV order).
-    pub p2: f64,
-    /// Largest valid undistorted radius of normalised coordinates (x/z, y/z), dimensionless.
-    pub max_radius_normalised: f64,
-}
-
-impl LensRecord {
-    /// The record of a lens.
-    pub fn from_lens(lens: &RationalLens) -> Self {
-        let [k1, k2, k3, k4, k5, k6] = lens.k;
-        Self {
-            width_px: lens.width,
-            height_px: lens.height,
-            fx_px: lens.fx,
-            fy_px: lens.fy,
-            cx_px: lens.cx,
-            cy_px: lens.cy,
-            k1,
-            k2,
-            k3,
-            k4,
-            k5,
-            k6,
-            p1: lens.p1,
-            p2: lens.p2,
-            max_radius_normalised: lens.max_radius,
-        }
-    }
-
-    /// The lens of a record.
-    pub fn to_lens(&self) -> RationalLens {
-        RationalLens {
-            width: self.width_px,
-            height: self.height_px,
-            fx: self.fx_px,
-            fy: self.fy_px,
-            cx: self.cx_px,
-            cy: self.cy_px,
-            k: [self.k1, self.k2, self.k3, self.k4, self.k5, self.k6],
-            p1: self.p1,
-            p2: self.p2,
-            max_radius: self.max_radius_normalised,
-        }
-    }
-}
-
 /// The contents of `calibration.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -255,10 +179,13 @@ pub struct CalibrationRecord {
     pub color_resolution: String,
     /// What DEPTH16 holds: always `"millimetres of z along the depth optical axis, 0 = invalid"`.
     pub depth_unit: String,
-    /// Depth camera intrinsics.
-    pub depth_camera: LensRecord,
-    /// Colour camera intrinsics.
-    pub color_camera: LensRecord,
+    /// Depth camera intrinsics (keys [`interchange::lens_keys::CALIBRATION_JSON`]; pixel `(0, 0)` is the centre
+    /// of the top-left pixel).
+    #[serde(with = "interchange::lens_keys::calibration_json")]
+    pub depth_camera: RationalLens,
+    /// Colour camera intrinsics (the same keys).
+    #[serde(with = "interchange::lens_keys::calibration_json")]
+    pub color_camera: RationalLens,
     /// `color_from_depth` as a 4×4 homogeneous matrix, row-major (`[row][column]`), translation in metres.
     pub color_from_depth_row_major_m: [[f64; 4]; 4],
     /// Minimum valid depth z, metres (0 in the passive-IR mode).
@@ -283,21 +210,14 @@ pub const DEPTH_UNIT: &str = "millimetres of z along the depth optical axis, 0 =
 impl DeviceCalibration {
     /// The `calibration.json` record.
     pub fn to_record(&self) -> CalibrationRecord {
-        let m: Matrix4<f64> = self.color_from_depth.to_homogeneous();
-        let mut rows = [[0.0; 4]; 4];
-        for (r, row) in rows.iter_mut().enumerate() {
-            for (c, v) in row.iter_mut().enumerate() {
-                *v = m[(r, c)];
-            }
-        }
         CalibrationRecord {
             format: CALIBRATION_FORMAT.to_string(),
             depth_mode: self.depth_mode.name().to_string(),
             color_resolution: self.color_resolution.name().to_string(),
             depth_unit: DEPTH_UNIT.to_string(),
-            depth_camera: LensRecord::from_lens(&self.depth_lens),
-            color_camera: LensRecord::from_lens(&self.color_lens),
-            color_from_depth_row_major_m: rows,
+            depth_camera: self.depth_lens,
+            color_camera: self.color_lens,
+            color_from_depth_row_major_m: interchange::rows_from_isometry(&self.color_from_depth),
             min_range_m: self.min_range_m,
             max_range_m: self.max_range_m,
         }
@@ -320,7 +240,7 @@ impl DeviceCalibration {
                 field: "color_resolution",
                 reason: format!("unknown colour resolution {} ({})", record.color_resolution, ColorResolution::NAMES),
             })?;
-        let color_size = [record.color_camera.width_px, record.color_camera.height_px];
+        let color_size = [record.color_camera.width, record.color_camera.height];
         if color_size != color_resolution.resolution_px() {
             let [w, h] = color_resolution.resolution_px();
             return Err(SensorError::InvalidParameter {
@@ -331,33 +251,22 @@ impl DeviceCalibration {
                 ),
             });
         }
-        let m = &record.color_from_depth_row_major_m;
-        let r = Matrix3::from_fn(|i, j| m[i][j]);
-        let orthonormality = (r.transpose() * r - Matrix3::identity()).norm();
-        if !(orthonormality < 1e-6) || !(r.determinant() > 0.0) || m[3] != [0.0, 0.0, 0.0, 1.0] {
-            return Err(SensorError::InvalidParameter {
-                field: "color_from_depth_row_major_m",
-                reason: "not a rigid transform".into(),
-            });
-        }
-        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-        let color_from_depth = Isometry3::from_parts(Translation3::new(m[0][3], m[1][3], m[2][3]), rotation);
+        let color_from_depth = interchange::isometry_from_rows(
+            &record.color_from_depth_row_major_m,
+            1e-6,
+            interchange::RotationFit::AsWritten,
+        )
+        .map_err(|reason| SensorError::InvalidParameter { field: "color_from_depth_row_major_m", reason })?;
         let calibration = Self {
             depth_mode,
-            depth_lens: record.depth_camera.to_lens(),
+            depth_lens: record.depth_camera,
             color_resolution,
-            color_lens: record.color_camera.to_lens(),
+            color_lens: record.color_camera,
             color_from_depth,
             min_range_m: record.min_range_m,
             max_range_m: record.max_range_m,
             device_seed: None,
         };
-        if !isometry_is_finite(&calibration.color_from_depth) {
-            return Err(SensorError::InvalidParameter {
-                field: "color_from_depth_row_major_m",
-                reason: "non-finite".into(),
-            });
-        }
         calibration.validate()?;
         Ok(calibration)
     }

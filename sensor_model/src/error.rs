@@ -89,12 +89,8 @@ pub enum SensorError {
     },
 }
 
-impl SensorError {
-    /// A write error of [`scenes::export`]: its I/O error as ours (naming the file), anything else wrapped.
-    pub(crate) fn from_write(e: scenes::SceneError) -> Self {
-        match e {
-            scenes::SceneError::Io { path, error } => SensorError::Io { path, error },
-            source => SensorError::Scene { source },
-        }
+impl From<interchange::AtomicWriteError> for SensorError {
+    fn from(e: interchange::AtomicWriteError) -> Self {
+        SensorError::Io { path: e.path, error: e.error }
     }
 }

@@ -11,12 +11,12 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::color_resolution::ColorResolution;
 use crate::error::SensorError;
-use crate::lens::RationalLens;
 use crate::noise::{stream_id, CounterRng};
 use crate::reference::{
     DepthMode, NormalisedIntrinsics, COLOR_FROM_DEPTH_ROTATION_X_RAD, COLOR_FROM_DEPTH_TRANSLATION_M,
     REFERENCE_COLOR_INTRINSICS, REFERENCE_DEPTH_INTRINSICS,
 };
+use interchange::RationalLens;
 
 /// Depth focal lengths fx, fy of real devices in NFOV unbinned (1024² calibration), pixels \[dev\].
 pub const DEPTH_FOCAL_RANGE_PX: [f64; 2] = [504.0, 505.0];

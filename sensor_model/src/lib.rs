@@ -1,6 +1,6 @@
 //! Azure Kinect DK camera models and time-of-flight depth + colour rendering for lychee-sim.
 //!
-//! - [`lens`]: the rational (Brown–Conrady, OpenCV order) lens model with analytic unprojection.
+//! - the lens model is [`interchange::RationalLens`] (re-exported here), shared with the robot stack.
 //! - [`camera`]: depth modes (and passive IR), per-mode intrinsics from a device calibration, the depth → colour
 //!   extrinsics, and [`PosedCamera`] (a [`scenes::Viewpoint`]).
 //! - [`color_resolution`]: the colour camera's resolutions and their crop-and-scale rule.
@@ -38,7 +38,6 @@ pub mod color;
 pub mod color_resolution;
 pub mod error;
 pub mod factory_calibration;
-pub mod lens;
 pub mod mask;
 pub mod noise;
 pub mod ray;
@@ -49,11 +48,11 @@ pub mod systematic_bias;
 pub mod tof;
 
 pub use camera::PosedCamera;
-pub use capture::{write_rgb_png, CalibrationRecord, Capture, LensRecord};
+pub use capture::{write_rgb_png, CalibrationRecord, Capture};
 pub use color_resolution::ColorResolution;
 pub use error::SensorError;
 pub use factory_calibration::{DeviceCalibration, FactoryCalibration};
-pub use lens::RationalLens;
+pub use interchange::RationalLens;
 pub use mask::IlluminationMask;
 pub use noise::CounterRng;
 pub use ray::caster::{RayCaster, RaycastBackend};

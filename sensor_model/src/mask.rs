@@ -17,8 +17,8 @@
 //! square image
 //! (an approximation of the real circular mask).
 
-use crate::lens::RationalLens;
 use crate::reference::DepthMode;
+use interchange::RationalLens;
 
 /// Hexagon vertices as fractions of `(W, H)` in pixel-edge coordinates, clockwise on screen (y down).
 pub const NFOV_HEXAGON_VERTICES_FRAC: [[f64; 2]; 6] =

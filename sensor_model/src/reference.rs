@@ -8,7 +8,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::lens::RationalLens;
+use interchange::RationalLens;
 
 /// A depth-camera mode of the Azure Kinect DK: the four depth modes and the passive-IR mode.
 ///

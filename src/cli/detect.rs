@@ -43,7 +43,7 @@ pub fn run(args: Args) -> Result<()> {
     let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
     let mut bytes = Vec::new();
     detector::write_detections_json(&dets, &mut bytes)?;
-    scenes::export::write_atomic(&out, &bytes)?;
+    interchange::write_atomic(&out, &bytes)?;
     println!("{} detections ({:?} frame) → {}", dets.len(), frame, out.display());
     Ok(())
 }

@@ -36,7 +36,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(path) = json {
         let mut bytes = serde_json::to_vec_pretty(&stats)?;
         bytes.push(b'\n');
-        scenes::export::write_atomic(&path, &bytes)?;
+        interchange::write_atomic(&path, &bytes)?;
     }
     Ok(())
 }

@@ -120,7 +120,7 @@ pub fn merge(root: &Path) -> Result<MergeSummary> {
         if let Some(p) = path.parent() {
             std::fs::create_dir_all(p).with_context(|| format!("cannot create folder {}", p.display()))?;
         }
-        scenes::export::write_atomic(&path, bytes)?;
+        interchange::write_atomic(&path, bytes)?;
         files.insert(rel.to_string(), sha256_hex(bytes));
         Ok(())
     };
@@ -152,7 +152,7 @@ pub fn merge(root: &Path) -> Result<MergeSummary> {
     };
     let mut bytes = serde_json::to_vec_pretty(&manifest).context("manifest.json")?;
     bytes.push(b'\n');
-    scenes::export::write_atomic(&root.join("manifest.json"), &bytes)?;
+    interchange::write_atomic(&root.join("manifest.json"), &bytes)?;
     Ok(MergeSummary {
         scenes: first.count,
         shards: n,

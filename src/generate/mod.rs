@@ -41,11 +41,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use scenes::OcclusionLevel;
-use sim::calibration::CalibrationReport;
 
 use crate::evaluate::{build_scene, calibrate, prepare_output_dir, RunContext};
 use crate::frames::capture_frame;
-use crate::scene_export::row_major;
 use manifest::{
     sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations,
 };
@@ -209,7 +207,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     if !todo.is_empty() {
         let calibrations = calibrate(ctx, opts.run_seed, opts.progress)?;
         scenes_start = Instant::now();
-        let estimates: Vec<Isometry3<f64>> = calibrations.iter().map(CalibrationReport::flange_from_depth).collect();
+        let estimates = crate::evaluate::hand_eye_estimates(&calibrations)?;
         if estimates.is_empty() {
             bail!("the scenario runs no hand-eye calibration");
         }
@@ -277,7 +275,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     create_parent(&path)?;
     let mut bytes = serde_json::to_vec_pretty(&shard_manifest).context("shard manifest")?;
     bytes.push(b'\n');
-    scenes::export::write_atomic(&path, &bytes)?;
+    interchange::write_atomic(&path, &bytes)?;
 
     let merged = opts.shard.count == 1;
     let disk = if merged { Some(merge::merge(root)?.disk) } else { None };
@@ -298,7 +296,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     } else {
         root.join(format!("shards/{}.timing.json", opts.shard.file_stem()))
     };
-    scenes::export::write_atomic(&timing, &serde_json::to_vec_pretty(&summary).context("timing.json")?)?;
+    interchange::write_atomic(&timing, &serde_json::to_vec_pretty(&summary).context("timing.json")?)?;
     Ok(summary)
 }
 
@@ -319,7 +317,7 @@ impl FileSet<'_> {
     fn put(&mut self, rel: String, bytes: &[u8]) -> Result<()> {
         let path = self.root.join(&rel);
         create_parent(&path)?;
-        scenes::export::write_atomic(&path, bytes)?;
+        interchange::write_atomic(&path, bytes)?;
         self.files.insert(rel, sha256_hex(bytes));
         Ok(())
     }
@@ -337,7 +335,7 @@ impl FileSet<'_> {
             // rename() leaves both names when they already were links to one file.
             let _ = std::fs::remove_file(&tmp);
         } else {
-            scenes::export::write_atomic(&path, bytes)?;
+            interchange::write_atomic(&path, bytes)?;
         }
         self.files.insert(rel, sha);
         Ok(())
@@ -476,12 +474,14 @@ fn write_scene(
                 time_s: c.time_s,
                 joints_true_rad: pose.joints_rad,
                 joints_measured_rad: c.joints_measured_rad,
-                base_from_flange_true: row_major(&ctx.arm.forward_kinematics(&pose.joints_rad)),
-                base_from_flange: row_major(&c.base_from_flange_measured),
-                base_from_depth_true: row_major(&cap.base_from_depth),
-                base_from_depth: row_major(&(c.base_from_flange_measured * episode.flange_from_depth_estimate)),
-                flange_from_depth_estimate: row_major(&episode.flange_from_depth_estimate),
-                base_from_color_true: row_major(&camera.base_from_color()),
+                base_from_flange_true: interchange::rows_from_isometry(&ctx.arm.forward_kinematics(&pose.joints_rad)),
+                base_from_flange: interchange::rows_from_isometry(&c.base_from_flange_measured),
+                base_from_depth_true: interchange::rows_from_isometry(&cap.base_from_depth),
+                base_from_depth: interchange::rows_from_isometry(
+                    &(c.base_from_flange_measured * episode.flange_from_depth_estimate),
+                ),
+                flange_from_depth_estimate: interchange::rows_from_isometry(&episode.flange_from_depth_estimate),
+                base_from_color_true: interchange::rows_from_isometry(&camera.base_from_color()),
             },
         )?;
         let kps = keypoints::view_keypoints(&scene.mesh, &raycaster, &camera, &scene.targets, box_size);
@@ -547,6 +547,6 @@ fn write_scene(
         views,
         files: files.files,
     };
-    scenes::export::write_atomic(&dir.join("scene.json"), &record.to_bytes()?)?;
+    interchange::write_atomic(&dir.join("scene.json"), &record.to_bytes()?)?;
     Ok(record)
 }

@@ -209,7 +209,7 @@ fn write_results(opts: &AblateOptions, results: &[AblationResult]) -> Result<()>
         "scenes": { "train": opts.base.train_scenes, "val": opts.base.val_scenes, "test": opts.test_scenes },
         "rows": results,
     });
-    scenes::export::write_atomic(&out.join("ablation.json"), (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
+    interchange::write_atomic(&out.join("ablation.json"), (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
     let md = format!(
         "# Ablation (Table 2 analogue)\n\n{} training, {} validation, {} test scenes; {} epochs; base config widths {:?}.\n\n{}",
         opts.base.train_scenes,
@@ -219,6 +219,6 @@ fn write_results(opts: &AblateOptions, results: &[AblationResult]) -> Result<()>
         opts.base.model.channels,
         table(results)
     );
-    scenes::export::write_atomic(&out.join("ablation.md"), md.as_bytes())?;
+    interchange::write_atomic(&out.join("ablation.md"), md.as_bytes())?;
     Ok(())
 }

@@ -373,7 +373,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
             state.best_epoch = epoch + 1;
             save_weights(model, &best_path, false)?;
             let settings = DetectorSettings { inference: inference.clone(), min_score: rec.val_threshold };
-            scenes::export::write_atomic(
+            interchange::write_atomic(
                 &DetectorSettings::path(&best_path),
                 (serde_json::to_string_pretty(&settings)? + "\n").as_bytes(),
             )?;
@@ -398,7 +398,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
             weights_sha256: sum(&last).with_context(|| format!("cannot read back {}", last.display()))?,
             optimizer_sha256: sum(&last_opt).with_context(|| format!("cannot read back {}", last_opt.display()))?,
         });
-        scenes::export::write_atomic(&state_path, (serde_json::to_string_pretty(&state)? + "\n").as_bytes())?;
+        interchange::write_atomic(&state_path, (serde_json::to_string_pretty(&state)? + "\n").as_bytes())?;
         fault_point(epoch + 1, "state");
         write_history(&opts.out, &state)?;
     }
@@ -408,13 +408,13 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
 }
 
 fn write_history(out: &Path, state: &TrainState) -> Result<()> {
-    scenes::export::write_atomic(
+    interchange::write_atomic(
         &out.join("history.json"),
         (serde_json::to_string_pretty(&state.history)? + "\n").as_bytes(),
     )?;
     let svg = curve::training_curve_svg(&state.history, state.best_epoch)?;
-    scenes::export::write_atomic(&out.join("training_curve.svg"), svg.as_bytes())?;
+    interchange::write_atomic(&out.join("training_curve.svg"), svg.as_bytes())?;
     let png = curve::training_curve_png(&state.history, state.best_epoch)?;
-    scenes::export::write_atomic(&out.join("training_curve.png"), &png)?;
+    interchange::write_atomic(&out.join("training_curve.png"), &png)?;
     Ok(())
 }

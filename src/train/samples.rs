@@ -170,8 +170,7 @@ pub fn load_or_generate(
         anyhow::bail!("the scenario requests no occlusion levels");
     }
     // The hand-eye estimates eval would use, cached between runs.
-    let estimates: Vec<nalgebra::Isometry3<f64>> =
-        calibrate(ctx, run_seed, false)?.iter().map(sim::calibration::CalibrationReport::flange_from_depth).collect();
+    let estimates = crate::evaluate::hand_eye_estimates(&calibrate(ctx, run_seed, false)?)?;
     let thresholds = &ctx.scenario.scene.occlusion;
     (0..count)
         .into_par_iter()
@@ -205,13 +204,13 @@ pub fn load_or_generate(
             let write = |cloud: &PointCloud, path: &Path| -> Result<()> {
                 let mut bytes = Vec::new();
                 detector::write_ply_to(cloud, &mut bytes, PlyFormat::BinaryLittleEndian)?;
-                Ok(scenes::export::write_atomic(path, &bytes)?)
+                Ok(interchange::write_atomic(path, &bytes)?)
             };
             write(&captured.out.cloud_in_base, &ply)?;
             if input == CloudInput::Stitched {
                 write(&captured.out.stitched_in_base, &paths(dir, split, index, input).0)?;
             }
-            scenes::export::write_atomic(&json, (serde_json::to_string_pretty(&record)? + "\n").as_bytes())?;
+            interchange::write_atomic(&json, (serde_json::to_string_pretty(&record)? + "\n").as_bytes())?;
             on_scene();
             let cloud = match input {
                 CloudInput::Voxelised => captured.out.cloud_in_base,
@@ -330,7 +329,8 @@ mod tests {
         assert_eq!(from_set.len(), 1);
 
         // The same scene through the in-process path: generate's seed, level and hand-eye estimate.
-        let x_hat = calibrate(&ctx, run_seed, false).expect("calibrate")[0].flange_from_depth();
+        let x_hat =
+            calibrate(&ctx, run_seed, false).expect("calibrate")[0].flange_from_depth().expect("a rigid transform");
         let level = scene_level(&ctx.scenario.requested_levels(), 0).expect("level");
         let captured = capture_scene(&ctx, scene_seed(run_seed, 0), level, &x_hat).expect("capture");
         let (a, b) = (&from_set[0].cloud, &captured.out.cloud_in_base);

@@ -15,7 +15,7 @@ use super::config::Fcaf3dConfig;
 use super::model::Fcaf3d;
 use super::optim::AdamW;
 use crate::error::DetectorError;
-use crate::io::atomic_file::write_atomic;
+use interchange::write_atomic_with as write_atomic;
 
 /// The config file beside a weights file: same stem, `.json`.
 #[must_use]

@@ -21,13 +21,13 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use image::{DynamicImage, ImageReader};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use serde_json::{Map, Value};
 
 use crate::capture::CaptureFrame;
 use crate::error::DetectorError;
-use crate::lens::RationalLens;
 use crate::point_cloud::PointCloud;
+use interchange::RationalLens;
 
 /// `calibration.json`'s `format` tag.
 pub const CALIBRATION_FORMAT: &str = "lychee-sim-calibration-v1";
@@ -178,61 +178,12 @@ fn parse_json(text: &str, path: &Path) -> Result<Value, DetectorError> {
     serde_json::from_str(text).map_err(|e| json_error(path, "(document)", e.to_string()))
 }
 
-/// A rigid transform from a row-major 4×4 matrix: the rotation block orthonormal within `tolerance`
-/// (then snapped to the nearest rotation), determinant positive, last row exactly `[0, 0, 0, 1]`.
-fn isometry_from_rows(m: &[[f64; 4]; 4], tolerance: f64) -> Result<Isometry3<f64>, String> {
-    let r = Matrix3::from_fn(|i, j| m[i][j]);
-    let orthonormality = (r.transpose() * r - Matrix3::identity()).norm();
-    let is_rotation = orthonormality < tolerance && r.determinant() > 0.0;
-    if !is_rotation {
-        return Err(format!(
-            "the rotation block is not a rotation (|RᵀR − I| = {orthonormality:.3e}, det = {:.6})",
-            r.determinant()
-        ));
-    }
-    if m[3] != [0.0, 0.0, 0.0, 1.0] {
-        return Err(format!("the last row must be [0, 0, 0, 1], found {:?}", m[3]));
-    }
-    let rotation = Rotation3::from_matrix_eps(&r, 1e-15, 100, Rotation3::identity());
-    Ok(Isometry3::from_parts(
-        Translation3::new(m[0][3], m[1][3], m[2][3]),
-        UnitQuaternion::from_rotation_matrix(&rotation),
-    ))
-}
-
 /// Reads one lens record (`depth_camera` or `color_camera`).
 fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, DetectorError> {
-    const KEYS: [&str; 15] = [
-        "width_px",
-        "height_px",
-        "fx_px",
-        "fy_px",
-        "cx_px",
-        "cy_px",
-        "k1",
-        "k2",
-        "k3",
-        "k4",
-        "k5",
-        "k6",
-        "p1",
-        "p2",
-        "max_radius_normalised",
-    ];
-    lens.deny_unknown(&KEYS)?;
-    let out = RationalLens {
-        width: lens.u32("width_px")?,
-        height: lens.u32("height_px")?,
-        fx: lens.f64("fx_px")?,
-        fy: lens.f64("fy_px")?,
-        cx: lens.f64("cx_px")?,
-        cy: lens.f64("cy_px")?,
-        k: [lens.f64("k1")?, lens.f64("k2")?, lens.f64("k3")?, lens.f64("k4")?, lens.f64("k5")?, lens.f64("k6")?],
-        p1: lens.f64("p1")?,
-        p2: lens.f64("p2")?,
-        max_radius: lens.f64("max_radius_normalised")?,
-    };
-    out.validate(name).map_err(|e| json_error(lens.file, &lens.prefix, e.to_string()))?;
+    let keys = &interchange::lens_keys::CALIBRATION_JSON;
+    lens.deny_unknown(&keys.keys())?;
+    let out = keys.read(|k| lens.f64(k), |k| lens.u32(k), |k| lens.numbers::<6>(k, lens.get(k)?))?;
+    crate::error::check_lens(&out, name).map_err(|e| json_error(lens.file, &lens.prefix, e.to_string()))?;
     Ok(out)
 }
 
@@ -292,8 +243,12 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibrat
     let depth_lens = read_lens(&root.object("depth_camera")?, "depth_lens")?;
     let color_lens = read_lens(&root.object("color_camera")?, "color_lens")?;
     let key = "color_from_depth_row_major_m";
-    let color_from_depth = isometry_from_rows(&root.rows4(key)?, CALIBRATION_ROTATION_TOLERANCE)
-        .map_err(|reason| root.fail(key, reason))?;
+    let color_from_depth = interchange::isometry_from_rows(
+        &root.rows4(key)?,
+        CALIBRATION_ROTATION_TOLERANCE,
+        interchange::RotationFit::Nearest,
+    )
+    .map_err(|reason| root.fail(key, reason))?;
     let min_range_m = root.f64("min_range_m")?;
     let max_range_m = root.f64("max_range_m")?;
     if min_range_m < 0.0 {
@@ -324,7 +279,7 @@ pub fn read_flange_pose(path: &Path) -> Result<Option<Isometry3<f64>>, DetectorE
     let root = JsonObject::new(path, String::new(), &doc)?;
     root.deny_unknown(&["base_from_flange"])?;
     let rows = root.rows4("base_from_flange")?;
-    isometry_from_rows(&rows, FLANGE_ROTATION_TOLERANCE)
+    interchange::isometry_from_rows(&rows, FLANGE_ROTATION_TOLERANCE, interchange::RotationFit::Nearest)
         .map(Some)
         .map_err(|reason| root.fail("base_from_flange", reason))
 }
@@ -343,7 +298,7 @@ pub fn flange_pose_json(base_from_flange: &Isometry3<f64>) -> Result<Vec<u8>, De
 /// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
 pub fn write_flange_pose(path: &Path, base_from_flange: &Isometry3<f64>) -> Result<(), DetectorError> {
     let bytes = flange_pose_json(base_from_flange)?;
-    crate::io::atomic_file::write_atomic(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
+    interchange::write_atomic_with(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
 }
 
 /// Decodes an image file (format from its content).
@@ -449,8 +404,8 @@ pub fn parse_open3d_intrinsic(text: &str, path: &Path) -> Result<RationalLens, D
         return Err(intrinsic
             .fail(key, format!("must be column-major [fx,0,0, 0,fy,0, cx,cy,1] without skew, found {m:?}{hint}")));
     }
-    let lens = RationalLens::pinhole(width, height, m[0], m[4], m[6], m[7]);
-    lens.validate("open3d_intrinsic").map_err(|e| intrinsic.fail(key, e.to_string()))?;
+    let lens = RationalLens::pinhole(width, height, m[0], m[4], m[6], m[7], f64::INFINITY);
+    crate::error::check_lens(&lens, "open3d_intrinsic").map_err(|e| intrinsic.fail(key, e.to_string()))?;
     Ok(lens)
 }
 
@@ -705,8 +660,10 @@ mod tests {
         let dir = temp_dir("flange");
         let path = dir.join(FLANGE_POSE_FILE);
         assert_eq!(read_flange_pose(&path).expect("absent is fine"), None);
-        let pose =
-            Isometry3::from_parts(Translation3::new(0.4, -0.1, 0.9), UnitQuaternion::from_euler_angles(0.3, -1.2, 2.5));
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.4, -0.1, 0.9),
+            nalgebra::UnitQuaternion::from_euler_angles(0.3, -1.2, 2.5),
+        );
         write_flange_pose(&path, &pose).expect("write");
         let back = read_flange_pose(&path).expect("read").expect("present");
         assert!((back.translation.vector - pose.translation.vector).norm() < 1e-15);

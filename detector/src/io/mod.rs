@@ -1,6 +1,5 @@
 //! What the stack reads and writes: PLY point clouds, capture folders (ours and Open3D's), and the atomic
 //! file writes both use.
 
-pub(crate) mod atomic_file;
 pub mod capture_folder;
 pub mod ply;

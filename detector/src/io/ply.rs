@@ -16,11 +16,11 @@ use std::path::Path;
 
 use glam::Vec3;
 
+use interchange::ply::{Element, Encoding, Header, PropertyKind, ScalarType};
+
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
 
-/// The largest header accepted, in bytes (real headers are a few hundred bytes).
-const MAX_HEADER_BYTES: usize = 1 << 20;
 /// Points encoded per write call.
 const WRITE_CHUNK_POINTS: usize = 8192;
 
@@ -31,137 +31,6 @@ pub enum PlyFormat {
     BinaryLittleEndian,
     /// `format ascii 1.0`: one line a point, floats in Rust's shortest round-trip form.
     Ascii,
-}
-
-/// The encoding a file declares.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Encoding {
-    Ascii,
-    BinaryLittleEndian,
-    BinaryBigEndian,
-}
-
-/// A PLY scalar type.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum ScalarType {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
-}
-
-impl ScalarType {
-    fn parse(name: &str) -> Option<Self> {
-        Some(match name {
-            "char" | "int8" => Self::I8,
-            "uchar" | "uint8" => Self::U8,
-            "short" | "int16" => Self::I16,
-            "ushort" | "uint16" => Self::U16,
-            "int" | "int32" => Self::I32,
-            "uint" | "uint32" => Self::U32,
-            "float" | "float32" => Self::F32,
-            "double" | "float64" => Self::F64,
-            _ => return None,
-        })
-    }
-
-    fn size(self) -> usize {
-        match self {
-            Self::I8 | Self::U8 => 1,
-            Self::I16 | Self::U16 => 2,
-            Self::I32 | Self::U32 | Self::F32 => 4,
-            Self::F64 => 8,
-        }
-    }
-
-    /// The PLY name, for errors.
-    fn name(self) -> &'static str {
-        match self {
-            Self::I8 => "char",
-            Self::U8 => "uchar",
-            Self::I16 => "short",
-            Self::U16 => "ushort",
-            Self::I32 => "int",
-            Self::U32 => "uint",
-            Self::F32 => "float",
-            Self::F64 => "double",
-        }
-    }
-
-    fn is_integer(self) -> bool {
-        !matches!(self, Self::F32 | Self::F64)
-    }
-
-    /// The type's range, for checking ASCII integers.
-    fn integer_range(self) -> (f64, f64) {
-        match self {
-            Self::I8 => (-128.0, 127.0),
-            Self::U8 => (0.0, 255.0),
-            Self::I16 => (-32768.0, 32767.0),
-            Self::U16 => (0.0, 65535.0),
-            Self::I32 => (f64::from(i32::MIN), f64::from(i32::MAX)),
-            Self::U32 => (0.0, f64::from(u32::MAX)),
-            Self::F32 | Self::F64 => (f64::NEG_INFINITY, f64::INFINITY),
-        }
-    }
-
-    /// Decodes one value from exactly `self.size()` bytes.
-    fn decode(self, b: &[u8], big_endian: bool) -> f64 {
-        macro_rules! get {
-            ($t:ty, $n:literal) => {{
-                let mut a = [0u8; $n];
-                a.copy_from_slice(&b[..$n]);
-                if big_endian {
-                    <$t>::from_be_bytes(a)
-                } else {
-                    <$t>::from_le_bytes(a)
-                }
-            }};
-        }
-        match self {
-            Self::I8 => f64::from(b[0] as i8),
-            Self::U8 => f64::from(b[0]),
-            Self::I16 => f64::from(get!(i16, 2)),
-            Self::U16 => f64::from(get!(u16, 2)),
-            Self::I32 => f64::from(get!(i32, 4)),
-            Self::U32 => f64::from(get!(u32, 4)),
-            Self::F32 => f64::from(get!(f32, 4)),
-            Self::F64 => get!(f64, 8),
-        }
-    }
-}
-
-#[derive(Clone, Copy, Debug)]
-enum PropertyKind {
-    Scalar(ScalarType),
-    List { count: ScalarType, item: ScalarType },
-}
-
-#[derive(Debug)]
-struct Property {
-    name: String,
-    kind: PropertyKind,
-}
-
-#[derive(Debug)]
-struct Element {
-    name: String,
-    count: usize,
-    properties: Vec<Property>,
-}
-
-impl Element {
-    /// Bytes a record takes in binary, when it has no list property.
-    fn fixed_record_size(&self) -> Option<usize> {
-        self.properties.iter().try_fold(0usize, |acc, p| match p.kind {
-            PropertyKind::Scalar(t) => acc.checked_add(t.size()),
-            PropertyKind::List { .. } => None,
-        })
-    }
 }
 
 /// Where a vertex property's value goes.
@@ -198,13 +67,6 @@ impl Slot {
             _ => Self::Skip,
         }
     }
-}
-
-struct Header {
-    encoding: Encoding,
-    elements: Vec<Element>,
-    /// Offset of the first data byte.
-    body_start: usize,
 }
 
 /// Reads a PLY point cloud from a file (see the module documentation for what is read).
@@ -271,88 +133,7 @@ impl Reader<'_> {
     }
 
     fn parse_header(&self, bytes: &[u8]) -> Result<Header, DetectorError> {
-        if !(bytes.starts_with(b"ply\n") || bytes.starts_with(b"ply\r\n")) {
-            return Err(self.error("not a PLY file (it does not start with a \"ply\" line)"));
-        }
-        let mut encoding = None;
-        let mut elements: Vec<Element> = Vec::new();
-        let mut pos = 0;
-        let mut line_number = 0;
-        loop {
-            let Some(len) = bytes[pos..].iter().position(|&b| b == b'\n') else {
-                return Err(self.error("the header has no end_header line"));
-            };
-            let raw = &bytes[pos..pos + len];
-            pos += len + 1;
-            line_number += 1;
-            if pos > MAX_HEADER_BYTES {
-                return Err(self.error(format!("no end_header within the first {MAX_HEADER_BYTES} bytes")));
-            }
-            let line = String::from_utf8_lossy(raw);
-            let mut words = line.split_whitespace();
-            let keyword = words.next().unwrap_or("");
-            let bad_line = || {
-                let shown: String = line.chars().take(80).collect();
-                self.error(format!("header line {line_number} is malformed: {shown:?}"))
-            };
-            match keyword {
-                "ply" if line_number == 1 => {}
-                "" | "comment" | "obj_info" => {}
-                "format" => {
-                    let kind = words.next().ok_or_else(bad_line)?;
-                    let version = words.next().ok_or_else(bad_line)?;
-                    encoding = Some(match kind {
-                        "ascii" => Encoding::Ascii,
-                        "binary_little_endian" => Encoding::BinaryLittleEndian,
-                        "binary_big_endian" => Encoding::BinaryBigEndian,
-                        other => return Err(self.error(format!("unsupported format {other:?}"))),
-                    });
-                    if version != "1.0" {
-                        return Err(self.error(format!("unsupported format version {version:?}")));
-                    }
-                }
-                "element" => {
-                    let name = words.next().ok_or_else(bad_line)?;
-                    let count = words.next().ok_or_else(bad_line)?;
-                    let count: usize = count
-                        .parse()
-                        .map_err(|_| self.error(format!("element {name} has an invalid count {count:?}")))?;
-                    elements.push(Element { name: name.to_string(), count, properties: Vec::new() });
-                }
-                "property" => {
-                    let Some(element) = elements.last_mut() else {
-                        return Err(self.error(format!("header line {line_number}: property before any element")));
-                    };
-                    let first = words.next().ok_or_else(bad_line)?;
-                    let scalar = |name: &str| {
-                        ScalarType::parse(name)
-                            .ok_or_else(|| self.error(format!("unsupported type {name:?} in element {}", element.name)))
-                    };
-                    let kind = if first == "list" {
-                        let count = scalar(words.next().ok_or_else(bad_line)?)?;
-                        let item = scalar(words.next().ok_or_else(bad_line)?)?;
-                        if !count.is_integer() {
-                            return Err(self.error(format!(
-                                "list count type of element {} must be an integer type",
-                                element.name
-                            )));
-                        }
-                        PropertyKind::List { count, item }
-                    } else {
-                        PropertyKind::Scalar(scalar(first)?)
-                    };
-                    let name = words.next().ok_or_else(bad_line)?.to_string();
-                    if element.properties.iter().any(|p| p.name == name) {
-                        return Err(self.error(format!("element {} has property {name} twice", element.name)));
-                    }
-                    element.properties.push(Property { name, kind });
-                }
-                "end_header" => break,
-                _ => return Err(bad_line()),
-            }
-        }
-        let encoding = encoding.ok_or_else(|| self.error("the header has no format line"))?;
-        Ok(Header { encoding, elements, body_start: pos })
+        interchange::ply::parse_header(bytes).map_err(|reason| self.error(reason))
     }
 
     fn vertex_element(&self, header: &Header) -> Result<usize, DetectorError> {
@@ -664,7 +445,7 @@ fn color_channel(t: ScalarType, v: f64) -> u8 {
     scaled.round().clamp(0.0, 255.0) as u8
 }
 
-/// Writes `cloud` to `path` as PLY, atomically: into `path` + `.tmp` in the same folder, then renamed over
+/// Writes `cloud` to `path` as PLY, atomically: into `NAME.EXT.partial` in the same folder, then renamed over
 /// `path`, so a failure never leaves a half-written file under `path`.
 ///
 /// Errors when the cloud is inconsistent ([`PointCloud::validate`]: array lengths, non-finite positions),
@@ -672,7 +453,7 @@ fn color_channel(t: ScalarType, v: f64) -> u8 {
 pub fn write_ply(cloud: &PointCloud, path: &Path, format: PlyFormat) -> Result<(), DetectorError> {
     let io = |p: &Path, source| DetectorError::Io { path: p.display().to_string(), error: source };
     check_writable(cloud, &path.display().to_string())?;
-    crate::io::atomic_file::write_atomic(path, |tmp| {
+    interchange::write_atomic_with(path, |tmp| {
         let file = File::create(tmp).map_err(|e| io(tmp, e))?;
         let mut w = BufWriter::new(file);
         write_records(cloud, &mut w, format).map_err(|e| io(tmp, e))?;

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::lens::RationalLens;
+use interchange::RationalLens;
 
 /// Ray-direction tables kept (one per lens seen recently: a run uses one depth and one colour lens).
 const RAY_TABLE_CACHE_LEN: usize = 8;

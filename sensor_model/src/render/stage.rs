@@ -20,7 +20,6 @@ use scenes::{Material, RayHit, SceneMesh};
 
 use crate::capture::NO_INSTANCE;
 use crate::color::{shade_linear, srgb_to_linear, SHADOW_RAY_LENGTH_M, SHADOW_RAY_OFFSET_M, SKY_SRGB};
-use crate::lens::RationalLens;
 use crate::noise::{stream_id, CounterRng};
 use crate::ray::caster::{tile_order, RayCaster, PACKET_TILE};
 use crate::ray::table::camera_ray;
@@ -28,6 +27,7 @@ use crate::render::multipath::IndirectField;
 use crate::sample::{Primary, SubSample, SurfacePoint};
 use crate::systematic_bias::normalised_image_uv;
 use crate::tof::{Ambient, NoiseConfig, TofModel};
+use interchange::RationalLens;
 
 /// Sub-rays per axis of a supersampled edge pixel (3×3 = 9; odd, so the centre sub-ray is the primary ray and
 /// only 8 new rays are cast).

@@ -72,13 +72,13 @@ use crate::capture::{Capture, NO_INSTANCE};
 use crate::color::SHADOW_RAY_LENGTH_M;
 use crate::error::SensorError;
 use crate::factory_calibration::isometry_is_finite;
-use crate::lens::RationalLens;
 use crate::ray::table::RayTableCache;
 use crate::render::passive_ir;
 use crate::render::raycast_renderer::{check_mesh_labels, check_render_inputs, Renderer};
 use crate::render::stage::{self, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::sample::Primary;
 use crate::tof::{NoiseConfig, TofModel};
+use interchange::RationalLens;
 
 /// Raster focal length as a multiple of the lens's central focal length. 2 keeps triangles down to about half
 /// a lens pixel in the visibility buffer (thin stalks at range), at 4× the raster's fill.

@@ -6,7 +6,7 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use super::zhang::nearest_rotation;
+use interchange::nearest_rotation;
 
 /// The chordal L2 mean of rotations: the rotation nearest (Frobenius) to their arithmetic mean,
 /// `U·diag(1, 1, det(UVᵀ))·Vᵀ` from the SVD of `Σ R_i / N` (what scipy's `Rotation.mean` computes; the

@@ -32,7 +32,7 @@
 //! use sim::calibration::{run_calibration, CalibrationConfig};
 //! let report = run_calibration(&Arm::aubo_i5(), &CalibrationConfig::default(), 1)?;
 //! report.write_report(std::path::Path::new("out/calibrate"))?; // → out/calibrate/handeye_report.json
-//! let flange_from_depth = report.flange_from_depth(); // X̂, what the pipeline gets
+//! let flange_from_depth = report.flange_from_depth()?; // X̂, what the pipeline gets
 //! # let _ = flange_from_depth;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -50,13 +50,14 @@ pub mod zhang;
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use interchange::{isometry_from_rows, rows_from_isometry, RotationFit};
 use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, RaycastRenderer};
 
 use crate::arm::{Arm, IkOptions};
@@ -322,10 +323,12 @@ pub struct IntrinsicsReport {
     /// Distortion coefficients estimated (a subset of the rational model; the rest held at 0).
     pub distortion_model: String,
     /// The estimate.
-    pub estimated: LensParameters,
+    #[serde(with = "interchange::lens_keys::intrinsics")]
+    pub estimated: RationalLens,
     /// The truth (the rational model the renderer uses).
     #[serde(rename = "true")]
-    pub truth: LensParameters,
+    #[serde(with = "interchange::lens_keys::intrinsics")]
+    pub truth: RationalLens,
     /// Estimate minus truth of fx, px.
     pub fx_error_px: f64,
     /// Estimate minus truth of fy, px.
@@ -338,31 +341,6 @@ pub struct IntrinsicsReport {
     pub fx_error_percent: f64,
     /// |fy error| / fy, percent.
     pub fy_error_percent: f64,
-}
-
-/// A lens's parameters (rational model, OpenCV order).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LensParameters {
-    /// Focal length x, px.
-    pub fx: f64,
-    /// Focal length y, px.
-    pub fy: f64,
-    /// Principal point x, px.
-    pub cx: f64,
-    /// Principal point y, px.
-    pub cy: f64,
-    /// Radial k1..k6.
-    pub k: [f64; 6],
-    /// Tangential p1.
-    pub p1: f64,
-    /// Tangential p2.
-    pub p2: f64,
-}
-
-impl From<&RationalLens> for LensParameters {
-    fn from(l: &RationalLens) -> Self {
-        Self { fx: l.fx, fy: l.fy, cx: l.cx, cy: l.cy, k: l.k, p1: l.p1, p2: l.p2 }
-    }
 }
 
 /// The classic solver's result.
@@ -388,10 +366,10 @@ pub struct BoardPoseError {
 }
 
 impl CalibrationReport {
-    /// X̂ = `flange_from_depth` as an isometry (from [`Self::flange_from_depth_estimate`]).
-    #[must_use]
-    pub fn flange_from_depth(&self) -> Isometry3<f64> {
-        isometry_from_rows(&self.flange_from_depth_estimate)
+    /// X̂ = `flange_from_depth` as an isometry (from [`Self::flange_from_depth_estimate`]); the error says why
+    /// the rows (of a hand-edited report, say) are not a rigid transform.
+    pub fn flange_from_depth(&self) -> Result<Isometry3<f64>, String> {
+        isometry_from_rows(&self.flange_from_depth_estimate, 1e-6, RotationFit::Nearest)
     }
 
     /// Writes the report as pretty JSON to `dir/handeye_report.json` (creating `dir`), atomically. Returns
@@ -417,7 +395,7 @@ impl CalibrationReport {
     pub fn write_report_to(&self, path: &Path) -> Result<(), CalibrationError> {
         let fail = |reason: String| CalibrationError::Report { path: path.to_path_buf(), reason };
         let bytes = self.report_json().map_err(|e| fail(e.to_string()))?;
-        scenes::export::write_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
+        interchange::write_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
     }
 
     /// The report file's bytes: pretty JSON and a final newline (what [`Self::write_report_to`] writes).
@@ -436,24 +414,6 @@ impl CalibrationReport {
         let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
         serde_json::from_str(&text).map_err(|e| fail(e.to_string()))
     }
-}
-
-/// A rigid transform as a 4×4 homogeneous matrix, row-major.
-#[must_use]
-pub fn rows_from_isometry(pose: &Isometry3<f64>) -> [[f64; 4]; 4] {
-    let m: Matrix4<f64> = pose.to_homogeneous();
-    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
-}
-
-/// The rigid transform of a row-major 4×4 matrix (its rotation block projected onto SO(3)).
-#[must_use]
-pub fn isometry_from_rows(rows: &[[f64; 4]; 4]) -> Isometry3<f64> {
-    let r = Matrix3::from_fn(|i, j| rows[i][j]);
-    let rotation = zhang::nearest_rotation(&r).unwrap_or_else(Rotation3::identity);
-    Isometry3::from_parts(
-        Translation3::new(rows[0][3], rows[1][3], rows[2][3]),
-        UnitQuaternion::from_rotation_matrix(&rotation),
-    )
 }
 
 /// One planned view: the true joints and the colour camera's true pose.
@@ -710,8 +670,8 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
         corner_error_max_px: max_err,
         intrinsics: IntrinsicsReport {
             distortion_model: format!("{} (subset of the rational model; k4..k6 = 0)", cfg.zhang.distortion.name()),
-            estimated: est_lens.into(),
-            truth: (&lens).into(),
+            estimated: *est_lens,
+            truth: lens,
             fx_error_px: est_lens.fx - lens.fx,
             fy_error_px: est_lens.fy - lens.fy,
             cx_error_px: est_lens.cx - lens.cx,
@@ -798,7 +758,7 @@ mod tests {
         assert_eq!(written, format!("{}\n", serde_json::to_string_pretty(&a).expect("json")));
         let back = CalibrationReport::read(&path).expect("reads");
         assert_eq!(back.views_used, a.views_used);
-        let x = back.flange_from_depth();
+        let x = back.flange_from_depth().expect("a rigid transform");
         assert!((rotation_error_rad(&x, &cfg.flange_from_depth_true).to_degrees() - a.rotation_error_deg).abs() < 1e-9);
         std::fs::remove_dir_all(&dir).ok();
     }

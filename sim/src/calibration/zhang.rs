@@ -16,7 +16,7 @@
 //! ([`DistortionModel`]). The Azure Kinect's colour lens is rational; over the part of the image a board
 //! covers, the polynomial subset reproduces it to a small fraction of a pixel.
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use sensor_model::RationalLens;
 
 use super::CalibrationError;
@@ -224,18 +224,8 @@ pub fn pose_from_homography(k: &Matrix3<f64>, h: &Matrix3<f64>) -> Option<Isomet
     let r2: Vector3<f64> = m.column(1) * lambda;
     let t: Vector3<f64> = m.column(2) * lambda;
     let q = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
-    let rotation = nearest_rotation(&q)?;
+    let rotation = interchange::nearest_rotation(&q)?;
     Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rotation)))
-}
-
-/// The rotation nearest to `m` in Frobenius norm: `U·diag(1, 1, det(UVᵀ))·Vᵀ` from the SVD of `m`.
-#[must_use]
-pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
-    let svd = m.svd(true, true);
-    let (u, v_t) = (svd.u?, svd.v_t?);
-    let d = (u * v_t).determinant();
-    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d.signum())) * v_t;
-    r.iter().all(|x| x.is_finite()).then(|| Rotation3::from_matrix_unchecked(r))
 }
 
 /// Intrinsic parameter vector ↔ lens, for a distortion model: `[fx, fy, cx, cy, k1, k2, (p1, p2), (k3)]`.

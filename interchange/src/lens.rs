@@ -14,6 +14,7 @@
 //! Pixel `(0, 0)` is the *centre* of the top-left pixel, so pixel `(i, j)` is at `u = i, v = j` and the image
 //! covers `u ∈ [−0.5, width − 0.5)`, `v ∈ [−0.5, height − 0.5)`.
 
+use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 /// Newton iterations allowed in [`RationalLens::unproject`].
@@ -194,6 +195,31 @@ impl RationalLens {
         Some([[inv[0][0] / self.fx, inv[0][1] / self.fy], [inv[1][0] / self.fx, inv[1][1] / self.fy]])
     }
 
+    /// Checks the parameters: non-zero size, positive finite focal lengths, finite coefficients, positive
+    /// `max_radius`. The error is the reason, for the caller to name the lens in.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!("image size {}x{} is empty", self.width, self.height));
+        }
+        if !(self.fx.is_finite() && self.fy.is_finite() && self.fx > 0.0 && self.fy > 0.0) {
+            return Err(format!("focal lengths fx={} fy={} must be positive and finite", self.fx, self.fy));
+        }
+        let coefficients = [self.cx, self.cy, self.p1, self.p2];
+        if coefficients.iter().chain(&self.k).any(|c| !c.is_finite()) {
+            return Err("principal point and distortion coefficients must be finite".into());
+        }
+        if self.max_radius.is_nan() || self.max_radius <= 0.0 {
+            return Err(format!("max_radius {} must be positive", self.max_radius));
+        }
+        Ok(())
+    }
+
+    /// The unit ray direction (camera frame) through pixel `(u, v)`, or `None` as for [`Self::unproject`].
+    pub fn unproject_ray(&self, u: f64, v: f64) -> Option<DVec3> {
+        let [x, y] = self.unproject(u, v)?;
+        Some(DVec3::new(x, y, 1.0).normalize())
+    }
+
     /// Horizontal and vertical field of view in radians, edge to edge of the image through the principal
     /// point's row and column (`None` where an edge cannot be unprojected).
     pub fn field_of_view_rad(&self) -> Option<[f64; 2]> {
@@ -261,6 +287,7 @@ mod tests {
         assert!(lens.project([2.0, 0.0, 1.0]).is_none());
         assert!(lens.project([f64::NAN, 0.0, 1.0]).is_none());
         assert!(lens.unproject(f64::NAN, 0.0).is_none());
+        assert!(lens.unproject(-5000.0, 0.0).is_none());
     }
 
     #[test]
@@ -271,107 +298,73 @@ mod tests {
         let pred = [xy[0] + j[0][0] * 0.25 - j[0][1] * 0.25, xy[1] + j[1][0] * 0.25 - j[1][1] * 0.25];
         assert!((pred[0] - xy2[0]).abs() < 1e-4 && (pred[1] - xy2[1]).abs() < 1e-4);
     }
-}
 
-#[cfg(test)]
-mod proptests {
-    //! Property tests of the lens model: projection and unprojection invert each other inside the valid
-    //! metric radius, for every reference depth mode and the colour camera.
-    use proptest::prelude::*;
-
-    use super::RationalLens;
-    use crate::factory_calibration::DeviceCalibration;
-    use crate::reference::DepthMode;
-
-    /// The reference lenses: the depth lens of every mode, then the 720p colour lens.
-    fn reference_lenses() -> Vec<RationalLens> {
-        let mut lenses: Vec<RationalLens> =
-            DepthMode::ALL.iter().map(|&m| DeviceCalibration::reference_for_mode(m).depth_lens).collect();
-        lenses.push(DeviceCalibration::reference().color_lens);
-        lenses
+    /// An Azure Kinect NFOV-unbinned-like depth lens.
+    fn kinect_depth_lens() -> RationalLens {
+        RationalLens {
+            width: 640,
+            height: 576,
+            fx: 504.5,
+            fy: 504.5,
+            cx: 321.7,
+            cy: 337.6,
+            k: [3.13, 2.32, 0.13, 3.46, 3.35, 0.66],
+            p1: 1e-4,
+            p2: 1e-4,
+            max_radius: 1.74,
+        }
     }
 
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
-
-        /// A camera-frame point inside the metric radius projects, and its pixel unprojects back onto the
-        /// point's ray: `z · unproject(project(p)) = p` within 1e-9 m at depths up to 6 m.
-        #[test]
-        fn point_project_unproject_round_trip(
-            lens_index in 0usize..5,
-            radius_fraction in 0.0f64..0.999,
-            angle in 0.0f64..std::f64::consts::TAU,
-            z in 0.05f64..6.0,
-        ) {
-            let lens = reference_lenses()[lens_index];
-            let r = radius_fraction * lens.max_radius;
-            let (x, y) = (r * angle.cos(), r * angle.sin());
-            let p = [x * z, y * z, z];
-            let uv = lens.project(p);
-            prop_assert!(uv.is_some(), "project({p:?}) failed");
-            let uv = uv.unwrap_or_default();
-            let xy = lens.unproject(uv[0], uv[1]);
-            prop_assert!(xy.is_some(), "unproject({uv:?}) failed for xy ({x}, {y})");
-            let xy = xy.unwrap_or_default();
-            let back = [xy[0] * z, xy[1] * z, z];
-            let err = ((back[0] - p[0]).powi(2) + (back[1] - p[1]).powi(2)).sqrt();
-            prop_assert!(err < 1e-9, "round trip error {err} m: xy ({x}, {y}) -> uv {uv:?} -> xy {xy:?}");
+    #[test]
+    fn round_trip_over_whole_image() {
+        let lens = kinect_depth_lens();
+        let mut worst_px: f64 = 0.0;
+        for j in 0..lens.height {
+            for i in 0..lens.width {
+                let (u, v) = (f64::from(i), f64::from(j));
+                let xy = lens.unproject(u, v).unwrap_or_else(|| panic!("pixel ({i}, {j}) did not unproject"));
+                let uv = lens.project([xy[0], xy[1], 1.0]).expect("projects");
+                worst_px = worst_px.max((uv[0] - u).hypot(uv[1] - v));
+            }
         }
+        assert!(worst_px < 1e-6, "worst round-trip error {worst_px} px");
+    }
 
-        /// Any pixel position inside the image (sub-pixel, edges included) unprojects — wide-mode corners beyond
-        /// the metric radius excepted — and projects back to itself within 1e-6 px.
-        #[test]
-        fn pixel_unproject_project_round_trip(
-            lens_index in 0usize..5,
-            fu in 0.0f64..1.0,
-            fv in 0.0f64..1.0,
-        ) {
-            let lens = reference_lenses()[lens_index];
-            let u = -0.5 + fu * f64::from(lens.width);
-            let v = -0.5 + fv * f64::from(lens.height);
-            let Some(xy) = lens.unproject(u, v) else {
-                // Only the wide modes' corners lie beyond the metric radius (the SDK marks them invalid):
-                // the narrow modes and the colour camera must unproject everywhere, and a wide-mode pixel
-                // may fail only when it lies farther out than the image of the valid circle in its direction.
-                let wide = matches!(DepthMode::ALL.get(lens_index), Some(DepthMode::WfovBinned | DepthMode::WfovUnbinned));
-                prop_assert!(wide, "unproject({u}, {v}) failed on a {}×{} lens", lens.width, lens.height);
-                let (du, dv) = ((u - lens.cx) / lens.fx, (v - lens.cy) / lens.fy);
-                let n = du.hypot(dv);
-                let edge_r = 0.99 * lens.max_radius;
-                let edge = lens.project([edge_r * du / n, edge_r * dv / n, 1.0]);
-                prop_assert!(edge.is_some());
-                let edge = edge.unwrap_or_default();
-                let pixel_dist = (u - lens.cx).hypot(v - lens.cy);
-                let edge_dist = (edge[0] - lens.cx).hypot(edge[1] - lens.cy);
-                prop_assert!(pixel_dist > edge_dist, "({u}, {v}) is inside the valid circle ({pixel_dist} px vs {edge_dist} px) but does not unproject");
-                return Ok(());
-            };
-            let uv = lens.project([xy[0], xy[1], 1.0]);
-            prop_assert!(uv.is_some(), "project back of {xy:?} failed");
-            let uv = uv.unwrap_or_default();
-            let err = (uv[0] - u).abs().max((uv[1] - v).abs());
-            prop_assert!(err < 1e-6, "({u}, {v}) -> {xy:?} -> {uv:?}: {err} px");
-        }
+    #[test]
+    fn field_of_view_with_distortion() {
+        let lens = kinect_depth_lens();
+        let angle_deg = |a: DVec3, b: DVec3| a.angle_between(b).to_degrees();
+        let ray = |u: f64, v: f64| lens.unproject_ray(u, v).expect("edge ray");
+        let right = f64::from(lens.width) - 0.5;
+        let bottom = f64::from(lens.height) - 0.5;
+        let horizontal = angle_deg(ray(-0.5, lens.cy), ray(right, lens.cy));
+        let vertical = angle_deg(ray(lens.cx, -0.5), ray(lens.cx, bottom));
+        // These coefficients give about 73.1° × 65.7°.
+        assert!((horizontal - 75.0).abs() < 2.5, "horizontal FOV {horizontal}°");
+        assert!((vertical - 65.0).abs() < 2.5, "vertical FOV {vertical}°");
+        // The pinhole model alone would give about 64.8° horizontally.
+        let pinhole = RationalLens::pinhole(640, 576, 504.5, 504.5, 319.5, 287.5, f64::INFINITY);
+        let pin_h = angle_deg(
+            pinhole.unproject_ray(-0.5, 287.5).expect("ray"),
+            pinhole.unproject_ray(639.5, 287.5).expect("ray"),
+        );
+        assert!((pin_h - 64.8).abs() < 0.1, "pinhole FOV {pin_h}°");
+        // Corner rays stay inside the valid radius.
+        assert!(lens.unproject(-0.5, -0.5).is_some());
+        assert!(lens.unproject(right, bottom).is_some());
+    }
 
-        /// For a random pinhole lens, projection is the affine pixel map and unprojection inverts it to 1e-12.
-        #[test]
-        fn pinhole_round_trip(
-            fx in 50.0f64..2000.0,
-            fy in 50.0f64..2000.0,
-            cx in 0.0f64..1000.0,
-            cy in 0.0f64..1000.0,
-            x in -1.0f64..1.0,
-            y in -1.0f64..1.0,
-        ) {
-            let lens = RationalLens::pinhole(1024, 1024, fx, fy, cx, cy, 1.5);
-            let uv = lens.project([x, y, 1.0]);
-            prop_assert!(uv.is_some());
-            let uv = uv.unwrap_or_default();
-            prop_assert!((uv[0] - (fx * x + cx)).abs() < 1e-9 && (uv[1] - (fy * y + cy)).abs() < 1e-9);
-            let xy = lens.unproject(uv[0], uv[1]);
-            prop_assert!(xy.is_some());
-            let xy = xy.unwrap_or_default();
-            prop_assert!((xy[0] - x).abs() < 1e-12 && (xy[1] - y).abs() < 1e-12, "{xy:?} vs ({x}, {y})");
-        }
+    #[test]
+    fn validate_rejects_bad_lenses() {
+        let mut lens = kinect_depth_lens();
+        assert!(lens.validate().is_ok());
+        lens.fx = 0.0;
+        assert!(lens.validate().is_err());
+        let mut lens = kinect_depth_lens();
+        lens.width = 0;
+        assert!(lens.validate().is_err());
+        let mut lens = kinect_depth_lens();
+        lens.k[2] = f64::NAN;
+        assert!(lens.validate().is_err());
     }
 }

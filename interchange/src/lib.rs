@@ -1,0 +1,24 @@
+//! What the real-robot stack (`detector`) and the simulator (`scenes`, `sensor_model`, `sim`) must agree on,
+//! so that a simulated capture reads exactly as a real one (ARCHITECTURE.md, "Layers"):
+//!
+//! - [`lens`]: the rational (Brown–Conrady, OpenCV order) lens model of the Azure Kinect DK, with analytic
+//!   unprojection — the one type both the renderer and the back-projection use — and [`lens_keys`], how each
+//!   of our files spells it;
+//! - [`frames`]: rigid transforms as the 4×4 row-major matrices our JSON files hold, and back;
+//! - [`ply`]: the PLY header (formats, elements, scalar types) that both the cloud and the mesh readers parse;
+//! - [`atomic`]: writing one file or a set of files so that a failure never leaves a half-written one.
+//!
+//! It depends on no other crate of the workspace, and every one of them may depend on it.
+
+// `!(x > 0.0)` is written on purpose (as in `sensor_model`): unlike `x <= 0.0` it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod atomic;
+pub mod frames;
+pub mod lens;
+pub mod lens_keys;
+pub mod ply;
+
+pub use atomic::{write_all_atomic, write_atomic, write_atomic_with, AtomicWriteError};
+pub use frames::{isometry_from_rows, nearest_rotation, rows_from_isometry, RotationFit};
+pub use lens::RationalLens;
