@@ -76,15 +76,7 @@ pub fn bench_capture(ctx: &RunContext, runs: usize, threads: Option<usize>) -> R
     let (scene, poses, _) = build_scene(ctx, seed, Some(OcclusionLevel::Slight))?;
     let (r, threads) = with_threads(threads, || {
         time_median(runs, || {
-            // X̂ only travels with the episode; rendering does not depend on it, so the true X serves.
-            let e = sim::episode::capture(
-                &ctx.arm,
-                &scene,
-                &poses,
-                &ctx.episode,
-                &ctx.episode.flange_from_depth_true,
-                seed,
-            )?;
+            let e = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &ctx.episode, seed)?;
             Ok(e.captures.iter().map(|c| c.capture.depth_mm.iter().filter(|&&d| d > 0).count()).sum())
         })
     })?;

@@ -17,10 +17,10 @@ pub fn capture_frame(
     const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture::NO_INSTANCE_LABEL);
     detector::CaptureFrame {
         depth_mm: capture.depth_mm.clone(),
-        depth_lens: capture.calibration.depth_lens,
+        depth_lens: capture.device.depth_lens,
         color_rgb: capture.color_rgb.clone(),
-        color_lens: capture.calibration.color_lens,
-        color_from_depth: capture.calibration.color_from_depth,
+        color_lens: capture.device.color_lens,
+        color_from_depth: capture.device.color_from_depth,
         base_from_flange: base_from_flange_measured,
         instance_labels: (!capture.instance_gt.is_empty()).then(|| capture.instance_gt.clone()),
     }

@@ -1,4 +1,4 @@
-//! Hand-eye estimates for eval episodes: the simulated calibration of `sim::calibration` (the paper's
+//! Hand-eye estimates for eval episodes: the simulated calibration of `sim::hand_eye` (the paper's
 //! eq. 1), run once per calibration seed and cached on disk, so a rerun of the same evaluation reuses the
 //! same X̂ instead of rendering the checkerboard again (each calibration takes ~10 s on two cores).
 //!
@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use sim::arm::Arm;
-use sim::calibration::{run_calibration, CalibrationConfig, CalibrationReport};
+use sim::hand_eye::{run_hand_eye_calibration, HandEyeConfig, HandEyeReport};
 
 /// Bumped whenever the calibration procedure changes its results, so stale cache entries are not reused —
 /// including changes of the sensor model it renders the checkerboard with (2: `CounterRng::normal_pair` noise).
@@ -32,7 +32,7 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 }
 
 /// The cache file of a calibration `seed` under `cfg`.
-pub fn cache_file(dir: &Path, cfg: &CalibrationConfig, seed: u64) -> PathBuf {
+pub fn cache_file(dir: &Path, cfg: &HandEyeConfig, seed: u64) -> PathBuf {
     let key = format!("{cfg:?}|{}|{CALIBRATION_REVISION}", env!("CARGO_PKG_VERSION"));
     dir.join("handeye").join(format!("seed{seed}-{:016x}.json", fnv1a64(key.as_bytes())))
 }
@@ -41,19 +41,20 @@ pub fn cache_file(dir: &Path, cfg: &CalibrationConfig, seed: u64) -> PathBuf {
 /// from the cache. A cache that cannot be read or written is skipped with a warning, never an error.
 pub fn calibrate_cached(
     arm: &Arm,
-    cfg: &CalibrationConfig,
+    cfg: &HandEyeConfig,
     seed: u64,
     cache: Option<&Path>,
-) -> Result<(CalibrationReport, bool)> {
+) -> Result<(HandEyeReport, bool)> {
     let file = cache.map(|d| cache_file(d, cfg, seed));
     if let Some(f) = file.as_deref().filter(|f| f.exists()) {
-        match CalibrationReport::read(f) {
+        match HandEyeReport::read(f) {
             Ok(r) if r.seed == seed => return Ok((r, true)),
             Ok(_) => eprintln!("warning: {} holds another seed; recalibrating", f.display()),
             Err(e) => eprintln!("warning: ignoring unreadable cache entry: {e}"),
         }
     }
-    let report = run_calibration(arm, cfg, seed).with_context(|| format!("hand-eye calibration, seed {seed}"))?;
+    let report =
+        run_hand_eye_calibration(arm, cfg, seed).with_context(|| format!("hand-eye calibration, seed {seed}"))?;
     if let Some(f) = &file {
         let written = f
             .parent()
@@ -74,10 +75,10 @@ mod tests {
     #[test]
     fn cache_files_differ_by_seed_and_config() {
         let d = Path::new("/c");
-        let a = CalibrationConfig::default();
-        let b = CalibrationConfig::with_poses(12);
+        let a = HandEyeConfig::default();
+        let b = HandEyeConfig::with_poses(12);
         assert_ne!(cache_file(d, &a, 1), cache_file(d, &a, 2));
         assert_ne!(cache_file(d, &a, 1), cache_file(d, &b, 1));
-        assert_eq!(cache_file(d, &a, 1), cache_file(d, &CalibrationConfig::default(), 1));
+        assert_eq!(cache_file(d, &a, 1), cache_file(d, &HandEyeConfig::default(), 1));
     }
 }

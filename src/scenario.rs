@@ -227,7 +227,7 @@ impl SensorSection {
 }
 
 /// `[hand_eye]`: how the hand-eye estimate X̂ handed to the pipeline is obtained — the simulated
-/// calibration of the paper (eq. 1, `sim::calibration`), never the true X.
+/// calibration of the paper (eq. 1, `sim::hand_eye`), never the true X.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HandEyeSection {
@@ -731,12 +731,12 @@ mod tests {
         let s = Scenario::from_toml_str(text, "t.toml").expect("scenario");
         let expected = s.sensor.device_calibration().expect("device");
         let ctx = crate::evaluate::RunContext::new(s).expect("context");
-        assert_eq!(ctx.episode.calibration, expected);
-        assert_eq!(ctx.calibration.calibration, expected, "the checkerboard is seen by the same device");
-        assert_eq!(ctx.episode.calibration.color_lens.width, 1920);
+        assert_eq!(ctx.episode.device, expected);
+        assert_eq!(ctx.hand_eye.device, expected, "the checkerboard is seen by the same device");
+        assert_eq!(ctx.episode.device.color_lens.width, 1920);
         let d = crate::evaluate::RunContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
             .expect("context");
-        assert_eq!(d.episode.calibration, sensor_model::DeviceCalibration::reference());
+        assert_eq!(d.episode.device, sensor_model::DeviceCalibration::reference());
     }
 
     #[test]

@@ -40,7 +40,7 @@ pub fn write_scene(
 ) -> Result<()> {
     let (scene, poses, _) = build_scene(ctx, seed, level)?;
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
-    let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
+    let cameras = sim::episode::posed_cameras(&ctx.episode.device, &poses);
     let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
     let boxes: Vec<Vec<scenes::ViewBoxes>> = scene
         .targets
@@ -51,7 +51,7 @@ pub fn write_scene(
         })
         .collect();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
-    let cal = &ctx.episode.calibration;
+    let cal = &ctx.episode.device;
     let l = &cal.depth_lens;
     let views: Vec<ViewRecord> = poses
         .iter()

@@ -71,7 +71,7 @@ fn a_scene_with_every_target_hidden_has_no_scored_target() {
     let ctx = context();
     let o = run(&ctx, |scene, poses| {
         // A bark wall across each view, halfway to the primary picking point, then the occlusion measured again.
-        let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, poses);
+        let cameras = sim::episode::posed_cameras(&ctx.episode.device, poses);
         let bark = Material::new([90, 70, 50], 0.3);
         let target = scene.primary().expect("primary").picking_point;
         for c in &cameras {
@@ -98,7 +98,7 @@ fn a_camera_inside_a_leaf_gives_a_blind_view_and_the_other_two_still_stitch() {
     let ctx = context();
     let o = run(&ctx, |scene, poses| {
         // A closed leaf box of 3 cm around the frontal camera: every ray meets it below the minimum range.
-        let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, poses);
+        let cameras = sim::episode::posed_cameras(&ctx.episode.device, poses);
         let t = cameras[0].base_from_depth.translation.vector;
         let centre = Vec3::new(t.x as f32, t.y as f32, t.z as f32);
         let leaf = Material::new([60, 120, 40], 0.45);

@@ -22,7 +22,7 @@ fn parry_and_embree_render_the_same_depth() {
     let embree = RaycastRenderer::with_backend(&scene.mesh, RaycastBackend::Embree).expect("embree");
     let noise = NoiseConfig::none();
     for pose in &poses {
-        let camera = PosedCamera::new(ctx.episode.calibration.clone(), pose.base_from_depth);
+        let camera = PosedCamera::new(ctx.episode.device.clone(), pose.base_from_depth);
         let (dp, _, ip) = parry.render_depth_with_instances(&scene.mesh, &camera, &noise, 1, 0);
         let (de, _, ie) = embree.render_depth_with_instances(&scene.mesh, &camera, &noise, 1, 0);
         let (de2, _, _) = embree.render_depth_with_instances(&scene.mesh, &camera, &noise, 1, 0);

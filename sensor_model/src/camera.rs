@@ -4,14 +4,14 @@
 use glam::Vec3;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
-use crate::factory_calibration::DeviceCalibration;
+use crate::device::DeviceCalibration;
 use crate::mask::IlluminationMask;
 
 /// A depth camera (with its colour camera) posed in the arm base frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PosedCamera {
     /// The device's calibration.
-    pub calibration: DeviceCalibration,
+    pub device: DeviceCalibration,
     /// Pose of the depth camera: maps points in `depth` to `base`, metres.
     pub base_from_depth: Isometry3<f64>,
 }
@@ -19,7 +19,7 @@ pub struct PosedCamera {
 impl PosedCamera {
     /// A posed camera.
     pub fn new(calibration: DeviceCalibration, base_from_depth: Isometry3<f64>) -> Self {
-        Self { calibration, base_from_depth }
+        Self { device: calibration, base_from_depth }
     }
 
     /// A camera at `eye_in_base` looking at `target_in_base`, with image "up" (−y) as close as possible to
@@ -39,24 +39,24 @@ impl PosedCamera {
         let rot = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
         let base_from_depth =
             Isometry3::from_parts(Translation3::from(eye), UnitQuaternion::from_rotation_matrix(&rot));
-        Some(Self { calibration, base_from_depth })
+        Some(Self { device: calibration, base_from_depth })
     }
 
     /// `base_from_color = base_from_depth · depth_from_color`.
     pub fn base_from_color(&self) -> Isometry3<f64> {
-        self.base_from_depth * self.calibration.depth_from_color()
+        self.base_from_depth * self.device.depth_from_color()
     }
 
     /// The illumination mask of this camera's depth mode and image size.
     pub fn illumination_mask(&self) -> IlluminationMask {
-        IlluminationMask::for_lens(self.calibration.depth_mode, &self.calibration.depth_lens)
+        IlluminationMask::for_lens(self.device.depth_mode, &self.device.depth_lens)
     }
 
     /// Where a point in `base` lands in the depth image: `(u, v, z_m)`, or `None` behind the camera or
     /// outside the lens model's valid radius. The pixel may be outside the image.
     pub fn project_from_base(&self, p_in_base: [f64; 3]) -> Option<([f64; 2], f64)> {
         let p_in_depth = self.base_from_depth.inverse_transform_point(&Point3::from(p_in_base));
-        let uv = self.calibration.depth_lens.project([p_in_depth.x, p_in_depth.y, p_in_depth.z])?;
+        let uv = self.device.depth_lens.project([p_in_depth.x, p_in_depth.y, p_in_depth.z])?;
         Some((uv, p_in_depth.z))
     }
 }
@@ -78,7 +78,7 @@ impl scenes::Viewpoint for PosedCamera {
         let Some((uv, z)) = self.project_from_base(p) else {
             return false;
         };
-        let cal = &self.calibration;
+        let cal = &self.device;
         z >= cal.min_range_m
             && z <= cal.max_range_m
             && cal.depth_lens.contains_pixel(uv)
@@ -86,7 +86,7 @@ impl scenes::Viewpoint for PosedCamera {
     }
 
     fn image_size_px(&self) -> [u32; 2] {
-        [self.calibration.depth_lens.width, self.calibration.depth_lens.height]
+        [self.device.depth_lens.width, self.device.depth_lens.height]
     }
 
     fn project_px(&self, p_in_base: Vec3) -> Option<[f32; 2]> {
@@ -95,7 +95,7 @@ impl scenes::Viewpoint for PosedCamera {
     }
 
     fn pixel_ray_in_base(&self, u: f32, v: f32) -> Option<Vec3> {
-        let [x, y] = self.calibration.depth_lens.unproject(f64::from(u), f64::from(v))?;
+        let [x, y] = self.device.depth_lens.unproject(f64::from(u), f64::from(v))?;
         let d = self.base_from_depth.rotation * Vector3::new(x, y, 1.0).normalize();
         Some(Vec3::new(d.x as f32, d.y as f32, d.z as f32))
     }
@@ -282,7 +282,7 @@ mod tests {
         assert!(!cam.sees(Vec3::new(0.3, 0.0, 1.0)), "nearer than 0.5 m");
         // Pixel (40, 40) is inside the image but in the mask's cut-off top-left corner; (5, 300) is inside both.
         let at_pixel = |u: f64, v: f64| {
-            let xy = cam.calibration.depth_lens.unproject(u, v).expect("unprojects");
+            let xy = cam.device.depth_lens.unproject(u, v).expect("unprojects");
             let p = cam.base_from_depth * Point3::new(2.0 * xy[0], 2.0 * xy[1], 2.0);
             Vec3::new(p.x as f32, p.y as f32, p.z as f32)
         };

@@ -19,8 +19,8 @@ use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::color_resolution::ColorResolution;
+use crate::device::DeviceCalibration;
 use crate::error::SensorError;
-use crate::factory_calibration::DeviceCalibration;
 use crate::reference::DepthMode;
 use interchange::RationalLens;
 
@@ -42,7 +42,7 @@ pub struct Capture {
     /// Colour, row-major `(height, width, 3)` of the colour lens, sRGB 8-bit.
     pub color_rgb: Vec<u8>,
     /// The device calibration the capture was taken with.
-    pub calibration: DeviceCalibration,
+    pub device: DeviceCalibration,
     /// The true depth-camera pose: for the simulator's own ground truth only, never written to disk.
     pub base_from_depth: Isometry3<f64>,
 }
@@ -50,8 +50,8 @@ pub struct Capture {
 impl Capture {
     /// Checks that the buffers have the sizes the calibration's lenses imply.
     pub fn validate(&self) -> Result<(), SensorError> {
-        let depth_px = self.calibration.depth_lens.num_pixels();
-        let color_px = self.calibration.color_lens.num_pixels();
+        let depth_px = self.device.depth_lens.num_pixels();
+        let color_px = self.device.color_lens.num_pixels();
         for (what, expected, found) in [
             ("depth_mm", depth_px, self.depth_mm.len()),
             ("ir", depth_px, self.ir.len()),
@@ -81,9 +81,9 @@ impl Capture {
     /// (see [`Self::write_to_dir`]).
     pub fn encode_files(&self) -> Result<Vec<(&'static str, Vec<u8>)>, SensorError> {
         self.validate()?;
-        let depth = &self.calibration.depth_lens;
-        let color = &self.calibration.color_lens;
-        let json = self.calibration.to_json()?;
+        let depth = &self.device.depth_lens;
+        let color = &self.device.color_lens;
+        let json = self.device.to_json()?;
         let depth_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.depth_mm[..]);
         let ir_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.ir[..]);
         let color_img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(color.width, color.height, &self.color_rgb[..]);
@@ -117,7 +117,7 @@ impl Capture {
     /// ([`NO_INSTANCE`] for every point when the capture has none): `(points in depth, metres; instances)`,
     /// one instance per point.
     pub fn points_in_depth_with_instances_m(&self) -> (Vec<[f32; 3]>, Vec<u32>) {
-        let lens = &self.calibration.depth_lens;
+        let lens = &self.device.depth_lens;
         let w = lens.width as usize;
         let mut points = Vec::new();
         let mut instances = Vec::new();
@@ -298,7 +298,7 @@ mod tests {
             ir: vec![7; n],
             instance_gt: (0..n as u32).map(|i| i % 3).collect(),
             color_rgb: vec![200; 3 * c],
-            calibration,
+            device: calibration,
             base_from_depth: Isometry3::identity(),
         }
     }

@@ -4,7 +4,7 @@
 //! - [`camera`]: depth modes (and passive IR), per-mode intrinsics from a device calibration, the depth → colour
 //!   extrinsics, and [`PosedCamera`] (a [`scenes::Viewpoint`]).
 //! - [`color_resolution`]: the colour camera's resolutions and their crop-and-scale rule.
-//! - [`factory_calibration`]: a device's normalised factory calibration, the reference one and devices drawn
+//! - [`device`]: a device's normalised factory calibration, the reference one and devices drawn
 //!   around it by seed.
 //! - [`mask`]: the illumination mask (NFOV hexagon, WFOV disc).
 //! - [`tof`]: signal, shot noise under ambient light, invalidation and mixed pixels.
@@ -26,7 +26,7 @@
 //! use sensor_model::{DeviceCalibration, PosedCamera};
 //! let camera = PosedCamera::looking_at(DeviceCalibration::reference(), [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0])
 //!     .expect("valid pose");
-//! assert_eq!(camera.calibration.depth_lens.width, 640);
+//! assert_eq!(camera.device.depth_lens.width, 640);
 //! ```
 
 // `!(x > 0.0)` is written on purpose throughout: unlike `x <= 0.0` it also rejects NaN.
@@ -36,8 +36,8 @@ pub mod camera;
 pub mod capture;
 pub mod color;
 pub mod color_resolution;
+pub mod device;
 pub mod error;
-pub mod factory_calibration;
 pub mod mask;
 pub mod noise;
 pub mod ray;
@@ -50,8 +50,8 @@ pub mod tof;
 pub use camera::PosedCamera;
 pub use capture::{write_rgb_png, CalibrationRecord, Capture};
 pub use color_resolution::ColorResolution;
+pub use device::{DeviceCalibration, FactoryCalibration};
 pub use error::SensorError;
-pub use factory_calibration::{DeviceCalibration, FactoryCalibration};
 pub use interchange::RationalLens;
 pub use mask::IlluminationMask;
 pub use noise::CounterRng;

@@ -27,7 +27,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::factory_calibration::DeviceCalibration;
+use crate::device::DeviceCalibration;
 use crate::sample::SubSample;
 use crate::systematic_bias::SystematicBias;
 

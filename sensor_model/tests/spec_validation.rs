@@ -75,7 +75,7 @@ fn central_region(lens: &RationalLens, half: i64) -> Vec<usize> {
 fn invalid_share_of_lit(depth: &[u16]) -> f64 {
     let cam = camera();
     let mask = cam.illumination_mask();
-    let w = cam.calibration.depth_lens.width as usize;
+    let w = cam.device.depth_lens.width as usize;
     let (mut lit, mut invalid) = (0usize, 0usize);
     for (k, &d) in depth.iter().enumerate() {
         if mask.contains_pixel((k % w) as u32, (k / w) as u32) {
@@ -192,7 +192,7 @@ fn sampled_devices_wall_errors_stay_within_spec_and_read_their_own_bias() {
             DeviceCalibration::sample(DepthMode::NfovUnbinned, ColorResolution::R720p, seed),
             Isometry3::identity(),
         );
-        let lens = cam.calibration.depth_lens;
+        let lens = cam.device.depth_lens;
         let field = SystematicBias::sample(seed);
         let region = central_region(&lens, 32);
         let (w, h) = (lens.width as usize, lens.height as usize);

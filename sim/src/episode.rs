@@ -35,7 +35,7 @@ pub struct EpisodeConfig {
     /// Depth sensor conditions.
     pub noise: NoiseConfig,
     /// The device calibration of the camera.
-    pub calibration: DeviceCalibration,
+    pub device: DeviceCalibration,
     /// The true hand-eye transform X (hidden from the pipeline).
     pub flange_from_depth_true: Isometry3<f64>,
     /// Wind at the clusters (default calm: no sway).
@@ -68,7 +68,7 @@ impl EpisodeConfig {
             plan,
             encoder: EncoderNoise { sigma_rad: encoder_sigma_rad },
             noise,
-            calibration: DeviceCalibration::reference(),
+            device: DeviceCalibration::reference(),
             flange_from_depth_true: nominal_flange_from_depth(),
             wind: WindPreset::Calm,
             timing: TimingConfig::default(),
@@ -101,8 +101,8 @@ impl EpisodeConfig {
     /// The same settings with the device `calibration` (its depth mode, colour resolution and factory
     /// calibration): the camera every capture, and the views' visibility, use.
     #[must_use]
-    pub fn with_calibration(mut self, calibration: DeviceCalibration) -> Self {
-        self.calibration = calibration;
+    pub fn with_device(mut self, calibration: DeviceCalibration) -> Self {
+        self.device = calibration;
         self
     }
 
@@ -157,8 +157,6 @@ pub struct EpisodeCapture {
 pub struct Episode {
     /// The captures, in pose order.
     pub captures: Vec<EpisodeCapture>,
-    /// The hand-eye estimate X̂ handed to the pipeline.
-    pub flange_from_depth_estimate: Isometry3<f64>,
     /// The true X (for reporting the calibration error only).
     pub flange_from_depth_true: Isometry3<f64>,
     /// The episode's time line (moves, capture time stamps, cut time).
@@ -170,125 +168,126 @@ pub struct Episode {
 }
 
 impl Episode {
-    /// Error of X̂ against X: (rotation, radians; translation, metres).
-    pub fn hand_eye_error(&self) -> (f64, f64) {
+    /// Error of the hand-eye estimate X̂ = `flange_from_depth_estimate` against the true X: (rotation,
+    /// radians; translation, metres).
+    pub fn hand_eye_error(&self, flange_from_depth_estimate: &Isometry3<f64>) -> (f64, f64) {
         (
-            rotation_error_rad(&self.flange_from_depth_estimate, &self.flange_from_depth_true),
-            translation_error_m(&self.flange_from_depth_estimate, &self.flange_from_depth_true),
+            rotation_error_rad(flange_from_depth_estimate, &self.flange_from_depth_true),
+            translation_error_m(flange_from_depth_estimate, &self.flange_from_depth_true),
         )
     }
-}
 
-/// Runs an episode over `scene`: schedules the motion ([`schedule_episode`]), simulates the clusters'
-/// sway at the capture times and the cut ([`simulate_sway_each`], skipped without wind), renders each planned
-/// pose in the scene as posed at its time stamp — as soon as the world reaches it, while the world steps on
-/// towards the next (same bytes as stepping first, on any thread count) — reads the noisy encoders, and hands
-/// on the hand-eye estimate X̂ (`flange_from_depth_estimate`, from [`crate::calibration::run_calibration`]).
-///
-/// # Errors
-/// [`SimError::InvalidConfig`] for bad timing or physics settings, and rendering errors.
-pub fn capture(
-    arm: &Arm,
-    scene: &Scene,
-    poses: &[CapturePose],
-    cfg: &EpisodeConfig,
-    flange_from_depth_estimate: &Isometry3<f64>,
-    seed: u64,
-) -> Result<Episode, SimError> {
-    cfg.timing.validate().map_err(|(field, value)| SimError::InvalidConfig {
-        field,
-        reason: format!("timing value {value} is out of range"),
-    })?;
-    let schedule = schedule_episode(arm, poses, None, &cfg.timing);
-    let n_targets = scene.targets.len();
-    let calm = cfg.wind.is_calm();
-    let mut rng_enc = ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, 0, "sim/encoder"));
-    let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
-    // Without wind the clusters hang still, so one renderer serves every view.
-    let shared_renderer =
-        if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
-    let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
-        // The camera is where the *true* joints put it.
-        let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
-        let camera = PosedCamera::new(cfg.calibration.clone(), base_from_flange_true * cfg.flange_from_depth_true);
-        let capture = match &shared_renderer {
-            Some(renderer) => Renderer::render(
-                renderer,
-                &scene.mesh,
-                &camera,
-                &cfg.noise,
-                scene.sun_direction,
-                sensor_seed,
-                k as u32,
-            )?,
-            None => {
-                // Each capture sees the clusters where they are at its own time stamp.
-                let posed = pose_scene(scene, &state);
-                let renderer = RaycastRenderer::with_backend(&posed.mesh, cfg.raycast_backend)?;
-                Renderer::render(
-                    &renderer,
-                    &posed.mesh,
+    /// Runs an episode over `scene`: schedules the motion ([`schedule_episode`]), simulates the clusters'
+    /// sway at the capture times and the cut ([`simulate_sway_each`], skipped without wind), renders each
+    /// planned pose in the scene as posed at its time stamp — as soon as the world reaches it, while the world
+    /// steps on towards the next (same bytes as stepping first, on any thread count) — and reads the noisy
+    /// encoders. The hand-eye estimate X̂ is not part of it: the caller hands it to the pipeline.
+    ///
+    /// # Errors
+    /// [`SimError::InvalidConfig`] for bad timing or physics settings, and rendering errors.
+    pub fn run(
+        arm: &Arm,
+        scene: &Scene,
+        poses: &[CapturePose],
+        cfg: &EpisodeConfig,
+        seed: u64,
+    ) -> Result<Episode, SimError> {
+        cfg.timing.validate().map_err(|(field, value)| SimError::InvalidConfig {
+            field,
+            reason: format!("timing value {value} is out of range"),
+        })?;
+        let schedule = schedule_episode(arm, poses, None, &cfg.timing);
+        let n_targets = scene.targets.len();
+        let calm = cfg.wind.is_calm();
+        let mut rng_enc = ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, 0, "sim/encoder"));
+        let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
+        // Without wind the clusters hang still, so one renderer serves every view.
+        let shared_renderer =
+            if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
+        let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
+            // The camera is where the *true* joints put it.
+            let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
+            let camera = PosedCamera::new(cfg.device.clone(), base_from_flange_true * cfg.flange_from_depth_true);
+            let capture = match &shared_renderer {
+                Some(renderer) => Renderer::render(
+                    renderer,
+                    &scene.mesh,
                     &camera,
                     &cfg.noise,
-                    posed.sun_direction,
+                    scene.sun_direction,
                     sensor_seed,
                     k as u32,
-                )?
-            }
-        };
-        let joints_measured_rad = cfg.encoder.measure(&pose.joints_rad, &mut rng_enc);
-        Ok(EpisodeCapture {
-            name: pose.name,
-            capture,
-            joints_measured_rad,
-            base_from_flange_measured: arm.forward_kinematics(&joints_measured_rad),
-            time_s: state.time_s,
-            physics: state,
-        })
-    };
-    let (captures, physics_at_cut) = if calm {
-        let captures = poses
-            .iter()
-            .zip(&schedule.capture_times_s)
-            .enumerate()
-            .map(|(k, (pose, &t))| render_view(k, pose, PhysicsState::at_rest(t, n_targets)))
-            .collect::<Result<Vec<_>, _>>()?;
-        (captures, PhysicsState::at_rest(schedule.cut_time_s, n_targets))
-    } else {
-        // The world steps on (serial, single-threaded) while the views it has reached render: each view
-        // needs only its own time stamp, and the steps to the cut need none of them.
-        let mut times = schedule.capture_times_s.clone();
-        times.push(schedule.cut_time_s);
-        let (sender, states) = std::sync::mpsc::channel();
-        let params = cfg.wind.params();
-        let (stepped, rendered) = rayon::join(
-            move || simulate_sway_each(scene, &cfg.physics, &params, &times, seed, |s| sender.send(s).unwrap_or(())),
-            move || -> Result<_, SimError> {
-                let next_state = || states.recv().ok();
-                let mut captures = Vec::with_capacity(poses.len());
-                for (k, pose) in poses.iter().enumerate() {
-                    // None only when the physics failed; its error is the one reported.
-                    let Some(state) = next_state() else { return Ok(None) };
-                    captures.push(render_view(k, pose, state)?);
+                )?,
+                None => {
+                    // Each capture sees the clusters where they are at its own time stamp.
+                    let posed = pose_scene(scene, &state);
+                    let renderer = RaycastRenderer::with_backend(&posed.mesh, cfg.raycast_backend)?;
+                    Renderer::render(
+                        &renderer,
+                        &posed.mesh,
+                        &camera,
+                        &cfg.noise,
+                        posed.sun_direction,
+                        sensor_seed,
+                        k as u32,
+                    )?
                 }
-                Ok(next_state().map(|at_cut| (captures, at_cut)))
-            },
-        );
-        stepped?;
-        rendered?.ok_or_else(|| SimError::InvalidConfig {
-            field: "physics",
-            reason: "the sway simulation ended before the capture times".into(),
-        })?
-    };
-    let scene_at_cut = if calm { scene.clone() } else { pose_scene(scene, &physics_at_cut) };
-    Ok(Episode {
-        captures,
-        flange_from_depth_estimate: *flange_from_depth_estimate,
-        flange_from_depth_true: cfg.flange_from_depth_true,
-        schedule,
-        physics_at_cut,
-        scene_at_cut,
-    })
+            };
+            let joints_measured_rad = cfg.encoder.measure(&pose.joints_rad, &mut rng_enc);
+            Ok(EpisodeCapture {
+                name: pose.name,
+                capture,
+                joints_measured_rad,
+                base_from_flange_measured: arm.forward_kinematics(&joints_measured_rad),
+                time_s: state.time_s,
+                physics: state,
+            })
+        };
+        let (captures, physics_at_cut) = if calm {
+            let captures = poses
+                .iter()
+                .zip(&schedule.capture_times_s)
+                .enumerate()
+                .map(|(k, (pose, &t))| render_view(k, pose, PhysicsState::at_rest(t, n_targets)))
+                .collect::<Result<Vec<_>, _>>()?;
+            (captures, PhysicsState::at_rest(schedule.cut_time_s, n_targets))
+        } else {
+            // The world steps on (serial, single-threaded) while the views it has reached render: each view
+            // needs only its own time stamp, and the steps to the cut need none of them.
+            let mut times = schedule.capture_times_s.clone();
+            times.push(schedule.cut_time_s);
+            let (sender, states) = std::sync::mpsc::channel();
+            let params = cfg.wind.params();
+            let (stepped, rendered) = rayon::join(
+                move || {
+                    simulate_sway_each(scene, &cfg.physics, &params, &times, seed, |s| sender.send(s).unwrap_or(()))
+                },
+                move || -> Result<_, SimError> {
+                    let next_state = || states.recv().ok();
+                    let mut captures = Vec::with_capacity(poses.len());
+                    for (k, pose) in poses.iter().enumerate() {
+                        // None only when the physics failed; its error is the one reported.
+                        let Some(state) = next_state() else { return Ok(None) };
+                        captures.push(render_view(k, pose, state)?);
+                    }
+                    Ok(next_state().map(|at_cut| (captures, at_cut)))
+                },
+            );
+            stepped?;
+            rendered?.ok_or_else(|| SimError::InvalidConfig {
+                field: "physics",
+                reason: "the sway simulation ended before the capture times".into(),
+            })?
+        };
+        let scene_at_cut = if calm { scene.clone() } else { pose_scene(scene, &physics_at_cut) };
+        Ok(Episode {
+            captures,
+            flange_from_depth_true: cfg.flange_from_depth_true,
+            schedule,
+            physics_at_cut,
+            scene_at_cut,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -325,7 +324,7 @@ mod tests {
         let scene_cfg = SceneConfig::default();
         let target = scenes::primary_picking_point(&scene_cfg, seed);
         let poses = plan_views(&arm, target, &cfg).expect("reachable");
-        let cameras = posed_cameras(&cfg.calibration, &poses);
+        let cameras = posed_cameras(&cfg.device, &poses);
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
         let scene = scenes::generate(&scene_cfg, seed, None, &views).expect("scene");
         (arm, scene, poses, cfg)
@@ -335,11 +334,11 @@ mod tests {
     fn calm_episode_is_byte_identical_to_rendering_the_scene() {
         let (arm, scene, poses, cfg) = scene_and_poses(3);
         let x = cfg.flange_from_depth_true;
-        let ep = capture(&arm, &scene, &poses, &cfg, &x, 3).expect("episode");
+        let ep = Episode::run(&arm, &scene, &poses, &cfg, 3).expect("episode");
         let renderer = RaycastRenderer::new(&scene.mesh).expect("mesh");
         let sensor_seed = scenes::rng::derive_seed(3, 0, "sensor_model/noise");
         for (k, (c, pose)) in ep.captures.iter().zip(&poses).enumerate() {
-            let camera = PosedCamera::new(cfg.calibration.clone(), arm.forward_kinematics(&pose.joints_rad) * x);
+            let camera = PosedCamera::new(cfg.device.clone(), arm.forward_kinematics(&pose.joints_rad) * x);
             let direct = Renderer::render(
                 &renderer,
                 &scene.mesh,
@@ -367,8 +366,7 @@ mod tests {
     fn windy_episode_renders_each_capture_in_its_own_state() {
         let (arm, scene, poses, cfg) = scene_and_poses(3);
         let cfg = cfg.with_wind(WindPreset::Gusty);
-        let x = cfg.flange_from_depth_true;
-        let ep = capture(&arm, &scene, &poses, &cfg, &x, 3).expect("episode");
+        let ep = Episode::run(&arm, &scene, &poses, &cfg, 3).expect("episode");
         let k = scene.targets.iter().position(|t| t.primary).expect("primary");
         for c in &ep.captures {
             assert!(!c.physics.is_at_rest());
@@ -388,7 +386,7 @@ mod tests {
         assert_eq!(stepped, states.iter().collect::<Vec<_>>());
         // Same seed, same bytes, on one thread (the world, then the views, in turn) as on two.
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-        let again = pool.install(|| capture(&arm, &scene, &poses, &cfg, &x, 3)).expect("episode");
+        let again = pool.install(|| Episode::run(&arm, &scene, &poses, &cfg, 3)).expect("episode");
         for (a, b) in again.captures.iter().zip(&ep.captures) {
             assert_eq!((&a.capture.depth_mm, &a.capture.ir), (&b.capture.depth_mm, &b.capture.ir));
             assert_eq!(a.capture.color_rgb, b.capture.color_rgb);

@@ -2,8 +2,8 @@
 
 use thiserror::Error;
 
-use crate::calibration::CalibrationError;
 use crate::capture_poses::CapturePlanError;
+use crate::hand_eye::HandEyeError;
 
 /// What can go wrong in an episode.
 #[derive(Debug, Error)]
@@ -16,7 +16,7 @@ pub enum SimError {
     Sensor(#[from] sensor_model::SensorError),
     /// The simulated hand-eye calibration failed.
     #[error(transparent)]
-    Calibration(#[from] CalibrationError),
+    Calibration(#[from] HandEyeError),
     /// A setting is impossible.
     #[error("invalid `{field}`: {reason}")]
     InvalidConfig {

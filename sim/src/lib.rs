@@ -2,7 +2,6 @@
 //! noise, and capture episodes that render a scene through `sensor_model` from the three arm poses.
 
 pub mod arm;
-pub mod calibration;
 pub mod capture_poses;
 pub mod collision;
 pub mod cut;

@@ -613,7 +613,7 @@ mod tests {
             let level = levels[(seed % 3) as usize];
             let target = scenes::primary_picking_point(&scene_cfg, seed);
             let poses = crate::episode::plan_views(&arm, target, &cfg).expect("reachable");
-            let cameras = crate::episode::posed_cameras(&cfg.calibration, &poses);
+            let cameras = crate::episode::posed_cameras(&cfg.device, &poses);
             let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
             let scene = scenes::generate(&scene_cfg, seed, Some(level), &views).expect("scene");
             let t0 = std::time::Instant::now();

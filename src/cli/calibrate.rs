@@ -23,12 +23,12 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let Args { poses, seed, noise_free, out } = args;
-    let mut cfg = sim::calibration::CalibrationConfig::with_poses(poses);
+    let mut cfg = sim::hand_eye::HandEyeConfig::with_poses(poses);
     if noise_free {
         cfg = cfg.noise_free();
     }
     let started = std::time::Instant::now();
-    let report = sim::calibration::run_calibration(&sim::arm::Arm::aubo_i5(), &cfg, seed)?;
+    let report = sim::hand_eye::run_hand_eye_calibration(&sim::arm::Arm::aubo_i5(), &cfg, seed)?;
     let path = report.write_report(&out)?;
     println!(
         "X̂ (eq. 1, {} of {} views): rotation error {:.3}°, translation error {:.2} mm, reprojection RMS {:.3} px; {}: {:.3}°, {:.2} mm; {:.1} s → {}",

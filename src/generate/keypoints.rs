@@ -33,7 +33,7 @@ pub fn view_keypoints(
     targets: &[Target],
     box_size_m: [f32; 3],
 ) -> Vec<KeypointRecord> {
-    let lens = &camera.calibration.color_lens;
+    let lens = &camera.device.color_lens;
     let color_from_base = camera.base_from_color().inverse();
     let project = |p: Vec3| -> Option<[f64; 2]> {
         let q = color_from_base * Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));

@@ -443,11 +443,10 @@ fn write_scene(
     }
 
     let (scene, poses, _plan) = build_scene(ctx, seed, Some(level))?;
-    let episode = sim::episode::capture(&ctx.arm, &scene, &poses, &ctx.episode, x_hat, seed).context("capture")?;
+    let episode = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &ctx.episode, seed).context("capture")?;
     let frames: Vec<detector::CaptureFrame> =
         episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
-    let out =
-        detector::run_pipeline(&frames, &episode.flange_from_depth_estimate, &ctx.pipeline).context("pipeline")?;
+    let out = detector::run_pipeline(&frames, x_hat, &ctx.pipeline).context("pipeline")?;
     drop(frames);
 
     let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
@@ -456,7 +455,7 @@ fn write_scene(
     let mut views = Vec::with_capacity(episode.captures.len());
     for (k, (c, pose)) in episode.captures.iter().zip(&poses).enumerate() {
         let cap = &c.capture;
-        let cal = &cap.calibration;
+        let cal = &cap.device;
         let view_rel = format!("{dir_rel}/view_{k}");
         let (d, col) = (&cal.depth_lens, &cal.color_lens);
         files.put(format!("{view_rel}/depth.png"), &png16(d.width, d.height, &cap.depth_mm, "depth.png")?)?;
@@ -477,10 +476,8 @@ fn write_scene(
                 base_from_flange_true: interchange::rows_from_isometry(&ctx.arm.forward_kinematics(&pose.joints_rad)),
                 base_from_flange: interchange::rows_from_isometry(&c.base_from_flange_measured),
                 base_from_depth_true: interchange::rows_from_isometry(&cap.base_from_depth),
-                base_from_depth: interchange::rows_from_isometry(
-                    &(c.base_from_flange_measured * episode.flange_from_depth_estimate),
-                ),
-                flange_from_depth_estimate: interchange::rows_from_isometry(&episode.flange_from_depth_estimate),
+                base_from_depth: interchange::rows_from_isometry(&(c.base_from_flange_measured * x_hat)),
+                flange_from_depth_estimate: interchange::rows_from_isometry(x_hat),
                 base_from_color_true: interchange::rows_from_isometry(&camera.base_from_color()),
             },
         )?;
@@ -511,7 +508,7 @@ fn write_scene(
     files.put(mmdet3d::points_path(index), &mmdet3d::points_bin(&cloud.positions, &cloud.colors))?;
 
     // Ground truth as `lychee-sim scene` writes it: measured occlusion, per-view visible fractions and boxes.
-    let cameras = sim::episode::posed_cameras(&ctx.episode.calibration, &poses);
+    let cameras = sim::episode::posed_cameras(&ctx.episode.device, &poses);
     let records: Vec<scenes::TargetRecord> = scene
         .targets
         .iter()

@@ -137,8 +137,8 @@ pub struct HandEyeCalibration {
     pub classic_translation_error_mm: f64,
 }
 
-impl From<&sim::calibration::CalibrationReport> for HandEyeCalibration {
-    fn from(r: &sim::calibration::CalibrationReport) -> Self {
+impl From<&sim::hand_eye::HandEyeReport> for HandEyeCalibration {
+    fn from(r: &sim::hand_eye::HandEyeReport) -> Self {
         Self {
             seed: r.seed,
             views_used: r.views_used,

@@ -57,8 +57,8 @@ impl ScenePreview {
         frontal: &sensor_model::capture::Capture,
         cloud_in_base: &detector::PointCloud,
     ) -> Self {
-        let color_lens = &frontal.calibration.color_lens;
-        let depth_lens = &frontal.calibration.depth_lens;
+        let color_lens = &frontal.device.color_lens;
+        let depth_lens = &frontal.device.depth_lens;
         Self {
             requested: Some(requested),
             seed,

@@ -86,7 +86,7 @@ impl RayTableCache {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
 
     #[test]
     fn tables_hold_the_lens_unprojection_of_every_pixel_centre() {

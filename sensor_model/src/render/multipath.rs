@@ -316,7 +316,7 @@ impl IndirectField {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
     use crate::ray::table::RayTableCache;
     use crate::tof::Ambient;
 

@@ -82,7 +82,7 @@ pub(crate) fn passive_ir_frame(
 mod tests {
     use super::*;
     use crate::camera::PosedCamera;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
     use crate::reference::DepthMode;
     use crate::render::raycast_renderer::{RaycastRenderer, Renderer};
     use crate::tof::TofModel;
@@ -118,7 +118,7 @@ mod tests {
         let sun = Vec3::new(0.0, 0.0, -1.0);
         let capture = Renderer::render(&renderer, &mesh, &camera, &NoiseConfig::indoor(), sun, 3, 0).expect("render");
         capture.validate().expect("sizes");
-        assert_eq!((camera.calibration.depth_lens.width, camera.calibration.depth_lens.height), (1024, 1024));
+        assert_eq!((camera.device.depth_lens.width, camera.device.depth_lens.height), (1024, 1024));
         assert!(capture.depth_mm.iter().all(|&d| d == 0), "passive IR measures no depth");
         assert_eq!(capture.valid_depth_pixels(), 0);
         // Left and right halves of the middle row (away from the seam and the lens's edge).

@@ -20,8 +20,8 @@ use scenes::{RayHit, SceneMesh};
 
 use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
+use crate::device::isometry_is_finite;
 use crate::error::SensorError;
-use crate::factory_calibration::isometry_is_finite;
 use crate::ray::caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
 use crate::ray::table::RayTableCache;
 use crate::render::passive_ir;
@@ -90,7 +90,7 @@ pub(crate) fn check_render_inputs(
     camera: &PosedCamera,
 ) -> Result<(), SensorError> {
     check_mesh_labels(mesh, num_triangles)?;
-    camera.calibration.validate()?;
+    camera.device.validate()?;
     if !isometry_is_finite(&camera.base_from_depth) {
         return Err(SensorError::InvalidParameter { field: "base_from_depth", reason: "non-finite pose".into() });
     }
@@ -146,7 +146,7 @@ impl RaycastRenderer {
             ir,
             instance_gt,
             color_rgb,
-            calibration: camera.calibration.clone(),
+            device: camera.device.clone(),
             base_from_depth: camera.base_from_depth,
         }
     }
@@ -176,19 +176,19 @@ impl RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> (Vec<u16>, Vec<u16>, Vec<u32>) {
-        let lens = &camera.calibration.depth_lens;
+        let lens = &camera.device.depth_lens;
         let (w, h) = (lens.width as usize, lens.height as usize);
         if w == 0 || h == 0 || !isometry_is_finite(&camera.base_from_depth) {
             return (vec![0; w * h], vec![0; w * h], vec![NO_INSTANCE; w * h]);
         }
         let frame = RayFrame::new(&camera.base_from_depth);
         let rays = self.ray_tables.get(lens);
-        if !camera.calibration.depth_mode.has_depth() {
+        if !camera.device.depth_mode.has_depth() {
             let distance_m = passive_ir::PASSIVE_IR_MAX_DISTANCE_M;
             let hit = |_, dir| self.raycaster.cast(frame.origin, dir, distance_m);
             return passive_ir::passive_ir_frame(mesh, &rays, &frame, noise, seed, frame_index, hit);
         }
-        let model = TofModel::for_calibration(&camera.calibration);
+        let model = TofModel::for_calibration(&camera.device);
         let mask = camera.illumination_mask();
         let ambient = noise.ambient;
         let max_distance_m = model.max_cast_distance_m as f32;
@@ -235,7 +235,7 @@ impl RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Vec<u8> {
-        let lens = &camera.calibration.color_lens;
+        let lens = &camera.device.color_lens;
         let (w, h) = (lens.width as usize, lens.height as usize);
         let base_from_color = camera.base_from_color();
         if w == 0 || h == 0 || !isometry_is_finite(&base_from_color) {
@@ -331,7 +331,7 @@ impl Renderer for RaycastRenderer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
     use scenes::Organ;
 
     const GREY: Material = Material { albedo_srgb: [128, 128, 128], nir_reflectance: 0.5 };
@@ -537,7 +537,7 @@ mod tests {
         let color_from_base = cam.base_from_color().inverse();
         let red_at = |p: [f64; 3]| {
             let q = color_from_base * nalgebra::Point3::from(p);
-            let uv = cam.calibration.color_lens.project([q.x, q.y, q.z]).expect("projects");
+            let uv = cam.device.color_lens.project([q.x, q.y, q.z]).expect("projects");
             rgb[3 * (uv[1].round() as usize * 1280 + uv[0].round() as usize)]
         };
         let shadowed = red_at([0.15, 0.0, 1.5]);

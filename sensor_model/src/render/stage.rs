@@ -466,7 +466,7 @@ pub(crate) fn shadow_ray(frame: &RayFrame, ray_cam: Vec3, hit: &RayHit, sun: Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
     use crate::ray::table::RayTableCache;
     use crate::render::multipath::tests::{corner, primaries, wall};
     use crate::systematic_bias::SystematicBias;

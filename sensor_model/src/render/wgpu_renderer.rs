@@ -70,8 +70,8 @@ use wgpu::util::DeviceExt;
 use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::color::SHADOW_RAY_LENGTH_M;
+use crate::device::isometry_is_finite;
 use crate::error::SensorError;
-use crate::factory_calibration::isometry_is_finite;
 use crate::ray::table::RayTableCache;
 use crate::render::passive_ir;
 use crate::render::raycast_renderer::{check_mesh_labels, check_render_inputs, Renderer};
@@ -394,7 +394,7 @@ impl WgpuRenderer {
             ir,
             instance_gt,
             color_rgb,
-            calibration: camera.calibration.clone(),
+            device: camera.device.clone(),
             base_from_depth: camera.base_from_depth,
         })
     }
@@ -422,21 +422,21 @@ impl WgpuRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Result<DepthFrame, SensorError> {
-        let lens = &camera.calibration.depth_lens;
+        let lens = &camera.device.depth_lens;
         let (w, h) = (lens.width as usize, lens.height as usize);
         if w == 0 || h == 0 || !isometry_is_finite(&camera.base_from_depth) {
             return Ok((vec![0; w * h], vec![0; w * h], vec![NO_INSTANCE; w * h]));
         }
         let frame = RayFrame::new(&camera.base_from_depth);
         let rays = self.ray_tables.get(lens);
-        if !camera.calibration.depth_mode.has_depth() {
+        if !camera.device.depth_mode.has_depth() {
             let hits = match self.rasterise(&frame, lens, &rays, passive_ir::PASSIVE_IR_MAX_DISTANCE_M)? {
                 Some(raster) => self.resolve(&raster, &rays)?,
                 None => vec![None; rays.len()],
             };
             return Ok(passive_ir::passive_ir_frame(mesh, &rays, &frame, noise, seed, frame_index, |k, _| hits[k]));
         }
-        let model = TofModel::for_calibration(&camera.calibration);
+        let model = TofModel::for_calibration(&camera.device);
         let mask = camera.illumination_mask();
         let ambient = noise.ambient;
         let Some(raster) = self.rasterise(&frame, lens, &rays, model.max_cast_distance_m as f32)? else {
@@ -486,7 +486,7 @@ impl WgpuRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Result<Vec<u8>, SensorError> {
-        let lens = &camera.calibration.color_lens;
+        let lens = &camera.device.color_lens;
         let (w, h) = (lens.width as usize, lens.height as usize);
         let base_from_color = camera.base_from_color();
         if w == 0 || h == 0 || !isometry_is_finite(&base_from_color) {
@@ -946,7 +946,7 @@ fn request_device() -> Result<(wgpu::Device, wgpu::Queue, wgpu::AdapterInfo), Se
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::factory_calibration::DeviceCalibration;
+    use crate::device::DeviceCalibration;
     use crate::RaycastRenderer;
     use std::time::Instant;
 
@@ -1049,7 +1049,7 @@ mod tests {
     fn sun_shadows_from_the_sun_raster_agree_with_traced_shadow_rays_or_skip() {
         let (scene, camera) = default_scene(4);
         let Some(gpu) = renderer_or_skip(&scene.mesh) else { return };
-        let lens = &camera.calibration.color_lens;
+        let lens = &camera.device.color_lens;
         let frame = RayFrame::new(&camera.base_from_color());
         let rays = gpu.ray_tables.get(lens);
         let raster = gpu.rasterise(&frame, lens, &rays, COLOR_MAX_DISTANCE_M).expect("raster").expect("rays");

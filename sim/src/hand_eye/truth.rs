@@ -2,7 +2,7 @@
 //! the error measures of an estimate X̂.
 //!
 //! The true X stays inside the simulator; the pipeline only ever sees the X̂ that the simulated
-//! calibration ([`crate::calibration`], the paper's eq. 1) estimates from rendered checkerboard views.
+//! calibration ([`crate::hand_eye`], the paper's eq. 1) estimates from rendered checkerboard views.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 

@@ -10,7 +10,7 @@
 //! is odd: that is what lets a detector tell the board's origin from its 180°-rotated twin.
 //!
 //! ```
-//! use sim::calibration::checkerboard::{default_base_from_board, Checkerboard};
+//! use sim::hand_eye::checkerboard::{default_base_from_board, Checkerboard};
 //! let board = Checkerboard::default(); // 9 × 6 inner corners, 25 mm squares
 //! assert_eq!(board.num_corners(), 54);
 //! let mesh = board.mesh(&default_base_from_board(&board));

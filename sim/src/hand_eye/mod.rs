@@ -3,7 +3,7 @@
 //! Zhang's camera calibration, then the closed-loop hand-eye average of eq. (1) — with a classic AX = XB
 //! solver (Tsai–Lenz) beside it for comparison.
 //!
-//! The procedure ([`run_calibration`]):
+//! The procedure ([`run_hand_eye_calibration`]):
 //!
 //! 1. A checkerboard ([`checkerboard`]) stands at a fixed, known pose `base_from_board` in front of the robot.
 //! 2. N_c arm poses are drawn from the seed: the *colour* camera 0.35–0.6 m from the board, tilted up to ±25°
@@ -12,7 +12,7 @@
 //!    board off the image are skipped.
 //! 3. Each view is rendered by `sensor_model`'s ray caster ([`RaycastRenderer::render_color`]) with the
 //!    camera where the *true* joints and the true X put it, integrating each pixel over a few sub-pixel
-//!    samples as a sensor does ([`CalibrationConfig::pixel_samples`]); the renderer's sensor noise is the only
+//!    samples as a sensor does ([`HandEyeConfig::pixel_samples`]); the renderer's sensor noise is the only
 //!    noise added to the images.
 //! 4. Corners are detected on the image and refined sub-pixel ([`corners`]); nothing is taken from the
 //!    projected ground truth (which only feeds the report's `corner_error_rms_px` check).
@@ -20,7 +20,7 @@
 //! 6. The controller reports noisy joints ([`EncoderNoise`]); forward kinematics of those is the
 //!    `base_from_flange(i)` the solvers see. The board's pose in the base frame is *measured* (the paper touches
 //!    it with the tool tip): the truth times a small random error (default RMS 0.5 mm and 0.05°).
-//! 7. Eq. (1) ([`hand_eye_solvers::closed_loop_flange_from_cam`]) and Tsai–Lenz estimate `flange_from_color`.
+//! 7. Eq. (1) ([`solvers::closed_loop_flange_from_cam`]) and Tsai–Lenz estimate `flange_from_color`.
 //!
 //! **Which camera.** What sees the board — and is calibrated — is the colour camera; the pipeline needs
 //! `flange_from_depth`. It is obtained as `X̂_depth = X̂_color · color_from_depth` with the device's factory
@@ -29,8 +29,8 @@
 //!
 //! ```no_run
 //! use sim::arm::Arm;
-//! use sim::calibration::{run_calibration, CalibrationConfig};
-//! let report = run_calibration(&Arm::aubo_i5(), &CalibrationConfig::default(), 1)?;
+//! use sim::hand_eye::{run_hand_eye_calibration, HandEyeConfig};
+//! let report = run_hand_eye_calibration(&Arm::aubo_i5(), &HandEyeConfig::default(), 1)?;
 //! report.write_report(std::path::Path::new("out/calibrate"))?; // → out/calibrate/handeye_report.json
 //! let flange_from_depth = report.flange_from_depth()?; // X̂, what the pipeline gets
 //! # let _ = flange_from_depth;
@@ -44,8 +44,14 @@
 
 pub mod checkerboard;
 pub mod corners;
-pub mod hand_eye_solvers;
+pub mod solvers;
+pub mod truth;
 pub mod zhang;
+
+pub use truth::{
+    nominal_flange_from_depth, rotation_error_rad, translation_error_m, NOMINAL_DEPTH_OFF_AXIS_M,
+    NOMINAL_DEPTH_STANDOFF_FROM_FLANGE_M,
+};
 
 use std::path::{Path, PathBuf};
 
@@ -63,19 +69,18 @@ use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, Ra
 use crate::arm::{Arm, IkOptions};
 use crate::capture_poses::READY_JOINTS_RAD;
 use crate::encoder::EncoderNoise;
-use crate::hand_eye::{nominal_flange_from_depth, rotation_error_rad, translation_error_m};
 
 use checkerboard::{default_base_from_board, Checkerboard};
 use corners::{detect_checkerboard, CornerDetectorConfig};
-use hand_eye_solvers::{closed_loop_flange_from_cam, tsai_lenz_flange_from_cam};
+use solvers::{closed_loop_flange_from_cam, tsai_lenz_flange_from_cam};
 use zhang::{calibrate_camera, ZhangConfig, MIN_VIEWS};
 
-/// File name of the report [`CalibrationReport::write_report`] writes.
+/// File name of the report [`HandEyeReport::write_report`] writes.
 pub const REPORT_FILE_NAME: &str = "handeye_report.json";
 
 /// Errors of the calibration.
 #[derive(Debug, thiserror::Error)]
-pub enum CalibrationError {
+pub enum HandEyeError {
     /// A setting is out of range.
     #[error("calibration: invalid `{field}`: {reason}")]
     InvalidConfig {
@@ -121,9 +126,9 @@ pub enum CalibrationError {
     Sensor(#[from] sensor_model::SensorError),
 }
 
-/// Settings of [`run_calibration`].
+/// Settings of [`run_hand_eye_calibration`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct CalibrationConfig {
+pub struct HandEyeConfig {
     /// The checkerboard.
     pub board: Checkerboard,
     /// The board's true pose in the arm base frame.
@@ -164,7 +169,7 @@ pub struct CalibrationConfig {
     /// four lenses.
     pub pixel_samples: u32,
     /// The camera's factory calibration (its colour lens is what Zhang's method estimates).
-    pub calibration: DeviceCalibration,
+    pub device: DeviceCalibration,
     /// The true hand-eye transform X = `flange_from_depth`.
     pub flange_from_depth_true: Isometry3<f64>,
     /// Direction towards the sun in the base frame (unit or not; zero means sky light only).
@@ -175,7 +180,7 @@ pub struct CalibrationConfig {
     pub zhang: ZhangConfig,
 }
 
-impl Default for CalibrationConfig {
+impl Default for HandEyeConfig {
     fn default() -> Self {
         let board = Checkerboard::default();
         Self {
@@ -193,7 +198,7 @@ impl Default for CalibrationConfig {
             encoder: EncoderNoise::default(),
             noise: NoiseConfig::indoor(),
             pixel_samples: 4,
-            calibration: DeviceCalibration::reference(),
+            device: DeviceCalibration::reference(),
             flange_from_depth_true: nominal_flange_from_depth(),
             sun_direction_in_base: [-0.5, 0.2, 0.85],
             detector: CornerDetectorConfig::default(),
@@ -202,7 +207,7 @@ impl Default for CalibrationConfig {
     }
 }
 
-impl CalibrationConfig {
+impl HandEyeConfig {
     /// The default settings with `n_poses` views.
     #[must_use]
     pub fn with_poses(n_poses: usize) -> Self {
@@ -223,9 +228,9 @@ impl CalibrationConfig {
     /// Checks the settings.
     ///
     /// # Errors
-    /// [`CalibrationError::InvalidConfig`] naming the first bad setting.
-    pub fn validate(&self) -> Result<(), CalibrationError> {
-        let bad = |field: &'static str, reason: String| Err(CalibrationError::InvalidConfig { field, reason });
+    /// [`HandEyeError::InvalidConfig`] naming the first bad setting.
+    pub fn validate(&self) -> Result<(), HandEyeError> {
+        let bad = |field: &'static str, reason: String| Err(HandEyeError::InvalidConfig { field, reason });
         if let Err((field, reason)) = self.board.validate() {
             return bad(field, reason);
         }
@@ -267,19 +272,19 @@ impl CalibrationConfig {
         if !self.sun_direction_in_base.iter().all(|v| v.is_finite()) {
             return bad("sun_direction_in_base", "must be finite".into());
         }
-        if self.calibration.validate().is_err() {
+        if self.device.validate().is_err() {
             return bad("calibration", "the device calibration is not renderable".into());
         }
         Ok(())
     }
 }
 
-/// The report of [`run_calibration`]: what `lychee-sim calibrate` writes as `handeye_report.json`.
+/// The report of [`run_hand_eye_calibration`]: what `lychee-sim calibrate` writes as `handeye_report.json`.
 ///
 /// Errors compare the estimate of `flange_from_depth` (obtained as `X̂_color · color_from_depth`) with the
 /// true X. Only results: the same seed and settings give the same bytes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CalibrationReport {
+pub struct HandEyeReport {
     /// The seed of the run.
     pub seed: u64,
     /// How X̂ was computed.
@@ -365,7 +370,7 @@ pub struct BoardPoseError {
     pub rotation_deg: f64,
 }
 
-impl CalibrationReport {
+impl HandEyeReport {
     /// X̂ = `flange_from_depth` as an isometry (from [`Self::flange_from_depth_estimate`]); the error says why
     /// the rows (of a hand-edited report, say) are not a rigid transform.
     pub fn flange_from_depth(&self) -> Result<Isometry3<f64>, String> {
@@ -376,10 +381,10 @@ impl CalibrationReport {
     /// the file's path.
     ///
     /// # Errors
-    /// [`CalibrationError::Report`] when the directory or file cannot be written.
-    pub fn write_report(&self, dir: &Path) -> Result<PathBuf, CalibrationError> {
+    /// [`HandEyeError::Report`] when the directory or file cannot be written.
+    pub fn write_report(&self, dir: &Path) -> Result<PathBuf, HandEyeError> {
         let path = dir.join(REPORT_FILE_NAME);
-        std::fs::create_dir_all(dir).map_err(|e| CalibrationError::Report {
+        std::fs::create_dir_all(dir).map_err(|e| HandEyeError::Report {
             path: path.clone(),
             reason: format!("cannot create the directory: {e}"),
         })?;
@@ -391,9 +396,9 @@ impl CalibrationReport {
     /// a rename, so a reader never sees half a report.
     ///
     /// # Errors
-    /// [`CalibrationError::Report`] when the file cannot be written.
-    pub fn write_report_to(&self, path: &Path) -> Result<(), CalibrationError> {
-        let fail = |reason: String| CalibrationError::Report { path: path.to_path_buf(), reason };
+    /// [`HandEyeError::Report`] when the file cannot be written.
+    pub fn write_report_to(&self, path: &Path) -> Result<(), HandEyeError> {
+        let fail = |reason: String| HandEyeError::Report { path: path.to_path_buf(), reason };
         let bytes = self.report_json().map_err(|e| fail(e.to_string()))?;
         interchange::write_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
     }
@@ -408,9 +413,9 @@ impl CalibrationReport {
     /// Reads a report written by [`Self::write_report`] (e.g. to reuse a cached X̂ for a seed).
     ///
     /// # Errors
-    /// [`CalibrationError::Report`] when the file cannot be read or parsed.
-    pub fn read(path: &Path) -> Result<Self, CalibrationError> {
-        let fail = |reason: String| CalibrationError::Report { path: path.to_path_buf(), reason };
+    /// [`HandEyeError::Report`] when the file cannot be read or parsed.
+    pub fn read(path: &Path) -> Result<Self, HandEyeError> {
+        let fail = |reason: String| HandEyeError::Report { path: path.to_path_buf(), reason };
         let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
         serde_json::from_str(&text).map_err(|e| fail(e.to_string()))
     }
@@ -434,8 +439,8 @@ struct Plan {
 /// (board order); `None` if any of them or of the board's outline corners falls behind the camera or
 /// closer than `margin_px` to the image's edge. Planning uses it to frame the board; the report uses it to
 /// check the detector (never the calibration).
-fn project_board(cfg: &CalibrationConfig, base_from_color: &Isometry3<f64>, margin_px: f64) -> Option<Vec<[f64; 2]>> {
-    let lens = &cfg.calibration.color_lens;
+fn project_board(cfg: &HandEyeConfig, base_from_color: &Isometry3<f64>, margin_px: f64) -> Option<Vec<[f64; 2]>> {
+    let lens = &cfg.device.color_lens;
     let color_from_board = base_from_color.inverse() * cfg.base_from_board;
     let ([x0, x1], [y0, y1]) = cfg.board.outline_in_board();
     let outline = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]].map(|[x, y]| Point3::new(x, y, 0.0));
@@ -451,9 +456,9 @@ fn project_board(cfg: &CalibrationConfig, base_from_color: &Isometry3<f64>, marg
 }
 
 /// Draws the views (see the module docs), deterministic for `rng`.
-fn plan_views(arm: &Arm, cfg: &CalibrationConfig, rng: &mut ChaCha8Rng) -> Plan {
+fn plan_views(arm: &Arm, cfg: &HandEyeConfig, rng: &mut ChaCha8Rng) -> Plan {
     let depth_from_flange = cfg.flange_from_depth_true.inverse();
-    let color_from_depth = cfg.calibration.color_from_depth;
+    let color_from_depth = cfg.device.color_from_depth;
     let opts = IkOptions::default();
     let centre = cfg.board.centre_in_board();
     let mut plan = Plan { views: Vec::new(), unreachable: 0, out_of_view: 0 };
@@ -530,12 +535,12 @@ pub fn pixel_sample_offsets(n: u32) -> Vec<[f64; 2]> {
 }
 
 /// Renders the colour image of the camera at `base_from_depth` integrated over
-/// [`CalibrationConfig::pixel_samples`] samples per pixel; row-major `(height, width, 3)` sRGB of the colour
+/// [`HandEyeConfig::pixel_samples`] samples per pixel; row-major `(height, width, 3)` sRGB of the colour
 /// lens. Sample s of view k draws its noise as frame `k·n + s`.
 fn render_view(
     renderer: &RaycastRenderer,
     mesh: &scenes::SceneMesh,
-    cfg: &CalibrationConfig,
+    cfg: &HandEyeConfig,
     base_from_depth: &Isometry3<f64>,
     sun: Vec3,
     seed: u64,
@@ -546,7 +551,7 @@ fn render_view(
     let noise = NoiseConfig { color_noise_sigma_dn: cfg.noise.color_noise_sigma_dn * f64::from(n).sqrt(), ..cfg.noise };
     let mut sum: Vec<u16> = Vec::new();
     for (s, [du, dv]) in offsets.into_iter().enumerate() {
-        let mut calibration = cfg.calibration.clone();
+        let mut calibration = cfg.device.clone();
         // Pixel i of this render looks along the ray of u = i + δu of the true lens.
         calibration.color_lens.cx -= du;
         calibration.color_lens.cy -= dv;
@@ -578,10 +583,10 @@ fn draw_perturbation(rng: &mut ChaCha8Rng, t_rms: f64, r_rms: f64) -> Isometry3<
 /// Runs the simulated hand-eye calibration (see the module docs) and reports X̂ and its errors.
 ///
 /// # Errors
-/// [`CalibrationError::InvalidConfig`] for bad settings, [`CalibrationError::TooFewViews`] when fewer than
-/// three views are planned and detected, [`CalibrationError::Degenerate`] when a solver fails, and render
-/// errors as [`CalibrationError::Sensor`].
-pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<CalibrationReport, CalibrationError> {
+/// [`HandEyeError::InvalidConfig`] for bad settings, [`HandEyeError::TooFewViews`] when fewer than
+/// three views are planned and detected, [`HandEyeError::Degenerate`] when a solver fails, and render
+/// errors as [`HandEyeError::Sensor`].
+pub fn run_hand_eye_calibration(arm: &Arm, cfg: &HandEyeConfig, seed: u64) -> Result<HandEyeReport, HandEyeError> {
     cfg.validate()?;
     let derive = |name: &str| scenes::rng::derive_seed(seed, 0, name);
     let mut rng_poses = ChaCha8Rng::seed_from_u64(derive("sim/calibration/poses"));
@@ -591,13 +596,13 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
 
     let plan = plan_views(arm, cfg, &mut rng_poses);
     if plan.views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews { usable: plan.views.len(), required: MIN_VIEWS });
+        return Err(HandEyeError::TooFewViews { usable: plan.views.len(), required: MIN_VIEWS });
     }
     let mesh = cfg.board.mesh(&cfg.base_from_board);
     let renderer = RaycastRenderer::new(&mesh)?;
     let [sx, sy, sz] = cfg.sun_direction_in_base;
     let sun = Vec3::new(sx as f32, sy as f32, sz as f32);
-    let lens = cfg.calibration.color_lens;
+    let lens = cfg.device.color_lens;
     let (width, height) = (lens.width as usize, lens.height as usize);
     // Render and detect each view; views are independent, so the order of the results is the plan's.
     let detections: Vec<Option<Vec<[f64; 2]>>> = plan
@@ -620,7 +625,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
     for (k, detection) in detections.into_iter().enumerate() {
         let Some(found) = detection else { continue };
         // Simulation-only check against the projected truth.
-        let base_from_color = plan.views[k].base_from_depth * cfg.calibration.depth_from_color();
+        let base_from_color = plan.views[k].base_from_depth * cfg.device.depth_from_color();
         if let Some(truth) = project_board(cfg, &base_from_color, 0.0) {
             for (f, t) in found.iter().zip(&truth) {
                 let e = (f[0] - t[0]).hypot(f[1] - t[1]);
@@ -634,7 +639,7 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
     }
     let views_board_not_found = plan.views.len() - used_views.len();
     if used_views.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews { usable: used_views.len(), required: MIN_VIEWS });
+        return Err(HandEyeError::TooFewViews { usable: used_views.len(), required: MIN_VIEWS });
     }
     let camera = calibrate_camera(&cfg.board.corners_in_board(), &corners_px, &lens, &cfg.zhang)?;
 
@@ -642,20 +647,20 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
         used_views.iter().map(|&k| arm.forward_kinematics(&readings[k])).collect();
     let board_error = draw_perturbation(&mut rng_board, cfg.board_position_error_m, cfg.board_rotation_error_rad);
     let base_from_board_measured = cfg.base_from_board * board_error;
-    let color_from_depth = cfg.calibration.color_from_depth;
+    let color_from_depth = cfg.device.color_from_depth;
     let flange_from_color =
         closed_loop_flange_from_cam(&base_from_flange, &camera.cam_from_board, &base_from_board_measured)
-            .ok_or(CalibrationError::Degenerate { stage: "closed-loop average" })?;
+            .ok_or(HandEyeError::Degenerate { stage: "closed-loop average" })?;
     let flange_from_depth = flange_from_color * color_from_depth;
     let classic_flange_from_depth = tsai_lenz_flange_from_cam(&base_from_flange, &camera.cam_from_board)
-        .ok_or(CalibrationError::Degenerate { stage: "Tsai–Lenz" })?
+        .ok_or(HandEyeError::Degenerate { stage: "Tsai–Lenz" })?
         * color_from_depth;
 
     let truth = &cfg.flange_from_depth_true;
     let rot_deg = |est: &Isometry3<f64>| rotation_error_rad(est, truth).to_degrees();
     let trans_mm = |est: &Isometry3<f64>| translation_error_m(est, truth) * 1e3;
     let est_lens = &camera.lens;
-    Ok(CalibrationReport {
+    Ok(HandEyeReport {
         seed,
         method: "closed-loop average, paper eq. (1), chordal L2 rotation mean".into(),
         views_requested: cfg.n_poses,
@@ -698,19 +703,19 @@ pub fn run_calibration(arm: &Arm, cfg: &CalibrationConfig, seed: u64) -> Result<
 mod tests {
     use super::*;
 
-    fn truth_px(cfg: &CalibrationConfig, view: &PlannedView) -> Vec<[f64; 2]> {
-        let base_from_color = view.base_from_depth * cfg.calibration.depth_from_color();
+    fn truth_px(cfg: &HandEyeConfig, view: &PlannedView) -> Vec<[f64; 2]> {
+        let base_from_color = view.base_from_depth * cfg.device.depth_from_color();
         project_board(cfg, &base_from_color, 0.0).expect("in view")
     }
 
     #[test]
     fn corners_on_rendered_boards_are_within_0_3_px_of_the_projected_truth() {
         let arm = Arm::aubo_i5();
-        let cfg = CalibrationConfig::default();
+        let cfg = HandEyeConfig::default();
         let plan = plan_views(&arm, &cfg, &mut ChaCha8Rng::seed_from_u64(7));
         let mesh = cfg.board.mesh(&cfg.base_from_board);
         let renderer = RaycastRenderer::new(&mesh).expect("renderer");
-        let lens = cfg.calibration.color_lens;
+        let lens = cfg.device.color_lens;
         let mut worst = 0.0f64;
         for (k, view) in plan.views.iter().take(4).enumerate() {
             let rgb =
@@ -729,8 +734,8 @@ mod tests {
 
     #[test]
     fn noise_free_run_recovers_fx_and_x() {
-        let cfg = CalibrationConfig::default().noise_free();
-        let report = run_calibration(&Arm::aubo_i5(), &cfg, 1).expect("calibrates");
+        let cfg = HandEyeConfig::default().noise_free();
+        let report = run_hand_eye_calibration(&Arm::aubo_i5(), &cfg, 1).expect("calibrates");
         println!("{}", serde_json::to_string_pretty(&report).expect("json"));
         assert_eq!(report.views_used, 16);
         assert!(report.intrinsics.fx_error_percent < 1.0, "fx error {} %", report.intrinsics.fx_error_percent);
@@ -741,22 +746,22 @@ mod tests {
     #[test]
     fn default_run_is_accurate_deterministic_and_round_trips() {
         let arm = Arm::aubo_i5();
-        let cfg = CalibrationConfig::default();
+        let cfg = HandEyeConfig::default();
         let started = std::time::Instant::now();
-        let a = run_calibration(&arm, &cfg, 1).expect("calibrates");
+        let a = run_hand_eye_calibration(&arm, &cfg, 1).expect("calibrates");
         println!("default run: {:.2} s", started.elapsed().as_secs_f64());
         println!("{}", serde_json::to_string_pretty(&a).expect("json"));
         assert!(a.views_used >= 14, "{} views", a.views_used);
         assert!(a.rotation_error_deg < 0.5, "{}°", a.rotation_error_deg);
         assert!(a.translation_error_mm < 3.0, "{} mm", a.translation_error_mm);
         assert!(a.classic.rotation_error_deg < 0.5 && a.classic.translation_error_mm < 3.0, "{:?}", a.classic);
-        let b = run_calibration(&arm, &cfg, 1).expect("calibrates");
+        let b = run_hand_eye_calibration(&arm, &cfg, 1).expect("calibrates");
         assert_eq!(serde_json::to_string(&a).expect("json"), serde_json::to_string(&b).expect("json"));
         let dir = std::env::temp_dir().join(format!("sim-calibration-test-{}", std::process::id()));
         let path = a.write_report(&dir).expect("writes");
         let written = std::fs::read_to_string(&path).expect("written");
         assert_eq!(written, format!("{}\n", serde_json::to_string_pretty(&a).expect("json")));
-        let back = CalibrationReport::read(&path).expect("reads");
+        let back = HandEyeReport::read(&path).expect("reads");
         assert_eq!(back.views_used, a.views_used);
         let x = back.flange_from_depth().expect("a rigid transform");
         assert!((rotation_error_rad(&x, &cfg.flange_from_depth_true).to_degrees() - a.rotation_error_deg).abs() < 1e-9);
@@ -767,22 +772,22 @@ mod tests {
     fn bad_settings_are_errors() {
         let arm = Arm::aubo_i5();
         for cfg in [
-            CalibrationConfig::with_poses(2),
-            CalibrationConfig { distance_range_m: [0.6, 0.3], ..CalibrationConfig::default() },
-            CalibrationConfig { board_position_error_m: f64::NAN, ..CalibrationConfig::default() },
-            CalibrationConfig {
+            HandEyeConfig::with_poses(2),
+            HandEyeConfig { distance_range_m: [0.6, 0.3], ..HandEyeConfig::default() },
+            HandEyeConfig { board_position_error_m: f64::NAN, ..HandEyeConfig::default() },
+            HandEyeConfig {
                 board: Checkerboard { inner_cols: 8, ..Checkerboard::default() },
-                ..CalibrationConfig::default()
+                ..HandEyeConfig::default()
             },
         ] {
-            assert!(matches!(run_calibration(&arm, &cfg, 1), Err(CalibrationError::InvalidConfig { .. })));
+            assert!(matches!(run_hand_eye_calibration(&arm, &cfg, 1), Err(HandEyeError::InvalidConfig { .. })));
         }
         // A board out of reach leaves no views.
-        let far = CalibrationConfig {
-            base_from_board: Isometry3::translation(3.0, 0.0, 0.4) * CalibrationConfig::default().base_from_board,
+        let far = HandEyeConfig {
+            base_from_board: Isometry3::translation(3.0, 0.0, 0.4) * HandEyeConfig::default().base_from_board,
             max_draws_per_pose: 2,
-            ..CalibrationConfig::default()
+            ..HandEyeConfig::default()
         };
-        assert!(matches!(run_calibration(&arm, &far, 1), Err(CalibrationError::TooFewViews { .. })));
+        assert!(matches!(run_hand_eye_calibration(&arm, &far, 1), Err(HandEyeError::TooFewViews { .. })));
     }
 }

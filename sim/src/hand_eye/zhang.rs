@@ -19,7 +19,7 @@
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use sensor_model::RationalLens;
 
-use super::CalibrationError;
+use super::HandEyeError;
 
 /// Views needed for Zhang's closed form without extra constraints.
 pub const MIN_VIEWS: usize = 3;
@@ -296,22 +296,22 @@ fn perturb(pose: &Isometry3<f64>, d: &[f64]) -> Isometry3<f64> {
 /// in view v, px. `template` gives the image size (and nothing else) of the returned lens.
 ///
 /// # Errors
-/// [`CalibrationError::TooFewViews`] for fewer than [`MIN_VIEWS`] views,
-/// [`CalibrationError::PointCount`] when a view does not list every corner, and
-/// [`CalibrationError::Degenerate`] when a closed-form step or the refinement fails.
+/// [`HandEyeError::TooFewViews`] for fewer than [`MIN_VIEWS`] views,
+/// [`HandEyeError::PointCount`] when a view does not list every corner, and
+/// [`HandEyeError::Degenerate`] when a closed-form step or the refinement fails.
 pub fn calibrate_camera(
     points_in_board: &[Point3<f64>],
     views_px: &[Vec<[f64; 2]>],
     template: &RationalLens,
     cfg: &ZhangConfig,
-) -> Result<CameraCalibration, CalibrationError> {
+) -> Result<CameraCalibration, HandEyeError> {
     if views_px.len() < MIN_VIEWS {
-        return Err(CalibrationError::TooFewViews { usable: views_px.len(), required: MIN_VIEWS });
+        return Err(HandEyeError::TooFewViews { usable: views_px.len(), required: MIN_VIEWS });
     }
     if let Some((view, v)) = views_px.iter().enumerate().find(|(_, v)| v.len() != points_in_board.len()) {
-        return Err(CalibrationError::PointCount { view, found: v.len(), expected: points_in_board.len() });
+        return Err(HandEyeError::PointCount { view, found: v.len(), expected: points_in_board.len() });
     }
-    let degenerate = |stage: &'static str| CalibrationError::Degenerate { stage };
+    let degenerate = |stage: &'static str| HandEyeError::Degenerate { stage };
     let plane: Vec<[f64; 2]> = points_in_board.iter().map(|p| [p.x, p.y]).collect();
     let homographies = views_px
         .iter()
@@ -593,13 +593,13 @@ mod tests {
         let pts = board_points();
         assert!(matches!(
             calibrate_camera(&pts, &views[..2], &true_lens(), &ZhangConfig::default()),
-            Err(CalibrationError::TooFewViews { usable: 2, required: 3 })
+            Err(HandEyeError::TooFewViews { usable: 2, required: 3 })
         ));
         let mut ragged = views.clone();
         ragged[1].pop();
         assert!(matches!(
             calibrate_camera(&pts, &ragged, &true_lens(), &ZhangConfig::default()),
-            Err(CalibrationError::PointCount { view: 1, .. })
+            Err(HandEyeError::PointCount { view: 1, .. })
         ));
     }
 }

@@ -102,7 +102,7 @@ impl FactoryCalibration {
     /// - translation the reference's ± [`TRANSLATION_SPREAD_M`] per axis, rotation uniform in
     ///   [`ROTATION_X_RANGE_RAD`] about x then ±[`TILT_SPREAD_RAD`] about y and z.
     pub fn sample(seed: u64) -> Self {
-        let rng = CounterRng::new(seed, stream_id("sensor_model/factory_calibration"), 0);
+        let rng = CounterRng::new(seed, stream_id("sensor_model/device"), 0);
         let mut draw_index = 0u32;
         let mut u = |range: [f64; 2]| {
             draw_index += 1;

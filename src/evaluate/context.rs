@@ -1,0 +1,104 @@
+//! The run context: everything a run needs, built once from a scenario, and the seeds and stage times every
+//! run shares.
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use crate::scenario::Scenario;
+
+/// Everything the loop needs, built once from a scenario.
+pub struct RunContext {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The arm.
+    pub arm: sim::arm::Arm,
+    /// Episode settings (capture plan, encoder and sensor noise).
+    pub episode: sim::episode::EpisodeConfig,
+    /// The simulated hand-eye calibration whose X̂ the episodes use.
+    pub hand_eye: sim::hand_eye::HandEyeConfig,
+    /// Pipeline settings.
+    pub pipeline: detector::PipelineConfig,
+    /// The detector.
+    pub detector: crate::detectors::SceneDetector,
+}
+
+impl RunContext {
+    /// Builds the context of a scenario.
+    pub fn new(scenario: Scenario) -> Result<Self> {
+        let episode = sim::episode::EpisodeConfig::from_parts(
+            scenario.capture.standoff_m,
+            scenario.capture.side_angle_deg.to_radians(),
+            scenario.capture.elevation_deg.to_radians(),
+            scenario.encoder.sigma_rad,
+            &scenario.sensor.ambient,
+        )?
+        .with_wind(
+            sim::wind::WindPreset::from_name(&scenario.physics.wind)
+                .with_context(|| format!("unknown wind `{}` (calm, breeze, gusty)", scenario.physics.wind))?,
+        )
+        .with_raycast_backend(sensor_model::RaycastBackend::from_name(&scenario.sensor.raycaster).with_context(
+            || format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES),
+        )?)
+        .with_device(scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?);
+        let p = &scenario.pipeline;
+        let pipeline = detector::PipelineConfig {
+            color_filter: detector::ColorFilter { sigma1_red: p.color_sigma1_red, sigma2_green: p.color_sigma2_green },
+            sor_nb_neighbors: p.sor_nb_neighbors,
+            sor_std_ratio: p.sor_std_ratio,
+            voxel_size_m: p.voxel_size_m,
+            max_depth_m: p.max_depth_m,
+        };
+        let mut hand_eye = sim::hand_eye::HandEyeConfig::with_poses(scenario.hand_eye.poses);
+        hand_eye.encoder = episode.encoder.clone();
+        hand_eye.flange_from_depth_true = episode.flange_from_depth_true;
+        // The checkerboard is seen by the same device's colour camera as the captures.
+        hand_eye.device = episode.device.clone();
+        hand_eye.validate()?;
+        let detector = crate::detectors::SceneDetector::from_name(
+            &scenario.detector.name,
+            scenario.detector.timeout(),
+            scenario.detector.weights.as_deref(),
+        )?;
+        Ok(Self { scenario, arm: sim::arm::Arm::aubo_i5(), episode, hand_eye, pipeline, detector })
+    }
+}
+
+/// Wall time of each stage of one scene, seconds.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageTimes {
+    /// Scene generation and occlusion control.
+    pub scene_s: f64,
+    /// Rendering the three captures.
+    pub capture_s: f64,
+    /// Filtering, stitching, downsampling.
+    pub pipeline_s: f64,
+    /// Detection.
+    pub detect_s: f64,
+}
+
+impl StageTimes {
+    pub(super) fn add(&mut self, o: &StageTimes) {
+        self.scene_s += o.scene_s;
+        self.capture_s += o.capture_s;
+        self.pipeline_s += o.pipeline_s;
+        self.detect_s += o.detect_s;
+    }
+}
+
+/// The seed of scene `index` of a run.
+pub fn scene_seed(run_seed: u64, index: u64) -> u64 {
+    scenes::rng::derive_seed(run_seed, index, "eval/scene")
+}
+
+/// `timing.json`: wall times (not part of the deterministic report).
+#[derive(Clone, Debug, Serialize)]
+pub struct Timing {
+    /// Whole run, seconds.
+    pub total_s: f64,
+    /// Scenes run.
+    pub scenes: usize,
+    /// Rayon worker threads.
+    pub threads: usize,
+    /// Stage sums over scenes (CPU-overlapping when scenes run in parallel), seconds.
+    pub stages_s: StageTimes,
+}

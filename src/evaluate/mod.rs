@@ -1,0 +1,81 @@
+//! The evaluation loop: for every requested level, generate scenes, capture them from the three arm
+//! poses, run the perception pipeline and detector, and score the detections against the ground truth.
+//!
+//! - [`context`]: [`RunContext`], seeds and stage times;
+//! - [`scene_run`]: one scene, build → capture → score;
+//! - [`hand_eye`]: the run's hand-eye calibrations;
+//! - this module: the loop over scenes; [`outcomes`]: `Report::from_outcomes`, the report of their outcomes;
+//! - [`output`]: the files.
+
+pub mod context;
+pub mod hand_eye;
+pub mod outcomes;
+pub mod output;
+pub mod scene_run;
+
+pub use context::{scene_seed, RunContext, StageTimes, Timing};
+pub use hand_eye::{calibrate, calibration_seed, hand_eye_estimates};
+pub use outcomes::REPORTED_RADII_M;
+pub use output::{prepare_output_dir, write_outputs_with_figures};
+pub use scene_run::{
+    build_scene, capture_built_scene, capture_scene, run_scene_with_preview, score_captured_scene, ArmPlan,
+    CapturedScene, SceneOutcome, BLIND_VIEW_VALID_SHARE,
+};
+
+use std::time::Instant;
+
+use anyhow::Result;
+use rayon::prelude::*;
+
+use scenes::OcclusionLevel;
+
+use crate::report::plots::ReportFigures;
+use crate::report::Report;
+use sim::hand_eye::HandEyeReport;
+
+/// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level. Returns the
+/// report, the timing, the hand-eye calibration reports the episodes used, and what the plots of
+/// `report.html` need (TP errors, detection scores and outcomes, the previews of the first scene of each
+/// requested level).
+pub fn evaluate_with_figures(
+    ctx: &RunContext,
+    seed: u64,
+    scenes_per_level: usize,
+    progress: bool,
+) -> Result<(Report, Timing, Vec<HandEyeReport>, ReportFigures)> {
+    let start = Instant::now();
+    let calibrations = calibrate(ctx, seed, progress)?;
+    let estimates = hand_eye_estimates(&calibrations)?;
+    let levels = ctx.scenario.requested_levels();
+    let jobs: Vec<(u64, OcclusionLevel)> = levels
+        .iter()
+        .enumerate()
+        .flat_map(|(li, &l)| (0..scenes_per_level).map(move |i| ((li * scenes_per_level + i) as u64, l)))
+        .collect();
+    let bar = crate::progress::bar(progress, jobs.len(), "scenes", "eval");
+    let mut outcomes: Vec<SceneOutcome> = jobs
+        .par_iter()
+        .map(|&(index, level)| {
+            let x_hat = &estimates[(index % estimates.len() as u64) as usize];
+            // The first scene of each level is the report's preview of that level.
+            let want_preview = index % scenes_per_level.max(1) as u64 == 0;
+            let r = run_scene_with_preview(ctx, scene_seed(seed, index), level, x_hat, want_preview);
+            bar.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+
+    let (report, figures) = Report::from_outcomes(ctx, seed, &mut outcomes, &calibrations);
+    let mut stages = StageTimes::default();
+    for o in &outcomes {
+        stages.add(&o.times);
+    }
+    let timing = Timing {
+        total_s: start.elapsed().as_secs_f64(),
+        scenes: outcomes.len(),
+        threads: rayon::current_num_threads(),
+        stages_s: stages,
+    };
+    Ok((report, timing, calibrations, figures))
+}
