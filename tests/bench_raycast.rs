@@ -1,5 +1,5 @@
-//! `lychee-sim bench raycast` on the shared Open3D benchmark files (`../shared/bench/data/` from the repository
-//! root): the JSON line of each camera and its hit count against Open3D's; plus the one-line errors of bad
+//! `lychee-sim bench raycast` on the Open3D benchmark files (`$LYCHEE_SIM_BENCH_DATA`; not part of the
+//! repository, see README, "Two commands on a fresh machine"): the JSON line of each camera and its hit count against Open3D's; plus the one-line errors of bad
 //! camera files. Skipped, with a message, where the bench data is absent; under `CI` that fails instead.
 
 use std::path::{Path, PathBuf};
@@ -9,7 +9,7 @@ use std::process::{Command, Output};
 const OPEN3D_HITS: [(&str, usize, u64); 2] =
     [("kinect_nfov_640x576", 368_640, 114_777), ("hd_1280x720", 921_600, 233_856)];
 
-/// The bench data folder (`$LYCHEE_SIM_BENCH_DATA`, else `../shared/bench/data`), by the rule of the detector
+/// The bench data folder (`$LYCHEE_SIM_BENCH_DATA`, else its usual place beside the checkout), by the rule of the detector
 /// crate's reference tests: absent, the test skips with the reason, and under `CI` fails unless the run
 /// declares it has none (`LYCHEE_SIM_BENCH_DATA=none`, set and printed by `.ci/run`).
 fn data_dir() -> Option<PathBuf> {

@@ -48,7 +48,7 @@ pub use stitch::{base_from_depth, stitch};
 pub use unproject::{depth_to_point_cloud, depth_to_point_cloud_with_table, UnprojectionTable};
 
 /// The Open3D benchmark files the reference tests compare against (not part of the repository): `name` in
-/// `$LYCHEE_SIM_BENCH_DATA`, else in the team's `shared/bench/data` beside the workspace. Where the file is
+/// `$LYCHEE_SIM_BENCH_DATA`, else in the benchmark folder's usual place beside the checkout (README, "Two commands on a fresh machine"). Where the file is
 /// missing a test skips with the reason, except under `CI`, where it fails: a test whose input vanished must
 /// not pass quietly. The one way out under CI is a run that declares it has no bench data
 /// (`LYCHEE_SIM_BENCH_DATA=none`, which `.ci/run` sets, and prints, when the folder is absent).
