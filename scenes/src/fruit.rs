@@ -48,8 +48,8 @@ pub fn skin_color(ripeness: f32, rng: &mut impl Rng) -> [u8; 3] {
 mod tests {
     use super::*;
     use crate::config::SceneConfig;
+    use crate::materials::Material;
     use crate::materials::{FRUIT_ANY, FRUIT_RIPE, FRUIT_UNRIPE};
-    use crate::Material;
     use rand::SeedableRng;
 
     #[test]

@@ -40,12 +40,12 @@ use crate::organ::Organ;
 use crate::primitives::{any_perpendicular, Part};
 use crate::raycast::SceneRaycaster;
 use crate::rng::{item_stream, stream};
+use crate::scene::Scene;
 use crate::target::{OcclusionLevel, Target};
 use crate::tree::{
     add_canopy_leaves, add_leaf_geometry, add_scaffold, add_shoot_leaves, add_shoot_twigs, add_shoot_wood,
     add_surroundings, add_twig_leaves, leaf_material, leaf_underside_material, Backdrop, Shoot, Twig,
 };
-use crate::Scene;
 
 /// Layouts tried before the generator settles for the closest measured level.
 const LAYOUT_ATTEMPTS: u64 = 4;
@@ -442,8 +442,8 @@ mod tests {
     }
 
     /// The faces of the woody and fruiting organs, as vertex triples in mesh order.
-    fn hard_geometry(mesh: &crate::SceneMesh) -> Vec<[Vec3; 3]> {
-        use crate::Organ;
+    fn hard_geometry(mesh: &crate::mesh::SceneMesh) -> Vec<[Vec3; 3]> {
+        use crate::organ::Organ;
         (0..mesh.triangles.len())
             .filter(|&f| matches!(mesh.face_organ[f], Organ::Branch | Organ::Mfbb | Organ::FruitStalk | Organ::Fruit))
             .map(|f| mesh.triangles[f].map(|i| mesh.vertices[i as usize]))
@@ -451,12 +451,12 @@ mod tests {
     }
 
     /// Ground truth without the measured occlusion (which leaves legitimately change).
-    fn truth(s: &crate::Scene) -> Vec<Target> {
+    fn truth(s: &crate::scene::Scene) -> Vec<Target> {
         s.targets.iter().cloned().map(|t| Target { occlusion: None, ..t }).collect()
     }
 
-    fn leaf_faces(s: &crate::Scene) -> usize {
-        s.mesh.face_organ.iter().filter(|&&o| o == crate::Organ::Leaf).count()
+    fn leaf_faces(s: &crate::scene::Scene) -> usize {
+        s.mesh.face_organ.iter().filter(|&&o| o == crate::organ::Organ::Leaf).count()
     }
 
     #[test]
@@ -502,9 +502,9 @@ mod tests {
                 );
                 assert_eq!(truth(&a), truth(&b), "seed {seed} variant {k}: ground truth moved");
                 // Materials of the woody and fruiting organs are unchanged as well.
-                let hard_materials = |s: &crate::Scene| {
+                let hard_materials = |s: &crate::scene::Scene| {
                     (0..s.mesh.triangles.len())
-                        .filter(|&f| s.mesh.face_organ[f] != crate::Organ::Leaf)
+                        .filter(|&f| s.mesh.face_organ[f] != crate::organ::Organ::Leaf)
                         .map(|f| {
                             (
                                 s.mesh.face_organ[f],
@@ -520,7 +520,10 @@ mod tests {
     }
 
     /// Faces other than the given organs, as (vertices, organ, instance, material) in mesh order.
-    fn faces_except(s: &crate::Scene, skip: &[crate::Organ]) -> Vec<([Vec3; 3], crate::Organ, u32, Material)> {
+    fn faces_except(
+        s: &crate::scene::Scene,
+        skip: &[crate::organ::Organ],
+    ) -> Vec<([Vec3; 3], crate::organ::Organ, u32, Material)> {
         let m = &s.mesh;
         (0..m.triangles.len())
             .filter(|&f| !skip.contains(&m.face_organ[f]))
@@ -579,7 +582,7 @@ mod tests {
 
     #[test]
     fn backdrop_knobs_move_only_the_wall_and_floor() {
-        use crate::Organ;
+        use crate::organ::Organ;
         let base = SceneConfig::default();
         let varied = SceneConfig {
             background_distance_jitter_m: 0.4,
@@ -597,7 +600,7 @@ mod tests {
             assert!(faces_except(&a, &skip) == faces_except(&b, &skip), "seed {seed}: the backdrop moved the tree");
             assert_eq!(a.targets, b.targets, "seed {seed}: the backdrop moved ground truth or measured occlusion");
             assert_eq!(a.sun_direction, b.sun_direction);
-            let wall = |s: &crate::Scene| {
+            let wall = |s: &crate::scene::Scene| {
                 let m = &s.mesh;
                 let f = m.face_organ.iter().position(|&o| o == Organ::Background).expect("wall");
                 let xs: Vec<f32> = m
@@ -629,21 +632,21 @@ mod tests {
     fn droop_and_twig_knobs_move_no_cluster_or_ground_truth() {
         // Droop and twigs reshape the wood only: every cluster (MFBB, stalks, fruit, instance ids) and every
         // target's ground truth stay where they were.
-        use crate::Organ;
+        use crate::organ::Organ;
         let base = SceneConfig::default();
         let variants = [
             SceneConfig { shoot_droop_min_rad: 0.6, shoot_droop_max_rad: 0.8, ..base.clone() },
             SceneConfig { scaffold_droop_min_rad: 0.5, scaffold_droop_max_rad: 0.7, ..base.clone() },
             SceneConfig { twig_probability: 1.0, leaves_per_twig: 4, ..base.clone() },
         ];
-        let cluster = |s: &crate::Scene| {
+        let cluster = |s: &crate::scene::Scene| {
             let m = &s.mesh;
             (0..m.triangles.len())
                 .filter(|&f| matches!(m.face_organ[f], Organ::Mfbb | Organ::FruitStalk | Organ::Fruit))
                 .map(|f| (m.triangles[f].map(|i| m.vertices[i as usize]), m.face_instance[f]))
                 .collect::<Vec<_>>()
         };
-        let branch_faces = |s: &crate::Scene| hard_geometry(&s.mesh).len();
+        let branch_faces = |s: &crate::scene::Scene| hard_geometry(&s.mesh).len();
         for seed in [4, 19] {
             let e = eyes(primary_picking_point(&base, seed));
             let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();

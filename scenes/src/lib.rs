@@ -19,6 +19,7 @@ pub mod organ;
 pub mod primitives;
 pub mod raycast;
 pub mod rng;
+pub mod scene;
 pub mod target;
 pub mod tree;
 
@@ -30,26 +31,5 @@ pub use mesh::SceneMesh;
 pub use occlusion::{OcclusionThresholds, RangeViewpoint, Viewpoint};
 pub use organ::Organ;
 pub use raycast::{RayHit, SceneRaycaster};
+pub use scene::Scene;
 pub use target::{OcclusionLevel, OcclusionMeasurement, Target, TargetRecord, ViewBoxes};
-
-use glam::Vec3;
-
-/// A generated scene: geometry, ground truth and lighting.
-#[derive(Clone, Debug)]
-pub struct Scene {
-    /// All surfaces, in `base`.
-    pub mesh: SceneMesh,
-    /// Ground-truth targets; exactly one is `primary`.
-    pub targets: Vec<Target>,
-    /// Unit vector from the scene towards the sun, `base`.
-    pub sun_direction: Vec3,
-    /// The seed the scene was generated from.
-    pub seed: u64,
-}
-
-impl Scene {
-    /// The primary target (the cluster the arm is sent to).
-    pub fn primary(&self) -> Option<&Target> {
-        self.targets.iter().find(|t| t.primary)
-    }
-}

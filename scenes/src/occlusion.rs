@@ -271,7 +271,7 @@ impl OcclusionRays {
 
     /// A ray caster over the faces of `mesh` that may meet the rays: exact for [`measure_target`] and
     /// [`first_blocker`] on these views and targets, wrong for any other ray.
-    pub fn raycaster(&self, mesh: &SceneMesh) -> Result<SceneRaycaster, crate::SceneError> {
+    pub fn raycaster(&self, mesh: &SceneMesh) -> Result<SceneRaycaster, crate::error::SceneError> {
         SceneRaycaster::over_faces(mesh, |f| self.may_meet(mesh.triangles[f].map(|v| mesh.vertices[v as usize])))
     }
 }

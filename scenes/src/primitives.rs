@@ -1,6 +1,6 @@
 //! Geometry builders shared by the organ modules: swept tubes, deformed spheres and flat quads.
 //!
-//! Each returns a part in its own vertex numbering (`Part`), added to a [`crate::SceneMesh`] with its labels.
+//! Each returns a part in its own vertex numbering (`Part`), added to a [`crate::mesh::SceneMesh`] with its labels.
 
 use glam::{Quat, Vec3};
 

@@ -726,7 +726,7 @@ mod tests {
         let lower = colours.iter().filter(|c| crate::materials::LEAF_LOWER.contains(&Material::new(**c, 0.45))).count();
         assert_eq!((upper, lower), (1, 1));
         // A ray from above hits the upper side first, one from below the underside.
-        let ray = crate::SceneRaycaster::new(m).expect("mesh");
+        let ray = crate::raycast::SceneRaycaster::new(m).expect("mesh");
         let lower_m = crate::materials::LEAF_LOWER;
         let mut seen = (0, 0);
         for (tri, &mat) in m.triangles.iter().zip(&m.face_material).step_by(7) {
