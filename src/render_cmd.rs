@@ -45,7 +45,7 @@ pub const DEFAULT_SUN_DIRECTION: [f32; 3] = [-0.3, 0.4, 0.866];
 /// Parses a 4×4 row-major rigid transform from JSON, checking it is one ([`interchange::isometry_from_rows`]);
 /// `what` names it in errors.
 pub fn isometry_from_json(rows: &serde_json::Value, what: &str) -> Result<Isometry3<f64>> {
-    let rows: [[f64; 4]; 4] = serde_json::from_value(rows.clone())
+    let rows = <[[f64; 4]; 4] as serde::Deserialize>::deserialize(rows)
         .map_err(|e| anyhow::anyhow!("{what}: expected 4 rows of 4 finite numbers ({e})"))?;
     interchange::isometry_from_rows(&rows, interchange::frames::ROTATION_TOLERANCE, interchange::RotationFit::AsWritten)
         .map_err(|reason| anyhow::anyhow!("{what}: {reason}"))

@@ -731,7 +731,7 @@ mod tests {
     }
 
     fn isometry_from_rows(m: &serde_json::Value) -> Isometry3<f64> {
-        let rows: [[f64; 4]; 4] = serde_json::from_value(m.clone()).expect("a 4×4 matrix");
+        let rows = <[[f64; 4]; 4] as serde::Deserialize>::deserialize(m).expect("a 4×4 matrix");
         interchange::isometry_from_rows(
             &rows,
             interchange::frames::ROTATION_TOLERANCE,

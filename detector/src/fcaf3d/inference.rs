@@ -32,16 +32,20 @@ pub fn nms_3d(boxes: &[Aabb], scores: &[f32], iou: f32) -> Vec<usize> {
     kept
 }
 
+/// Squared distance between two points, m².
+fn distance2(p: [f32; 3], q: [f32; 3]) -> f32 {
+    (0..3).map(|i| (p[i] - q[i]) * (p[i] - q[i])).sum()
+}
+
 /// Greedy NMS by distance: indices of `points` kept, by descending `scores` (ties: lower index first),
 /// dropping every point within `radius_m` of a kept one.
 pub fn nms_radius(points: &[[f32; 3]], scores: &[f32], radius_m: f32) -> Vec<usize> {
     let mut order: Vec<usize> = (0..points.len().min(scores.len())).collect();
     order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
     let r2 = radius_m * radius_m;
-    let d2 = |p: [f32; 3], q: [f32; 3]| (0..3).map(|i| (p[i] - q[i]) * (p[i] - q[i])).sum::<f32>();
     let mut kept: Vec<usize> = Vec::new();
     for i in order {
-        if kept.iter().all(|&k| d2(points[k], points[i]) > r2) {
+        if kept.iter().all(|&k| distance2(points[k], points[i]) > r2) {
             kept.push(i);
         }
     }
@@ -54,8 +58,7 @@ fn fused_point(boxes: &[Aabb], scores: &[f32], kept: usize, radius_m: f32) -> [f
     let c = boxes[kept].center_m;
     let (mut weight, mut sum) = (0.0f64, [0.0f64; 3]);
     for (b, &s) in boxes.iter().zip(scores) {
-        let d2: f32 = (0..3).map(|k| (b.center_m[k] - c[k]).powi(2)).sum();
-        if d2 <= radius_m * radius_m && s >= FUSE_MIN_RELATIVE_SCORE * scores[kept] {
+        if distance2(b.center_m, c) <= radius_m * radius_m && s >= FUSE_MIN_RELATIVE_SCORE * scores[kept] {
             weight += f64::from(s);
             for (total, &x) in sum.iter_mut().zip(&b.center_m) {
                 *total += f64::from(s) * f64::from(x);
@@ -128,14 +131,13 @@ pub fn detect(
                         Some(radius) => fused_point(&boxes, &scores, i, radius),
                         None => boxes[i].center_m,
                     };
-                    (i, point)
-                })
-                .map(|(i, point)| Detection {
-                    picking_point_in_base: point,
-                    box_center_in_base: point,
-                    box_size_m: boxes[i].size_m,
-                    score: scores[i],
-                    stem_axis_in_base: None,
+                    Detection {
+                        picking_point_in_base: point,
+                        box_center_in_base: point,
+                        box_size_m: boxes[i].size_m,
+                        score: scores[i],
+                        stem_axis_in_base: None,
+                    }
                 })
                 .collect()
         })
