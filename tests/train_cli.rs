@@ -197,26 +197,34 @@ fn train_writes_checkpoints_resumes_identically_and_the_weights_run_in_eval_and_
 fn ablate_trains_the_chosen_rows_and_writes_the_table() {
     let out = work_dir().join("ablate");
     let scenario = work_dir().join("scenario.toml");
-    let o = run(&[
-        "ablate",
-        "--scenario",
-        scenario.to_str().expect("utf-8"),
-        "--scenes",
-        "2",
-        "--val-scenes",
-        "1",
-        "--test-scenes",
-        "1",
-        "--epochs",
-        "1",
-        "--seed",
-        "7",
-        "--only",
-        "fcaf3d-lychee,fcaf3d-plain",
-        "--no-progress",
-        "--out",
-        out.to_str().expect("utf-8"),
-    ]);
+    let ablate = |extra: &[&str]| {
+        let mut args = vec![
+            "ablate",
+            "--scenario",
+            scenario.to_str().expect("utf-8"),
+            "--scenes",
+            "2",
+            "--val-scenes",
+            "1",
+            "--test-scenes",
+            "1",
+            "--epochs",
+            "2",
+            "--only",
+            "fcaf3d-lychee,fcaf3d-plain",
+            "--no-progress",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    // Stopped inside the first row, then resumed to the end.
+    let o = ablate(&["--seed", "7", "--stop-after", "1"]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("stopped after epoch 1 of 2"));
+    assert!(!out.join("ablation.json").exists(), "no row was finished");
+    let o = ablate(&["--seed", "7", "--resume"]);
     ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -229,6 +237,18 @@ fn ablate_trains_the_chosen_rows_and_writes_the_table() {
     assert_eq!(rows.len(), 2);
     // The plain FCAF3D row has the wider layer 4.
     assert!(rows[1]["parameters"].as_u64() > rows[0]["parameters"].as_u64());
+    assert_eq!(rows[0]["scenes"], serde_json::json!([2, 1, 1]));
+    let ci = rows[0]["test_f1_ci95"].as_array().expect("interval");
+    let f1 = rows[0]["test_f1"].as_f64().expect("f1");
+    assert!(ci[0].as_f64() <= Some(f1) && Some(f1) <= ci[1].as_f64(), "{ci:?} around {f1}");
+    assert!(json["f1_difference_from_base"]["fcaf3d-plain"]["ci95"].is_array(), "{json}");
+    // Finished rows are kept; a resume with another recipe is refused.
+    let o = ablate(&["--seed", "7", "--resume"]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("row `fcaf3d-plain` kept"));
+    let o = ablate(&["--seed", "8", "--resume"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("other options"), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.join("ablation.md").is_file());
     let o = run(&[
         "ablate",

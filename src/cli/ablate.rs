@@ -1,6 +1,8 @@
 //! `lychee-sim ablate`: the paper's Table 2 rows (and Table 1's plain FCAF3D) trained with one recipe on the
 //! same scenes and scored on held-out test scenes (docs/learned-detector.md).
 
+use std::path::PathBuf;
+
 use anyhow::{bail, Result};
 
 use super::train::{train_options, TrainArgs};
@@ -12,20 +14,37 @@ pub struct Args {
     /// Held-out test scenes every row is scored on.
     #[arg(long, default_value_t = 30)]
     test_scenes: usize,
-    /// Only these rows (comma-separated: fcaf3d-lychee, no-voxel, no-se, layer4-2x, fcaf3d-plain).
+    /// Test on the scenes of a set `lychee-sim generate` wrote to DIR instead of --test-scenes scenes
+    /// generated in-process.
+    #[arg(long, value_name = "DIR", conflicts_with = "test_scenes")]
+    test_from_set: Option<PathBuf>,
+    /// Only these rows (comma-separated: fcaf3d-lychee, no-voxel, no-se, layer4-2x, no-aux-seg, fcaf3d-plain).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
+    /// Continue an interrupted ablation in OUT (same options): keep its finished rows, continue the row it
+    /// was training.
+    #[arg(long)]
+    resume: bool,
+    /// Stop (resumably) after this many training epochs of this invocation, over all rows.
+    #[arg(long)]
+    stop_after: Option<usize>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args { train, test_scenes, only } = args;
+    let Args { train, test_scenes, test_from_set, only, resume, stop_after } = args;
     if test_scenes == 0 {
         bail!("--test-scenes must be at least 1");
     }
-    let (ctx, base) = train_options(train)?;
-    let opts = lychee_sim::train::ablate::AblateOptions { base, test_scenes, only };
+    if stop_after == Some(0) {
+        bail!("--stop-after must be at least 1");
+    }
+    let (ctx, mut base) = train_options(train)?;
+    base.resume = resume;
+    base.stop_after_epochs = stop_after;
+    let opts = lychee_sim::train::ablate::AblateOptions { base, test_scenes, test_from_set, only };
     let results = lychee_sim::train::ablate::ablate(&ctx, &opts)?;
-    print!("{}", lychee_sim::train::ablate::table(&results));
+    let differences = lychee_sim::train::ablate::differences_from_base(&opts.base.out, &results)?;
+    print!("{}", lychee_sim::train::ablate::table(&results, &differences));
     println!("→ {}", opts.base.out.join("ablation.json").display());
     Ok(())
 }

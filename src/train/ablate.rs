@@ -6,19 +6,20 @@
 //! held-out test scenes with eval's matching.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Result;
-use serde::Serialize;
+use anyhow::{Context, Result};
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
 
 use detector::fcaf3d::{Fcaf3dConfig, Fcaf3dDetector};
 use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};
-use super::{scored_detections, train, TrainOptions};
+use super::{scored_detections, train, TrainOptions, TrainState};
 use crate::evaluate::RunContext;
-use crate::metrics::{match_scene, score};
+use crate::metrics::{match_scene, score, SceneMatch};
 
 /// One row of the ablation: a name, what it changes, the model and its input.
 #[derive(Clone, Debug)]
@@ -68,7 +69,7 @@ pub fn rows(base: &Fcaf3dConfig) -> Vec<AblationRow> {
 }
 
 /// The measured figures of one row.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AblationResult {
     /// Row name.
     pub name: String,
@@ -84,31 +85,139 @@ pub struct AblationResult {
     pub val_f1: f64,
     /// Test F1, overall.
     pub test_f1: f64,
+    /// The 95 % interval of the overall test F1: percentiles 2.5 and 97.5 of [`BOOTSTRAP_RESAMPLES`] resamples
+    /// of the test scenes with replacement.
+    #[serde(default)]
+    pub test_f1_ci95: [f64; 2],
     /// Test precision and recall, overall.
     pub test_precision: f64,
     /// Test recall, overall.
     pub test_recall: f64,
     /// Test F1 per level.
     pub test_f1_levels: BTreeMap<String, f64>,
-    /// Wall time of the row's `train` call, seconds: the epochs and validations, plus generating any scenes the
-    /// shared cache lacked (the `no-voxel` row makes its stitched clouds the first time).
+    /// Scenes the row was trained, validated and tested on.
+    #[serde(default)]
+    pub scenes: [usize; 3],
+    /// Training time, seconds: every epoch's steps and validation (from the row's history, over however many
+    /// invocations trained it; making or loading the scenes is not counted).
     pub train_s: f64,
     /// Mean inference time per test scene, milliseconds.
     pub inference_ms: f64,
 }
 
+/// One test scene's overall counts for a row: what the paired bootstrap of two rows resamples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SceneCounts {
+    /// The scene's seed (two rows are paired scene by scene).
+    pub seed: u64,
+    /// True positives.
+    pub tp: usize,
+    /// False positives, attributed or not.
+    pub fp: usize,
+    /// False negatives.
+    #[serde(rename = "fn")]
+    pub fn_: usize,
+}
+
+impl SceneCounts {
+    /// The overall counts of `m`, a match of the scene `seed`.
+    #[must_use]
+    pub fn of(seed: u64, m: &SceneMatch) -> Self {
+        Self {
+            seed,
+            tp: m.tp.values().map(Vec::len).sum(),
+            fp: m.fp.values().sum::<usize>() + m.fp_unattributed,
+            fn_: m.fn_.values().sum(),
+        }
+    }
+}
+
+/// Resamples behind each bootstrap interval.
+pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+
+/// F1 of summed counts: 2 TP / (2 TP + FP + FN), 0 without any.
+fn f1_of(counts: impl Iterator<Item = SceneCounts>) -> f64 {
+    let (mut tp, mut fp, mut fn_) = (0usize, 0usize, 0usize);
+    for c in counts {
+        tp += c.tp;
+        fp += c.fp;
+        fn_ += c.fn_;
+    }
+    let d = 2 * tp + fp + fn_;
+    if d == 0 {
+        0.0
+    } else {
+        (2 * tp) as f64 / d as f64
+    }
+}
+
+/// Percentiles 2.5 and 97.5 of `stat` over [`BOOTSTRAP_RESAMPLES`] resamples (with replacement) of `n` scene
+/// indices; deterministic in `seed`.
+fn bootstrap_ci95(n: usize, seed: u64, stat: impl Fn(&[usize]) -> f64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0; 2];
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut idx = vec![0usize; n];
+    let mut stats: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            for i in &mut idx {
+                *i = rng.random_range(0..n);
+            }
+            stat(&idx)
+        })
+        .collect();
+    stats.sort_by(f64::total_cmp);
+    let at = |q: f64| stats[((q * (stats.len() - 1) as f64).round() as usize).min(stats.len() - 1)];
+    [at(0.025), at(0.975)]
+}
+
+/// The 95 % bootstrap interval of the overall F1 of `scenes`.
+#[must_use]
+pub fn f1_ci95(scenes: &[SceneCounts]) -> [f64; 2] {
+    bootstrap_ci95(scenes.len(), BOOTSTRAP_SEED, |idx| f1_of(idx.iter().map(|&i| scenes[i])))
+}
+
+/// F1 of `row` minus F1 of `base` on the same test scenes, with its paired 95 % bootstrap interval (the same
+/// resampled scenes for both); `None` unless both were tested on the same scene seeds.
+#[must_use]
+pub fn paired_f1_difference(row: &[SceneCounts], base: &[SceneCounts]) -> Option<(f64, [f64; 2])> {
+    if row.len() != base.len() || row.iter().zip(base).any(|(a, b)| a.seed != b.seed) {
+        return None;
+    }
+    let diff = |idx: &[usize]| f1_of(idx.iter().map(|&i| row[i])) - f1_of(idx.iter().map(|&i| base[i]));
+    let all: Vec<usize> = (0..row.len()).collect();
+    Some((diff(&all), bootstrap_ci95(row.len(), BOOTSTRAP_SEED, diff)))
+}
+
+/// Fixed, so that an interval is reproducible from the row files alone.
+const BOOTSTRAP_SEED: u64 = 0x0ab1_a710;
+
 /// What `lychee-sim ablate` is asked to do: the recipe and scene counts every row shares.
 #[derive(Clone, Debug)]
 pub struct AblateOptions {
-    /// The base options (model = the base configuration; `out` = the ablation folder).
+    /// The base options (model = the base configuration; `out` = the ablation folder; `resume` and
+    /// `stop_after_epochs` apply to the ablation as a whole, see [`ablate`]).
     pub base: TrainOptions,
-    /// Held-out test scenes.
+    /// Held-out test scenes generated in-process (`train/test` seeds).
     pub test_scenes: usize,
+    /// Test on the scenes of this `lychee-sim generate` set instead of `test_scenes` generated in-process.
+    pub test_from_set: Option<PathBuf>,
     /// Only these rows (by name); empty: all.
     pub only: Vec<String>,
 }
 
-/// Runs the rows; writes `OUT/ablation.json` and `OUT/ablation.md`; returns the results.
+/// `OUT/ROW/test_scenes.json`: a row's per-scene test counts.
+fn scene_counts_path(row_out: &Path) -> PathBuf {
+    row_out.join("test_scenes.json")
+}
+
+/// Runs the rows; writes `OUT/ablation.json`, `OUT/ablation.md` and `OUT/ROW/test_scenes.json`; returns the
+/// results of every row finished so far.
+///
+/// With `base.resume`, rows already in `OUT/ablation.json` are kept (its recipe, base model and sets must be
+/// this call's) and a row with a `train_state.json` continues its training. With `base.stop_after_epochs` the
+/// call stops, resumably, once it has trained that many epochs over all its rows.
 pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResult>> {
     let all = rows(&opts.base.model);
     let unknown: Vec<&String> = opts.only.iter().filter(|n| !all.iter().any(|r| r.name == n.as_str())).collect();
@@ -118,33 +227,71 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
             all.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
         );
     }
+    if let Some(dir) = &opts.test_from_set {
+        // Every row must be scored on the same scenes: a set still being made (or interrupted) would not give them.
+        if !dir.join("manifest.json").is_file() {
+            anyhow::bail!(
+                "--test-from-set {}: no manifest.json, so the set is incomplete (run its `generate` command again to finish it)",
+                dir.display()
+            );
+        }
+    }
+    let setup = setup_json(opts);
+    let mut results = if opts.base.resume { kept_results(opts, &setup)? } else { Vec::new() };
     let samples_dir = opts.base.out.join("samples");
-    let mut results = Vec::new();
+    let mut epochs_left = opts.base.stop_after_epochs;
     for row in all.iter().filter(|r| opts.only.is_empty() || opts.only.iter().any(|n| n == r.name)) {
+        if results.iter().any(|r: &AblationResult| r.name == row.name) {
+            eprintln!("ablate: row `{}` kept from {}", row.name, opts.base.out.join("ablation.json").display());
+            continue;
+        }
+        if epochs_left == Some(0) {
+            eprintln!("ablate: stopped before row `{}` (--stop-after); continue with --resume", row.name);
+            break;
+        }
         eprintln!("ablate: row `{}` ({})", row.name, row.change);
+        let row_out = opts.base.out.join(row.name);
+        let state_path = row_out.join("train_state.json");
+        let resume = opts.base.resume && state_path.exists();
+        let before = if resume { read_state(&state_path)?.epochs_done } else { 0 };
         let row_opts = TrainOptions {
             model: row.model.clone(),
-            out: opts.base.out.join(row.name),
+            out: row_out.clone(),
             samples_dir: Some(samples_dir.clone()),
             input: row.input,
+            resume,
+            stop_after_epochs: epochs_left,
             ..opts.base.clone()
         };
-        let t = Instant::now();
         let history = train(ctx, &row_opts)?;
-        let train_s = t.elapsed().as_secs_f64();
+        if let Some(left) = &mut epochs_left {
+            *left = left.saturating_sub(history.len() - before);
+        }
+        if history.len() < opts.base.recipe.epochs {
+            eprintln!(
+                "ablate: row `{}` stopped after epoch {} of {} (--stop-after); continue with --resume",
+                row.name,
+                history.len(),
+                opts.base.recipe.epochs
+            );
+            break;
+        }
         let best = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1).then(b.epoch.cmp(&a.epoch))).cloned();
         let Some(best) = best else { anyhow::bail!("row `{}` trained no epoch", row.name) };
-        let weights: PathBuf = row_opts.out.join("fcaf3d-lychee.safetensors");
+        let weights: PathBuf = row_out.join("fcaf3d-lychee.safetensors");
         let det = Fcaf3dDetector::load(&weights)?;
-        let test = load_or_generate(
-            ctx,
-            opts.base.recipe.seed,
-            Split::Test,
-            opts.test_scenes,
-            row.input,
-            &samples_dir,
-            &|| {},
-        )?;
+        let test = match &opts.test_from_set {
+            Some(dir) => super::samples::load_set(ctx, dir, row.input, &|| {}).context("--test-from-set")?,
+            None => load_or_generate(
+                ctx,
+                opts.base.recipe.seed,
+                Split::Test,
+                opts.test_scenes,
+                row.input,
+                &samples_dir,
+                &|| {},
+            )?,
+        };
         let ti = Instant::now();
         let matches: Vec<_> = test
             .iter()
@@ -153,6 +300,12 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
             })
             .collect::<Result<_>>()?;
         let inference_ms = ti.elapsed().as_secs_f64() * 1e3 / test.len().max(1) as f64;
+        let counts: Vec<SceneCounts> =
+            test.iter().zip(&matches).map(|(s, m)| SceneCounts::of(s.record.seed, m)).collect();
+        interchange::write_atomic(&scene_counts_path(&row_out), (serde_json::to_string(&counts)? + "\n").as_bytes())?;
+        let state = read_state(&state_path)?;
+        // Steps plus validation of every epoch, whichever invocations ran them.
+        let train_s: f64 = history.iter().map(|h| state.scenes[0] as f64 / h.scenes_per_s.max(1e-9) + h.val_s).sum();
         let sc = score(&matches);
         results.push(AblationResult {
             name: row.name.to_string(),
@@ -162,26 +315,96 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
             threshold: best.val_threshold,
             val_f1: best.val_f1,
             test_f1: sc.overall.f1,
+            test_f1_ci95: f1_ci95(&counts),
             test_precision: sc.overall.precision,
             test_recall: sc.overall.recall,
             test_f1_levels: sc.levels.iter().map(|(k, v)| (k.clone(), v.f1)).collect(),
+            scenes: [state.scenes[0], state.scenes[1], test.len()],
             train_s,
             inference_ms,
         });
+        // Rows in the table's order whatever order they were run in.
+        results.sort_by_key(|r| all.iter().position(|a| a.name == r.name));
         // Written after every row, so a long ablation shows its progress and keeps what it finished.
-        write_results(opts, &results)?;
+        write_results(opts, &setup, &results)?;
     }
     Ok(results)
 }
 
-/// The Markdown table of `results`.
+fn read_state(path: &Path) -> Result<TrainState> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a training state", path.display()))
+}
+
+/// What every row of one ablation shares: a resumed ablation must match it.
+fn setup_json(opts: &AblateOptions) -> serde_json::Value {
+    let set = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string());
+    serde_json::json!({
+        "recipe": opts.base.recipe,
+        "base_model": opts.base.model,
+        "sets": {
+            "train": set(&opts.base.train_from_set),
+            "val": set(&opts.base.val_from_set),
+            "test": set(&opts.test_from_set),
+        },
+        "in_process_scenes": { "train": opts.base.train_scenes, "val": opts.base.val_scenes, "test": opts.test_scenes },
+    })
+}
+
+/// The rows of `OUT/ablation.json` to keep on `--resume`: none without the file; an error if it was made with
+/// another setup.
+fn kept_results(opts: &AblateOptions, setup: &serde_json::Value) -> Result<Vec<AblationResult>> {
+    let path = opts.base.out.join("ablation.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let file: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not an ablation record", path.display()))?;
+    if file.get("setup") != Some(setup) {
+        anyhow::bail!("--resume: {} was made with other options (recipe, base model or sets differ)", path.display());
+    }
+    Vec::<AblationResult>::deserialize(&file["rows"]).with_context(|| format!("{}: rows unreadable", path.display()))
+}
+
+/// The row every other row is compared with.
+pub const BASE_ROW: &str = "fcaf3d-lychee";
+
+/// Each row's test F1 minus [`BASE_ROW`]'s with its paired 95 % interval, from the rows' `test_scenes.json`
+/// under `out` (rows without one, or tested on other scenes, are left out).
+pub fn differences_from_base(out: &Path, results: &[AblationResult]) -> Result<BTreeMap<String, (f64, [f64; 2])>> {
+    let read = |name: &str| -> Result<Option<Vec<SceneCounts>>> {
+        let path = scene_counts_path(&out.join(name));
+        match std::fs::read_to_string(&path) {
+            Ok(t) => {
+                Ok(Some(serde_json::from_str(&t).with_context(|| format!("{}: not scene counts", path.display()))?))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    };
+    let Some(base) = read(BASE_ROW)? else { return Ok(BTreeMap::new()) };
+    let mut out_map = BTreeMap::new();
+    for r in results.iter().filter(|r| r.name != BASE_ROW) {
+        if let Some(d) = read(&r.name)?.and_then(|row| paired_f1_difference(&row, &base)) {
+            out_map.insert(r.name.clone(), d);
+        }
+    }
+    Ok(out_map)
+}
+
+/// The Markdown table of `results`, with each row's F1 difference from [`BASE_ROW`] where known.
 #[must_use]
-pub fn table(results: &[AblationResult]) -> String {
-    let mut s = String::from("| row | change | params | best epoch | threshold | val F1 | test P | test R | test F1 | unobstructed | slight | severe | train s | ms/scene |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+pub fn table(results: &[AblationResult], differences: &BTreeMap<String, (f64, [f64; 2])>) -> String {
+    let mut s = String::from("| row | change | params | best epoch | threshold | val F1 | test P | test R | test F1 (95 % interval) | ΔF1 vs fcaf3d-lychee (paired 95 %) | unobstructed | slight | severe | train s | ms/scene |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in results {
         let lv = |l: OcclusionLevel| r.test_f1_levels.get(l.name()).map_or("–".to_string(), |f| format!("{f:.3}"));
+        let diff = differences
+            .get(&r.name)
+            .map_or("–".to_string(), |(d, ci)| format!("{d:+.3} ({:+.3} to {:+.3})", ci[0], ci[1]));
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {} | {} | {} | {:.0} | {:.0} |\n",
+            "| {} | {} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} ({:.3}–{:.3}) | {diff} | {} | {} | {} | {:.0} | {:.0} |\n",
             r.name,
             r.change,
             r.parameters,
@@ -191,6 +414,8 @@ pub fn table(results: &[AblationResult]) -> String {
             r.test_precision,
             r.test_recall,
             r.test_f1,
+            r.test_f1_ci95[0],
+            r.test_f1_ci95[1],
             lv(OcclusionLevel::Unobstructed),
             lv(OcclusionLevel::Slight),
             lv(OcclusionLevel::Severe),
@@ -201,24 +426,53 @@ pub fn table(results: &[AblationResult]) -> String {
     s
 }
 
-fn write_results(opts: &AblateOptions, results: &[AblationResult]) -> Result<()> {
+fn write_results(opts: &AblateOptions, setup: &serde_json::Value, results: &[AblationResult]) -> Result<()> {
     let out = &opts.base.out;
+    let differences = differences_from_base(out, results)?;
     let json = serde_json::json!({
-        "recipe": opts.base.recipe,
-        "base_model": opts.base.model,
-        "scenes": { "train": opts.base.train_scenes, "val": opts.base.val_scenes, "test": opts.test_scenes },
+        "setup": setup,
         "rows": results,
+        "f1_difference_from_base": differences
+            .iter()
+            .map(|(k, (d, ci))| (k.clone(), serde_json::json!({ "difference": d, "ci95": ci })))
+            .collect::<serde_json::Map<_, _>>(),
     });
     interchange::write_atomic(&out.join("ablation.json"), (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
+    let test = results.first().map_or(0, |r| r.scenes[2]);
     let md = format!(
-        "# Ablation (Table 2 analogue)\n\n{} training, {} validation, {} test scenes; {} epochs; base config widths {:?}.\n\n{}",
-        opts.base.train_scenes,
-        opts.base.val_scenes,
-        opts.test_scenes,
+        "# Ablation (Table 2 analogue)\n\n{} training, {} validation, {test} test scenes; {} epochs; base config widths {:?}. Intervals: {BOOTSTRAP_RESAMPLES} bootstrap resamples of the test scenes (ΔF1: the same resamples for both rows).\n\n{}",
+        results.first().map_or(0, |r| r.scenes[0]),
+        results.first().map_or(0, |r| r.scenes[1]),
         opts.base.recipe.epochs,
         opts.base.model.channels,
-        table(results)
+        table(results, &differences)
     );
     interchange::write_atomic(&out.join("ablation.md"), md.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(seed: u64, tp: usize, fp: usize, fn_: usize) -> SceneCounts {
+        SceneCounts { seed, tp, fp, fn_ }
+    }
+
+    #[test]
+    fn intervals_hold_the_estimate_and_a_row_does_not_differ_from_itself() {
+        let a: Vec<_> = (0..40).map(|i| scene(i, 3, usize::from(i % 3 == 0), usize::from(i % 5 == 0))).collect();
+        let f1 = f1_of(a.iter().copied());
+        let ci = f1_ci95(&a);
+        assert!(ci[0] < f1 && f1 < ci[1], "{ci:?} around {f1}");
+        assert_eq!(f1_ci95(&a), ci, "deterministic");
+        assert_eq!(paired_f1_difference(&a, &a), Some((0.0, [0.0, 0.0])));
+        // One more miss in every scene: a difference whose whole interval is below zero.
+        let b: Vec<_> = a.iter().map(|c| SceneCounts { fn_: c.fn_ + 1, ..*c }).collect();
+        let (d, ci) = paired_f1_difference(&b, &a).expect("same scenes");
+        assert!(d < 0.0 && ci[1] < 0.0, "{d} {ci:?}");
+        // Other scenes are not paired.
+        let c: Vec<_> = a.iter().map(|s| SceneCounts { seed: s.seed + 1, ..*s }).collect();
+        assert_eq!(paired_f1_difference(&c, &a), None);
+    }
 }
