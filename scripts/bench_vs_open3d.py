@@ -32,10 +32,10 @@ ROWS = [
     ("ICP point-to-point, 50k/50k, 30 iterations", "icp_point_to_point_50k_30iter",
      ["icp", "--source", os.path.join(DATA, "icp_source50k.ply"), "--target", os.path.join(DATA, "icp_target50k.ply")],
      "fitness", "fitness"),
-    # `bench raycast` prints one line per camera: the sixth field picks ours by name. Both of our backends
-    # (parry's BVH, the default, and Embree) are compared with the same Open3D figure.
+    # `bench raycast` prints one line per camera: the sixth field picks ours by name. Each of our backends
+    # (parry's BVH, the packet BVH and Embree) is compared with the same Open3D figure.
 ]
-for _backend in ("parry", "embree"):
+for _backend in ("parry", "bvh", "embree"):
     for _cam, _rays in (("kinect_nfov_640x576", "640x576 (368,640 rays)"), ("hd_1280x720", "1280x720 (921,600 rays)")):
         ROWS.append((f"cast_rays {_rays}, 200k triangles, ours: {_backend}", f"raycast_o3d_cast_{_cam}",
                      ["raycast", "--mesh", os.path.join(DATA, "mesh200k.ply"), "--camera",

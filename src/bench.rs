@@ -282,7 +282,8 @@ pub struct RaycastBenchLine {
 
 /// `bench raycast --mesh FILE.ply --camera FILE.json`: the renderer's ray caster ([`scenes::SceneRaycaster`],
 /// parry3d BVH, no back-face culling, unbounded distance) on every pixel-centre ray of each camera of
-/// [`RAYCAST_CAMERAS`] from the origin, parallel over image rows with rayon as the renderer does. Times the
+/// [`RAYCAST_CAMERAS`] from the origin, parallel over bands of four image rows traced in 4 × 4 tiles, as the
+/// renderer traces them. Times the
 /// casts only (the BVH is built once, untimed, like Open3D's `cast_rays` figure).
 pub fn bench_raycast(
     mesh: &std::path::Path,
@@ -292,6 +293,7 @@ pub fn bench_raycast(
     threads: Option<usize>,
 ) -> Result<Vec<RaycastBenchLine>> {
     use rayon::prelude::*;
+    use sensor_model::ray::caster::{tile_order, PACKET_TILE};
     let cams = read_bench_cameras(camera)?;
     let mesh = scenes::import::read_mesh_ply(mesh)?;
     let raycaster = backend.build(&mesh)?;
@@ -304,13 +306,17 @@ pub fn bench_raycast(
         let (r, threads) = with_threads(threads, || {
             time_median(runs, || {
                 let mut t = vec![f32::INFINITY; rays.len()];
-                t.par_chunks_mut(w).zip(rays.par_chunks(w)).for_each(|(row, dirs)| {
-                    // One image row at a time through `cast_many`: Embree traces it as 16-ray packets.
-                    let mut hits = vec![None; dirs.len()];
-                    raycaster.cast_many(glam::Vec3::ZERO, dirs, f32::MAX, &mut hits);
-                    for (ti, hit) in row.iter_mut().zip(&hits) {
+                let band = w * PACKET_TILE;
+                t.par_chunks_mut(band).zip(rays.par_chunks(band)).for_each(|(rows, dirs)| {
+                    // A band of image rows through `cast_many` in 4 × 4 tiles, as the renderer traces them: the
+                    // packet backends take each tile as one coherent 16-ray packet.
+                    let order: Vec<usize> = tile_order(w, dirs.len() / w).collect();
+                    let tiled: Vec<glam::Vec3> = order.iter().map(|&k| dirs[k]).collect();
+                    let mut hits = vec![None; tiled.len()];
+                    raycaster.cast_many(glam::Vec3::ZERO, &tiled, f32::MAX, &mut hits);
+                    for (&k, hit) in order.iter().zip(&hits) {
                         if let Some(hit) = hit {
-                            *ti = hit.distance_m;
+                            rows[k] = hit.distance_m;
                         }
                     }
                 });

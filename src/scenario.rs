@@ -160,9 +160,10 @@ pub const DEFAULT_AIM_ERROR_M: f64 = 0.03;
 pub struct SensorSection {
     /// Ambient infrared: `indoor` (2.2 µW/cm²/nm, the spec's condition), `sunlight` or `none` (noise off).
     pub ambient: String,
-    /// The renderer's ray-casting backend: `parry` (pure Rust, the default) or `embree` (several times faster;
-    /// needs Debian's `libembree3-3`). The two agree on hits up to float rounding, so a report's bytes can
-    /// differ between them: compare runs made with the same backend.
+    /// The renderer's ray-casting backend: `parry` (pure Rust, the default), `bvh` (pure Rust, 16-ray packets
+    /// over an obvhs BVH: parry's hits bit for bit, several times faster) or `embree` (needs Debian's
+    /// `libembree3-3`). Embree agrees with the other two on hits up to float rounding, so a report's bytes can
+    /// differ with it: compare runs made with the same backend.
     pub raycaster: String,
     /// Depth mode of the captures: `nfov-unbinned` (default), `nfov-binned`, `wfov-binned` or `wfov-unbinned`
     /// (`passive-ir` has no depth, so an evaluation cannot use it).

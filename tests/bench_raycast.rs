@@ -40,34 +40,43 @@ fn s(p: &Path) -> &str {
 #[test]
 fn bench_raycast_matches_open3d_hit_counts() {
     let Some(d) = data_dir() else { return };
-    let o = run(&[
-        "bench",
-        "raycast",
-        "--mesh",
-        s(&d.join("mesh200k.ply")),
-        "--camera",
-        s(&d.join("camera.json")),
-        "--runs",
-        "1",
-    ]);
-    assert!(o.status.success(), "bench raycast failed: {}", String::from_utf8_lossy(&o.stderr));
-    let stdout = String::from_utf8(o.stdout).expect("utf-8");
-    let lines: Vec<serde_json::Value> =
-        stdout.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect();
-    assert_eq!(lines.len(), 2, "one line per camera: {stdout}");
-    for (line, (cam, n_rays, o3d_hits)) in lines.iter().zip(OPEN3D_HITS) {
-        assert_eq!(line["name"], format!("raycast_{cam}"));
-        for key in ["median_s", "min_s", "rays_per_s"] {
-            let x = line[key].as_f64().unwrap_or_else(|| panic!("`{key}` is not a number: {line}"));
-            assert!(x.is_finite() && x > 0.0, "`{key}` = {x}");
+    // The two pure-Rust backends: parry's BVH and the packet BVH (the same hits, so the same mean distance).
+    let mut mean_t = Vec::new();
+    for backend in ["parry", "bvh"] {
+        let o = run(&[
+            "bench",
+            "raycast",
+            "--mesh",
+            s(&d.join("mesh200k.ply")),
+            "--camera",
+            s(&d.join("camera.json")),
+            "--backend",
+            backend,
+            "--runs",
+            "1",
+        ]);
+        assert!(o.status.success(), "bench raycast failed: {}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8(o.stdout).expect("utf-8");
+        let lines: Vec<serde_json::Value> =
+            stdout.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect();
+        assert_eq!(lines.len(), 2, "one line per camera: {stdout}");
+        for (line, (cam, n_rays, o3d_hits)) in lines.iter().zip(OPEN3D_HITS) {
+            assert_eq!(line["name"], format!("raycast_{cam}"));
+            assert_eq!(line["backend"], backend);
+            for key in ["median_s", "min_s", "rays_per_s"] {
+                let x = line[key].as_f64().unwrap_or_else(|| panic!("`{key}` is not a number: {line}"));
+                assert!(x.is_finite() && x > 0.0, "`{key}` = {x}");
+            }
+            assert_eq!(line["runs"], 1);
+            assert_eq!(line["n_rays"], n_rays);
+            assert!(line["threads"].as_u64().is_some_and(|t| t >= 1), "{line}");
+            let n_hit = line["n_hit"].as_u64().expect("n_hit");
+            let diff = n_hit.abs_diff(o3d_hits) as f64;
+            assert!(diff <= 0.001 * o3d_hits as f64, "{backend} {cam}: {n_hit} hits, Open3D {o3d_hits}");
+            mean_t.push((n_hit, line["mean_t_hit_m"].as_f64().expect("mean_t_hit_m")));
         }
-        assert_eq!(line["runs"], 1);
-        assert_eq!(line["n_rays"], n_rays);
-        assert!(line["threads"].as_u64().is_some_and(|t| t >= 1), "{line}");
-        let n_hit = line["n_hit"].as_u64().expect("n_hit");
-        let diff = n_hit.abs_diff(o3d_hits) as f64;
-        assert!(diff <= 0.001 * o3d_hits as f64, "{cam}: {n_hit} hits, Open3D {o3d_hits}");
     }
+    assert_eq!(mean_t[..2], mean_t[2..], "parry and bvh differ in hits or distances");
 }
 
 #[test]

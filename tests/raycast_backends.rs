@@ -49,3 +49,28 @@ fn parry_and_embree_render_the_same_depth() {
         );
     }
 }
+
+/// The packet BVH (`bvh`) tests triangles with parry's arithmetic, so the eval scene's three views render as
+/// with parry: depth, IR and labels byte for byte (noise on), colour with its sun-shadow rays on all but a few
+/// pixels. Those are ties: a ray through an edge two triangles share, at the bit-identical distance on both,
+/// where parry keeps the one its tree visits first and `bvh` the lower face index (a rule no tree changes;
+/// this scene has 4 such rays in the three views, one of which lands on another face than parry's).
+#[test]
+fn bvh_renders_parrys_bytes_but_for_ties() {
+    let ctx = RunContext::new(Scenario::load("paper").expect("paper")).expect("context");
+    let (scene, poses, _) = build_scene(&ctx, scene_seed(5, 1), Some(scenes::OcclusionLevel::Severe)).expect("scene");
+    let parry = RaycastRenderer::with_backend(&scene.mesh, RaycastBackend::Parry).expect("parry");
+    let bvh = RaycastRenderer::with_backend(&scene.mesh, RaycastBackend::Bvh).expect("bvh");
+    let noise = NoiseConfig::indoor();
+    let mut colour_differs = 0;
+    for (k, pose) in poses.iter().enumerate() {
+        let camera = PosedCamera::new(ctx.episode.device.clone(), pose.base_from_depth);
+        let a = parry.render(&scene.mesh, &camera, &noise, scene.sun_direction, 7 + k as u64, 2);
+        let b = bvh.render(&scene.mesh, &camera, &noise, scene.sun_direction, 7 + k as u64, 2);
+        assert!(a.valid_depth_pixels() > 50_000, "{}: {} valid pixels", pose.name, a.valid_depth_pixels());
+        assert!(a.depth_mm == b.depth_mm && a.ir == b.ir, "{}: depth or IR differs", pose.name);
+        assert!(a.instance_gt == b.instance_gt, "{}: labels differ", pose.name);
+        colour_differs += a.color_rgb.chunks(3).zip(b.color_rgb.chunks(3)).filter(|(x, y)| x != y).count();
+    }
+    assert!(colour_differs <= 4, "{colour_differs} colour pixels differ: more than the scene's ties");
+}

@@ -57,6 +57,8 @@ pub enum Renderer {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
     Parry,
+    /// obvhs BVH2, 16-ray packets; parry's hits.
+    Bvh,
     /// Needs libembree3-3.
     Embree,
 }

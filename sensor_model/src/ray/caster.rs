@@ -1,9 +1,10 @@
 //! The ray-casting backends of [`crate::RaycastRenderer`]: parry's BVH ([`scenes::SceneRaycaster`], the
-//! default, the same code the occlusion measurement uses) or Intel Embree ([`crate::ray::embree`], loaded at run
-//! time). Both give the first hit with the same semantics; Embree is several times faster.
+//! default, the same code the occlusion measurement uses), our packet traversal of an obvhs BVH
+//! ([`scenes::BvhRaycaster`], the same hits as parry bit for bit) or Intel Embree ([`crate::ray::embree`], loaded
+//! at run time; its own triangle test, so hits agree up to float rounding).
 
 use glam::Vec3;
-use scenes::{RayHit, SceneMesh, SceneRaycaster};
+use scenes::{BvhRaycaster, RayHit, SceneMesh, SceneRaycaster};
 
 use crate::error::SensorError;
 use crate::ray::embree::EmbreeRaycaster;
@@ -54,6 +55,26 @@ impl RayCaster for SceneRaycaster {
     }
 }
 
+impl RayCaster for BvhRaycaster {
+    fn cast(&self, origin: Vec3, dir_unit: Vec3, max_distance_m: f32) -> Option<RayHit> {
+        BvhRaycaster::cast(self, origin, dir_unit, max_distance_m)
+    }
+
+    fn cast_many(&self, origin: Vec3, dirs_unit: &[Vec3], max_distance_m: f32, hits: &mut [Option<RayHit>]) {
+        for (d, h) in dirs_unit.chunks(scenes::raycast::bvh::PACKET).zip(hits.chunks_mut(scenes::raycast::bvh::PACKET))
+        {
+            self.cast_packet(&[origin], d, max_distance_m, h);
+        }
+    }
+
+    fn occluded_many(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
+        let p = scenes::raycast::bvh::PACKET;
+        for ((o, d), occ) in origins.chunks(p).zip(dirs_unit.chunks(p)).zip(occluded.chunks_mut(p)) {
+            self.occluded_packet(o, d, max_distance_m, occ);
+        }
+    }
+}
+
 impl RayCaster for EmbreeRaycaster {
     fn cast(&self, origin: Vec3, dir_unit: Vec3, max_distance_m: f32) -> Option<RayHit> {
         EmbreeRaycaster::cast(self, origin, dir_unit, max_distance_m)
@@ -78,18 +99,21 @@ pub enum RaycastBackend {
     /// parry3d's BVH (pure Rust, always available).
     #[default]
     Parry,
+    /// An obvhs BVH2 with 16-ray packet traversal (pure Rust, always available; parry's hits).
+    Bvh,
     /// Intel Embree 3 (`libembree3.so.3`, loaded at run time).
     Embree,
 }
 
 impl RaycastBackend {
     /// The names [`Self::from_name`] accepts, for messages.
-    pub const NAMES: &'static str = "parry, embree";
+    pub const NAMES: &'static str = "parry, bvh, embree";
 
-    /// The backend called `name` (`parry`, `embree`).
+    /// The backend called `name` (`parry`, `bvh`, `embree`).
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "parry" => Some(Self::Parry),
+            "bvh" => Some(Self::Bvh),
             "embree" => Some(Self::Embree),
             _ => None,
         }
@@ -99,6 +123,7 @@ impl RaycastBackend {
     pub fn name(self) -> &'static str {
         match self {
             Self::Parry => "parry",
+            Self::Bvh => "bvh",
             Self::Embree => "embree",
         }
     }
@@ -107,6 +132,7 @@ impl RaycastBackend {
     pub fn build(self, mesh: &SceneMesh) -> Result<Box<dyn RayCaster>, SensorError> {
         Ok(match self {
             Self::Parry => Box::new(SceneRaycaster::new(mesh)?),
+            Self::Bvh => Box::new(BvhRaycaster::new(mesh)?),
             Self::Embree => Box::new(EmbreeRaycaster::new(mesh)?),
         })
     }

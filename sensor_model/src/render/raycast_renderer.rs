@@ -569,7 +569,7 @@ mod tests {
         let views: [&dyn scenes::Viewpoint; 1] = [&cam];
         let scene = scenes::generate(&cfg, seed, None, &views).expect("scene");
         let mesh = &scene.mesh;
-        let mut backends = vec![RaycastBackend::Parry];
+        let mut backends = vec![RaycastBackend::Parry, RaycastBackend::Bvh];
         match crate::ray::embree::embree_available() {
             Ok(()) => backends.push(RaycastBackend::Embree),
             Err(e) if std::env::var_os("CI").is_none() => eprintln!("Embree skipped: {e}"),
@@ -592,6 +592,22 @@ mod tests {
             assert!(a.instance_gt == b.instance_gt, "{}: instance labels differ", backend.name());
             assert!(a.color_rgb == b.color_rgb, "{}: colour differs", backend.name());
         }
+        // The packet BVH finds parry's hits, so its capture is parry's, byte for byte.
+        let noise = NoiseConfig::sunlight();
+        let render = |b: RaycastBackend| {
+            RaycastRenderer::with_backend(mesh, b).expect("renderer").render(
+                mesh,
+                &cam,
+                &noise,
+                scene.sun_direction,
+                11,
+                2,
+            )
+        };
+        let (parry, bvh) = (render(RaycastBackend::Parry), render(RaycastBackend::Bvh));
+        assert!(parry.depth_mm == bvh.depth_mm && parry.ir == bvh.ir, "bvh: depth or IR differs from parry");
+        assert!(parry.instance_gt == bvh.instance_gt, "bvh: instance labels differ from parry");
+        assert!(parry.color_rgb == bvh.color_rgb, "bvh: colour differs from parry");
     }
 
     #[test]

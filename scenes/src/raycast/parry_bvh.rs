@@ -1,25 +1,13 @@
-//! Ray casting against a scene mesh (parry3d's BVH over the triangles).
-//!
-//! The one ray caster of the workspace: occlusion measurement here and the ToF / colour renderers of
-//! `sensor_model` both go through it, so a label and a rendered pixel always agree on what was hit.
+//! parry3d's BVH over the scene triangles: the reference ray caster (the renderers' former default, kept as the
+//! oracle the [`super::bvh`] caster is tested against).
 
 use glam::Vec3;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 
+use super::RayHit;
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
-
-/// A ray hit.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RayHit {
-    /// Distance from the ray origin along the unit direction, metres.
-    pub distance_m: f32,
-    /// Index of the triangle hit in the [`SceneMesh`].
-    pub triangle: u32,
-    /// Unit geometric normal of that triangle, facing the ray origin.
-    pub normal: Vec3,
-}
 
 /// An acceleration structure over a [`SceneMesh`]'s triangles (all of them, or a chosen subset).
 pub struct SceneRaycaster {

@@ -1,0 +1,550 @@
+//! The default ray caster: a BVH2 built by obvhs's PLOC builder (in parallel), traversed here one ray at a time
+//! or 16 rays at a time (a 4 × 4 pixel tile is one packet: neighbouring rays visit the same nodes), with AVX2
+//! chosen at run time and a portable path elsewhere.
+//!
+//! The hit does not depend on the tree: it is the nearest triangle by [`PreparedTriangle::hit`] among those
+//! closer than the distance limit (strictly, as parry's), ties going to the lower face index, and the box
+//! tests are padded so that they never cull a triangle the ray meets (Ize, "Robust BVH Ray Traversal", 2013:
+//! the far slab distance times 1 + 2γ₃, here a wider margin that also covers the triangle test's rounding).
+
+use glam::{Vec3, Vec3A};
+use obvhs::bvh2::builder::build_bvh2_from_tris;
+use obvhs::triangle::Triangle;
+use obvhs::BvhBuildParams;
+
+use super::triangle::PreparedTriangle;
+use super::RayHit;
+use crate::error::SceneError;
+use crate::mesh::SceneMesh;
+
+/// Rays in one packet.
+pub const PACKET: usize = 16;
+
+/// A leaf reached by at most this many of a packet's rays tests them one by one rather than all lanes.
+const SPARSE_LANES: u32 = 3;
+
+/// Relative margin on box distances: far slab distances are multiplied by `1 + BOX_MARGIN` and a box is
+/// visited while its near distance is at most `best · (1 + BOX_MARGIN)`. Ize's bound for the slab test alone is
+/// 2γ₃ ≈ 3.6e-7; 2⁻¹⁶ also covers a hit distance rounded below its box's entry and the f32 clipping of the
+/// boxes of split triangles.
+const BOX_MARGIN: f32 = 1.0 / 65536.0;
+
+/// One BVH node: its box and either two children (`count == 0`: at `first`, `first + 1`) or `count` triangles
+/// from `first` in [`BvhRaycaster`]'s triangle arrays.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct Node {
+    min: [f32; 3],
+    count: u32,
+    max: [f32; 3],
+    first: u32,
+}
+
+/// A BVH over a [`SceneMesh`]'s triangles (all of them, or a chosen subset).
+pub struct BvhRaycaster {
+    /// Empty for an empty subset: every cast misses.
+    nodes: Vec<Node>,
+    /// The triangles in leaf order.
+    triangles: Vec<PreparedTriangle>,
+    /// Mesh face index of each of `triangles`.
+    faces: Vec<u32>,
+    /// Distinct faces in the BVH (a split face has several leaf entries).
+    num_faces: usize,
+    /// Whether this CPU runs the AVX2 path.
+    avx2: bool,
+}
+
+/// The per-ray state of a traversal: the best distance so far (the limit until something is hit) and the
+/// triangle slot of the best hit.
+struct Best<const N: usize> {
+    dist: [f32; N],
+    slot: [u32; N],
+}
+
+impl BvhRaycaster {
+    /// Builds the BVH over every triangle. Fails on a mesh without triangles.
+    pub fn new(mesh: &SceneMesh) -> Result<Self, SceneError> {
+        if mesh.triangles.is_empty() {
+            return Err(SceneError::EmptyMesh);
+        }
+        Ok(Self::over_faces(mesh, |_| true))
+    }
+
+    /// Builds the BVH over the faces `keep(face)` selects only; hits still name mesh face indices. A ray that
+    /// could meet a left-out face gets a wrong answer, so the caller must keep every face its rays can reach.
+    /// An empty subset is allowed: every cast misses.
+    pub fn over_faces(mesh: &SceneMesh, keep: impl Fn(usize) -> bool) -> Self {
+        let kept: Vec<u32> = (0..mesh.triangles.len()).filter(|&f| keep(f)).map(|f| f as u32).collect();
+        let vertex = |f: u32, k: usize| mesh.vertices[mesh.triangles[f as usize][k] as usize];
+        let avx2 = avx2_available();
+        if kept.is_empty() {
+            return Self { nodes: Vec::new(), triangles: Vec::new(), faces: Vec::new(), num_faces: 0, avx2 };
+        }
+        let tris: Vec<Triangle> = kept
+            .iter()
+            .map(|&f| Triangle { v0: vertex(f, 0).into(), v1: vertex(f, 1).into(), v2: vertex(f, 2).into() })
+            .collect();
+        let mut build_time = std::time::Duration::ZERO;
+        // The slow preset splits long triangles (thin stems) across several boxes: faster traversal.
+        let bvh = build_bvh2_from_tris(&tris, BvhBuildParams::slow_build(), &mut build_time);
+        let mut faces = Vec::with_capacity(bvh.primitive_indices.len());
+        let mut triangles = Vec::with_capacity(bvh.primitive_indices.len());
+        for &p in &bvh.primitive_indices {
+            let f = kept[p as usize];
+            faces.push(f);
+            triangles.push(PreparedTriangle::new(vertex(f, 0), vertex(f, 1), vertex(f, 2)));
+        }
+        let nodes = bvh
+            .nodes
+            .iter()
+            .map(|n| {
+                let (min, max) = padded(n.aabb.min, n.aabb.max);
+                Node { min, count: n.prim_count, max, first: n.first_index }
+            })
+            .collect();
+        Self { nodes, triangles, faces, num_faces: kept.len(), avx2 }
+    }
+
+    /// Number of triangles in the BVH.
+    pub fn num_triangles(&self) -> usize {
+        self.num_faces
+    }
+
+    /// First hit along `origin + t·dir_unit` for `0 ≤ t < max_distance_m` (no back-face culling).
+    pub fn cast(&self, origin: Vec3, dir_unit: Vec3, max_distance_m: f32) -> Option<RayHit> {
+        let mut hit = [None];
+        self.cast_lanes::<1>(&[origin], &[dir_unit], max_distance_m, &mut hit);
+        hit[0]
+    }
+
+    /// First hits of up to [`PACKET`] rays (`origins.len()` is 1 or `dirs_unit.len()`: one origin for all, or
+    /// one per ray), traced together; `hits[k]` is [`Self::cast`] of ray `k`.
+    pub fn cast_packet(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, hits: &mut [Option<RayHit>]) {
+        self.cast_lanes::<PACKET>(origins, dirs_unit, max_distance_m, hits);
+    }
+
+    /// Whether each of up to [`PACKET`] rays (origins as in [`Self::cast_packet`]) meets any triangle closer
+    /// than `max_distance_m`: `occluded[k]` is `self.cast(..).is_some()`.
+    pub fn occluded_packet(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
+        let mut hits = [None; PACKET];
+        // A first-hit query answers the any-hit one exactly; the limit already bounds the search.
+        self.cast_lanes::<PACKET>(origins, dirs_unit, max_distance_m, &mut hits[..dirs_unit.len()]);
+        for (o, h) in occluded.iter_mut().zip(&hits) {
+            *o = h.is_some();
+        }
+    }
+
+    fn cast_lanes<const N: usize>(
+        &self,
+        origins: &[Vec3],
+        dirs_unit: &[Vec3],
+        max_distance_m: f32,
+        hits: &mut [Option<RayHit>],
+    ) {
+        let n = dirs_unit.len();
+        debug_assert!(N <= 32, "lane masks are u32");
+        assert!(n <= N && hits.len() == n && (origins.len() == 1 || origins.len() == n), "packet shape");
+        if self.nodes.is_empty() || n == 0 {
+            hits.fill(None);
+            return;
+        }
+        // Unused lanes start with a negative limit: no box passes.
+        let mut o = [[0f32; N]; 3];
+        let mut d = [[0f32; N]; 3];
+        let mut best = Best { dist: [-1.0; N], slot: [u32::MAX; N] };
+        for k in 0..n {
+            let (ok, dk) = (origins[if origins.len() == 1 { 0 } else { k }], dirs_unit[k]);
+            for a in 0..3 {
+                o[a][k] = ok[a];
+                d[a][k] = dk[a];
+            }
+            best.dist[k] = max_distance_m;
+        }
+        // Unused lanes repeat ray 0 (their limit keeps them out), so that the packet's bounds stay its rays'.
+        for k in n..N {
+            for a in 0..3 {
+                o[a][k] = o[a][0];
+                d[a][k] = d[a][0];
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU reports AVX2.
+            unsafe { self.traverse_avx2(&o, &d, &mut best) };
+        } else {
+            self.traverse(&o, &d, &mut best);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.traverse(&o, &d, &mut best);
+        for (k, h) in hits.iter_mut().enumerate() {
+            *h = (best.slot[k] != u32::MAX).then(|| {
+                let tri = &self.triangles[best.slot[k] as usize];
+                let origin = origins[if origins.len() == 1 { 0 } else { k }];
+                RayHit {
+                    distance_m: best.dist[k],
+                    triangle: self.faces[best.slot[k] as usize],
+                    normal: tri.facing_normal(tri.origin_behind(origin), dirs_unit[k]),
+                }
+            });
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn traverse_avx2<const N: usize>(&self, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
+        self.traverse(o, d, best);
+    }
+
+    /// Depth-first traversal of the packet, nearer child first.
+    #[inline(always)]
+    fn traverse<const N: usize>(&self, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
+        // Zero direction components become the smallest normal number: finite reciprocals, no 0 · ∞ (the
+        // boxes are padded, so a ray along a face starts strictly inside its slab).
+        let mut inv = [[0f32; N]; 3];
+        for a in 0..3 {
+            for i in 0..N {
+                let c = d[a][i];
+                inv[a][i] = 1.0 / if c == 0.0 { f32::MIN_POSITIVE } else { c };
+            }
+        }
+        let bounds = PacketBounds::new(o, &inv);
+        // Entries: node, nearest entry over the lanes that meet its box, and those lanes (bit i: lane i).
+        let mut stack: Vec<(u32, f32, u32)> = Vec::with_capacity(64);
+        let (root_near, root_lanes) = self.box_near(&self.nodes[0], o, &inv, &best.dist, &bounds);
+        if root_lanes != 0 {
+            stack.push((0, root_near, root_lanes));
+        }
+        while let Some((index, near, lanes)) = stack.pop() {
+            // The box was reached before some lanes found nearer hits: drop it when no lane can still use it.
+            let far_limit = lane_max(&best.dist);
+            if near > far_limit * (1.0 + BOX_MARGIN) {
+                continue;
+            }
+            let node = &self.nodes[index as usize];
+            if node.count > 0 {
+                let range = node.first..node.first + node.count;
+                if lanes.count_ones() <= SPARSE_LANES {
+                    // Few rays reach this leaf: test those alone (the scalar test has the lanes' bits).
+                    let mut m = lanes;
+                    while m != 0 {
+                        let i = m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        let (oi, di) = (lane(o, i), lane(d, i));
+                        for s in range.clone() {
+                            if let Some((dist, _)) = self.triangles[s as usize].hit(oi, di) {
+                                self.offer(best, i, dist, s);
+                            }
+                        }
+                    }
+                    continue;
+                }
+                for s in range {
+                    let dist = self.triangles[s as usize].hit_lanes(o, d);
+                    let mut tie = false;
+                    for ((&t, b), slot) in dist.iter().zip(&mut best.dist).zip(&mut best.slot) {
+                        let better = t < *b;
+                        tie |= t == *b;
+                        *b = if better { t } else { *b };
+                        *slot = if better { s } else { *slot };
+                    }
+                    if tie {
+                        for (i, &t) in dist.iter().enumerate() {
+                            if t == best.dist[i] {
+                                self.offer(best, i, t, s);
+                            }
+                        }
+                    }
+                }
+                continue;
+            }
+            let (l, r) = (node.first, node.first + 1);
+            let (near_l, lanes_l) = self.box_near(&self.nodes[l as usize], o, &inv, &best.dist, &bounds);
+            let (near_r, lanes_r) = self.box_near(&self.nodes[r as usize], o, &inv, &best.dist, &bounds);
+            let (first, second) = if near_l <= near_r {
+                ((l, near_l, lanes_l), (r, near_r, lanes_r))
+            } else {
+                ((r, near_r, lanes_r), (l, near_l, lanes_l))
+            };
+            if second.2 != 0 {
+                stack.push(second);
+            }
+            if first.2 != 0 {
+                stack.push(first);
+            }
+        }
+    }
+
+    /// Offers lane `i` a hit at `dist` on slot `s`: it becomes the best if nearer, or as near on a lower face
+    /// (so the hit does not depend on the tree: ties are rays through a shared edge or vertex).
+    #[inline(always)]
+    fn offer<const N: usize>(&self, best: &mut Best<N>, i: usize, dist: f32, s: u32) {
+        let slot = best.slot[i];
+        let tie =
+            dist == best.dist[i] && slot != u32::MAX && slot != s && self.faces[s as usize] < self.faces[slot as usize];
+        if dist < best.dist[i] || tie {
+            best.dist[i] = dist;
+            best.slot[i] = s;
+        }
+    }
+
+    /// The nearest entry distance into `node`'s box over the lanes whose ray meets it before their best
+    /// distance (`∞` if none does), and those lanes (bit i: lane i).
+    #[inline(always)]
+    fn box_near<const N: usize>(
+        &self,
+        node: &Node,
+        o: &[[f32; N]; 3],
+        inv: &[[f32; N]; 3],
+        best: &[f32; N],
+        bounds: &PacketBounds,
+    ) -> (f32, u32) {
+        if bounds.misses(node, lane_max(best)) {
+            return (f32::INFINITY, 0);
+        }
+        // Lane by lane first (selects, no reduction, so the loop vectorises), then the minimum over lanes.
+        let mut entry = [0f32; N];
+        for i in 0..N {
+            let mut t_near = 0f32;
+            let mut t_far = best[i] * (1.0 + BOX_MARGIN);
+            for a in 0..3 {
+                let t0 = (node.min[a] - o[a][i]) * inv[a][i];
+                let t1 = (node.max[a] - o[a][i]) * inv[a][i];
+                let (lo, hi) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
+                t_near = if lo > t_near { lo } else { t_near };
+                let hi = hi * (1.0 + BOX_MARGIN);
+                t_far = if hi < t_far { hi } else { t_far };
+            }
+            entry[i] = if t_near <= t_far { t_near } else { f32::INFINITY };
+        }
+        let mut lanes = 0u32;
+        for (i, &e) in entry.iter().enumerate() {
+            lanes |= u32::from(e < f32::INFINITY) << i;
+        }
+        (lane_min(&entry), lanes)
+    }
+}
+
+/// The bounds of a packet of rays from one origin whose directions have the same sign on each axis: one
+/// conservative box test for all its rays (interval arithmetic on the reciprocal directions), which settles
+/// most boxes no ray of a coherent packet meets before the per-ray test is run.
+struct PacketBounds {
+    /// Whether the packet qualifies (else [`Self::misses`] is always false).
+    usable: bool,
+    origin: [f32; 3],
+    inv_lo: [f32; 3],
+    inv_hi: [f32; 3],
+}
+
+impl PacketBounds {
+    #[inline(always)]
+    fn new<const N: usize>(o: &[[f32; N]; 3], inv: &[[f32; N]; 3]) -> Self {
+        let mut usable = true;
+        let (mut inv_lo, mut inv_hi) = ([0f32; 3], [0f32; 3]);
+        for a in 0..3 {
+            usable &= o[a].iter().all(|&x| x.to_bits() == o[a][0].to_bits());
+            let positive = inv[a][0] > 0.0;
+            usable &= inv[a].iter().all(|&x| (x > 0.0) == positive);
+            inv_lo[a] = lane_min(&inv[a]);
+            inv_hi[a] = lane_max(&inv[a]);
+        }
+        Self { usable, origin: [o[0][0], o[1][0], o[2][0]], inv_lo, inv_hi }
+    }
+
+    /// Whether no ray of the packet can meet `node`'s box before `limit`. Each bound is the lanes' own product
+    /// `(plane − origin) · inv` at an extreme `inv` (rounding is monotonic), so it holds for every lane's test.
+    #[inline(always)]
+    fn misses(&self, node: &Node, limit: f32) -> bool {
+        if !self.usable {
+            return false;
+        }
+        let mut lo = 0f32;
+        let mut hi = limit * (1.0 + BOX_MARGIN);
+        for a in 0..3 {
+            let (near, far) =
+                if self.inv_lo[a] > 0.0 { (node.min[a], node.max[a]) } else { (node.max[a], node.min[a]) };
+            let (dn, df) = (near - self.origin[a], far - self.origin[a]);
+            let (n0, n1) = (dn * self.inv_lo[a], dn * self.inv_hi[a]);
+            let (f0, f1) = (df * self.inv_lo[a], df * self.inv_hi[a]);
+            let near_lo = if n0 < n1 { n0 } else { n1 };
+            let far_hi = (if f0 > f1 { f0 } else { f1 }) * (1.0 + BOX_MARGIN);
+            lo = if near_lo > lo { near_lo } else { lo };
+            hi = if far_hi < hi { far_hi } else { hi };
+        }
+        lo > hi
+    }
+}
+
+/// A box grown by a hair on every side: a ray along a face (a zero direction component, origin on the plane)
+/// then starts strictly inside the slab, where the reciprocal stand-in for 1/0 gives ±∞-like distances
+/// rather than 0, and the f32 clipping of split triangles' boxes cannot shave off a hit.
+fn padded(min: Vec3A, max: Vec3A) -> ([f32; 3], [f32; 3]) {
+    let (mut lo, mut hi) = ([0f32; 3], [0f32; 3]);
+    for a in 0..3 {
+        let pad = (min[a].abs().max(max[a].abs()) + (max[a] - min[a])) * (1.0 / 1_048_576.0) + 1e-12;
+        lo[a] = min[a] - pad;
+        hi[a] = max[a] + pad;
+    }
+    (lo, hi)
+}
+
+/// Lane `i` of components `v[axis][lane]`.
+#[inline(always)]
+fn lane<const N: usize>(v: &[[f32; N]; 3], i: usize) -> Vec3 {
+    Vec3::new(v[0][i], v[1][i], v[2][i])
+}
+
+/// The smallest of `x`, by halves (a short tree of vector minima rather than a serial chain).
+#[inline(always)]
+fn lane_min<const N: usize>(x: &[f32; N]) -> f32 {
+    let mut m = *x;
+    let mut width = N;
+    while width > 1 {
+        let half = width / 2;
+        for i in 0..half {
+            let (a, b) = (m[i], m[i + half]);
+            m[i] = if b < a { b } else { a };
+        }
+        if width % 2 == 1 {
+            let (a, b) = (m[0], m[width - 1]);
+            m[0] = if b < a { b } else { a };
+        }
+        width = half;
+    }
+    m[0]
+}
+
+/// The largest of `x`.
+#[inline(always)]
+fn lane_max<const N: usize>(x: &[f32; N]) -> f32 {
+    let mut m = *x;
+    let mut width = N;
+    while width > 1 {
+        let half = width / 2;
+        for i in 0..half {
+            let (a, b) = (m[i], m[i + half]);
+            m[i] = if b > a { b } else { a };
+        }
+        if width % 2 == 1 {
+            let (a, b) = (m[0], m[width - 1]);
+            m[0] = if b > a { b } else { a };
+        }
+        width = half;
+    }
+    m[0]
+}
+
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::raycast::SceneRaycaster;
+
+    fn random_soup(n: usize, seed: u64) -> SceneMesh {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        for k in 0..n {
+            let c = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.5..2.5));
+            for _ in 0..3 {
+                let j =
+                    Vec3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
+                vertices.push(c + j);
+            }
+            let b = 3 * k as u32;
+            triangles.push([b, b + 1, b + 2]);
+            // Every tenth triangle shares an edge with a neighbour: rays through shared edges.
+            if k % 10 == 0 {
+                vertices.push(c + Vec3::new(0.05, 0.12, 0.01));
+                triangles.push([b + 1, b, vertices.len() as u32 - 1]);
+            }
+        }
+        SceneMesh { vertices, triangles, ..SceneMesh::default() }
+    }
+
+    #[test]
+    fn hits_equal_parrys_for_single_rays_and_packets() {
+        let mesh = random_soup(3000, 11);
+        let parry = SceneRaycaster::new(&mesh).expect("parry");
+        let bvh = BvhRaycaster::new(&mesh).expect("bvh");
+        let (w, h) = (96, 64);
+        let dirs: Vec<Vec3> = (0..w * h)
+            .map(|p| {
+                let (x, y) = ((p % w) as f32 / w as f32 - 0.5, (p / w) as f32 / h as f32 - 0.5);
+                Vec3::new(x * 1.2, y * 1.2, 1.0).normalize()
+            })
+            .collect();
+        let mut hits = 0;
+        for (k, chunk) in dirs.chunks(PACKET).enumerate() {
+            let mut packet = vec![None; chunk.len()];
+            let limit = if k % 3 == 0 { 1.5 } else { f32::MAX };
+            bvh.cast_packet(&[Vec3::ZERO], chunk, limit, &mut packet);
+            for (dir, got) in chunk.iter().zip(&packet) {
+                let want = parry.cast(Vec3::ZERO, *dir, limit);
+                assert_eq!(*got, want, "packet ray {dir}");
+                assert_eq!(bvh.cast(Vec3::ZERO, *dir, limit), want, "single ray {dir}");
+                hits += usize::from(want.is_some());
+            }
+            let mut occluded = vec![false; chunk.len()];
+            bvh.occluded_packet(&[Vec3::ZERO], chunk, limit, &mut occluded);
+            for (dir, occ) in chunk.iter().zip(&occluded) {
+                assert_eq!(*occ, parry.cast(Vec3::ZERO, *dir, limit).is_some());
+            }
+        }
+        assert!(hits > dirs.len() / 4, "{hits} hits");
+    }
+
+    #[test]
+    fn a_ray_through_a_shared_edge_hits_the_lower_face_whatever_the_order() {
+        // Two triangles in the plane z = 1 sharing the edge y = 0: the ray up the z axis meets both at t = 1.
+        let (a, b) = ([-1.0, 0.0, 1.0], [1.0, 0.0, 1.0]);
+        let above = [a, b, [0.0, 1.0, 1.0]];
+        let below = [b, a, [0.0, -1.0, 1.0]];
+        for order in [[above, below], [below, above]] {
+            let vertices: Vec<Vec3> = order.iter().flatten().map(|&v| Vec3::from_array(v)).collect();
+            let mesh = SceneMesh { vertices, triangles: vec![[0, 1, 2], [3, 4, 5]], ..SceneMesh::default() };
+            let hit = BvhRaycaster::new(&mesh).expect("bvh").cast(Vec3::ZERO, Vec3::Z, f32::MAX).expect("hit");
+            assert_eq!((hit.distance_m, hit.triangle), (1.0, 0));
+            let mut packet = [None; 3];
+            BvhRaycaster::new(&mesh).expect("bvh").cast_packet(&[Vec3::ZERO], &[Vec3::Z; 3], f32::MAX, &mut packet);
+            assert!(packet.iter().all(|h| h.map(|h| h.triangle) == Some(0)), "{packet:?}");
+        }
+    }
+
+    #[test]
+    fn subsets_and_edge_cases() {
+        let mesh = random_soup(200, 3);
+        let all = BvhRaycaster::new(&mesh).expect("bvh");
+        assert_eq!(all.num_triangles(), mesh.triangles.len());
+        let none = BvhRaycaster::over_faces(&mesh, |_| false);
+        assert_eq!(none.cast(Vec3::ZERO, Vec3::Z, f32::MAX), None);
+        let half = BvhRaycaster::over_faces(&mesh, |f| f % 2 == 0);
+        let parry_half = SceneRaycaster::over_faces(&mesh, |f| f % 2 == 0).expect("parry");
+        for k in 0..500 {
+            let dir = Vec3::new((k % 25) as f32 / 25.0 - 0.5, (k / 25) as f32 / 20.0 - 0.5, 1.0).normalize();
+            assert_eq!(half.cast(Vec3::ZERO, dir, f32::MAX), parry_half.cast(Vec3::ZERO, dir, f32::MAX));
+        }
+        // Axis-aligned rays (zero direction components) and a zero limit.
+        for dir in [Vec3::Z, Vec3::X, -Vec3::Y] {
+            assert_eq!(
+                all.cast(Vec3::new(0.0, 0.0, 1.0), dir, f32::MAX).map(|h| h.triangle),
+                SceneRaycaster::new(&mesh)
+                    .expect("parry")
+                    .cast(Vec3::new(0.0, 0.0, 1.0), dir, f32::MAX)
+                    .map(|h| h.triangle)
+            );
+        }
+        assert_eq!(all.cast(Vec3::ZERO, Vec3::Z, 0.0), None);
+        assert!(matches!(BvhRaycaster::new(&SceneMesh::default()), Err(SceneError::EmptyMesh)));
+    }
+}
