@@ -210,7 +210,8 @@ impl BvhRaycaster {
         let bounds = PacketBounds::new(o, &inv);
         // Entries: node, nearest entry over the lanes that meet its box, and those lanes (bit i: lane i).
         let mut stack: Vec<(u32, f32, u32)> = Vec::with_capacity(64);
-        let (root_near, root_lanes) = self.box_near(&self.nodes[0], o, &inv, &best.dist, &bounds);
+        let (root_near, root_lanes) =
+            self.box_near(&self.nodes[0], o, &inv, &best.dist, bounds.misses(&self.nodes[0], lane_max(&best.dist)));
         if root_lanes != 0 {
             stack.push((0, root_near, root_lanes));
         }
@@ -258,8 +259,20 @@ impl BvhRaycaster {
                 continue;
             }
             let (l, r) = (node.first, node.first + 1);
-            let (near_l, lanes_l) = self.box_near(&self.nodes[l as usize], o, &inv, &best.dist, &bounds);
-            let (near_r, lanes_r) = self.box_near(&self.nodes[r as usize], o, &inv, &best.dist, &bounds);
+            let (near_l, lanes_l) = self.box_near(
+                &self.nodes[l as usize],
+                o,
+                &inv,
+                &best.dist,
+                bounds.misses(&self.nodes[l as usize], far_limit),
+            );
+            let (near_r, lanes_r) = self.box_near(
+                &self.nodes[r as usize],
+                o,
+                &inv,
+                &best.dist,
+                bounds.misses(&self.nodes[r as usize], far_limit),
+            );
             let (first, second) = if near_l <= near_r {
                 ((l, near_l, lanes_l), (r, near_r, lanes_r))
             } else {
@@ -288,7 +301,8 @@ impl BvhRaycaster {
     }
 
     /// The nearest entry distance into `node`'s box over the lanes whose ray meets it before their best
-    /// distance (`∞` if none does), and those lanes (bit i: lane i).
+    /// distance (`∞` if none does), and those lanes (bit i: lane i); `packet_misses`: [`PacketBounds::misses`]
+    /// already settled that none does.
     #[inline(always)]
     fn box_near<const N: usize>(
         &self,
@@ -296,9 +310,9 @@ impl BvhRaycaster {
         o: &[[f32; N]; 3],
         inv: &[[f32; N]; 3],
         best: &[f32; N],
-        bounds: &PacketBounds,
+        packet_misses: bool,
     ) -> (f32, u32) {
-        if bounds.misses(node, lane_max(best)) {
+        if packet_misses {
             return (f32::INFINITY, 0);
         }
         // Lane by lane first (selects, no reduction, so the loop vectorises), then the minimum over lanes.
@@ -393,40 +407,30 @@ fn lane<const N: usize>(v: &[[f32; N]; 3], i: usize) -> Vec3 {
     Vec3::new(v[0][i], v[1][i], v[2][i])
 }
 
-/// The smallest of `x`, by halves (a short tree of vector minima rather than a serial chain).
+/// The smallest of `x`.
 #[inline(always)]
 fn lane_min<const N: usize>(x: &[f32; N]) -> f32 {
-    let mut m = *x;
-    let mut width = N;
-    while width > 1 {
-        let half = width / 2;
-        for i in 0..half {
-            let (a, b) = (m[i], m[i + half]);
-            m[i] = if b < a { b } else { a };
-        }
-        if width % 2 == 1 {
-            let (a, b) = (m[0], m[width - 1]);
-            m[0] = if b < a { b } else { a };
-        }
-        width = half;
-    }
-    m[0]
+    reduce_by_halves(x, |a, b| if b < a { b } else { a })
 }
 
 /// The largest of `x`.
 #[inline(always)]
 fn lane_max<const N: usize>(x: &[f32; N]) -> f32 {
+    reduce_by_halves(x, |a, b| if b > a { b } else { a })
+}
+
+/// `x` folded with `pick` by halves: a short tree of vector operations rather than a serial chain.
+#[inline(always)]
+fn reduce_by_halves<const N: usize>(x: &[f32; N], pick: impl Fn(f32, f32) -> f32) -> f32 {
     let mut m = *x;
     let mut width = N;
     while width > 1 {
         let half = width / 2;
         for i in 0..half {
-            let (a, b) = (m[i], m[i + half]);
-            m[i] = if b > a { b } else { a };
+            m[i] = pick(m[i], m[i + half]);
         }
         if width % 2 == 1 {
-            let (a, b) = (m[0], m[width - 1]);
-            m[0] = if b > a { b } else { a };
+            m[0] = pick(m[0], m[width - 1]);
         }
         width = half;
     }
