@@ -70,18 +70,25 @@ pub fn bench_scene(ctx: &RunContext, runs: usize, threads: Option<usize>) -> Res
 }
 
 /// `bench capture`: one noisy three-view capture (NFOV depth + IR + 720p colour per view) of the default
-/// scene. `n_out` is the number of valid depth pixels of the three views.
-pub fn bench_capture(ctx: &RunContext, runs: usize, threads: Option<usize>) -> Result<BenchLine> {
+/// scene, with colour rendered at the pixels `color` names. `n_out` is the number of valid depth pixels of
+/// the three views.
+pub fn bench_capture(
+    ctx: &RunContext,
+    color: sensor_model::ColorCoverage,
+    runs: usize,
+    threads: Option<usize>,
+) -> Result<BenchLine> {
     let seed = scene_seed(1, 0);
     let (scene, poses, _) = build_scene(ctx, seed, Some(OcclusionLevel::Slight))?;
+    let config = sim::episode::EpisodeConfig { color_coverage: color, ..ctx.episode.clone() };
     let (r, threads) = with_threads(threads, || {
         time_median(runs, || {
-            let e = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &ctx.episode, seed)?;
+            let e = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &config, seed)?;
             Ok(e.captures.iter().map(|c| c.capture.depth_mm.iter().filter(|&&d| d > 0).count()).sum())
         })
     })?;
     let (median_s, min_s, n_out) = r?;
-    let name = format!("capture_{}", ctx.episode.raycast_backend.name());
+    let name = format!("capture_{}_{}", ctx.episode.raycast_backend.name(), color.name());
     Ok(BenchLine { name, median_s, min_s, runs, n_out, threads })
 }
 
@@ -462,9 +469,12 @@ pub fn bench_fcaf3d(
             let estimates =
                 crate::evaluate::hand_eye_estimates(&crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?)?;
             let x_hat = *estimates.first().context("no hand-eye calibration")?;
-            crate::evaluate::capture_scene(ctx, scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed, &x_hat)?
-                .out
-                .cloud_in_base
+            {
+                let (seed, level) = (scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed);
+                crate::evaluate::capture_scene(ctx, seed, level, &x_hat, sensor_model::ColorCoverage::Registered)?
+            }
+            .out
+            .cloud_in_base
         }
     };
     let cloud = detector::ObservedCloud::from_cloud(&cloud)?;

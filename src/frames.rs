@@ -31,7 +31,7 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
     use scenes::{generate, SceneConfig};
-    use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer};
+    use sensor_model::{ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer};
 
     /// Three views of the primary target (frontal, ±45° about the vertical) through `capture_frame`, with the
     /// flange poses exact for the true hand-eye X.
@@ -40,6 +40,18 @@ mod tests {
         noise: &NoiseConfig,
         flange_from_depth: &Isometry3<f64>,
     ) -> Vec<detector::CaptureFrame> {
+        captures(scene, noise, ColorCoverage::Full)
+            .iter()
+            .map(|(capture, camera)| capture_frame(capture, camera.base_from_depth * flange_from_depth.inverse()))
+            .collect()
+    }
+
+    /// The three views' captures (colour rendered at `color`) and their cameras.
+    fn captures(
+        scene: &scenes::Scene,
+        noise: &NoiseConfig,
+        color: ColorCoverage,
+    ) -> Vec<(sensor_model::Capture, PosedCamera)> {
         let target = scene.primary().expect("primary").picking_point.as_dvec3();
         let renderer = RaycastRenderer::new(&scene.mesh).expect("renderer");
         [0.0f64, 45.0, -45.0]
@@ -55,8 +67,10 @@ mod tests {
                     [0.0, 0.0, 1.0],
                 )
                 .expect("pose");
-                let capture = renderer.render(&scene.mesh, &camera, noise, scene.sun_direction, 5, k as u32);
-                capture_frame(&capture, camera.base_from_depth * flange_from_depth.inverse())
+                let capture = renderer
+                    .render_covering(&scene.mesh, &camera, noise, scene.sun_direction, 5, k as u32, color)
+                    .expect("render");
+                (capture, camera)
             })
             .collect()
     }
@@ -113,5 +127,47 @@ mod tests {
         // Sensor noise and mixed pixels, for the record (the outlier removal takes most flying pixels).
         let [stitched, voxels] = clouds(&frames(&scene, &NoiseConfig::indoor(), &x), &x);
         println!("indoor noise, exact X̂: stitched {:?}; voxelised {:?}", rms(&stitched, &scene), rms(&voxels, &scene));
+    }
+
+    /// Colour rendered only where depth points register gives back-projection and the whole pipeline the same
+    /// bytes as a full render, while tracing a fraction of the colour rays.
+    #[test]
+    fn registered_colour_gives_the_pipeline_a_full_renders_bytes() {
+        let scene = generate(&SceneConfig::default(), 11, None, &[]).expect("scene");
+        let noise = NoiseConfig::indoor();
+        let full = captures(&scene, &noise, ColorCoverage::Full);
+        let registered = captures(&scene, &noise, ColorCoverage::Registered);
+        let x = Isometry3::identity();
+        let as_frames = |caps: &[(sensor_model::Capture, PosedCamera)]| -> Vec<detector::CaptureFrame> {
+            caps.iter().map(|(c, camera)| capture_frame(c, camera.base_from_depth)).collect()
+        };
+        let (frames_full, frames_registered) = (as_frames(&full), as_frames(&registered));
+        for (k, ((a, _), (b, _))) in full.iter().zip(&registered).enumerate() {
+            assert_eq!((&a.depth_mm, &a.ir, &a.instance_gt), (&b.depth_mm, &b.ir, &b.instance_gt), "view {k}");
+            let device = &a.device;
+            let xy = sensor_model::ray::table::RayTableCache::shared().normalised(&device.depth_lens);
+            let wanted = sensor_model::color_coverage::registered_color_pixels(
+                &a.depth_mm,
+                &xy,
+                &device.color_from_depth,
+                &device.color_lens,
+            );
+            let shaded = wanted.iter().filter(|&&w| w).count();
+            assert!(shaded > 1000 && shaded < wanted.len() / 2, "view {k}: {shaded} of {} pixels", wanted.len());
+            for (p, &w) in wanted.iter().enumerate() {
+                let (pa, pb) = (&a.color_rgb[3 * p..3 * p + 3], &b.color_rgb[3 * p..3 * p + 3]);
+                assert!(if w { pa == pb } else { pb == [0, 0, 0] }, "view {k}, pixel {p}: {pa:?} vs {pb:?}");
+            }
+            let (cloud_a, cloud_b) = (
+                detector::depth_to_point_cloud(&frames_full[k]).expect("cloud"),
+                detector::depth_to_point_cloud(&frames_registered[k]).expect("cloud"),
+            );
+            assert!(cloud_a.len() > 10_000, "view {k}: {} points", cloud_a.len());
+            assert_eq!((cloud_a.positions, cloud_a.colors), (cloud_b.positions, cloud_b.colors), "view {k}");
+        }
+        let config = detector::PipelineConfig::default();
+        let a = detector::run_pipeline(&frames_full, &x, &config).expect("pipeline").cloud_in_base;
+        let b = detector::run_pipeline(&frames_registered, &x, &config).expect("pipeline").cloud_in_base;
+        assert_eq!((a.positions, a.colors), (b.positions, b.colors));
     }
 }

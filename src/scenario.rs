@@ -160,9 +160,9 @@ pub const DEFAULT_AIM_ERROR_M: f64 = 0.03;
 pub struct SensorSection {
     /// Ambient infrared: `indoor` (2.2 µW/cm²/nm, the spec's condition), `sunlight` or `none` (noise off).
     pub ambient: String,
-    /// The renderer's ray-casting backend: `parry` (pure Rust, the default), `bvh` (pure Rust, 16-ray packets
-    /// over an obvhs BVH: parry's hits bit for bit, several times faster) or `embree` (needs Debian's
-    /// `libembree3-3`). Embree agrees with the other two on hits up to float rounding, so a report's bytes can
+    /// The renderer's ray-casting backend: `bvh` (the default: pure Rust, 16-ray packets over an obvhs BVH,
+    /// parry's hits bit for bit but for exact ties between faces), `parry` (pure Rust, one ray at a time: the
+    /// reference) or `embree` (needs Debian's `libembree3-3`). Embree agrees with the other two on hits up to float rounding, so a report's bytes can
     /// differ with it: compare runs made with the same backend.
     pub raycaster: String,
     /// Depth mode of the captures: `nfov-unbinned` (default), `nfov-binned`, `wfov-binned` or `wfov-unbinned`
@@ -182,7 +182,7 @@ impl Default for SensorSection {
     fn default() -> Self {
         Self {
             ambient: "indoor".to_string(),
-            raycaster: "parry".to_string(),
+            raycaster: sensor_model::RaycastBackend::default().name().to_string(),
             depth_mode: sensor_model::DepthMode::NfovUnbinned.name().to_string(),
             color_resolution: sensor_model::ColorResolution::default().name().to_string(),
             device_seed: None,
@@ -710,7 +710,7 @@ mod tests {
         let d = Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default");
         assert_eq!(d.sensor.device_calibration().expect("device"), sensor_model::DeviceCalibration::reference());
         let json = serde_json::to_string(&d.sensor).expect("json");
-        assert_eq!(json, r#"{"ambient":"indoor","raycaster":"parry"}"#, "defaults must not change scenario ids");
+        assert_eq!(json, r#"{"ambient":"indoor","raycaster":"bvh"}"#, "defaults must not change scenario ids");
         let explicit = "name = \"x\"\n[sensor]\ndepth_mode = \"nfov-unbinned\"\ncolor_resolution = \"720p\"\n";
         assert_eq!(Scenario::from_toml_str(explicit, "t.toml").expect("explicit defaults"), d);
 

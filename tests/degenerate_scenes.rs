@@ -40,7 +40,9 @@ fn run(ctx: &RunContext, edit: impl FnOnce(&mut scenes::Scene, &[sim::capture_po
     let (mut scene, poses, plan) = build_scene(ctx, SEED, Some(OcclusionLevel::Unobstructed)).expect("scene");
     edit(&mut scene, &poses);
     let x_hat = sim::hand_eye::nominal_flange_from_depth();
-    let captured = capture_built_scene(ctx, SEED, (scene, poses, plan), &x_hat).expect("capture and pipeline");
+    let captured =
+        capture_built_scene(ctx, SEED, (scene, poses, plan), &x_hat, sensor_model::ColorCoverage::Registered)
+            .expect("capture and pipeline");
     score_captured_scene(ctx, SEED, OcclusionLevel::Unobstructed, captured, false).expect("detect and score")
 }
 

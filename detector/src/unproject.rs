@@ -2,14 +2,12 @@
 
 use std::sync::atomic::{AtomicU32, Ordering};
 
-use glam::{DVec3, Vec3};
-use nalgebra::Point3;
 use rayon::prelude::*;
 
 use crate::capture::{instance_of_label, CaptureFrame};
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
-use interchange::RationalLens;
+use interchange::{register_depth_pixel, RationalLens, RegisteredPoint};
 
 /// Minimum z-buffer tolerance, metres.
 const ZBUFFER_MIN_TOLERANCE_M: f64 = 0.01;
@@ -85,37 +83,14 @@ pub fn depth_to_point_cloud_with_table(
     let color_lens = &frame.color_lens;
     let (cw, ch) = (color_lens.width as i64, color_lens.height as i64);
 
-    // Pass 1: back-project and project into the colour image.
-    struct Sample {
-        depth_pixel: usize,
-        p_in_depth: Vec3,
-        color_pixel: usize,
-        z_in_color_m: f64,
-    }
-    let samples: Vec<Option<Sample>> = frame
+    // Pass 1: back-project and register each point to its colour pixel.
+    let samples: Vec<Option<(usize, RegisteredPoint)>> = frame
         .depth_mm
         .par_iter()
         .zip(table.xy.par_iter())
         .enumerate()
-        .map(|(depth_pixel, (&d_mm, &[x, y]))| {
-            if d_mm == 0 || !x.is_finite() {
-                return None;
-            }
-            let z_m = f64::from(d_mm) / 1000.0;
-            let p_in_depth = DVec3::new(f64::from(x) * z_m, f64::from(y) * z_m, z_m);
-            let q = frame.color_from_depth * Point3::new(p_in_depth.x, p_in_depth.y, p_in_depth.z);
-            let [u, v] = color_lens.project([q.x, q.y, q.z])?;
-            // Pixel centres are at integers, so the pixel holding (u, v) is the rounded one.
-            let (i, j) = (u.round() as i64, v.round() as i64);
-            if !(0..cw).contains(&i) || !(0..ch).contains(&j) {
-                return None;
-            }
-            Some(Sample {
-                depth_pixel,
-                p_in_depth: p_in_depth.as_vec3(),
-                color_pixel: (j * cw + i) as usize,
-                z_in_color_m: q.z,
-            })
+        .map(|(depth_pixel, (&d_mm, &xy))| {
+            register_depth_pixel(xy, d_mm, &frame.color_from_depth, color_lens).map(|r| (depth_pixel, r))
         })
         .collect();
 
@@ -125,7 +100,7 @@ pub fn depth_to_point_cloud_with_table(
     let footprint_px = color_lens.fx / depth_lens.fx;
     let splat_radius = ((0.5 * footprint_px).ceil() as i64).clamp(1, 4);
     let zbuffer: Vec<AtomicU32> = (0..(cw * ch) as usize).map(|_| AtomicU32::new(f32::INFINITY.to_bits())).collect();
-    samples.par_iter().flatten().for_each(|s| {
+    samples.par_iter().flatten().for_each(|(_, s)| {
         // Positive f32 bit patterns order like the floats, so an integer min is a depth min (and order-free).
         let bits = (s.z_in_color_m as f32).to_bits();
         let (i0, j0) = ((s.color_pixel as i64) % cw, (s.color_pixel as i64) / cw);
@@ -141,14 +116,14 @@ pub fn depth_to_point_cloud_with_table(
     // splatting), while occluders that cast the ~32 mm baseline's shadows sit centimetres in front.
     let mut cloud = PointCloud::with_capacity(samples.len() / 2);
     let mut instances = Vec::new();
-    for s in samples.iter().flatten() {
+    for (depth_pixel, s) in samples.iter().flatten() {
         let nearest_m = f64::from(f32::from_bits(zbuffer[s.color_pixel].load(Ordering::Relaxed)));
         let tolerance_m = ZBUFFER_MIN_TOLERANCE_M.max(ZBUFFER_RELATIVE_TOLERANCE * s.z_in_color_m);
         if s.z_in_color_m <= nearest_m + tolerance_m {
             let c = &frame.color_rgb[3 * s.color_pixel..3 * s.color_pixel + 3];
-            cloud.push(s.p_in_depth, [c[0], c[1], c[2]]);
+            cloud.push(s.p_in_depth_m.as_vec3(), [c[0], c[1], c[2]]);
             if let Some(labels) = &frame.instance_labels {
-                instances.push(instance_of_label(labels[s.depth_pixel]));
+                instances.push(instance_of_label(labels[*depth_pixel]));
             }
         }
     }

@@ -5,6 +5,8 @@
 //!   unprojection — the one type both the renderer and the back-projection use — and [`lens_keys`], how each
 //!   of our files spells it;
 //! - [`frames`]: rigid transforms as the 4×4 row-major matrices our JSON files hold, and back;
+//! - [`registration`]: where a depth pixel's point lands in the colour image, which both the back-projection
+//!   and the renderer (colour only where it is read) compute;
 //! - [`ply`]: the PLY header (formats, elements, scalar types) that both the cloud and the mesh readers parse;
 //! - [`atomic`]: writing one file or a set of files so that a failure never leaves a half-written one.
 //!
@@ -18,7 +20,9 @@ pub mod frames;
 pub mod lens;
 pub mod lens_keys;
 pub mod ply;
+pub mod registration;
 
 pub use atomic::{write_all_atomic, write_atomic, write_atomic_with, AtomicWriteError};
 pub use frames::{isometry_from_rows, nearest_rotation, rows_from_isometry, RotationFit};
 pub use lens::RationalLens;
+pub use registration::{register_depth_pixel, RegisteredPoint};

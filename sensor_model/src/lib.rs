@@ -12,8 +12,10 @@
 //! - [`systematic_bias`]: a device's smooth systematic depth bias field, drawn from a device seed.
 //! - [`passive_ir`]: the passive-IR mode's image (illuminator off: ambient light only, no depth).
 //! - [`noise`]: the counter-based RNG that makes renders independent of thread scheduling.
-//! - [`color`]: the colour camera's shading (sky + sun with cast shadows).
-//! - [`ray_caster`]: the ray-casting backends, parry's BVH or Intel Embree ([`embree`], loaded at run time).
+//! - [`color`]: the colour camera's shading (sky + sun with cast shadows); [`color_coverage`]: whether a capture
+//!   renders every colour pixel or only those its depth points read.
+//! - [`ray_caster`]: the ray-casting backends: the packet BVH (the default), parry's BVH or Intel Embree
+//!   ([`embree`], loaded at run time).
 //! - [`ray_table`]: per-lens tables of pixel-centre ray directions, shared by both renderers.
 //! - [`renderer_raycast`]: the CPU renderer; `renderer_wgpu` (cargo feature `wgpu`, on by default): the GPU
 //!   renderer behind the same [`Renderer`] trait. Both hand their hits to one shared ToF / colour stage, so
@@ -35,6 +37,7 @@
 pub mod camera;
 pub mod capture;
 pub mod color;
+pub mod color_coverage;
 pub mod color_resolution;
 pub mod device;
 pub mod error;
@@ -49,6 +52,7 @@ pub mod tof;
 
 pub use camera::PosedCamera;
 pub use capture::{write_rgb_png, CalibrationRecord, Capture};
+pub use color_coverage::ColorCoverage;
 pub use color_resolution::ColorResolution;
 pub use device::{DeviceCalibration, FactoryCalibration};
 pub use error::SensorError;

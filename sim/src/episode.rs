@@ -14,7 +14,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use scenes::Scene;
-use sensor_model::{Capture, DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer, Renderer};
+use sensor_model::{
+    Capture, ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer,
+};
 
 use crate::arm::Arm;
 use crate::capture_poses::{plan_capture_poses, CapturePlanConfig, CapturePose};
@@ -44,8 +46,11 @@ pub struct EpisodeConfig {
     pub timing: TimingConfig,
     /// The clusters' mechanics and the sway simulation's step.
     pub physics: PhysicsConfig,
-    /// The BVH the ray-casting renderer traces with (parry by default; Embree is faster where installed).
+    /// The BVH the ray-casting renderer traces with ([`RaycastBackend::default`]).
     pub raycast_backend: RaycastBackend,
+    /// Which colour pixels each capture renders: all (the default), or only those its depth points read when
+    /// the captures go only to the point-cloud pipeline.
+    pub color_coverage: ColorCoverage,
 }
 
 impl EpisodeConfig {
@@ -73,7 +78,8 @@ impl EpisodeConfig {
             wind: WindPreset::Calm,
             timing: TimingConfig::default(),
             physics: PhysicsConfig::default(),
-            raycast_backend: RaycastBackend::Parry,
+            raycast_backend: RaycastBackend::default(),
+            color_coverage: ColorCoverage::Full,
         })
     }
 
@@ -201,38 +207,33 @@ impl Episode {
         let calm = cfg.wind.is_calm();
         let mut rng_enc = ChaCha8Rng::seed_from_u64(scenes::rng::derive_seed(seed, 0, "sim/encoder"));
         let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
-        // Without wind the clusters hang still, so one renderer serves every view.
-        let shared_renderer =
-            if calm { Some(RaycastRenderer::with_backend(&scene.mesh, cfg.raycast_backend)?) } else { None };
+        // One renderer serves every view: without wind the clusters hang still, and with it each view refits
+        // the renderer to the clusters where they are at its own time stamp.
+        let mut renderer: Option<RaycastRenderer> = None;
         let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
             // The camera is where the *true* joints put it.
             let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
             let camera = PosedCamera::new(cfg.device.clone(), base_from_flange_true * cfg.flange_from_depth_true);
-            let capture = match &shared_renderer {
-                Some(renderer) => Renderer::render(
-                    renderer,
-                    &scene.mesh,
-                    &camera,
-                    &cfg.noise,
-                    scene.sun_direction,
-                    sensor_seed,
-                    k as u32,
-                )?,
-                None => {
-                    // Each capture sees the clusters where they are at its own time stamp.
-                    let posed = pose_scene(scene, &state);
-                    let renderer = RaycastRenderer::with_backend(&posed.mesh, cfg.raycast_backend)?;
-                    Renderer::render(
-                        &renderer,
-                        &posed.mesh,
-                        &camera,
-                        &cfg.noise,
-                        posed.sun_direction,
-                        sensor_seed,
-                        k as u32,
-                    )?
+            let posed = if calm { None } else { Some(pose_scene(scene, &state)) };
+            let now = posed.as_ref().unwrap_or(scene);
+            let r = match renderer.take() {
+                Some(mut r) => {
+                    if !calm {
+                        r.refit(&now.mesh)?;
+                    }
+                    r
                 }
+                None => RaycastRenderer::with_backend(&now.mesh, cfg.raycast_backend)?,
             };
+            let capture = renderer.insert(r).render_covering(
+                &now.mesh,
+                &camera,
+                &cfg.noise,
+                now.sun_direction,
+                sensor_seed,
+                k as u32,
+                cfg.color_coverage,
+            )?;
             let joints_measured_rad = cfg.encoder.measure(&pose.joints_rad, &mut rng_enc);
             Ok(EpisodeCapture {
                 name: pose.name,
@@ -316,6 +317,7 @@ mod tests {
     }
     use crate::physics::simulate_sway;
     use scenes::SceneConfig;
+    use sensor_model::Renderer;
 
     /// A generated scene with its planned poses, as the evaluation builds them.
     fn scene_and_poses(seed: u64) -> (Arm, Scene, Vec<CapturePose>, EpisodeConfig) {
@@ -384,6 +386,26 @@ mod tests {
         let states = simulate_sway(&scene, &cfg.physics, &cfg.wind.params(), &times, 3).expect("sway");
         let stepped: Vec<&PhysicsState> = ep.captures.iter().map(|c| &c.physics).chain([&ep.physics_at_cut]).collect();
         assert_eq!(stepped, states.iter().collect::<Vec<_>>());
+        // The renderer refitted to each view's swayed clusters renders what one built for them renders.
+        let sensor_seed = scenes::rng::derive_seed(3, 0, "sensor_model/noise");
+        for (k, (c, pose)) in ep.captures.iter().zip(&poses).enumerate() {
+            let posed = pose_scene(&scene, &c.physics);
+            let renderer = RaycastRenderer::new(&posed.mesh).expect("mesh");
+            let x = cfg.flange_from_depth_true;
+            let camera = PosedCamera::new(cfg.device.clone(), arm.forward_kinematics(&pose.joints_rad) * x);
+            let direct = Renderer::render(
+                &renderer,
+                &posed.mesh,
+                &camera,
+                &cfg.noise,
+                posed.sun_direction,
+                sensor_seed,
+                k as u32,
+            )
+            .expect("render");
+            assert_eq!((&c.capture.depth_mm, &c.capture.ir), (&direct.depth_mm, &direct.ir), "view {k}");
+            assert_eq!(c.capture.color_rgb, direct.color_rgb, "view {k}");
+        }
         // Same seed, same bytes, on one thread (the world, then the views, in turn) as on two.
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
         let again = pool.install(|| Episode::run(&arm, &scene, &poses, &cfg, 3)).expect("episode");

@@ -74,7 +74,7 @@ pub enum What {
         #[arg(long)]
         camera: PathBuf,
         /// Ray-casting backend.
-        #[arg(long, value_enum, default_value_t = Backend::Parry)]
+        #[arg(long, value_enum, default_value_t = Backend::Bvh)]
         backend: Backend,
         /// Timed runs (after one warm-up).
         #[arg(long, default_value_t = 5)]
@@ -86,8 +86,12 @@ pub enum What {
     /// One noisy three-view capture of the default scene (NFOV depth + IR + 720p colour per view).
     Capture {
         /// Ray-casting backend.
-        #[arg(long, value_enum, default_value_t = Backend::Parry)]
+        #[arg(long, value_enum, default_value_t = Backend::Bvh)]
         backend: Backend,
+        /// Colour pixels rendered: `registered` (only those the depth points read: eval's and train's
+        /// captures) or `full` (every pixel: generate's).
+        #[arg(long, default_value = "registered", value_parser = color_coverage)]
+        color: sensor_model::ColorCoverage,
         /// Timed runs (after one warm-up).
         #[arg(long, default_value_t = 5)]
         runs: usize,
@@ -134,10 +138,10 @@ pub fn run(args: Args) -> Result<()> {
         What::Scene { runs, threads } => {
             serde_json::to_string(&bench::bench_scene(&RunContext::new(Scenario::load("paper")?)?, runs, threads)?)?
         }
-        What::Capture { backend, runs, threads } => {
+        What::Capture { backend, color, runs, threads } => {
             let mut scenario = Scenario::load("paper")?;
             scenario.sensor.raycaster = choices::name(&backend);
-            serde_json::to_string(&bench::bench_capture(&RunContext::new(scenario)?, runs, threads)?)?
+            serde_json::to_string(&bench::bench_capture(&RunContext::new(scenario)?, color, runs, threads)?)?
         }
         What::Voxel { input, runs, threads } => serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?,
         What::Sor { input, runs, threads } => serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?,
@@ -162,4 +166,10 @@ pub fn run(args: Args) -> Result<()> {
     };
     println!("{line}");
     Ok(())
+}
+
+/// `--color`: a colour coverage by name.
+fn color_coverage(name: &str) -> Result<sensor_model::ColorCoverage, String> {
+    sensor_model::ColorCoverage::from_name(name)
+        .ok_or_else(|| format!("unknown colour coverage `{name}` ({})", sensor_model::ColorCoverage::NAMES))
 }

@@ -56,6 +56,7 @@ pub enum Renderer {
 /// `--backend`: the ray caster's backend.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
+    /// parry3d's BVH, one ray at a time (the reference).
     Parry,
     /// obvhs BVH2, 16-ray packets; parry's hits.
     Bvh,

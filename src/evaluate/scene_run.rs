@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use glam::Vec3;
 
 use scenes::{OcclusionLevel, Scene};
+use sensor_model::ColorCoverage;
 
 use super::context::{RunContext, StageTimes};
 use crate::frames::capture_frame;
@@ -133,17 +134,19 @@ pub struct CapturedScene {
 }
 
 /// Builds scene `seed` at `requested`, captures it with X̂ = `flange_from_depth_estimate` and runs the
-/// pipeline: everything of [`run_scene_with_preview`] before the detector (training sets use it too).
+/// pipeline: everything of [`run_scene_with_preview`] before the detector (training sets use it too). The
+/// captures render colour where `color` says: [`ColorCoverage::Registered`] unless a capture's image is shown.
 pub fn capture_scene(
     ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
+    color: ColorCoverage,
 ) -> Result<CapturedScene> {
     let t0 = Instant::now();
     let built = build_scene(ctx, seed, Some(requested))?;
     let scene_s = t0.elapsed().as_secs_f64();
-    let mut captured = capture_built_scene(ctx, seed, built, flange_from_depth_estimate)?;
+    let mut captured = capture_built_scene(ctx, seed, built, flange_from_depth_estimate, color)?;
     captured.times.scene_s = scene_s;
     Ok(captured)
 }
@@ -156,9 +159,11 @@ pub fn capture_built_scene(
     seed: u64,
     (scene, poses, arm_plan): (Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan),
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
+    color: ColorCoverage,
 ) -> Result<CapturedScene> {
     let t1 = Instant::now();
-    let episode = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &ctx.episode, seed)
+    let config = sim::episode::EpisodeConfig { color_coverage: color, ..ctx.episode.clone() };
+    let episode = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &config, seed)
         .with_context(|| format!("scene seed {seed}: capture"))?;
     let t2 = Instant::now();
     let frames: Vec<detector::CaptureFrame> =
@@ -185,7 +190,9 @@ pub fn run_scene_with_preview(
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
     want_preview: bool,
 ) -> Result<SceneOutcome> {
-    let captured = capture_scene(ctx, seed, requested, flange_from_depth_estimate)?;
+    // The preview shows the frontal colour image; otherwise colour is read only through the point cloud.
+    let color = if want_preview { ColorCoverage::Full } else { ColorCoverage::Registered };
+    let captured = capture_scene(ctx, seed, requested, flange_from_depth_estimate, color)?;
     score_captured_scene(ctx, seed, requested, captured, want_preview)
 }
 

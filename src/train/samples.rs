@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use detector::fcaf3d::TrainSample;
 use detector::{PlyFormat, PointCloud, DEFAULT_BOX_SIZE_M};
 use scenes::OcclusionLevel;
+use sensor_model::ColorCoverage;
 
 use crate::evaluate::{calibrate, capture_scene, RunContext};
 use crate::metrics::ScoredTarget;
@@ -182,7 +183,7 @@ pub fn load_or_generate(
             }
             let requested = levels[index % levels.len()];
             let x_hat = &estimates[index % estimates.len()];
-            let mut captured = capture_scene(ctx, seed, requested, x_hat)?;
+            let mut captured = capture_scene(ctx, seed, requested, x_hat, ColorCoverage::Registered)?;
             // Organ labels for the auxiliary segmentation, as a generated set's cloud.ply has them.
             crate::organ_labels::label_organs(&captured.scene.mesh, &mut captured.out.cloud_in_base)?;
             crate::organ_labels::label_organs(&captured.scene.mesh, &mut captured.out.stitched_in_base)?;
@@ -332,7 +333,8 @@ mod tests {
         let x_hat =
             calibrate(&ctx, run_seed, false).expect("calibrate")[0].flange_from_depth().expect("a rigid transform");
         let level = scene_level(&ctx.scenario.requested_levels(), 0).expect("level");
-        let captured = capture_scene(&ctx, scene_seed(run_seed, 0), level, &x_hat).expect("capture");
+        let captured =
+            capture_scene(&ctx, scene_seed(run_seed, 0), level, &x_hat, ColorCoverage::Registered).expect("capture");
         let (a, b) = (&from_set[0].cloud, &captured.out.cloud_in_base);
         assert!(!b.is_empty());
         assert_eq!(a.positions, b.positions, "voxelised positions differ");

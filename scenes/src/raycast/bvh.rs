@@ -50,6 +50,8 @@ pub struct BvhRaycaster {
     faces: Vec<u32>,
     /// Distinct faces in the BVH (a split face has several leaf entries).
     num_faces: usize,
+    /// Triangles of the mesh it was built over ([`Self::refit`] needs a mesh with as many).
+    mesh_triangles: usize,
     /// Whether this CPU runs the AVX2 path.
     avx2: bool,
 }
@@ -78,7 +80,15 @@ impl BvhRaycaster {
         let vertex = |f: u32, k: usize| mesh.vertices[mesh.triangles[f as usize][k] as usize];
         let avx2 = avx2_available();
         if kept.is_empty() {
-            return Self { nodes: Vec::new(), triangles: Vec::new(), faces: Vec::new(), num_faces: 0, avx2 };
+            let mesh_triangles = mesh.triangles.len();
+            return Self {
+                nodes: Vec::new(),
+                triangles: Vec::new(),
+                faces: Vec::new(),
+                num_faces: 0,
+                mesh_triangles,
+                avx2,
+            };
         }
         let tris: Vec<Triangle> = kept
             .iter()
@@ -102,7 +112,58 @@ impl BvhRaycaster {
                 Node { min, count: n.prim_count, max, first: n.first_index }
             })
             .collect();
-        Self { nodes, triangles, faces, num_faces: kept.len(), avx2 }
+        Self { nodes, triangles, faces, num_faces: kept.len(), mesh_triangles: mesh.triangles.len(), avx2 }
+    }
+
+    /// Moves the BVH onto `mesh`, the mesh it was built over with its vertices moved (the same faces in the same
+    /// order, e.g. clusters swayed): every triangle is prepared again and every box recomputed bottom-up around
+    /// whole triangles, the tree kept. Hits are a fresh build's, since they never depend on the tree; only
+    /// traversal slows as the geometry drifts from the tree, which a sway of centimetres keeps small.
+    ///
+    /// # Errors
+    /// [`SceneError::Mesh`] when `mesh` has another number of triangles.
+    pub fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SceneError> {
+        if mesh.triangles.len() != self.mesh_triangles {
+            return Err(SceneError::Mesh {
+                reason: format!(
+                    "cannot refit a BVH of a {}-triangle mesh to one of {} triangles",
+                    self.mesh_triangles,
+                    mesh.triangles.len()
+                ),
+            });
+        }
+        let vertex = |f: u32, k: usize| mesh.vertices[mesh.triangles[f as usize][k] as usize];
+        for (t, &f) in self.triangles.iter_mut().zip(&self.faces) {
+            *t = PreparedTriangle::new(vertex(f, 0), vertex(f, 1), vertex(f, 2));
+        }
+        if self.nodes.is_empty() {
+            return Ok(());
+        }
+        // Post-order over the tree (children before parents, whatever the node order), unpadded boxes first.
+        let mut bounds = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); self.nodes.len()];
+        let mut stack = vec![(0usize, false)];
+        while let Some((n, children_done)) = stack.pop() {
+            let node = self.nodes[n];
+            let first = node.first as usize;
+            if node.count > 0 {
+                let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+                for &f in &self.faces[first..first + node.count as usize] {
+                    for k in 0..3 {
+                        (lo, hi) = (lo.min(vertex(f, k)), hi.max(vertex(f, k)));
+                    }
+                }
+                bounds[n] = (lo, hi);
+            } else if children_done {
+                let ((lo0, hi0), (lo1, hi1)) = (bounds[first], bounds[first + 1]);
+                bounds[n] = (lo0.min(lo1), hi0.max(hi1));
+            } else {
+                stack.extend([(n, true), (first, false), (first + 1, false)]);
+            }
+        }
+        for (node, (lo, hi)) in self.nodes.iter_mut().zip(bounds) {
+            (node.min, node.max) = padded(lo.into(), hi.into());
+        }
+        Ok(())
     }
 
     /// Number of triangles in the BVH.
@@ -550,5 +611,36 @@ mod tests {
         }
         assert_eq!(all.cast(Vec3::ZERO, Vec3::Z, 0.0), None);
         assert!(matches!(BvhRaycaster::new(&SceneMesh::default()), Err(SceneError::EmptyMesh)));
+    }
+
+    #[test]
+    fn a_refitted_bvh_hits_what_a_fresh_build_hits() {
+        let mesh = random_soup(3000, 5);
+        let mut bvh = BvhRaycaster::new(&mesh).expect("bvh");
+        // Sway the triangles of one side by a few centimetres (and a turn), as wind moves the clusters.
+        let turn = glam::Quat::from_rotation_z(0.05);
+        let mut moved = mesh.clone();
+        for v in moved.vertices.iter_mut().filter(|v| v.x > 0.0) {
+            *v = turn * *v + Vec3::new(0.03, -0.02, 0.04);
+        }
+        bvh.refit(&moved).expect("refit");
+        let fresh = SceneRaycaster::new(&moved).expect("parry");
+        let (w, h) = (96, 64);
+        let dirs: Vec<Vec3> = (0..w * h)
+            .map(|p| Vec3::new((p % w) as f32 / w as f32 - 0.5, (p / w) as f32 / h as f32 - 0.5, 0.8).normalize())
+            .collect();
+        let mut hits = 0;
+        for chunk in dirs.chunks(PACKET) {
+            let mut packet = vec![None; chunk.len()];
+            bvh.cast_packet(&[Vec3::ZERO], chunk, f32::MAX, &mut packet);
+            for (dir, got) in chunk.iter().zip(&packet) {
+                let want = fresh.cast(Vec3::ZERO, *dir, f32::MAX);
+                assert_eq!(*got, want, "ray {dir}");
+                hits += usize::from(want.is_some());
+            }
+        }
+        assert!(hits > dirs.len() / 4, "{hits} hits");
+        // Another mesh cannot be refitted onto.
+        assert!(matches!(bvh.refit(&random_soup(10, 1)), Err(SceneError::Mesh { .. })));
     }
 }

@@ -1,7 +1,8 @@
-//! The ray-casting backends of [`crate::RaycastRenderer`]: parry's BVH ([`scenes::SceneRaycaster`], the
-//! default, the same code the occlusion measurement uses), our packet traversal of an obvhs BVH
-//! ([`scenes::BvhRaycaster`], the same hits as parry bit for bit) or Intel Embree ([`crate::ray::embree`], loaded
-//! at run time; its own triangle test, so hits agree up to float rounding).
+//! The ray-casting backends of [`crate::RaycastRenderer`]: our packet traversal of an obvhs BVH
+//! ([`scenes::BvhRaycaster`], the default: parry's hits bit for bit, ties between faces going to the lower face
+//! index), parry's BVH ([`scenes::SceneRaycaster`], the reference, the same code the occlusion measurement
+//! uses) or Intel Embree ([`crate::ray::embree`], loaded at run time; its own triangle test, so hits agree up to
+//! float rounding).
 
 use glam::Vec3;
 use scenes::{BvhRaycaster, RayHit, SceneMesh, SceneRaycaster};
@@ -30,6 +31,16 @@ pub trait RayCaster: Send + Sync {
         for ((o, d), occ) in origins.iter().zip(dirs_unit).zip(occluded.iter_mut()) {
             *occ = self.cast(*o, *d, max_distance_m).is_some();
         }
+    }
+
+    /// Moves the acceleration structure onto `mesh`, the mesh it was built over with its vertices moved (the
+    /// same faces in the same order), keeping its tree: `Ok(false)` where the backend cannot (the caller
+    /// builds it again).
+    ///
+    /// # Errors
+    /// When `mesh` is not a moved copy of the mesh it was built over.
+    fn refit(&mut self, _mesh: &SceneMesh) -> Result<bool, SensorError> {
+        Ok(false)
     }
 }
 
@@ -73,6 +84,11 @@ impl RayCaster for BvhRaycaster {
             self.occluded_packet(o, d, max_distance_m, occ);
         }
     }
+
+    fn refit(&mut self, mesh: &SceneMesh) -> Result<bool, SensorError> {
+        BvhRaycaster::refit(self, mesh)?;
+        Ok(true)
+    }
 }
 
 impl RayCaster for EmbreeRaycaster {
@@ -96,10 +112,11 @@ impl RayCaster for EmbreeRaycaster {
 /// Which BVH traces the rays.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RaycastBackend {
-    /// parry3d's BVH (pure Rust, always available).
-    #[default]
+    /// parry3d's BVH (pure Rust, always available): the reference the others are tested against.
     Parry,
-    /// An obvhs BVH2 with 16-ray packet traversal (pure Rust, always available; parry's hits).
+    /// An obvhs BVH2 with 16-ray packet traversal (pure Rust, always available; parry's hits, the nearer face
+    /// index where two faces tie): the default, several times faster than parry.
+    #[default]
     Bvh,
     /// Intel Embree 3 (`libembree3.so.3`, loaded at run time).
     Embree,

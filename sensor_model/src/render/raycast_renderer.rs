@@ -20,6 +20,7 @@ use scenes::{RayHit, SceneMesh};
 
 use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
+use crate::color_coverage::{registered_color_pixels, ColorCoverage};
 use crate::device::isometry_is_finite;
 use crate::error::SensorError;
 use crate::ray::caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
@@ -98,9 +99,9 @@ pub(crate) fn check_render_inputs(
 }
 
 impl RaycastRenderer {
-    /// Builds the default (parry) ray caster over `mesh` (fails on an empty or invalid mesh).
+    /// Builds the default ray caster ([`RaycastBackend::default`]) over `mesh` (fails on an empty or invalid mesh).
     pub fn new(mesh: &SceneMesh) -> Result<Self, SensorError> {
-        Self::with_backend(mesh, RaycastBackend::Parry)
+        Self::with_backend(mesh, RaycastBackend::default())
     }
 
     /// Builds the ray caster of `backend` over `mesh` (fails on an empty or invalid mesh, or when the backend
@@ -108,6 +109,25 @@ impl RaycastRenderer {
     pub fn with_backend(mesh: &SceneMesh, backend: RaycastBackend) -> Result<Self, SensorError> {
         let raycaster = backend.build(mesh)?;
         Ok(Self { raycaster, backend, num_triangles: mesh.triangles.len(), ray_tables: RayTableCache::shared() })
+    }
+
+    /// Moves the renderer onto `mesh`, the mesh it was built over with its vertices moved (the same faces in the
+    /// same order: the clusters swayed). The packet BVH is refitted, the other backends built again; either way
+    /// the renders are those of a renderer built over `mesh`.
+    ///
+    /// # Errors
+    /// [`SensorError::MeshMismatch`] for a mesh with another number of triangles.
+    pub fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {
+        if mesh.triangles.len() != self.num_triangles {
+            return Err(SensorError::MeshMismatch {
+                expected_triangles: self.num_triangles,
+                found_triangles: mesh.triangles.len(),
+            });
+        }
+        if !self.raycaster.refit(mesh)? {
+            self.raycaster = self.backend.build(mesh)?;
+        }
+        Ok(())
     }
 
     /// The backend tracing the rays.
@@ -136,11 +156,58 @@ impl RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Capture {
-        // The two cameras render independently; side by side, each fills the other's serial stretches.
-        let ((depth_mm, ir, instance_gt), color_rgb) = rayon::join(
-            || self.render_depth_with_instances(mesh, camera, noise, seed, frame_index),
-            || self.render_color(mesh, camera, noise, sun_direction, seed, frame_index),
-        );
+        self.render_unchecked(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
+    }
+
+    /// [`Renderer::render`] with the colour image rendered at the pixels `coverage` names: with
+    /// [`ColorCoverage::Registered`] the depth image is rendered first and colour only where its valid pixels
+    /// register; each of those pixels holds the bytes of a full render.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`]: a mesh that is not this renderer's, a bad calibration or pose.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_covering(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+        coverage: ColorCoverage,
+    ) -> Result<Capture, SensorError> {
+        check_render_inputs(mesh, self.num_triangles, camera)?;
+        Ok(self.render_unchecked(mesh, camera, noise, sun_direction, seed, frame_index, coverage))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn render_unchecked(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+        coverage: ColorCoverage,
+    ) -> Capture {
+        let color = |wanted: Option<&[bool]>| {
+            self.render_color_at(mesh, camera, noise, sun_direction, seed, frame_index, wanted)
+        };
+        let ((depth_mm, ir, instance_gt), color_rgb) = match coverage {
+            // The two cameras render independently; side by side, each fills the other's serial stretches.
+            ColorCoverage::Full => {
+                rayon::join(|| self.render_depth_with_instances(mesh, camera, noise, seed, frame_index), || color(None))
+            }
+            ColorCoverage::Registered => {
+                let depth = self.render_depth_with_instances(mesh, camera, noise, seed, frame_index);
+                let device = &camera.device;
+                let xy = self.ray_tables.normalised(&device.depth_lens);
+                let wanted = registered_color_pixels(&depth.0, &xy, &device.color_from_depth, &device.color_lens);
+                let rgb = color(Some(&wanted));
+                (depth, rgb)
+            }
+        };
         Capture {
             depth_mm,
             ir,
@@ -235,6 +302,22 @@ impl RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Vec<u8> {
+        self.render_color_at(mesh, camera, noise, sun_direction, seed, frame_index, None)
+    }
+
+    /// [`Self::render_color`] at the pixels `wanted` marks (row-major over the colour lens; `None`: all), black
+    /// elsewhere.
+    #[allow(clippy::too_many_arguments)]
+    fn render_color_at(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+        wanted: Option<&[bool]>,
+    ) -> Vec<u8> {
         let lens = &camera.device.color_lens;
         let (w, h) = (lens.width as usize, lens.height as usize);
         let base_from_color = camera.base_from_color();
@@ -247,7 +330,8 @@ impl RaycastRenderer {
         let primary_hits = |k0: usize, hits: &mut [Option<RayHit>]| {
             // `color_image` hands out whole bands of rows: trace them in 4×4 tiles, as the depth pass does.
             let mut scratch = BandRays::default();
-            scratch.cast(raycaster, &frame, &rays[k0..k0 + hits.len()], w, COLOR_MAX_DISTANCE_M, |_| true);
+            let keep = |k: usize| wanted.is_none_or(|wanted| wanted[k0 + k]);
+            scratch.cast(raycaster, &frame, &rays[k0..k0 + hits.len()], w, COLOR_MAX_DISTANCE_M, keep);
             for (&k, hit) in scratch.pixels.iter().zip(&scratch.hits) {
                 hits[k] = *hit;
             }
@@ -262,6 +346,7 @@ impl RaycastRenderer {
             sun_direction,
             seed,
             frame_index,
+            wanted,
             primary_hits,
         )
     }
@@ -323,8 +408,7 @@ impl Renderer for RaycastRenderer {
         seed: u64,
         frame_index: u32,
     ) -> Result<Capture, SensorError> {
-        check_render_inputs(mesh, self.num_triangles, camera)?;
-        Ok(RaycastRenderer::render(self, mesh, camera, noise, sun_direction, seed, frame_index))
+        self.render_covering(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
     }
 }
 

@@ -287,7 +287,9 @@ const COLOR_BAND_ROWS: usize = PACKET_TILE;
 /// The 8-bit sRGB colour image, row-major `(height, width, 3)` of `lens`: pixel `k` looks along `rays[k]`
 /// (camera frame; NaN: sky); `primary_hits(k0, hits)` fills `hits[m]` with what pixel `k0 + m` meets first (it is
 /// handed whole bands of rows, so it can trace them in packets; entries of NaN rays are ignored); shadows are cast
-/// with `shadows` towards `sun_direction`, and sensor noise is drawn from `(seed, frame_index)`.
+/// with `shadows` towards `sun_direction`, and sensor noise is drawn from `(seed, frame_index)`. Where `wanted`
+/// (per pixel, row-major) is given, only its pixels are shaded — `primary_hits` need trace no other — and the
+/// rest stay black; each shaded pixel has the bytes it has in a full image.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn color_image(
     mesh: &SceneMesh,
@@ -299,6 +301,7 @@ pub(crate) fn color_image(
     sun_direction: Vec3,
     seed: u64,
     frame_index: u32,
+    wanted: Option<&[bool]>,
     primary_hits: impl Fn(usize, &mut [Option<RayHit>]) + Sync,
 ) -> Vec<u8> {
     let (w, h) = (lens.width as usize, lens.height as usize);
@@ -323,6 +326,10 @@ pub(crate) fn color_image(
     rgb.par_chunks_mut(COLOR_BAND_ROWS * w * 3).enumerate().for_each_init(ColorBand::default, |band, (b, out)| {
         let k0 = b * COLOR_BAND_ROWS * w;
         let n = out.len() / 3;
+        let wanted = wanted.map(|wanted| &wanted[k0..k0 + n]);
+        if wanted.is_some_and(|wanted| !wanted.contains(&true)) {
+            return;
+        }
         band.hits.clear();
         band.hits.resize(n, None);
         primary_hits(k0, &mut band.hits);
@@ -338,6 +345,9 @@ pub(crate) fn color_image(
             rng.fill_normal_pairs(k0 as u64, 1, &mut band.noise_b[..n]);
         }
         for (m, px) in out.chunks_exact_mut(3).enumerate() {
+            if wanted.is_some_and(|wanted| !wanted[m]) {
+                continue;
+            }
             let k = k0 + m;
             let value: [f32; 3] = match band.hits[m].filter(|_| !rays[k].is_nan()) {
                 None => SKY_SRGB.map(f32::from),

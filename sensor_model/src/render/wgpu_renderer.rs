@@ -512,6 +512,7 @@ impl WgpuRenderer {
             sun_direction,
             seed,
             frame_index,
+            None,
             |k0, out: &mut [Option<RayHit>]| out.copy_from_slice(&hits[k0..k0 + out.len()]),
         ))
     }
