@@ -338,7 +338,8 @@ pub(crate) fn color_image(
         if let Some(s) = sun {
             band.shade_sun(shadows, frame, &rays[k0..k0 + n], k0, w, s);
         }
-        if sigma > 0.0 {
+        // A partial image draws its few pixels' noise one by one below (the same counters, the same values).
+        if sigma > 0.0 && wanted.is_none() {
             band.noise_rg.resize(n, [0.0; 2]);
             band.noise_b.resize(n, [0.0; 2]);
             rng.fill_normal_pairs(k0 as u64, 0, &mut band.noise_rg[..n]);
@@ -365,8 +366,10 @@ pub(crate) fn color_image(
             };
             if sigma > 0.0 {
                 // Three channels from two pairs of draws.
-                let [r, g] = band.noise_rg[m];
-                let [b, _] = band.noise_b[m];
+                let ([r, g], [b, _]) = match wanted {
+                    None => (band.noise_rg[m], band.noise_b[m]),
+                    Some(_) => (rng.normal_pair(k as u64, 0), rng.normal_pair(k as u64, 1)),
+                };
                 for (c, n) in [r, g, b].into_iter().enumerate() {
                     px[c] = round_to_byte(f64::from(value[c]) + sigma * n);
                 }
