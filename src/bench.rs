@@ -289,7 +289,7 @@ pub struct RaycastBenchLine {
 
 /// `bench raycast --mesh FILE.ply --camera FILE.json`: the renderer's ray caster ([`scenes::SceneRaycaster`],
 /// parry3d BVH, no back-face culling, unbounded distance) on every pixel-centre ray of each camera of
-/// [`RAYCAST_CAMERAS`] from the origin, parallel over bands of four image rows traced in 4 × 4 tiles, as the
+/// [`RAYCAST_CAMERAS`] from the origin, parallel over bands of eight image rows traced in 8 × 8 tiles, as the
 /// renderer traces them. Times the
 /// casts only (the BVH is built once, untimed, like Open3D's `cast_rays` figure).
 pub fn bench_raycast(
@@ -315,8 +315,8 @@ pub fn bench_raycast(
                 let mut t = vec![f32::INFINITY; rays.len()];
                 let band = w * PACKET_TILE;
                 t.par_chunks_mut(band).zip(rays.par_chunks(band)).for_each(|(rows, dirs)| {
-                    // A band of image rows through `cast_many` in 4 × 4 tiles, as the renderer traces them: the
-                    // packet backends take each tile as one coherent 16-ray packet.
+                    // A band of image rows through `cast_many` in 8 × 8 tiles, as the renderer traces them: the
+                    // packet backends take each tile as coherent packets (bvh: one of 64 rays; Embree: four of 16).
                     let order: Vec<usize> = tile_order(w, dirs.len() / w).collect();
                     let tiled: Vec<glam::Vec3> = order.iter().map(|&k| dirs[k]).collect();
                     let mut hits = vec![None; tiled.len()];

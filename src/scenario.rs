@@ -160,7 +160,7 @@ pub const DEFAULT_AIM_ERROR_M: f64 = 0.03;
 pub struct SensorSection {
     /// Ambient infrared: `indoor` (2.2 µW/cm²/nm, the spec's condition), `sunlight` or `none` (noise off).
     pub ambient: String,
-    /// The renderer's ray-casting backend: `bvh` (the default: pure Rust, 16-ray packets over an obvhs BVH,
+    /// The renderer's ray-casting backend: `bvh` (the default: pure Rust, packets of up to 64 rays over an obvhs BVH,
     /// parry's hits bit for bit but for exact ties between faces), `parry` (pure Rust, one ray at a time: the
     /// reference) or `embree` (needs Debian's `libembree3-3`). Embree agrees with the other two on hits up to float rounding, so a report's bytes can
     /// differ with it: compare runs made with the same backend.

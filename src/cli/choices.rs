@@ -58,7 +58,7 @@ pub enum Renderer {
 pub enum Backend {
     /// parry3d's BVH, one ray at a time (the reference).
     Parry,
-    /// obvhs BVH2, 16-ray packets; parry's hits.
+    /// obvhs BVH2, packets of up to 64 rays; parry's hits.
     Bvh,
     /// Needs libembree3-3.
     Embree,

@@ -1,6 +1,10 @@
 //! The default ray caster: a BVH2 built by obvhs's PLOC builder (in parallel), traversed here one ray at a time
-//! or 16 rays at a time (a 4 × 4 pixel tile is one packet: neighbouring rays visit the same nodes), with AVX2
-//! chosen at run time and a portable path elsewhere.
+//! or up to 64 rays at a time (an 8 × 8 pixel tile is one packet: neighbouring rays visit the same nodes), with
+//! AVX2 intrinsics chosen at run time (`packet_avx2`) and a portable path elsewhere.
+//!
+//! A coherent packet (one origin, every direction in one octant, as a camera tile's) tests inner boxes once for
+//! all its rays, by interval arithmetic over its reciprocal directions, and tests its rays one by one only at
+//! the leaves; other packets (shadow rays from many origins) test every ray at every box.
 //!
 //! The hit does not depend on the tree: it is the nearest triangle by [`PreparedTriangle::hit`] among those
 //! closer than the distance limit (strictly, as parry's), ties going to the lower face index, and the box
@@ -12,31 +16,37 @@ use obvhs::bvh2::builder::build_bvh2_from_tris;
 use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 
+#[cfg(target_arch = "x86_64")]
+use super::packet_avx2;
 use super::triangle::PreparedTriangle;
 use super::RayHit;
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
 
-/// Rays in one packet.
-pub const PACKET: usize = 16;
+/// Most rays in one packet: an 8 × 8 pixel tile of a camera's rays. Wider packets share each node's visit
+/// among more rays (a coherent packet's inner boxes are tested once for all its rays).
+pub const PACKET: usize = 64;
 
 /// A leaf reached by at most this many of a packet's rays tests them one by one rather than all lanes.
 const SPARSE_LANES: u32 = 3;
+
+/// A set of a packet's lanes: bit i, lane i.
+pub(super) type Lanes = u64;
 
 /// Relative margin on box distances: far slab distances are multiplied by `1 + BOX_MARGIN` and a box is
 /// visited while its near distance is at most `best · (1 + BOX_MARGIN)`. Ize's bound for the slab test alone is
 /// 2γ₃ ≈ 3.6e-7; 2⁻¹⁶ also covers a hit distance rounded below its box's entry and the f32 clipping of the
 /// boxes of split triangles.
-const BOX_MARGIN: f32 = 1.0 / 65536.0;
+pub(super) const BOX_MARGIN: f32 = 1.0 / 65536.0;
 
 /// One BVH node: its box and either two children (`count == 0`: at `first`, `first + 1`) or `count` triangles
 /// from `first` in [`BvhRaycaster`]'s triangle arrays.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(32))]
-struct Node {
-    min: [f32; 3],
+pub(super) struct Node {
+    pub(super) min: [f32; 3],
     count: u32,
-    max: [f32; 3],
+    pub(super) max: [f32; 3],
     first: u32,
 }
 
@@ -61,6 +71,134 @@ pub struct BvhRaycaster {
 struct Best<const N: usize> {
     dist: [f32; N],
     slot: [u32; N],
+}
+
+/// The operations a traversal runs on all lanes of a packet at once: [`Portable`] for any width, the AVX2
+/// intrinsics for 16 lanes. Both give the same bits.
+trait LaneOps<const N: usize>: Copy {
+    /// The largest of `x`.
+    fn lane_max(self, x: &[f32; N]) -> f32;
+
+    /// The nearest entry distance into `node`'s box over the lanes whose ray meets it before their best
+    /// distance (`∞` if none does), and those lanes (bit i: lane i).
+    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes);
+
+    /// [`PacketBounds::entry`] of two sibling boxes (a usable packet's).
+    fn child_entries(self, bounds: &PacketBounds, children: &[Node; 2], limit: f32) -> [Option<f32>; 2];
+
+    /// Tests triangle slot `s` on the lanes of `lanes` (and maybe others: a true hit is kept whichever lane
+    /// finds it), keeping it where it is nearer than the best; returns the lanes where it is exactly as near as
+    /// the best (ties, settled by face index).
+    fn leaf_triangle(
+        self,
+        tri: &PreparedTriangle,
+        s: u32,
+        lanes: Lanes,
+        o: &[[f32; N]; 3],
+        d: &[[f32; N]; 3],
+        best: &mut Best<N>,
+    ) -> Lanes;
+}
+
+/// [`LaneOps`] in plain Rust, lane by lane (the compiler vectorises the loops).
+#[derive(Clone, Copy)]
+struct Portable;
+
+/// [`LaneOps`] in AVX2 intrinsics; made only where the CPU has AVX2, by code compiled with it.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Avx2(());
+
+impl<const N: usize> LaneOps<N> for Portable {
+    #[inline(always)]
+    fn lane_max(self, x: &[f32; N]) -> f32 {
+        lane_max(x)
+    }
+
+    #[inline(always)]
+    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes) {
+        // Lane by lane first (selects, no reduction, so the loop vectorises), then the minimum over lanes.
+        let mut entry = [0f32; N];
+        for i in 0..N {
+            let mut t_near = 0f32;
+            let mut t_far = best[i] * (1.0 + BOX_MARGIN);
+            for a in 0..3 {
+                let t0 = (node.min[a] - o[a][i]) * inv[a][i];
+                let t1 = (node.max[a] - o[a][i]) * inv[a][i];
+                let (lo, hi) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
+                t_near = if lo > t_near { lo } else { t_near };
+                let hi = hi * (1.0 + BOX_MARGIN);
+                t_far = if hi < t_far { hi } else { t_far };
+            }
+            entry[i] = if t_near <= t_far { t_near } else { f32::INFINITY };
+        }
+        let mut lanes: Lanes = 0;
+        for (i, &e) in entry.iter().enumerate() {
+            lanes |= Lanes::from(e < f32::INFINITY) << i;
+        }
+        (lane_min(&entry), lanes)
+    }
+
+    #[inline(always)]
+    fn child_entries(self, bounds: &PacketBounds, children: &[Node; 2], limit: f32) -> [Option<f32>; 2] {
+        [bounds.entry(&children[0], limit), bounds.entry(&children[1], limit)]
+    }
+
+    #[inline(always)]
+    fn leaf_triangle(
+        self,
+        tri: &PreparedTriangle,
+        s: u32,
+        _lanes: Lanes,
+        o: &[[f32; N]; 3],
+        d: &[[f32; N]; 3],
+        best: &mut Best<N>,
+    ) -> Lanes {
+        let dist = tri.hit_lanes(o, d);
+        let mut ties: Lanes = 0;
+        for (i, ((&t, b), slot)) in dist.iter().zip(&mut best.dist).zip(&mut best.slot).enumerate() {
+            let better = t < *b;
+            ties |= Lanes::from(t == *b) << i;
+            *b = if better { t } else { *b };
+            *slot = if better { s } else { *slot };
+        }
+        ties
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const N: usize> LaneOps<N> for Avx2 {
+    #[inline(always)]
+    fn lane_max(self, x: &[f32; N]) -> f32 {
+        // SAFETY: an `Avx2` exists only where the CPU has AVX2.
+        unsafe { packet_avx2::lane_max(x) }
+    }
+
+    #[inline(always)]
+    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes) {
+        // SAFETY: as above.
+        unsafe { packet_avx2::box_near(node, o, inv, best) }
+    }
+
+    #[inline(always)]
+    fn child_entries(self, bounds: &PacketBounds, children: &[Node; 2], limit: f32) -> [Option<f32>; 2] {
+        // SAFETY: as above.
+        unsafe { packet_avx2::child_entries(bounds, children, limit) }
+    }
+
+    #[inline(always)]
+    fn leaf_triangle(
+        self,
+        tri: &PreparedTriangle,
+        s: u32,
+        lanes: Lanes,
+        o: &[[f32; N]; 3],
+        d: &[[f32; N]; 3],
+        best: &mut Best<N>,
+    ) -> Lanes {
+        // SAFETY: as above.
+        unsafe { packet_avx2::leaf_triangle(tri, s, lanes, o, d, &mut best.dist, &mut best.slot) }
+    }
 }
 
 impl BvhRaycaster {
@@ -181,7 +319,12 @@ impl BvhRaycaster {
     /// First hits of up to [`PACKET`] rays (`origins.len()` is 1 or `dirs_unit.len()`: one origin for all, or
     /// one per ray), traced together; `hits[k]` is [`Self::cast`] of ray `k`.
     pub fn cast_packet(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, hits: &mut [Option<RayHit>]) {
-        self.cast_lanes::<PACKET>(origins, dirs_unit, max_distance_m, hits);
+        // The narrowest width that holds the rays: every lane costs in the box and triangle tests.
+        match dirs_unit.len() {
+            0..=16 => self.cast_lanes::<16>(origins, dirs_unit, max_distance_m, hits),
+            17..=32 => self.cast_lanes::<32>(origins, dirs_unit, max_distance_m, hits),
+            _ => self.cast_lanes::<PACKET>(origins, dirs_unit, max_distance_m, hits),
+        }
     }
 
     /// Whether each of up to [`PACKET`] rays (origins as in [`Self::cast_packet`]) meets any triangle closer
@@ -189,7 +332,7 @@ impl BvhRaycaster {
     pub fn occluded_packet(&self, origins: &[Vec3], dirs_unit: &[Vec3], max_distance_m: f32, occluded: &mut [bool]) {
         let mut hits = [None; PACKET];
         // A first-hit query answers the any-hit one exactly; the limit already bounds the search.
-        self.cast_lanes::<PACKET>(origins, dirs_unit, max_distance_m, &mut hits[..dirs_unit.len()]);
+        self.cast_packet(origins, dirs_unit, max_distance_m, &mut hits[..dirs_unit.len()]);
         for (o, h) in occluded.iter_mut().zip(&hits) {
             *o = h.is_some();
         }
@@ -203,7 +346,7 @@ impl BvhRaycaster {
         hits: &mut [Option<RayHit>],
     ) {
         let n = dirs_unit.len();
-        debug_assert!(N <= 32, "lane masks are u32");
+        debug_assert!(N <= Lanes::BITS as usize, "a lane mask holds every lane");
         assert!(n <= N && hits.len() == n && (origins.len() == 1 || origins.len() == n), "packet shape");
         if self.nodes.is_empty() || n == 0 {
             hits.fill(None);
@@ -233,10 +376,10 @@ impl BvhRaycaster {
             // SAFETY: `avx2` is set only where the CPU reports AVX2.
             unsafe { self.traverse_avx2(&o, &d, &mut best) };
         } else {
-            self.traverse(&o, &d, &mut best);
+            self.traverse(Portable, &o, &d, &mut best);
         }
         #[cfg(not(target_arch = "x86_64"))]
-        self.traverse(&o, &d, &mut best);
+        self.traverse(Portable, &o, &d, &mut best);
         for (k, h) in hits.iter_mut().enumerate() {
             *h = (best.slot[k] != u32::MAX).then(|| {
                 let tri = &self.triangles[best.slot[k] as usize];
@@ -253,12 +396,16 @@ impl BvhRaycaster {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn traverse_avx2<const N: usize>(&self, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
-        self.traverse(o, d, best);
+        if N.is_multiple_of(packet_avx2::WIDTH) {
+            self.traverse(Avx2(()), o, d, best);
+        } else {
+            self.traverse(Portable, o, d, best);
+        }
     }
 
     /// Depth-first traversal of the packet, nearer child first.
     #[inline(always)]
-    fn traverse<const N: usize>(&self, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
+    fn traverse<const N: usize>(&self, ops: impl LaneOps<N>, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
         // Zero direction components become the smallest normal number: finite reciprocals, no 0 · ∞ (the
         // boxes are padded, so a ray along a face starts strictly inside its slab).
         let mut inv = [[0f32; N]; 3];
@@ -269,22 +416,29 @@ impl BvhRaycaster {
             }
         }
         let bounds = PacketBounds::new(o, &inv);
-        // Entries: node, nearest entry over the lanes that meet its box, and those lanes (bit i: lane i).
-        let mut stack: Vec<(u32, f32, u32)> = Vec::with_capacity(64);
-        let (root_near, root_lanes) =
-            self.box_near(&self.nodes[0], o, &inv, &best.dist, bounds.misses(&self.nodes[0], lane_max(&best.dist)));
+        // Entries: node, nearest entry over the lanes that meet its box, and those lanes (bit i: lane i). A
+        // coherent packet (one origin, one direction octant) tests inner boxes with its bounds alone, a test for
+        // all its rays at once that is tight for an 8 × 8 tile, and settles its lanes at the leaves.
+        let mut stack: Vec<(u32, f32, Lanes)> = Vec::with_capacity(64);
+        let all_lanes = Lanes::MAX >> (Lanes::BITS as usize - N);
+        let (root_near, root_lanes) = if bounds.usable {
+            bounds.entry(&self.nodes[0], ops.lane_max(&best.dist)).map_or((f32::INFINITY, 0), |near| (near, all_lanes))
+        } else {
+            ops.box_near(&self.nodes[0], o, &inv, &best.dist)
+        };
         if root_lanes != 0 {
             stack.push((0, root_near, root_lanes));
         }
         while let Some((index, near, lanes)) = stack.pop() {
             // The box was reached before some lanes found nearer hits: drop it when no lane can still use it.
-            let far_limit = lane_max(&best.dist);
+            let far_limit = ops.lane_max(&best.dist);
             if near > far_limit * (1.0 + BOX_MARGIN) {
                 continue;
             }
             let node = &self.nodes[index as usize];
             if node.count > 0 {
                 let range = node.first..node.first + node.count;
+                let lanes = if bounds.usable { ops.box_near(node, o, &inv, &best.dist).1 } else { lanes };
                 if lanes.count_ones() <= SPARSE_LANES {
                     // Few rays reach this leaf: test those alone (the scalar test has the lanes' bits).
                     let mut m = lanes;
@@ -301,39 +455,24 @@ impl BvhRaycaster {
                     continue;
                 }
                 for s in range {
-                    let dist = self.triangles[s as usize].hit_lanes(o, d);
-                    let mut tie = false;
-                    for ((&t, b), slot) in dist.iter().zip(&mut best.dist).zip(&mut best.slot) {
-                        let better = t < *b;
-                        tie |= t == *b;
-                        *b = if better { t } else { *b };
-                        *slot = if better { s } else { *slot };
-                    }
-                    if tie {
-                        for (i, &t) in dist.iter().enumerate() {
-                            if t == best.dist[i] {
-                                self.offer(best, i, t, s);
-                            }
-                        }
+                    let mut ties = ops.leaf_triangle(&self.triangles[s as usize], s, lanes, o, d, best);
+                    while ties != 0 {
+                        let i = ties.trailing_zeros() as usize;
+                        ties &= ties - 1;
+                        self.offer(best, i, best.dist[i], s);
                     }
                 }
                 continue;
             }
             let (l, r) = (node.first, node.first + 1);
-            let (near_l, lanes_l) = self.box_near(
-                &self.nodes[l as usize],
-                o,
-                &inv,
-                &best.dist,
-                bounds.misses(&self.nodes[l as usize], far_limit),
-            );
-            let (near_r, lanes_r) = self.box_near(
-                &self.nodes[r as usize],
-                o,
-                &inv,
-                &best.dist,
-                bounds.misses(&self.nodes[r as usize], far_limit),
-            );
+            let children: &[Node; 2] = self.nodes[l as usize..l as usize + 2].try_into().expect("two children");
+            let ((near_l, lanes_l), (near_r, lanes_r)) = if bounds.usable {
+                let [el, er] = ops.child_entries(&bounds, children, far_limit);
+                let entry = |e: Option<f32>| e.map_or((f32::INFINITY, 0), |near| (near, all_lanes));
+                (entry(el), entry(er))
+            } else {
+                (ops.box_near(&children[0], o, &inv, &best.dist), ops.box_near(&children[1], o, &inv, &best.dist))
+            };
             let (first, second) = if near_l <= near_r {
                 ((l, near_l, lanes_l), (r, near_r, lanes_r))
             } else {
@@ -360,61 +499,26 @@ impl BvhRaycaster {
             best.slot[i] = s;
         }
     }
-
-    /// The nearest entry distance into `node`'s box over the lanes whose ray meets it before their best
-    /// distance (`∞` if none does), and those lanes (bit i: lane i); `packet_misses`: [`PacketBounds::misses`]
-    /// already settled that none does.
-    #[inline(always)]
-    fn box_near<const N: usize>(
-        &self,
-        node: &Node,
-        o: &[[f32; N]; 3],
-        inv: &[[f32; N]; 3],
-        best: &[f32; N],
-        packet_misses: bool,
-    ) -> (f32, u32) {
-        if packet_misses {
-            return (f32::INFINITY, 0);
-        }
-        // Lane by lane first (selects, no reduction, so the loop vectorises), then the minimum over lanes.
-        let mut entry = [0f32; N];
-        for i in 0..N {
-            let mut t_near = 0f32;
-            let mut t_far = best[i] * (1.0 + BOX_MARGIN);
-            for a in 0..3 {
-                let t0 = (node.min[a] - o[a][i]) * inv[a][i];
-                let t1 = (node.max[a] - o[a][i]) * inv[a][i];
-                let (lo, hi) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
-                t_near = if lo > t_near { lo } else { t_near };
-                let hi = hi * (1.0 + BOX_MARGIN);
-                t_far = if hi < t_far { hi } else { t_far };
-            }
-            entry[i] = if t_near <= t_far { t_near } else { f32::INFINITY };
-        }
-        let mut lanes = 0u32;
-        for (i, &e) in entry.iter().enumerate() {
-            lanes |= u32::from(e < f32::INFINITY) << i;
-        }
-        (lane_min(&entry), lanes)
-    }
 }
 
 /// The bounds of a packet of rays from one origin whose directions have the same sign on each axis: one
 /// conservative box test for all its rays (interval arithmetic on the reciprocal directions), which settles
 /// most boxes no ray of a coherent packet meets before the per-ray test is run.
-struct PacketBounds {
-    /// Whether the packet qualifies (else [`Self::misses`] is always false).
-    usable: bool,
-    origin: [f32; 3],
-    inv_lo: [f32; 3],
-    inv_hi: [f32; 3],
+pub(super) struct PacketBounds {
+    /// Whether the packet qualifies for [`Self::entry`].
+    pub(super) usable: bool,
+    /// The packet's origin, then a zero (four lanes for the SIMD test of two boxes).
+    pub(super) origin: [f32; 4],
+    /// The smallest and largest reciprocal direction components over the lanes, per axis, then a zero.
+    pub(super) inv_lo: [f32; 4],
+    pub(super) inv_hi: [f32; 4],
 }
 
 impl PacketBounds {
     #[inline(always)]
     fn new<const N: usize>(o: &[[f32; N]; 3], inv: &[[f32; N]; 3]) -> Self {
         let mut usable = true;
-        let (mut inv_lo, mut inv_hi) = ([0f32; 3], [0f32; 3]);
+        let (mut inv_lo, mut inv_hi) = ([0f32; 4], [0f32; 4]);
         for a in 0..3 {
             usable &= o[a].iter().all(|&x| x.to_bits() == o[a][0].to_bits());
             let positive = inv[a][0] > 0.0;
@@ -422,16 +526,15 @@ impl PacketBounds {
             inv_lo[a] = lane_min(&inv[a]);
             inv_hi[a] = lane_max(&inv[a]);
         }
-        Self { usable, origin: [o[0][0], o[1][0], o[2][0]], inv_lo, inv_hi }
+        Self { usable, origin: [o[0][0], o[1][0], o[2][0], 0.0], inv_lo, inv_hi }
     }
 
-    /// Whether no ray of the packet can meet `node`'s box before `limit`. Each bound is the lanes' own product
-    /// `(plane − origin) · inv` at an extreme `inv` (rounding is monotonic), so it holds for every lane's test.
+    /// A lower bound on the entry distance into `node`'s box of every ray of the packet that meets it before
+    /// `limit`, or `None` when none does (the packet must be [`Self::usable`]). Each bound is the lanes' own
+    /// product `(plane − origin) · inv` at an extreme `inv` (rounding is monotonic), so it holds for every
+    /// lane's test.
     #[inline(always)]
-    fn misses(&self, node: &Node, limit: f32) -> bool {
-        if !self.usable {
-            return false;
-        }
+    fn entry(&self, node: &Node, limit: f32) -> Option<f32> {
         let mut lo = 0f32;
         let mut hi = limit * (1.0 + BOX_MARGIN);
         for a in 0..3 {
@@ -445,7 +548,7 @@ impl PacketBounds {
             lo = if near_lo > lo { near_lo } else { lo };
             hi = if far_hi < hi { far_hi } else { hi };
         }
-        lo > hi
+        (lo <= hi).then_some(lo)
     }
 }
 
@@ -541,32 +644,59 @@ mod tests {
     fn hits_equal_parrys_for_single_rays_and_packets() {
         let mesh = random_soup(3000, 11);
         let parry = SceneRaycaster::new(&mesh).expect("parry");
-        let bvh = BvhRaycaster::new(&mesh).expect("bvh");
+        let simd = BvhRaycaster::new(&mesh).expect("bvh");
+        // The portable lane operations too, wherever this runs.
+        let portable = BvhRaycaster { avx2: false, ..BvhRaycaster::new(&mesh).expect("bvh") };
         let (w, h) = (96, 64);
-        let dirs: Vec<Vec3> = (0..w * h)
-            .map(|p| {
-                let (x, y) = ((p % w) as f32 / w as f32 - 0.5, (p / w) as f32 / h as f32 - 0.5);
-                Vec3::new(x * 1.2, y * 1.2, 1.0).normalize()
-            })
-            .collect();
-        let mut hits = 0;
-        for (k, chunk) in dirs.chunks(PACKET).enumerate() {
-            let mut packet = vec![None; chunk.len()];
-            let limit = if k % 3 == 0 { 1.5 } else { f32::MAX };
-            bvh.cast_packet(&[Vec3::ZERO], chunk, limit, &mut packet);
-            for (dir, got) in chunk.iter().zip(&packet) {
-                let want = parry.cast(Vec3::ZERO, *dir, limit);
-                assert_eq!(*got, want, "packet ray {dir}");
-                assert_eq!(bvh.cast(Vec3::ZERO, *dir, limit), want, "single ray {dir}");
-                hits += usize::from(want.is_some());
-            }
-            let mut occluded = vec![false; chunk.len()];
-            bvh.occluded_packet(&[Vec3::ZERO], chunk, limit, &mut occluded);
-            for (dir, occ) in chunk.iter().zip(&occluded) {
-                assert_eq!(*occ, parry.cast(Vec3::ZERO, *dir, limit).is_some());
+        let dir = |x: usize, y: usize| {
+            let (x, y) = (x as f32 / w as f32 - 0.5, y as f32 / h as f32 - 0.5);
+            Vec3::new(x * 1.2, y * 1.2, 1.0).normalize()
+        };
+        // Square tiles of every packet width (coherent where a tile keeps to one octant, not where it straddles
+        // an axis), row runs, and partial packets.
+        let mut packets: Vec<Vec<Vec3>> = Vec::new();
+        for side in [8, 4, 2] {
+            for y0 in (0..h).step_by(side) {
+                for x0 in (0..w).step_by(side) {
+                    packets.push((y0..y0 + side).flat_map(|y| (x0..x0 + side).map(move |x| dir(x, y))).collect());
+                }
             }
         }
-        assert!(hits > dirs.len() / 4, "{hits} hits");
+        let rows: Vec<Vec3> = (0..w * h).map(|p| dir(p % w, p / w)).collect();
+        for len in [PACKET, 33, 17, 5, 1] {
+            packets.extend(rows.chunks(len).map(<[Vec3]>::to_vec));
+        }
+        let mut hits = 0;
+        for (k, packet_dirs) in packets.iter().enumerate() {
+            let limit = if k % 3 == 0 { 1.5 } else { f32::MAX };
+            let want: Vec<Option<RayHit>> = packet_dirs.iter().map(|d| parry.cast(Vec3::ZERO, *d, limit)).collect();
+            hits += want.iter().flatten().count();
+            for bvh in [&simd, &portable] {
+                let mut packet = vec![None; packet_dirs.len()];
+                bvh.cast_packet(&[Vec3::ZERO], packet_dirs, limit, &mut packet);
+                assert_eq!(packet, want, "packet {k} of {} rays (avx2: {})", packet_dirs.len(), bvh.avx2);
+                let mut occluded = vec![false; packet_dirs.len()];
+                bvh.occluded_packet(&[Vec3::ZERO], packet_dirs, limit, &mut occluded);
+                assert!(occluded.iter().zip(&want).all(|(o, w)| *o == w.is_some()), "occlusion of packet {k}");
+            }
+            if k % 7 == 0 {
+                for (d, w) in packet_dirs.iter().zip(&want) {
+                    assert_eq!(simd.cast(Vec3::ZERO, *d, limit), *w, "single ray {d}");
+                }
+            }
+        }
+        let rays: usize = packets.iter().map(Vec::len).sum();
+        assert!(hits > rays / 4, "{hits} hits of {rays} rays");
+        // Rays from many origins (shadow rays): the per-ray box tests at every node.
+        let origins: Vec<Vec3> = (0..PACKET).map(|i| Vec3::new(0.01 * i as f32, -0.02 * (i % 5) as f32, 0.0)).collect();
+        let dirs: Vec<Vec3> = (0..PACKET).map(|i| dir(40 + i % 8, 30 + i / 8)).collect();
+        for bvh in [&simd, &portable] {
+            let mut packet = vec![None; PACKET];
+            bvh.cast_packet(&origins, &dirs, f32::MAX, &mut packet);
+            for ((o, d), got) in origins.iter().zip(&dirs).zip(&packet) {
+                assert_eq!(*got, parry.cast(*o, *d, f32::MAX), "ray from {o}");
+            }
+        }
     }
 
     #[test]

@@ -1,11 +1,13 @@
 //! Ray casting against a scene mesh.
 //!
 //! Two acceleration structures give the same first hits: [`BvhRaycaster`] (an obvhs PLOC BVH2 with our own
-//! 16-ray packet traversal) and [`SceneRaycaster`] (parry3d's BVH, the reference). Both test triangles with
+//! packet traversal) and [`SceneRaycaster`] (parry3d's BVH, the reference). Both test triangles with
 //! the one routine of [`triangle`], whose arithmetic is parry's, operation for operation, so a label and a
 //! rendered pixel agree on what was hit whichever structure found it.
 
 pub mod bvh;
+#[cfg(target_arch = "x86_64")]
+mod packet_avx2;
 pub mod parry_bvh;
 pub mod triangle;
 

@@ -44,13 +44,14 @@ pub trait RayCaster: Send + Sync {
     }
 }
 
-/// Side of the square pixel tiles the renderers trace as one packet (4 × 4 = 16 rays, Embree's packet size):
-/// neighbouring pixels' rays stay close together through the BVH, which is what makes packets pay.
-pub const PACKET_TILE: usize = 4;
+/// Side of the square pixel tiles the renderers trace as one packet (8 × 8 = 64 rays, the `bvh` backend's
+/// packet; Embree takes them 16 at a time, two tile rows): neighbouring pixels' rays stay close together through
+/// the BVH, which is what makes packets pay.
+pub const PACKET_TILE: usize = 8;
 
 /// The pixels of a band of `rows` image rows of width `w` in packet order: [`PACKET_TILE`]² tiles left to right
 /// (then the next band of tiles down), row-major inside a tile; each pixel is its row-major index in the band.
-/// Taken 16 at a time, the pixels of this order (or of a subset kept in this order) are coherent packets.
+/// Taken 64 at a time, the pixels of this order (or of a subset kept in this order) are coherent packets.
 pub fn tile_order(w: usize, rows: usize) -> impl Iterator<Item = usize> {
     (0..rows).step_by(PACKET_TILE).flat_map(move |j0| {
         (0..w).step_by(PACKET_TILE).flat_map(move |i0| {
@@ -114,7 +115,7 @@ impl RayCaster for EmbreeRaycaster {
 pub enum RaycastBackend {
     /// parry3d's BVH (pure Rust, always available): the reference the others are tested against.
     Parry,
-    /// An obvhs BVH2 with 16-ray packet traversal (pure Rust, always available; parry's hits, the nearer face
+    /// An obvhs BVH2 with our traversal of packets of up to 64 rays (pure Rust, always available; parry's hits, the nearer face
     /// index where two faces tie): the default, several times faster than parry.
     #[default]
     Bvh,
@@ -160,16 +161,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn tile_order_visits_every_pixel_once_in_4x4_tiles() {
-        for (w, rows) in [(10, 4), (8, 3), (5, 9), (1, 1), (0, 4)] {
+    fn tile_order_visits_every_pixel_once_in_8x8_tiles() {
+        for (w, rows) in [(20, 8), (16, 3), (5, 17), (1, 1), (0, 8)] {
             let mut order: Vec<usize> = tile_order(w, rows).collect();
             order.sort_unstable();
             assert_eq!(order, (0..w * rows).collect::<Vec<_>>(), "{w}×{rows}");
         }
-        // A 10 × 4 band: two full tiles, then the 2-wide remainder.
-        let order: Vec<usize> = tile_order(10, 4).collect();
-        assert_eq!(&order[..6], &[0, 1, 2, 3, 10, 11]);
-        assert_eq!(&order[16..20], &[4, 5, 6, 7]);
-        assert_eq!(&order[32..], &[8, 9, 18, 19, 28, 29, 38, 39]);
+        // A 20 × 8 band: two full tiles, then the 4-wide remainder.
+        let order: Vec<usize> = tile_order(20, 8).collect();
+        assert_eq!(&order[..10], &[0, 1, 2, 3, 4, 5, 6, 7, 20, 21]);
+        assert_eq!(&order[64..72], &[8, 9, 10, 11, 12, 13, 14, 15]);
+        assert_eq!(&order[128..136], &[16, 17, 18, 19, 36, 37, 38, 39]);
+        assert_eq!(order.len(), 160);
     }
 }

@@ -1,10 +1,11 @@
 //! The CPU ray-casting renderer: ToF depth + IR and colour through a [`RayCaster`] (parry or Embree), parallel
-//! over bands of 4 image rows with rayon, deterministic for any thread count (all noise comes from
+//! over bands of 8 image rows with rayon, deterministic for any thread count (all noise comes from
 //! [`crate::CounterRng`]; packets are formed by image position, never by thread).
 //!
-//! Every pass hands its rays to the ray caster in batches — camera rays in 4×4 pixel tiles, edge sub-rays in
-//! runs, sun-shadow rays in tile order through [`RayCaster::occluded_many`] — so Embree traces them as 16-ray
-//! packets; parry casts them one by one. Either way each ray's hit is exactly its single-ray hit.
+//! Every pass hands its rays to the ray caster in batches — camera rays in 8×8 pixel tiles, edge sub-rays in
+//! runs, sun-shadow rays in tile order through [`RayCaster::occluded_many`] — so the `bvh` backend traces them
+//! as packets of up to 64 rays and Embree as 16-ray packets; parry casts them one by one. Either way each
+//! ray's hit is exactly its single-ray hit.
 //!
 //! Depth pass 1 casts one primary ray per lit pixel (through the pixel centre, unprojected by the rational
 //! lens). Pass 2 looks at each pixel's 3×3 neighbourhood of primary depths: where it spans more than the edge
@@ -261,7 +262,7 @@ impl RaycastRenderer {
         let max_distance_m = model.max_cast_distance_m as f32;
         let raycaster = self.raycaster.as_ref();
 
-        // Pass 1: primary rays, a band of image rows per task, traced in packets of 4×4 pixel tiles.
+        // Pass 1: primary rays, a band of image rows per task, traced in packets of 8×8 pixel tiles.
         let mut primary = vec![Primary::UNLIT; w * h];
         primary.par_chunks_mut(BAND_ROWS * w).enumerate().for_each_init(BandRays::default, |scratch, (band, out)| {
             let j0 = band * BAND_ROWS;
@@ -328,7 +329,7 @@ impl RaycastRenderer {
         let rays = self.ray_tables.get(lens);
         let raycaster = self.raycaster.as_ref();
         let primary_hits = |k0: usize, hits: &mut [Option<RayHit>]| {
-            // `color_image` hands out whole bands of rows: trace them in 4×4 tiles, as the depth pass does.
+            // `color_image` hands out whole bands of rows: trace them in 8×8 tiles, as the depth pass does.
             let mut scratch = BandRays::default();
             let keep = |k: usize| wanted.is_none_or(|wanted| wanted[k0 + k]);
             scratch.cast(raycaster, &frame, &rays[k0..k0 + hits.len()], w, COLOR_MAX_DISTANCE_M, keep);
@@ -354,7 +355,7 @@ impl RaycastRenderer {
 
 /// Rows of pixels per parallel task of the depth pass: one row of packet tiles.
 const BAND_ROWS: usize = PACKET_TILE;
-/// Edge sub-rays per parallel task (16 packets).
+/// Edge sub-rays per parallel task (4 packets of 64).
 const SUB_RAYS_PER_TASK: usize = 256;
 
 /// One band's rays in packet order and their first hits: scratch buffers reused across the bands of a task.
@@ -371,7 +372,7 @@ struct BandRays {
 impl BandRays {
     /// Traces the rays of a band of `w`-wide rows from the camera at `frame`: `rays_cam[k]` (camera frame,
     /// unit; NaN: not traced) for every `k` that `keep` accepts, visited in [`tile_order`] so that each run of
-    /// 16 is one coherent packet, up to `max_distance_m`.
+    /// 64 is one coherent packet, up to `max_distance_m`.
     fn cast(
         &mut self,
         raycaster: &dyn RayCaster,

@@ -420,7 +420,7 @@ struct ColorBand {
 
 impl ColorBand {
     /// Sets the sun term of every pixel whose hit faces the sun at `sun` (unit, towards the sun): its cosine
-    /// where a shadow ray towards the sun meets nothing. The shadow rays go out in packet order (4×4 tiles),
+    /// where a shadow ray towards the sun meets nothing. The shadow rays go out in packet order (8×8 tiles),
     /// so neighbouring origins trace together.
     fn shade_sun(&mut self, shadows: SunShadows<'_>, frame: &RayFrame, rays: &[Vec3], k0: usize, w: usize, sun: Vec3) {
         self.lit.clear();
