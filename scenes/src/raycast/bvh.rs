@@ -73,6 +73,29 @@ struct Best<const N: usize> {
     slot: [u32; N],
 }
 
+/// A packet's rays by component (`[axis][lane]`): origins, unit directions and their reciprocals.
+pub(super) struct PacketRays<'a, const N: usize> {
+    pub(super) o: &'a [[f32; N]; 3],
+    pub(super) d: &'a [[f32; N]; 3],
+    /// `1 / d`, zero components taken as the smallest normal number: finite reciprocals, no 0 · ∞ (the boxes
+    /// are padded, so a ray along a face starts strictly inside its slab).
+    pub(super) inv: [[f32; N]; 3],
+}
+
+impl<'a, const N: usize> PacketRays<'a, N> {
+    #[inline(always)]
+    fn new(o: &'a [[f32; N]; 3], d: &'a [[f32; N]; 3]) -> Self {
+        let mut inv = [[0f32; N]; 3];
+        for a in 0..3 {
+            for i in 0..N {
+                let c = d[a][i];
+                inv[a][i] = 1.0 / if c == 0.0 { f32::MIN_POSITIVE } else { c };
+            }
+        }
+        Self { o, d, inv }
+    }
+}
+
 /// The operations a traversal runs on all lanes of a packet at once: [`Portable`] for any width, the AVX2
 /// intrinsics for 16 lanes. Both give the same bits.
 trait LaneOps<const N: usize>: Copy {
@@ -81,7 +104,7 @@ trait LaneOps<const N: usize>: Copy {
 
     /// The nearest entry distance into `node`'s box over the lanes whose ray meets it before their best
     /// distance (`∞` if none does), and those lanes (bit i: lane i).
-    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes);
+    fn box_near(self, node: &Node, rays: &PacketRays<'_, N>, best: &[f32; N]) -> (f32, Lanes);
 
     /// [`PacketBounds::entry`] of two sibling boxes (a usable packet's).
     fn child_entries(self, bounds: &PacketBounds, children: &[Node; 2], limit: f32) -> [Option<f32>; 2];
@@ -94,8 +117,7 @@ trait LaneOps<const N: usize>: Copy {
         tri: &PreparedTriangle,
         s: u32,
         lanes: Lanes,
-        o: &[[f32; N]; 3],
-        d: &[[f32; N]; 3],
+        rays: &PacketRays<'_, N>,
         best: &mut Best<N>,
     ) -> Lanes;
 }
@@ -116,7 +138,8 @@ impl<const N: usize> LaneOps<N> for Portable {
     }
 
     #[inline(always)]
-    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes) {
+    fn box_near(self, node: &Node, rays: &PacketRays<'_, N>, best: &[f32; N]) -> (f32, Lanes) {
+        let (o, inv) = (rays.o, &rays.inv);
         // Lane by lane first (selects, no reduction, so the loop vectorises), then the minimum over lanes.
         let mut entry = [0f32; N];
         for i in 0..N {
@@ -150,11 +173,10 @@ impl<const N: usize> LaneOps<N> for Portable {
         tri: &PreparedTriangle,
         s: u32,
         _lanes: Lanes,
-        o: &[[f32; N]; 3],
-        d: &[[f32; N]; 3],
+        rays: &PacketRays<'_, N>,
         best: &mut Best<N>,
     ) -> Lanes {
-        let dist = tri.hit_lanes(o, d);
+        let dist = tri.hit_lanes(rays.o, rays.d);
         let mut ties: Lanes = 0;
         for (i, ((&t, b), slot)) in dist.iter().zip(&mut best.dist).zip(&mut best.slot).enumerate() {
             let better = t < *b;
@@ -175,9 +197,9 @@ impl<const N: usize> LaneOps<N> for Avx2 {
     }
 
     #[inline(always)]
-    fn box_near(self, node: &Node, o: &[[f32; N]; 3], inv: &[[f32; N]; 3], best: &[f32; N]) -> (f32, Lanes) {
+    fn box_near(self, node: &Node, rays: &PacketRays<'_, N>, best: &[f32; N]) -> (f32, Lanes) {
         // SAFETY: as above.
-        unsafe { packet_avx2::box_near(node, o, inv, best) }
+        unsafe { packet_avx2::box_near(node, rays, best) }
     }
 
     #[inline(always)]
@@ -192,12 +214,11 @@ impl<const N: usize> LaneOps<N> for Avx2 {
         tri: &PreparedTriangle,
         s: u32,
         lanes: Lanes,
-        o: &[[f32; N]; 3],
-        d: &[[f32; N]; 3],
+        rays: &PacketRays<'_, N>,
         best: &mut Best<N>,
     ) -> Lanes {
         // SAFETY: as above.
-        unsafe { packet_avx2::leaf_triangle(tri, s, lanes, o, d, &mut best.dist, &mut best.slot) }
+        unsafe { packet_avx2::leaf_triangle(tri, s, lanes, rays, &mut best.dist, &mut best.slot) }
     }
 }
 
@@ -406,16 +427,8 @@ impl BvhRaycaster {
     /// Depth-first traversal of the packet, nearer child first.
     #[inline(always)]
     fn traverse<const N: usize>(&self, ops: impl LaneOps<N>, o: &[[f32; N]; 3], d: &[[f32; N]; 3], best: &mut Best<N>) {
-        // Zero direction components become the smallest normal number: finite reciprocals, no 0 · ∞ (the
-        // boxes are padded, so a ray along a face starts strictly inside its slab).
-        let mut inv = [[0f32; N]; 3];
-        for a in 0..3 {
-            for i in 0..N {
-                let c = d[a][i];
-                inv[a][i] = 1.0 / if c == 0.0 { f32::MIN_POSITIVE } else { c };
-            }
-        }
-        let bounds = PacketBounds::new(o, &inv);
+        let rays = PacketRays::new(o, d);
+        let bounds = PacketBounds::new(o, &rays.inv);
         // Entries: node, nearest entry over the lanes that meet its box, and those lanes (bit i: lane i). A
         // coherent packet (one origin, one direction octant) tests inner boxes with its bounds alone, a test for
         // all its rays at once that is tight for an 8 × 8 tile, and settles its lanes at the leaves.
@@ -424,7 +437,7 @@ impl BvhRaycaster {
         let (root_near, root_lanes) = if bounds.usable {
             bounds.entry(&self.nodes[0], ops.lane_max(&best.dist)).map_or((f32::INFINITY, 0), |near| (near, all_lanes))
         } else {
-            ops.box_near(&self.nodes[0], o, &inv, &best.dist)
+            ops.box_near(&self.nodes[0], &rays, &best.dist)
         };
         if root_lanes != 0 {
             stack.push((0, root_near, root_lanes));
@@ -438,7 +451,7 @@ impl BvhRaycaster {
             let node = &self.nodes[index as usize];
             if node.count > 0 {
                 let range = node.first..node.first + node.count;
-                let lanes = if bounds.usable { ops.box_near(node, o, &inv, &best.dist).1 } else { lanes };
+                let lanes = if bounds.usable { ops.box_near(node, &rays, &best.dist).1 } else { lanes };
                 if lanes.count_ones() <= SPARSE_LANES {
                     // Few rays reach this leaf: test those alone (the scalar test has the lanes' bits).
                     let mut m = lanes;
@@ -455,7 +468,7 @@ impl BvhRaycaster {
                     continue;
                 }
                 for s in range {
-                    let mut ties = ops.leaf_triangle(&self.triangles[s as usize], s, lanes, o, d, best);
+                    let mut ties = ops.leaf_triangle(&self.triangles[s as usize], s, lanes, &rays, best);
                     while ties != 0 {
                         let i = ties.trailing_zeros() as usize;
                         ties &= ties - 1;
@@ -471,7 +484,7 @@ impl BvhRaycaster {
                 let entry = |e: Option<f32>| e.map_or((f32::INFINITY, 0), |near| (near, all_lanes));
                 (entry(el), entry(er))
             } else {
-                (ops.box_near(&children[0], o, &inv, &best.dist), ops.box_near(&children[1], o, &inv, &best.dist))
+                (ops.box_near(&children[0], &rays, &best.dist), ops.box_near(&children[1], &rays, &best.dist))
             };
             let (first, second) = if near_l <= near_r {
                 ((l, near_l, lanes_l), (r, near_r, lanes_r))

@@ -7,7 +7,7 @@
 
 use std::arch::x86_64::*;
 
-use super::bvh::{Lanes, Node, PacketBounds, BOX_MARGIN};
+use super::bvh::{Lanes, Node, PacketBounds, PacketRays, BOX_MARGIN};
 use super::triangle::PreparedTriangle;
 
 /// Lanes of one AVX register; a packet is a whole number of them.
@@ -47,12 +47,8 @@ pub(super) unsafe fn lane_max<const N: usize>(x: &[f32; N]) -> f32 {
 /// The portable `box_near` for 16 lanes: the nearest entry into `node`'s box over the lanes whose ray meets it
 /// before their best distance (`∞` if none), and those lanes.
 #[inline(always)]
-pub(super) unsafe fn box_near<const N: usize>(
-    node: &Node,
-    o: &[[f32; N]; 3],
-    inv: &[[f32; N]; 3],
-    best: &[f32; N],
-) -> (f32, Lanes) {
+pub(super) unsafe fn box_near<const N: usize>(node: &Node, rays: &PacketRays<'_, N>, best: &[f32; N]) -> (f32, Lanes) {
+    let (o, inv) = (rays.o, &rays.inv);
     let margin = _mm256_set1_ps(1.0 + BOX_MARGIN);
     let infinity = _mm256_set1_ps(f32::INFINITY);
     let mut near = infinity;
@@ -87,8 +83,7 @@ pub(super) unsafe fn leaf_triangle<const N: usize>(
     tri: &PreparedTriangle,
     slot: u32,
     lanes: Lanes,
-    o: &[[f32; N]; 3],
-    d: &[[f32; N]; 3],
+    rays: &PacketRays<'_, N>,
     best_dist: &mut [f32; N],
     best_slot: &mut [u32; N],
 ) -> Lanes {
@@ -102,6 +97,7 @@ pub(super) unsafe fn leaf_triangle<const N: usize>(
             _mm256_mul_ps(splat(z), vz),
         )
     };
+    let (o, d) = (rays.o, rays.d);
     let mut ties: Lanes = 0;
     for half in 0..N / WIDTH {
         if (lanes >> (WIDTH * half)) & 0xff == 0 {
