@@ -211,7 +211,7 @@ fn ablate_trains_the_chosen_rows_and_writes_the_table() {
             "--epochs",
             "2",
             "--only",
-            "fcaf3d-lychee,fcaf3d-plain",
+            "fcaf3d-lychee,fcaf3d-plain,geometric",
             "--no-progress",
             "--out",
             out.to_str().expect("utf-8"),
@@ -231,10 +231,16 @@ fn ablate_trains_the_chosen_rows_and_writes_the_table() {
         stdout.contains("| fcaf3d-lychee |") && stdout.contains("| fcaf3d-plain |") && !stdout.contains("| no-se |"),
         "{stdout}"
     );
+    // The geometric baseline comes last, untrained, scored on the same scenes and paired with the base row.
+    let last_row = stdout.lines().rfind(|l| l.starts_with("| "));
+    assert!(last_row.is_some_and(|l| l.starts_with("| geometric | ")), "{stdout}");
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("ablation.json")).expect("json")).expect("parse");
     let rows = json["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 2);
+    assert_eq!(rows.len(), 3);
+    assert_eq!((rows[2]["name"].as_str(), rows[2]["parameters"].as_u64()), (Some("geometric"), Some(0)));
+    assert_eq!(rows[2]["scenes"], serde_json::json!([0, 1, 1]));
+    assert!(json["f1_difference_from_base"]["geometric"]["ci95"].is_array(), "{json}");
     // The plain FCAF3D row has the wider layer 4.
     assert!(rows[1]["parameters"].as_u64() > rows[0]["parameters"].as_u64());
     assert_eq!(rows[0]["scenes"], serde_json::json!([2, 1, 1]));

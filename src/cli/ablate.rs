@@ -18,7 +18,8 @@ pub struct Args {
     /// generated in-process.
     #[arg(long, value_name = "DIR", conflicts_with = "test_scenes")]
     test_from_set: Option<PathBuf>,
-    /// Only these rows (comma-separated: fcaf3d-lychee, no-voxel, no-se, layer4-2x, no-aux-seg, fcaf3d-plain).
+    /// Only these rows (comma-separated: fcaf3d-lychee, no-voxel, no-se, layer4-2x, no-aux-seg, fcaf3d-plain,
+    /// geometric: the untrained baseline).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
     /// Continue an interrupted ablation in OUT (same options): keep its finished rows, continue the row it

@@ -220,13 +220,29 @@ fn scene_counts_path(row_out: &Path) -> PathBuf {
 /// call stops, resumably, once it has trained that many epochs over all its rows.
 pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResult>> {
     let all = rows(&opts.base.model);
-    let unknown: Vec<&String> = opts.only.iter().filter(|n| !all.iter().any(|r| r.name == n.as_str())).collect();
+    let unknown: Vec<&String> =
+        opts.only.iter().filter(|n| n.as_str() != BASELINE_ROW && !all.iter().any(|r| r.name == n.as_str())).collect();
     if !unknown.is_empty() {
         anyhow::bail!(
-            "unknown ablation row(s) {unknown:?} (rows: {})",
+            "unknown ablation row(s) {unknown:?} (rows: {}, {BASELINE_ROW})",
             all.iter().map(|r| r.name).collect::<Vec<_>>().join(", ")
         );
     }
+    let chosen = |name: &str| opts.only.is_empty() || opts.only.iter().any(|n| n == name);
+    let load_test = |input: CloudInput| -> Result<Vec<Sample>> {
+        match &opts.test_from_set {
+            Some(dir) => super::samples::load_set(ctx, dir, input, &|| {}).context("--test-from-set"),
+            None => load_or_generate(
+                ctx,
+                opts.base.recipe.seed,
+                Split::Test,
+                opts.test_scenes,
+                input,
+                &opts.base.out.join("samples"),
+                &|| {},
+            ),
+        }
+    };
     if let Some(dir) = &opts.test_from_set {
         // Every row must be scored on the same scenes: a set still being made (or interrupted) would not give them.
         if !dir.join("manifest.json").is_file() {
@@ -240,13 +256,15 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
     let mut results = if opts.base.resume { kept_results(opts, &setup)? } else { Vec::new() };
     let samples_dir = opts.base.out.join("samples");
     let mut epochs_left = opts.base.stop_after_epochs;
-    for row in all.iter().filter(|r| opts.only.is_empty() || opts.only.iter().any(|n| n == r.name)) {
+    let mut stopped = false;
+    for row in all.iter().filter(|r| chosen(r.name)) {
         if results.iter().any(|r: &AblationResult| r.name == row.name) {
             eprintln!("ablate: row `{}` kept from {}", row.name, opts.base.out.join("ablation.json").display());
             continue;
         }
         if epochs_left == Some(0) {
             eprintln!("ablate: stopped before row `{}` (--stop-after); continue with --resume", row.name);
+            stopped = true;
             break;
         }
         eprintln!("ablate: row `{}` ({})", row.name, row.change);
@@ -274,24 +292,14 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
                 history.len(),
                 opts.base.recipe.epochs
             );
+            stopped = true;
             break;
         }
         let best = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1).then(b.epoch.cmp(&a.epoch))).cloned();
         let Some(best) = best else { anyhow::bail!("row `{}` trained no epoch", row.name) };
         let weights: PathBuf = row_out.join("fcaf3d-lychee.safetensors");
         let det = Fcaf3dDetector::load(&weights)?;
-        let test = match &opts.test_from_set {
-            Some(dir) => super::samples::load_set(ctx, dir, row.input, &|| {}).context("--test-from-set")?,
-            None => load_or_generate(
-                ctx,
-                opts.base.recipe.seed,
-                Split::Test,
-                opts.test_scenes,
-                row.input,
-                &samples_dir,
-                &|| {},
-            )?,
-        };
+        let test = load_test(row.input)?;
         let ti = Instant::now();
         let matches: Vec<_> = test
             .iter()
@@ -323,13 +331,81 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
             train_s,
             inference_ms,
         });
-        // Rows in the table's order whatever order they were run in.
-        results.sort_by_key(|r| all.iter().position(|a| a.name == r.name));
+        sort_rows(&all, &mut results);
         // Written after every row, so a long ablation shows its progress and keeps what it finished.
+        write_results(opts, &setup, &results)?;
+    }
+    if !stopped && chosen(BASELINE_ROW) && !results.iter().any(|r| r.name == BASELINE_ROW) {
+        eprintln!("ablate: row `{BASELINE_ROW}` (the geometric baseline, not trained)");
+        let val = match &opts.base.val_from_set {
+            Some(dir) => super::samples::load_set(ctx, dir, CloudInput::Voxelised, &|| {}).context("--val-from-set")?,
+            None => load_or_generate(
+                ctx,
+                opts.base.recipe.seed,
+                Split::Val,
+                opts.base.val_scenes,
+                CloudInput::Voxelised,
+                &samples_dir,
+                &|| {},
+            )?,
+        };
+        let test = load_test(CloudInput::Voxelised)?;
+        let det = crate::detectors::SceneDetector::from_name(BASELINE_ROW, std::time::Duration::MAX, None)?;
+        let matches = |set: &[Sample]| -> Result<Vec<SceneMatch>> {
+            set.iter()
+                .map(|s| {
+                    let cloud = detector::ObservedCloud::from_cloud(&s.cloud)?;
+                    let found: Vec<_> = det
+                        .detect(&cloud, s.record.seed)?
+                        .iter()
+                        .map(|d| crate::metrics::ScoredDetection {
+                            picking_point: glam::Vec3::from_array(d.picking_point_in_base),
+                            score: d.score,
+                        })
+                        .collect();
+                    Ok(match_scene(&s.scored_targets(), &found, ctx.scenario.match_radius_m))
+                })
+                .collect()
+        };
+        let val_f1 = score(&matches(&val)?).overall.f1;
+        let ti = Instant::now();
+        let test_matches = matches(&test)?;
+        let inference_ms = ti.elapsed().as_secs_f64() * 1e3 / test.len().max(1) as f64;
+        let counts: Vec<SceneCounts> =
+            test.iter().zip(&test_matches).map(|(s, m)| SceneCounts::of(s.record.seed, m)).collect();
+        let row_out = opts.base.out.join(BASELINE_ROW);
+        std::fs::create_dir_all(&row_out).with_context(|| format!("creating {}", row_out.display()))?;
+        interchange::write_atomic(&scene_counts_path(&row_out), (serde_json::to_string(&counts)? + "\n").as_bytes())?;
+        let sc = score(&test_matches);
+        results.push(AblationResult {
+            name: BASELINE_ROW.to_string(),
+            change: "the geometric baseline (eval's default detector), not trained".to_string(),
+            parameters: 0,
+            best_epoch: 0,
+            threshold: 0.0,
+            val_f1,
+            test_f1: sc.overall.f1,
+            test_f1_ci95: f1_ci95(&counts),
+            test_precision: sc.overall.precision,
+            test_recall: sc.overall.recall,
+            test_f1_levels: sc.levels.iter().map(|(k, v)| (k.clone(), v.f1)).collect(),
+            scenes: [0, val.len(), test.len()],
+            train_s: 0.0,
+            inference_ms,
+        });
+        sort_rows(&all, &mut results);
         write_results(opts, &setup, &results)?;
     }
     Ok(results)
 }
+
+/// Rows in the table's order whatever order they were run in, the baseline last.
+fn sort_rows(all: &[AblationRow], results: &mut [AblationResult]) {
+    results.sort_by_key(|r| all.iter().position(|a| a.name == r.name).unwrap_or(usize::MAX));
+}
+
+/// The untrained row: the geometric detector on the same validation and test scenes, paired with the others.
+pub const BASELINE_ROW: &str = "geometric";
 
 fn read_state(path: &Path) -> Result<TrainState> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
