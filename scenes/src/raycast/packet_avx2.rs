@@ -1,5 +1,6 @@
-//! The 16-lane kernels of the packet traversal in AVX2 intrinsics: the box test with its lane mask from one
-//! `movemask`, and the leaf's triangle test with the best-hit update, each lane's arithmetic that of
+//! The kernels of the packet traversal in AVX2 intrinsics, for packets of whole 8-lane blocks: the box test with
+//! its lane mask from one `movemask` per block, the leaf's triangle test with the best-hit update, and the
+//! interval test of two sibling boxes, each lane's arithmetic that of
 //! [`super::triangle::PreparedTriangle::hit_lanes`] and of the portable box test, operation for operation (no
 //! fused multiply-add), so both paths find the same bits.
 //!
@@ -13,9 +14,10 @@ use super::triangle::PreparedTriangle;
 /// Lanes of one AVX register; a packet is a whole number of them.
 pub(super) const WIDTH: usize = 8;
 
+/// Block `block` (lanes `8·block ..`) of `x`; `block < N / 8`.
 #[inline(always)]
-unsafe fn load<const N: usize>(x: &[f32; N], half: usize) -> __m256 {
-    _mm256_loadu_ps(x.as_ptr().add(8 * half))
+unsafe fn load<const N: usize>(x: &[f32; N], block: usize) -> __m256 {
+    _mm256_loadu_ps(x.as_ptr().add(WIDTH * block))
 }
 
 /// The smallest of 8 lanes (exact whatever the order: no NaN reaches it).
@@ -38,13 +40,13 @@ unsafe fn horizontal_max(v: __m256) -> f32 {
 #[inline(always)]
 pub(super) unsafe fn lane_max<const N: usize>(x: &[f32; N]) -> f32 {
     let mut m = load(x, 0);
-    for half in 1..N / WIDTH {
-        m = _mm256_max_ps(m, load(x, half));
+    for block in 1..N / WIDTH {
+        m = _mm256_max_ps(m, load(x, block));
     }
     horizontal_max(m)
 }
 
-/// The portable `box_near` for 16 lanes: the nearest entry into `node`'s box over the lanes whose ray meets it
+/// The portable `box_near`, 8 lanes at a time: the nearest entry into `node`'s box over the lanes whose ray meets it
 /// before their best distance (`∞` if none), and those lanes.
 #[inline(always)]
 pub(super) unsafe fn box_near<const N: usize>(node: &Node, rays: &PacketRays<'_, N>, best: &[f32; N]) -> (f32, Lanes) {
@@ -53,11 +55,11 @@ pub(super) unsafe fn box_near<const N: usize>(node: &Node, rays: &PacketRays<'_,
     let infinity = _mm256_set1_ps(f32::INFINITY);
     let mut near = infinity;
     let mut lanes: Lanes = 0;
-    for half in 0..N / WIDTH {
+    for block in 0..N / WIDTH {
         let mut t_near = _mm256_setzero_ps();
-        let mut t_far = _mm256_mul_ps(load(best, half), margin);
+        let mut t_far = _mm256_mul_ps(load(best, block), margin);
         for a in 0..3 {
-            let (oa, ia) = (load(&o[a], half), load(&inv[a], half));
+            let (oa, ia) = (load(&o[a], block), load(&inv[a], block));
             let t0 = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.min[a]), oa), ia);
             let t1 = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.max[a]), oa), ia);
             // `if t0 < t1 { (t0, t1) } else { (t1, t0) }`: min_ps(a, b) is `a < b ? a : b`, max_ps `a > b ? a : b`.
@@ -69,13 +71,13 @@ pub(super) unsafe fn box_near<const N: usize>(node: &Node, rays: &PacketRays<'_,
         let meets = _mm256_cmp_ps::<_CMP_LE_OQ>(t_near, t_far);
         let entry = _mm256_blendv_ps(infinity, t_near, meets);
         let finite = _mm256_cmp_ps::<_CMP_LT_OQ>(entry, infinity);
-        lanes |= Lanes::from(_mm256_movemask_ps(finite) as u8) << (WIDTH * half);
+        lanes |= Lanes::from(_mm256_movemask_ps(finite) as u8) << (WIDTH * block);
         near = _mm256_min_ps(near, entry);
     }
     (horizontal_min(near), lanes)
 }
 
-/// Tests triangle `tri` (slot `slot`) on the halves of the packet with a lane in `lanes` and keeps it where it
+/// Tests triangle `tri` (slot `slot`) on the 8-lane blocks of the packet with a lane in `lanes` and keeps it where it
 /// is nearer than the best; returns the lanes where it is exactly as near (ties the caller settles by face
 /// index).
 #[inline(always)]
@@ -99,15 +101,15 @@ pub(super) unsafe fn leaf_triangle<const N: usize>(
     };
     let (o, d) = (rays.o, rays.d);
     let mut ties: Lanes = 0;
-    for half in 0..N / WIDTH {
-        if (lanes >> (WIDTH * half)) & 0xff == 0 {
+    for block in 0..N / WIDTH {
+        if (lanes >> (WIDTH * block)) & 0xff == 0 {
             continue;
         }
-        let (dx, dy, dz) = (load(&d[0], half), load(&d[1], half), load(&d[2], half));
+        let (dx, dy, dz) = (load(&d[0], block), load(&d[1], block), load(&d[2], block));
         let d_n = dot(n.x, n.y, n.z, dx, dy, dz);
-        let px = _mm256_sub_ps(load(&o[0], half), splat(a.x));
-        let py = _mm256_sub_ps(load(&o[1], half), splat(a.y));
-        let pz = _mm256_sub_ps(load(&o[2], half), splat(a.z));
+        let px = _mm256_sub_ps(load(&o[0], block), splat(a.x));
+        let py = _mm256_sub_ps(load(&o[1], block), splat(a.y));
+        let pz = _mm256_sub_ps(load(&o[2], block), splat(a.z));
         // t = (px·nx) + (py·ny) + (pz·nz): the products in hit_lanes' operand order (a product's bits do not
         // depend on it, the sums' order does).
         let t = _mm256_add_ps(
@@ -142,18 +144,18 @@ pub(super) unsafe fn leaf_triangle<const N: usize>(
         let inv_d = _mm256_div_ps(splat(1.0), ad);
         let toi = _mm256_mul_ps(_mm256_blendv_ps(t, _mm256_xor_ps(t, sign), back), inv_d);
         let dist = _mm256_blendv_ps(toi, splat(f32::INFINITY), miss);
-        let b = load(best_dist, half);
+        let b = load(best_dist, block);
         let better = _mm256_cmp_ps::<_CMP_LT_OQ>(dist, b);
         if _mm256_movemask_ps(better) != 0 {
-            _mm256_storeu_ps(best_dist.as_mut_ptr().add(8 * half), _mm256_blendv_ps(b, dist, better));
-            let slots = best_slot.as_mut_ptr().add(8 * half).cast::<__m256i>();
+            _mm256_storeu_ps(best_dist.as_mut_ptr().add(WIDTH * block), _mm256_blendv_ps(b, dist, better));
+            let slots = best_slot.as_mut_ptr().add(WIDTH * block).cast::<__m256i>();
             let kept = _mm256_loadu_si256(slots);
             _mm256_storeu_si256(
                 slots,
                 _mm256_blendv_epi8(kept, _mm256_set1_epi32(slot as i32), _mm256_castps_si256(better)),
             );
         }
-        ties |= Lanes::from(_mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(dist, b)) as u8) << (WIDTH * half);
+        ties |= Lanes::from(_mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(dist, b)) as u8) << (WIDTH * block);
     }
     ties
 }
