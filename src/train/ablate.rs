@@ -229,18 +229,13 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         );
     }
     let chosen = |name: &str| opts.only.is_empty() || opts.only.iter().any(|n| n == name);
+    let samples_dir = opts.base.out.join("samples");
     let load_test = |input: CloudInput| -> Result<Vec<Sample>> {
         match &opts.test_from_set {
             Some(dir) => super::samples::load_set(ctx, dir, input, &|| {}).context("--test-from-set"),
-            None => load_or_generate(
-                ctx,
-                opts.base.recipe.seed,
-                Split::Test,
-                opts.test_scenes,
-                input,
-                &opts.base.out.join("samples"),
-                &|| {},
-            ),
+            None => {
+                load_or_generate(ctx, opts.base.recipe.seed, Split::Test, opts.test_scenes, input, &samples_dir, &|| {})
+            }
         }
     };
     if let Some(dir) = &opts.test_from_set {
@@ -254,7 +249,6 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
     }
     let setup = setup_json(opts);
     let mut results = if opts.base.resume { kept_results(opts, &setup)? } else { Vec::new() };
-    let samples_dir = opts.base.out.join("samples");
     let mut epochs_left = opts.base.stop_after_epochs;
     let mut stopped = false;
     for row in all.iter().filter(|r| chosen(r.name)) {
