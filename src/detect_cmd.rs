@@ -37,13 +37,26 @@ pub fn read_hand_eye(path: &Path) -> Result<Isometry3<f64>> {
     isometry_from_json(rows, &format!("{} flange_from_depth", path.display()))
 }
 
-/// Runs the stack on `inputs` and returns the detections and their frame.
+/// What [`detect`] found, and the clouds it found it in.
+pub struct DetectOutput {
+    /// The detections, in the detector's order.
+    pub detections: Vec<Detection>,
+    /// Their frame.
+    pub frame: OutputFrame,
+    /// Each input's cloud after the colour and statistical filters, in the output frame, named by its file or
+    /// folder (PLY files are filtered as one cloud, named `input`).
+    pub filtered: Vec<(String, detector::PointCloud)>,
+    /// The voxel-downsampled cloud the detector saw, in the output frame.
+    pub voxelised: detector::PointCloud,
+}
+
+/// Runs the stack on `inputs` and returns the detections, their frame and the clouds.
 pub fn detect(
     inputs: &[PathBuf],
     hand_eye: Option<&Path>,
     pipeline: &PipelineConfig,
     detector: &SceneDetector,
-) -> Result<(Vec<Detection>, OutputFrame)> {
+) -> Result<DetectOutput> {
     if inputs.is_empty() {
         bail!("--input needs at least one PLY file or capture folder");
     }
@@ -61,8 +74,14 @@ pub fn detect(
             cloud.append(&c);
         }
         let filtered = detector::filter_view(&cloud, pipeline)?;
-        let voxels = detector::voxel_down_sample(&filtered, pipeline.voxel_size_m)?;
-        return Ok((detector.detect(&detector::ObservedCloud::from_cloud(&voxels)?, 0)?, OutputFrame::InputCloud));
+        let voxelised = detector::voxel_down_sample(&filtered, pipeline.voxel_size_m)?;
+        let detections = detector.detect(&detector::ObservedCloud::from_cloud(&voxelised)?, 0)?;
+        return Ok(DetectOutput {
+            detections,
+            frame: OutputFrame::InputCloud,
+            filtered: vec![("input".to_string(), filtered)],
+            voxelised,
+        });
     }
     let poses: Vec<Option<Isometry3<f64>>> = inputs
         .iter()
@@ -89,5 +108,18 @@ pub fn detect(
         .map(|(d, p)| detector::io::capture_folder::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
         .collect::<Result<Vec<_>, _>>()?;
     let out = detector::run_pipeline(&frames, &flange_from_depth, pipeline)?;
-    Ok((detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?, frame))
+    let detections = detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?;
+    // The pipeline's union keeps the inputs in order: input k is the next `points_per_view[k]` points.
+    let mut start = 0;
+    let filtered = inputs
+        .iter()
+        .zip(&out.points_per_view)
+        .map(|(dir, &n)| {
+            let name = dir.file_name().map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into_owned());
+            let view: Vec<usize> = (start..start + n).collect();
+            start += n;
+            (name, out.stitched_in_base.select(&view))
+        })
+        .collect();
+    Ok(DetectOutput { detections, frame, filtered, voxelised: out.cloud_in_base })
 }

@@ -17,6 +17,7 @@ pub mod organ_labels;
 pub mod progress;
 pub mod render_cmd;
 pub mod report;
+pub mod rerun_recording;
 pub mod scenario;
 pub mod scene_export;
 pub mod scene_stats;

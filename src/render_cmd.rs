@@ -118,7 +118,8 @@ pub fn output_files(calibration: &DeviceCalibration) -> &'static [&'static str] 
     }
 }
 
-/// Renders one capture of the device `calibration` with `kind` and writes its files into `out`.
+/// Renders one capture of the device `calibration` with `kind` and writes its files into `out`, and with
+/// `rerun` a rerun recording of it ([`crate::rerun_recording::render_view`]), all as one unit.
 pub fn render(
     input: &RenderInput,
     calibration: &DeviceCalibration,
@@ -126,7 +127,11 @@ pub fn render(
     seed: u64,
     kind: RendererKind,
     out: &Path,
+    rerun: Option<&Path>,
 ) -> Result<()> {
+    if let Some(path) = rerun {
+        crate::rerun_recording::check_request(path)?;
+    }
     if !calibration.depth_mode.has_depth() && !noise.random_noise() {
         bail!("--mode passive-ir images ambient light only, and --noise none has none: use indoor or sunlight");
     }
@@ -194,7 +199,17 @@ pub fn render(
         files.push(("points.ply", ply));
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output folder {}", out.display()))?;
-    let files: Vec<(PathBuf, Vec<u8>)> = files.into_iter().map(|(name, bytes)| (out.join(name), bytes)).collect();
+    let mut files: Vec<(PathBuf, Vec<u8>)> = files.into_iter().map(|(name, bytes)| (out.join(name), bytes)).collect();
+    if let Some(path) = rerun {
+        let run = format!("render: seed {seed}, {} noise", noise.ambient.name());
+        let id = format!("render {seed:016x}");
+        let recording =
+            crate::rerun_recording::render_view(&id, &run, &mesh, &capture, base_from_flange.as_ref(), cloud.as_ref())?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        files.push((path.to_path_buf(), recording));
+    }
     interchange::write_all_atomic(&files)?;
     Ok(())
 }

@@ -30,14 +30,19 @@ pub struct ViewRecord {
 }
 
 /// Generates scene `seed` at `level` and writes its three files into `dir`; with `preview`, also
-/// `preview.png`, the colour camera's image from the frontal capture pose (noise-free).
+/// `preview.png`, the colour camera's image from the frontal capture pose (noise-free); with `rerun`, a
+/// rerun recording of the scene and its planned capture poses there ([`crate::rerun_recording::scene_plan`]).
 pub fn write_scene(
     ctx: &RunContext,
     seed: u64,
     level: Option<OcclusionLevel>,
     preview: bool,
     dir: &Path,
+    rerun: Option<&Path>,
 ) -> Result<()> {
+    if let Some(path) = rerun {
+        crate::rerun_recording::check_request(path)?;
+    }
     let (scene, poses, _) = build_scene(ctx, seed, level)?;
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
     let cameras = sim::episode::posed_cameras(&ctx.episode.device, &poses);
@@ -66,6 +71,14 @@ pub fn write_scene(
         .collect();
     let mut views_json = serde_json::to_vec_pretty(&views).context("views.json")?;
     views_json.push(b'\n');
+    // Encoded before any file is written: a recording that fails leaves nothing behind.
+    let recording = match rerun {
+        Some(_) => {
+            let run = format!("scene: scenario `{}`, seed {seed}", ctx.scenario.name);
+            Some(crate::rerun_recording::scene_plan(&format!("scene {seed:016x}"), &run, &scene, &poses, cal)?)
+        }
+        None => None,
+    };
     scenes::export::write_scene_ply(&scene.mesh, &dir.join("scene.ply"))?;
     scenes::export::write_scene_obj(&scene.mesh, &dir.join("scene.obj"))?;
     scenes::export::write_targets_json_with_boxes(&scene.targets, &boxes, &dir.join("targets.json"))?;
@@ -84,6 +97,9 @@ pub fn write_scene(
         );
         let c = &cal.color_lens;
         sensor_model::write_rgb_png(&dir.join("preview.png"), c.width, c.height, &rgb)?;
+    }
+    if let (Some(path), Some(recording)) = (rerun, recording) {
+        crate::rerun_recording::write_rrd(path, &[recording])?;
     }
     Ok(())
 }

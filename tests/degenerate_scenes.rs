@@ -5,7 +5,7 @@
 //! scene is still stitched from the other two views.
 
 use glam::Vec3;
-use lychee_sim::evaluate::{build_scene, capture_built_scene, score_captured_scene, RunContext, SceneOutcome};
+use lychee_sim::evaluate::{build_scene, capture_built_scene, score_captured_scene, Keep, RunContext, SceneOutcome};
 use lychee_sim::metrics::{match_scene, score};
 use lychee_sim::scenario::Scenario;
 use scenes::{Material, OcclusionLevel, Organ, SceneMesh};
@@ -43,7 +43,7 @@ fn run(ctx: &RunContext, edit: impl FnOnce(&mut scenes::Scene, &[sim::capture_po
     let captured =
         capture_built_scene(ctx, SEED, (scene, poses, plan), &x_hat, sensor_model::ColorCoverage::Registered)
             .expect("capture and pipeline");
-    score_captured_scene(ctx, SEED, OcclusionLevel::Unobstructed, captured, false).expect("detect and score")
+    score_captured_scene(ctx, SEED, OcclusionLevel::Unobstructed, captured, Keep::default()).expect("detect and score")
 }
 
 /// The outcome's scores are finite, and its detections are all FPs when no target is scored.

@@ -102,3 +102,24 @@ fn unknown_level_is_a_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("medium") && err.trim().lines().count() == 1, "{err}");
 }
+
+/// Without the `rerun` feature, `--rerun` fails before any work with one line naming the feature, and writes
+/// nothing (`tests/rerun_recording.rs` covers the feature's build).
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn rerun_without_the_feature_is_a_clear_error() {
+    let dir = std::env::temp_dir().join(format!("lychee-sim-test-{}-scene-rerun", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let rrd = dir.with_extension("rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
+        .args(["scene", "--seed", "3", "--out"])
+        .arg(&dir)
+        .arg("--rerun")
+        .arg(&rrd)
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--features rerun") && err.trim().lines().count() == 1, "{err}");
+    assert!(!dir.exists() && !rrd.exists());
+}

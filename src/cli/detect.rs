@@ -30,20 +30,42 @@ pub struct Args {
     /// Output file.
     #[arg(long)]
     out: PathBuf,
+    /// Also write a rerun recording of the clouds and the detections (docs/rerun.md; needs a build with
+    /// `--features rerun`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args { input, hand_eye, detector, weights, scenario, out } = args;
+    let Args { input, hand_eye, detector, weights, scenario, out, rerun } = args;
+    if let Some(path) = &rerun {
+        lychee_sim::rerun_recording::check_request(path)?;
+    }
     let ctx = RunContext::new(Scenario::load(&scenario)?)?;
     let chosen = lychee_sim::detectors::SceneDetector::from_name(
         &choices::name(&detector),
         ctx.scenario.detector.timeout(),
         weights.as_deref(),
     )?;
-    let (dets, frame) = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
+    let found = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
     let mut bytes = Vec::new();
-    detector::write_detections_json(&dets, &mut bytes)?;
-    interchange::write_atomic(&out, &bytes)?;
-    println!("{} detections ({:?} frame) → {}", dets.len(), frame, out.display());
+    detector::write_detections_json(&found.detections, &mut bytes)?;
+    let mut files = vec![(out.clone(), bytes)];
+    if let Some(path) = &rerun {
+        let run = format!("detect: detector `{}`, {:?} frame", choices::name(&detector), found.frame);
+        let recording = lychee_sim::rerun_recording::detect_run(
+            "detect",
+            &run,
+            &found.filtered,
+            &found.voxelised,
+            &found.detections,
+        )?;
+        files.push((path.clone(), recording));
+    }
+    interchange::write_all_atomic(&files)?;
+    println!("{} detections ({:?} frame) → {}", found.detections.len(), found.frame, out.display());
+    if let Some(path) = &rerun {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }

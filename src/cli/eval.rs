@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, RunContext};
+use lychee_sim::evaluate::{
+    evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, Evaluation, RunContext,
+};
 use lychee_sim::scenario::Scenario;
 
 use super::choices::{self, Wind};
@@ -38,10 +40,35 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Also write a rerun recording of the first scene of each requested level (docs/rerun.md; needs a build
+    /// with `--features rerun`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
+    /// Scenes per requested level in the rerun recording.
+    #[arg(long, default_value_t = 1, requires = "rerun")]
+    rerun_scenes: usize,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args { scenario, scenes_per_level, seed, detector, weights, wind, out, quick, no_progress } = args;
+    let Args {
+        scenario,
+        scenes_per_level,
+        seed,
+        detector,
+        weights,
+        wind,
+        out,
+        quick,
+        no_progress,
+        rerun,
+        rerun_scenes,
+    } = args;
+    if let Some(path) = &rerun {
+        lychee_sim::rerun_recording::check_request(path)?;
+        if rerun_scenes == 0 {
+            bail!("--rerun-scenes must be at least 1");
+        }
+    }
     let mut scenario = Scenario::load(&scenario)?;
     if scenario.mix.is_some() {
         bail!(
@@ -74,8 +101,15 @@ pub fn run(args: Args) -> Result<()> {
         ctx.scenario.physics.wind,
         rayon::current_num_threads()
     );
-    let (report, timing, calibrations, figures) = evaluate_with_figures(&ctx, seed, n, !no_progress)?;
+    let recorded = if rerun.is_some() { rerun_scenes } else { 0 };
+    let Evaluation { report, timing, calibrations, figures, recordings } =
+        evaluate_with_figures(&ctx, seed, n, recorded, !no_progress)?;
     write_outputs_with_figures(&out, &report, &timing, &calibrations, Some(&figures))?;
+    if let Some(path) = &rerun {
+        lychee_sim::rerun_recording::write_rrd(path, &recordings)?;
+        let mb = recordings.iter().map(Vec::len).sum::<usize>() as f64 / 1e6;
+        println!("wrote {} ({} scenes, {mb:.1} MB)", path.display(), recordings.len());
+    }
     println!("{}", report.table());
     let e = &report.loc_error_m;
     let mm = |v: [f64; 3]| format!("{:.1}/{:.1}/{:.1}", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3);

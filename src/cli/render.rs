@@ -43,10 +43,13 @@ pub struct Args {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Also write a rerun recording of the capture (docs/rerun.md; needs a build with `--features rerun`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out } = args;
+    let Args { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out, rerun } = args;
     let kind = RendererKind::from_name(&choices::name(&renderer)).context("renderer")?;
     let input = match (scene, mesh, pose) {
         (Some(dir), None, _) => RenderInput::SceneView { dir, view },
@@ -55,7 +58,10 @@ pub fn run(args: Args) -> Result<()> {
     };
     let calibration = device_calibration(&choices::name(&mode), &choices::name(&color_resolution), device_seed)?;
     let noise = sensor_model::NoiseConfig::from_name(&choices::name(&noise)).context("noise")?;
-    render(&input, &calibration, &noise, seed, kind, &out)?;
+    render(&input, &calibration, &noise, seed, kind, &out, rerun.as_deref())?;
     println!("wrote {}/{}", out.display(), output_files(&calibration).join(", "));
+    if let Some(path) = &rerun {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }

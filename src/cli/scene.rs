@@ -25,14 +25,28 @@ pub struct Args {
     /// Also write preview.png: the colour camera's view from the frontal capture pose.
     #[arg(long)]
     preview: bool,
+    /// Also write a rerun recording of the scene and its capture poses (docs/rerun.md; needs a build with
+    /// `--features rerun`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let Args { seed, occlusion, scenario, out, preview } = args;
+    let Args { seed, occlusion, scenario, out, preview, rerun } = args;
     let ctx = RunContext::new(Scenario::load(&scenario)?)?;
-    lychee_sim::scene_export::write_scene(&ctx, seed, occlusion.map(Level::occlusion_level), preview, &out)
-        .with_context(|| format!("scene --seed {seed}"))?;
+    lychee_sim::scene_export::write_scene(
+        &ctx,
+        seed,
+        occlusion.map(Level::occlusion_level),
+        preview,
+        &out,
+        rerun.as_deref(),
+    )
+    .with_context(|| format!("scene --seed {seed}"))?;
     let extra = if preview { ", preview.png" } else { "" };
     println!("wrote {}/scene.ply, scene.obj, scene.mtl, targets.json, views.json{extra}", out.display());
+    if let Some(path) = &rerun {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }

@@ -19,7 +19,7 @@ pub use outcomes::REPORTED_RADII_M;
 pub use output::{prepare_output_dir, write_outputs_with_figures};
 pub use scene_run::{
     build_scene, capture_built_scene, capture_scene, run_scene_with_preview, score_captured_scene, ArmPlan,
-    CapturedScene, SceneOutcome, BLIND_VIEW_VALID_SHARE,
+    CapturedScene, Keep, SceneOutcome, BLIND_VIEW_VALID_SHARE,
 };
 
 use std::time::Instant;
@@ -33,16 +33,30 @@ use crate::report::plots::ReportFigures;
 use crate::report::Report;
 use sim::hand_eye::HandEyeReport;
 
-/// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level. Returns the
-/// report, the timing, the hand-eye calibration reports the episodes used, and what the plots of
-/// `report.html` need (TP errors, detection scores and outcomes, the previews of the first scene of each
-/// requested level).
+/// What [`evaluate_with_figures`] returns.
+pub struct Evaluation {
+    /// The scores.
+    pub report: Report,
+    /// Wall and stage times.
+    pub timing: Timing,
+    /// The hand-eye calibration reports the episodes used.
+    pub calibrations: Vec<HandEyeReport>,
+    /// What the plots of `report.html` need (TP errors, detection scores and outcomes, the previews of the
+    /// first scene of each requested level).
+    pub figures: ReportFigures,
+    /// The rerun recordings asked for, `.rrd` bytes, in scene order ([`crate::rerun_recording`]).
+    pub recordings: Vec<Vec<u8>>,
+}
+
+/// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level, recording the
+/// first `recorded_per_level` scenes of each level for rerun.
 pub fn evaluate_with_figures(
     ctx: &RunContext,
     seed: u64,
     scenes_per_level: usize,
+    recorded_per_level: usize,
     progress: bool,
-) -> Result<(Report, Timing, Vec<HandEyeReport>, ReportFigures)> {
+) -> Result<Evaluation> {
     let start = Instant::now();
     let calibrations = calibrate(ctx, seed, progress)?;
     let estimates = hand_eye_estimates(&calibrations)?;
@@ -57,15 +71,17 @@ pub fn evaluate_with_figures(
         .par_iter()
         .map(|&(index, level)| {
             let x_hat = &estimates[(index % estimates.len() as u64) as usize];
+            let rank = index % scenes_per_level.max(1) as u64;
             // The first scene of each level is the report's preview of that level.
-            let want_preview = index % scenes_per_level.max(1) as u64 == 0;
-            let r = run_scene_with_preview(ctx, scene_seed(seed, index), level, x_hat, want_preview);
+            let keep = Keep { preview: rank == 0, recording: rank < recorded_per_level as u64 };
+            let r = run_scene_with_preview(ctx, scene_seed(seed, index), level, x_hat, keep);
             bar.inc(1);
             r
         })
         .collect::<Result<_>>()?;
     bar.finish_and_clear();
 
+    let recordings = outcomes.iter_mut().filter_map(|o| o.recording.take()).collect();
     let (report, figures) = Report::from_outcomes(ctx, seed, &mut outcomes, &calibrations);
     let mut stages = StageTimes::default();
     for o in &outcomes {
@@ -77,5 +93,5 @@ pub fn evaluate_with_figures(
         threads: rayon::current_num_threads(),
         stages_s: stages,
     };
-    Ok((report, timing, calibrations, figures))
+    Ok(Evaluation { report, timing, calibrations, figures, recordings })
 }

@@ -43,6 +43,17 @@ pub struct SceneOutcome {
     pub preview: Option<crate::report::preview::ScenePreview>,
     /// Its lines of `targets.jsonl` and `detections.jsonl` (matched at the scenario's radius).
     pub records: (Vec<crate::report::records::TargetLine>, Vec<crate::report::records::DetectionLine>),
+    /// Its rerun recording, `.rrd` bytes (only where [`Keep::recording`] asked: [`crate::rerun_recording`]).
+    pub recording: Option<Vec<u8>>,
+}
+
+/// What a scene run keeps besides its scores.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Keep {
+    /// The report's preview of the scene (frontal colour and depth images, the stitched cloud).
+    pub preview: bool,
+    /// A rerun recording of the scene ([`SceneOutcome::recording`]).
+    pub recording: bool,
 }
 
 /// How the arm's capture plan of a scene fared in the collision check (`sim::planning`).
@@ -181,19 +192,19 @@ pub fn capture_built_scene(
     Ok(CapturedScene { scene, arm_plan, episode, hand_eye_error, out, times })
 }
 
-/// Runs one scene end to end with the hand-eye estimate `flange_from_depth_estimate` (X̂), keeping the report's
-/// preview of the scene (frontal colour and depth images, the stitched cloud) when `want_preview` is set.
+/// Runs one scene end to end with the hand-eye estimate `flange_from_depth_estimate` (X̂), keeping what `keep`
+/// asks for besides the scores.
 pub fn run_scene_with_preview(
     ctx: &RunContext,
     seed: u64,
     requested: OcclusionLevel,
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
-    want_preview: bool,
+    keep: Keep,
 ) -> Result<SceneOutcome> {
-    // The preview shows the frontal colour image; otherwise colour is read only through the point cloud.
-    let color = if want_preview { ColorCoverage::Full } else { ColorCoverage::Registered };
+    // The preview and the recording show whole colour images; otherwise colour is read only through the cloud.
+    let color = if keep.preview || keep.recording { ColorCoverage::Full } else { ColorCoverage::Registered };
     let captured = capture_scene(ctx, seed, requested, flange_from_depth_estimate, color)?;
-    score_captured_scene(ctx, seed, requested, captured, want_preview)
+    score_captured_scene(ctx, seed, requested, captured, keep)
 }
 
 /// The detector, the cut test and the scoring of a captured scene: the rest of [`run_scene_with_preview`].
@@ -202,7 +213,7 @@ pub fn score_captured_scene(
     seed: u64,
     requested: OcclusionLevel,
     captured: CapturedScene,
-    want_preview: bool,
+    keep: Keep,
 ) -> Result<SceneOutcome> {
     let CapturedScene { scene, arm_plan, episode, hand_eye_error, out, times } = captured;
     let blind_views = episode
@@ -281,7 +292,30 @@ pub fn score_captured_scene(
             radius,
         )
     };
-    let preview = if want_preview {
+    let recording = if keep.recording {
+        let run = format!(
+            "eval: scenario `{}`, detector `{}`, wind `{}`",
+            ctx.scenario.name, ctx.scenario.detector.name, ctx.scenario.physics.wind
+        );
+        let scene_record = crate::rerun_recording::EvalScene {
+            run: &run,
+            seed,
+            requested,
+            scene: &scene,
+            episode: &episode,
+            pipeline: &out,
+            detections: &dets,
+            outcomes: &records.1,
+        };
+        let id = format!("eval {} {seed:016x}", requested.name());
+        Some(
+            crate::rerun_recording::eval_scene(&id, &scene_record)
+                .with_context(|| format!("scene seed {seed}: rerun"))?,
+        )
+    } else {
+        None
+    };
+    let preview = if keep.preview {
         let frontal = episode.captures.iter().find(|c| c.name == "frontal").or(episode.captures.first());
         frontal.map(|c| {
             crate::report::preview::ScenePreview::from_capture(requested, seed, &c.capture, &out.cloud_in_base)
@@ -301,5 +335,6 @@ pub fn score_captured_scene(
         times: StageTimes { detect_s: (t4 - t3).as_secs_f64(), ..times },
         preview,
         records,
+        recording,
     })
 }

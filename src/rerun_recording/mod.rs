@@ -1,0 +1,196 @@
+//! rerun recordings (`--rerun FILE.rrd` on `eval`, `scene`, `render` and `detect`): a scene, its capture
+//! episode, the pipeline's clouds and the detections in the arm base frame, one timeline, for rerun's viewer
+//! (`rerun FILE.rrd`). The entity paths are documented in docs/rerun.md; [`paths`] holds them.
+//!
+//! Each scene is one recording (application [`APPLICATION_ID`], a recording id naming the scene); a file
+//! holds one or more of them, concatenated in scene order (rerun reads concatenated streams). The writer is the
+//! `rerun` crate, behind the cargo feature of the same name: a build without it refuses `--rerun` with one
+//! line ([`check_request`]).
+
+use std::path::Path;
+
+use anyhow::Result;
+use nalgebra::Isometry3;
+
+use detector::{Detection, PipelineOutput, PointCloud};
+use scenes::{OcclusionLevel, Scene, SceneMesh};
+use sensor_model::Capture;
+use sim::capture_poses::CapturePose;
+use sim::episode::Episode;
+
+use crate::report::records::DetectionLine;
+
+#[cfg(feature = "rerun")]
+mod recorder;
+
+/// The application id of every recording this crate writes.
+pub const APPLICATION_ID: &str = "lychee-sim";
+
+/// The timeline every temporal entity is logged on: seconds from the episode start (the captures' time
+/// stamps, then the cut).
+pub const TIMELINE: &str = "episode_time";
+
+/// Entity paths (docs/rerun.md). `{view}` is a capture pose name (`frontal`, `left45`, `right45`), `{organ}`
+/// an organ name (`scenes::Organ::name`), `{id}` a target id.
+pub mod paths {
+    /// The arm base frame: x towards the tree, y left, z up (rerun's `FLU`), metres.
+    pub const BASE: &str = "base";
+    /// A markdown summary of the run and the scene.
+    pub const INFO: &str = "info";
+    /// The scene mesh of one organ (`base/scene/{organ}`), at rest.
+    pub const SCENE: &str = "base/scene";
+    /// The ground truth: `picking_points` (at rest), `cut_segments`, `boxes` (the picking-point boxes) and
+    /// `swayed_picking_points` (where the wind had them at each capture and at the cut).
+    pub const TRUTH: &str = "base/truth";
+    /// One capture pose (`base/arm/{view}`): `flange` (the true flange pose), `flange/depth_camera` (the true X,
+    /// a pinhole with the depth camera's intrinsics, and its `depth` and `ir` images) and
+    /// `flange/depth_camera/color_camera` (colour intrinsics and its `image`).
+    pub const ARM: &str = "base/arm";
+    /// The clouds in `base` as the pipeline had them: `base/clouds/{view}` (each view after the colour and
+    /// statistical filters, placed with the measured flange pose and X̂) and `base/clouds/voxelised` (the
+    /// stitched, voxel-downsampled detector input).
+    pub const CLOUDS: &str = "base/clouds";
+    /// The detections' picking points: `base/detections/tp`, `base/detections/fp` and
+    /// `base/detections/hidden_target` (matched a hidden target: not scored); `base/detections` alone where
+    /// no ground truth scores them (`detect`).
+    pub const DETECTIONS: &str = "base/detections";
+    /// Per target, the picking point's sway from rest, millimetres (`sway/{id}`), a scalar series.
+    pub const SWAY: &str = "sway";
+}
+
+/// Whether this build writes rerun recordings (the `rerun` cargo feature).
+pub const AVAILABLE: bool = cfg!(feature = "rerun");
+
+/// Checks a `--rerun` request before any work: fails with one line in a build without the `rerun` feature,
+/// or when `path` does not end in `.rrd`.
+pub fn check_request(path: &Path) -> Result<()> {
+    if !AVAILABLE {
+        anyhow::bail!("--rerun needs a build with rerun support: cargo build --release --features rerun");
+    }
+    if path.extension().and_then(|e| e.to_str()) != Some("rrd") {
+        anyhow::bail!("--rerun {}: the file name must end in .rrd", path.display());
+    }
+    Ok(())
+}
+
+#[cfg(feature = "rerun")]
+use recorder as backend;
+
+/// A build without the `rerun` feature: every recording is refused with the one-line error of
+/// [`check_request`], which the commands call first.
+#[cfg(not(feature = "rerun"))]
+mod backend {
+    use super::*;
+
+    fn unavailable() -> Result<Vec<u8>> {
+        anyhow::bail!("rerun recordings need a build with `--features rerun`")
+    }
+
+    pub(super) fn eval_scene(_: &str, _: &EvalScene<'_>) -> Result<Vec<u8>> {
+        unavailable()
+    }
+
+    pub(super) fn scene_plan(
+        _: &str,
+        _: &str,
+        _: &Scene,
+        _: &[CapturePose],
+        _: &sensor_model::DeviceCalibration,
+    ) -> Result<Vec<u8>> {
+        unavailable()
+    }
+
+    pub(super) fn render_view(
+        _: &str,
+        _: &str,
+        _: &SceneMesh,
+        _: &Capture,
+        _: Option<&Isometry3<f64>>,
+        _: Option<&PointCloud>,
+    ) -> Result<Vec<u8>> {
+        unavailable()
+    }
+
+    pub(super) fn detect_run(
+        _: &str,
+        _: &str,
+        _: &[(String, PointCloud)],
+        _: &PointCloud,
+        _: &[Detection],
+    ) -> Result<Vec<u8>> {
+        unavailable()
+    }
+}
+
+/// One scene of `eval`: built, captured, stitched, detected and scored.
+pub struct EvalScene<'a> {
+    /// A one-line summary of the run (scenario, seed, detector) for the recording's info.
+    pub run: &'a str,
+    /// The scene's seed.
+    pub seed: u64,
+    /// The level requested for the primary target.
+    pub requested: OcclusionLevel,
+    /// The scene as built, at rest (occlusion measured from the capture views).
+    pub scene: &'a Scene,
+    /// The capture episode (true poses, images, the sway at each capture and at the cut).
+    pub episode: &'a Episode,
+    /// The pipeline's output over the episode's captures.
+    pub pipeline: &'a PipelineOutput,
+    /// The detections, in the detector's order.
+    pub detections: &'a [Detection],
+    /// The scoring of each detection, in the same order.
+    pub outcomes: &'a [DetectionLine],
+}
+
+/// The recording of one `eval` scene, as `.rrd` bytes.
+pub fn eval_scene(recording_id: &str, s: &EvalScene<'_>) -> Result<Vec<u8>> {
+    backend::eval_scene(recording_id, s)
+}
+
+/// The recording of `lychee-sim scene`: the mesh, the ground truth and the planned capture poses with their
+/// camera frustums (nothing is rendered).
+pub fn scene_plan(
+    recording_id: &str,
+    run: &str,
+    scene: &Scene,
+    poses: &[CapturePose],
+    device: &sensor_model::DeviceCalibration,
+) -> Result<Vec<u8>> {
+    backend::scene_plan(recording_id, run, scene, poses, device)
+}
+
+/// The recording of `lychee-sim render`: the mesh, the camera (under the flange where a scene view gives
+/// one), its images and the capture's cloud `cloud_in_depth` placed in `base`.
+pub fn render_view(
+    recording_id: &str,
+    run: &str,
+    mesh: &SceneMesh,
+    capture: &Capture,
+    base_from_flange: Option<&Isometry3<f64>>,
+    cloud_in_depth: Option<&PointCloud>,
+) -> Result<Vec<u8>> {
+    backend::render_view(recording_id, run, mesh, capture, base_from_flange, cloud_in_depth)
+}
+
+/// The recording of `lychee-sim detect`: per input (a capture folder's view, or a PLY file) its filtered
+/// cloud, then the voxelised cloud and the detections, all in the output frame.
+pub fn detect_run(
+    recording_id: &str,
+    run: &str,
+    views: &[(String, PointCloud)],
+    voxelised: &PointCloud,
+    detections: &[Detection],
+) -> Result<Vec<u8>> {
+    backend::detect_run(recording_id, run, views, voxelised, detections)
+}
+
+/// Writes recordings into one `.rrd` file, concatenated in order, as one unit (a temporary name, then a
+/// rename: a failed run leaves no partial file).
+pub fn write_rrd(path: &Path, recordings: &[Vec<u8>]) -> Result<()> {
+    check_request(path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    }
+    interchange::write_atomic(path, &recordings.concat())?;
+    Ok(())
+}
