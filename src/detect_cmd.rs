@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use nalgebra::Isometry3;
 
 use detector::{Detection, PipelineConfig};
+use interchange::capture_folder::FLANGE_POSE_FILE;
 
 use crate::detectors::SceneDetector;
 
@@ -43,11 +44,29 @@ pub struct DetectOutput {
     pub detections: Vec<Detection>,
     /// Their frame.
     pub frame: OutputFrame,
-    /// Each input's cloud after the colour and statistical filters, in the output frame, named by its file or
-    /// folder (PLY files are filtered as one cloud, named `input`).
-    pub filtered: Vec<(String, detector::PointCloud)>,
+    /// The inputs after the colour and statistical filters, in the output frame, one after another in input
+    /// order (PLY files are filtered as one cloud).
+    pub filtered: detector::PointCloud,
+    /// Per input, its name (file or folder name; `input` for PLY files, filtered together) and its number of
+    /// points in `filtered`.
+    pub points_per_input: Vec<(String, usize)>,
     /// The voxel-downsampled cloud the detector saw, in the output frame.
     pub voxelised: detector::PointCloud,
+}
+
+impl DetectOutput {
+    /// Each input's filtered cloud, named as in `points_per_input`.
+    pub fn filtered_per_input(&self) -> Vec<(String, detector::PointCloud)> {
+        let mut start = 0;
+        self.points_per_input
+            .iter()
+            .map(|(name, n)| {
+                let view: Vec<usize> = (start..start + n).collect();
+                start += n;
+                (name.clone(), self.filtered.select(&view))
+            })
+            .collect()
+    }
 }
 
 /// Runs the stack on `inputs` and returns the detections, their frame and the clouds.
@@ -79,16 +98,13 @@ pub fn detect(
         return Ok(DetectOutput {
             detections,
             frame: OutputFrame::InputCloud,
-            filtered: vec![("input".to_string(), filtered)],
+            points_per_input: vec![("input".to_string(), filtered.len())],
+            filtered,
             voxelised,
         });
     }
-    let poses: Vec<Option<Isometry3<f64>>> = inputs
-        .iter()
-        .map(|d| {
-            detector::io::capture_folder::read_flange_pose(&d.join(detector::io::capture_folder::FLANGE_POSE_FILE))
-        })
-        .collect::<Result<_, _>>()?;
+    let poses: Vec<Option<Isometry3<f64>>> =
+        inputs.iter().map(|d| detector::read_flange_pose(&d.join(FLANGE_POSE_FILE))).collect::<Result<_, _>>()?;
     let all_posed = poses.iter().all(Option::is_some);
     let (flange_from_depth, frame) = match (all_posed, hand_eye) {
         (true, Some(path)) => (read_hand_eye(path)?, OutputFrame::Base),
@@ -99,7 +115,7 @@ pub fn detect(
         (false, _) => bail!(
             "stitching {} capture folders needs {} in each (the controller's base_from_flange)",
             inputs.len(),
-            detector::io::capture_folder::FLANGE_POSE_FILE
+            FLANGE_POSE_FILE
         ),
     };
     let frames = inputs
@@ -110,16 +126,18 @@ pub fn detect(
     let out = detector::run_pipeline(&frames, &flange_from_depth, pipeline)?;
     let detections = detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?;
     // The pipeline's union keeps the inputs in order: input k is the next `points_per_view[k]` points.
-    let mut start = 0;
-    let filtered = inputs
+    let points_per_input = inputs
         .iter()
         .zip(&out.points_per_view)
         .map(|(dir, &n)| {
-            let name = dir.file_name().map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into_owned());
-            let view: Vec<usize> = (start..start + n).collect();
-            start += n;
-            (name, out.stitched_in_base.select(&view))
+            (dir.file_name().map_or_else(|| dir.display().to_string(), |f| f.to_string_lossy().into_owned()), n)
         })
         .collect();
-    Ok(DetectOutput { detections, frame, filtered, voxelised: out.cloud_in_base })
+    Ok(DetectOutput {
+        detections,
+        frame,
+        filtered: out.stitched_in_base,
+        points_per_input,
+        voxelised: out.cloud_in_base,
+    })
 }

@@ -188,10 +188,8 @@ pub fn render(
     let mut files: Vec<(&str, Vec<u8>)> = capture.encode_files()?;
     files.push(("intrinsic.json", serde_json::to_vec_pretty(&Open3dIntrinsic::of_lens(&calibration.depth_lens))?));
     if let Some(pose) = base_from_flange {
-        files.push((
-            detector::io::capture_folder::FLANGE_POSE_FILE,
-            detector::io::capture_folder::flange_pose_json(&pose)?,
-        ));
+        let json = interchange::capture_folder::flange_pose_json(&pose).context("the flange pose is not finite")?;
+        files.push((interchange::capture_folder::FLANGE_POSE_FILE, json));
     }
     if let Some(cloud) = &cloud {
         let mut ply = Vec::new();
@@ -205,9 +203,7 @@ pub fn render(
         let id = format!("render {seed:016x}");
         let recording =
             crate::rerun_recording::render_view(&id, &run, &mesh, &capture, base_from_flange.as_ref(), cloud.as_ref())?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        }
+        interchange::create_parent_dir(path)?;
         files.push((path.to_path_buf(), recording));
     }
     interchange::write_all_atomic(&files)?;

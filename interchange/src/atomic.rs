@@ -36,6 +36,15 @@ fn failed(path: &Path) -> impl Fn(std::io::Error) -> AtomicWriteError + '_ {
     move |error| AtomicWriteError { path: path.display().to_string(), error }
 }
 
+/// Creates the folder a file at `path` goes into, with its parents, where missing (a bare file name needs
+/// none).
+pub fn create_parent_dir(path: &Path) -> Result<(), AtomicWriteError> {
+    match path.parent().filter(|dir| !dir.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir).map_err(failed(dir)),
+        None => Ok(()),
+    }
+}
+
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AtomicWriteError> {
     write_all_atomic(&[(path, bytes)])

@@ -8,6 +8,8 @@
 //! - [`registration`]: where a depth pixel's point lands in the colour image, which both the back-projection
 //!   and the renderer (colour only where it is read) compute;
 //! - [`ply`]: the PLY header (formats, elements, scalar types) that both the cloud and the mesh readers parse;
+//! - [`capture_folder`]: the files of one capture (depth, IR, colour, `calibration.json`, the flange pose)
+//!   that the simulator writes and the robot stack reads;
 //! - [`atomic`]: writing one file or a set of files so that a failure never leaves a half-written one.
 //!
 //! It depends on no other crate of the workspace, and every one of them may depend on it.
@@ -16,13 +18,14 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod atomic;
+pub mod capture_folder;
 pub mod frames;
 pub mod lens;
 pub mod lens_keys;
 pub mod ply;
 pub mod registration;
 
-pub use atomic::{write_all_atomic, write_atomic, write_atomic_with, AtomicWriteError};
+pub use atomic::{create_parent_dir, write_all_atomic, write_atomic, write_atomic_with, AtomicWriteError};
 pub use frames::{isometry_from_rows, nearest_rotation, rows_from_isometry, RotationFit};
 pub use lens::RationalLens;
 pub use registration::{register_depth_pixel, RegisteredPoint};

@@ -1,12 +1,6 @@
-//! One capture (depth, IR, colour, calibration) and its files: `depth.png`, `ir.png`, `color.png`,
-//! `calibration.json`.
-//!
-//! File contract (read by `detector` without depending on this crate):
-//! - `depth.png`: 16-bit greyscale PNG, DEPTH16 = millimetres of z along the depth camera's optical axis, 0 = invalid.
-//! - `ir.png`: 16-bit greyscale PNG, active IR brightness (IR16), 0 outside the illumination mask; in the
-//!   passive-IR mode the ambient light only (and `depth.png` all 0).
-//! - `color.png`: 8-bit RGB PNG at the colour resolution (default 1280×720), sRGB.
-//! - `calibration.json`: [`CalibrationRecord`]; every key carries its unit.
+//! One capture (depth, IR, colour, calibration) and its files, the capture folder of
+//! [`interchange::capture_folder`] (which `detector` reads without depending on this crate): `depth.png`,
+//! `ir.png`, `color.png` and `calibration.json` ([`CalibrationRecord`]).
 //!
 //! The true `base_from_depth` is *not* written: it is the simulator's ground truth, and the pipeline must use
 //! the arm's forward kinematics with the estimated hand-eye transform instead. Neither is the per-pixel
@@ -16,13 +10,14 @@ use std::path::{Path, PathBuf};
 
 use image::{ImageBuffer, ImageFormat, Luma, Rgb};
 use nalgebra::Isometry3;
-use serde::{Deserialize, Serialize};
 
 use crate::color_resolution::ColorResolution;
 use crate::device::DeviceCalibration;
 use crate::error::SensorError;
 use crate::reference::DepthMode;
-use interchange::RationalLens;
+use interchange::capture_folder::{
+    CalibrationRecord, CALIBRATION_FILE, CALIBRATION_FORMAT, COLOR_FILE, DEPTH_FILE, DEPTH_UNIT, IR_FILE,
+};
 
 /// [`Capture::instance_gt`] of a pixel whose centre ray hit nothing (or that is outside the illumination mask).
 pub const NO_INSTANCE: u32 = u32::MAX;
@@ -81,21 +76,33 @@ impl Capture {
     /// (see [`Self::write_to_dir`]).
     pub fn encode_files(&self) -> Result<Vec<(&'static str, Vec<u8>)>, SensorError> {
         self.validate()?;
-        let depth = &self.device.depth_lens;
-        let color = &self.device.color_lens;
         let json = self.device.to_json()?;
-        let depth_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.depth_mm[..]);
-        let ir_img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(depth.width, depth.height, &self.ir[..]);
-        let color_img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(color.width, color.height, &self.color_rgb[..]);
-        let (Some(depth_img), Some(ir_img), Some(color_img)) = (depth_img, ir_img, color_img) else {
-            return Err(SensorError::BufferSize { what: "image", expected: 0, found: 0 });
-        };
         Ok(vec![
-            ("depth.png", png_bytes(&depth_img, Path::new("depth.png"))?),
-            ("ir.png", png_bytes(&ir_img, Path::new("ir.png"))?),
-            ("color.png", png_bytes(&color_img, Path::new("color.png"))?),
-            ("calibration.json", json.into_bytes()),
+            (DEPTH_FILE, self.depth_png()?),
+            (IR_FILE, self.ir_png()?),
+            (COLOR_FILE, self.color_png()?),
+            (CALIBRATION_FILE, json.into_bytes()),
         ])
+    }
+
+    /// `depth.png`: DEPTH16 as a 16-bit greyscale PNG.
+    pub fn depth_png(&self) -> Result<Vec<u8>, SensorError> {
+        let lens = &self.device.depth_lens;
+        gray16_png(lens.width, lens.height, &self.depth_mm, DEPTH_FILE)
+    }
+
+    /// `ir.png`: IR16 as a 16-bit greyscale PNG.
+    pub fn ir_png(&self) -> Result<Vec<u8>, SensorError> {
+        let lens = &self.device.depth_lens;
+        gray16_png(lens.width, lens.height, &self.ir, IR_FILE)
+    }
+
+    /// `color.png`: the colour image as an 8-bit RGB PNG.
+    pub fn color_png(&self) -> Result<Vec<u8>, SensorError> {
+        let lens = &self.device.color_lens;
+        let img = ImageBuffer::<Rgb<u8>, &[u8]>::from_raw(lens.width, lens.height, &self.color_rgb[..])
+            .ok_or_else(|| buffer_error(COLOR_FILE, lens.width, lens.height, 3, self.color_rgb.len()))?;
+        png_bytes(&img, Path::new(COLOR_FILE))
     }
 
     /// Writes [`Self::encode_files`] into `dir` (created if missing) as one unit
@@ -157,6 +164,16 @@ where
     Ok(bytes.into_inner())
 }
 
+fn gray16_png(width: u32, height: u32, pixels: &[u16], name: &'static str) -> Result<Vec<u8>, SensorError> {
+    let img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(width, height, pixels)
+        .ok_or_else(|| buffer_error(name, width, height, 1, pixels.len()))?;
+    png_bytes(&img, Path::new(name))
+}
+
+fn buffer_error(what: &'static str, width: u32, height: u32, channels: usize, found: usize) -> SensorError {
+    SensorError::BufferSize { what, expected: width as usize * height as usize * channels, found }
+}
+
 fn io_error(path: &Path, source: std::io::Error) -> SensorError {
     SensorError::Io { path: path.display().to_string(), error: source }
 }
@@ -164,48 +181,6 @@ fn io_error(path: &Path, source: std::io::Error) -> SensorError {
 fn image_error(path: &Path, e: image::ImageError) -> SensorError {
     SensorError::Image { path: path.display().to_string(), reason: e.to_string() }
 }
-
-/// The contents of `calibration.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CalibrationRecord {
-    /// Format tag, `lychee-sim-calibration-v1`.
-    pub format: String,
-    /// Depth mode name (`nfov-unbinned`, …, `passive-ir`).
-    pub depth_mode: String,
-    /// Colour resolution name (`720p`, `1080p`, …). Absent means `720p`: files written before the key existed
-    /// read as 720p, and a 720p calibration leaves it out so its bytes stay what they were.
-    #[serde(default = "default_color_resolution", skip_serializing_if = "is_default_color_resolution")]
-    pub color_resolution: String,
-    /// What DEPTH16 holds: always `"millimetres of z along the depth optical axis, 0 = invalid"`.
-    pub depth_unit: String,
-    /// Depth camera intrinsics (keys [`interchange::lens_keys::CALIBRATION_JSON`]; pixel `(0, 0)` is the centre
-    /// of the top-left pixel).
-    #[serde(with = "interchange::lens_keys::calibration_json")]
-    pub depth_camera: RationalLens,
-    /// Colour camera intrinsics (the same keys).
-    #[serde(with = "interchange::lens_keys::calibration_json")]
-    pub color_camera: RationalLens,
-    /// `color_from_depth` as a 4×4 homogeneous matrix, row-major (`[row][column]`), translation in metres.
-    pub color_from_depth_row_major_m: [[f64; 4]; 4],
-    /// Minimum valid depth z, metres (0 in the passive-IR mode).
-    pub min_range_m: f64,
-    /// Maximum valid depth z, metres (0 in the passive-IR mode).
-    pub max_range_m: f64,
-}
-
-fn default_color_resolution() -> String {
-    ColorResolution::default().name().to_string()
-}
-
-fn is_default_color_resolution(name: &str) -> bool {
-    name == ColorResolution::default().name()
-}
-
-/// Format tag of [`CalibrationRecord::format`].
-pub const CALIBRATION_FORMAT: &str = "lychee-sim-calibration-v1";
-/// Value of [`CalibrationRecord::depth_unit`].
-pub const DEPTH_UNIT: &str = "millimetres of z along the depth optical axis, 0 = invalid";
 
 impl DeviceCalibration {
     /// The `calibration.json` record.
@@ -337,6 +312,15 @@ mod tests {
         let unknown = text.replace("\"1080p\"", "\"4k\"");
         let e = DeviceCalibration::from_json(&unknown).expect_err("unknown").to_string();
         assert!(e.contains("color_resolution") && e.contains("1536p"), "{e}");
+    }
+
+    #[test]
+    fn mode_and_resolution_names_are_the_capture_folders() {
+        use interchange::capture_folder::{DEFAULT_COLOR_RESOLUTION, DEPTH_MODES, PASSIVE_IR_MODE};
+        let names: Vec<&str> = DepthMode::ALL.iter().map(|m| m.name()).collect();
+        assert_eq!(names, DEPTH_MODES);
+        assert_eq!(DepthMode::PassiveIr.name(), PASSIVE_IR_MODE);
+        assert_eq!(ColorResolution::default().name(), DEFAULT_COLOR_RESOLUTION);
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub mod systematic_bias;
 pub mod tof;
 
 pub use camera::PosedCamera;
-pub use capture::{write_rgb_png, CalibrationRecord, Capture};
+pub use capture::{write_rgb_png, Capture};
 pub use color_coverage::ColorCoverage;
 pub use color_resolution::ColorResolution;
 pub use device::{DeviceCalibration, FactoryCalibration};

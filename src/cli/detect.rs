@@ -56,10 +56,11 @@ pub fn run(args: Args) -> Result<()> {
         let recording = lychee_sim::rerun_recording::detect_run(
             "detect",
             &run,
-            &found.filtered,
+            &found.filtered_per_input(),
             &found.voxelised,
             &found.detections,
         )?;
+        interchange::create_parent_dir(path)?;
         files.push((path.clone(), recording));
     }
     interchange::write_all_atomic(&files)?;

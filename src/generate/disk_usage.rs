@@ -43,8 +43,8 @@ fn kind(rel: &str) -> &'static str {
     let name = rel.rsplit('/').next().unwrap_or(rel);
     match rel.split('/').next() {
         Some("scenes") if name.starts_with("color.") => "colour",
-        Some("scenes") if name == "depth.png" => "depth",
-        Some("scenes") if name == "ir.png" => "ir",
+        Some("scenes") if name == interchange::capture_folder::DEPTH_FILE => "depth",
+        Some("scenes") if name == interchange::capture_folder::IR_FILE => "ir",
         Some("scenes") if name == "cloud.ply" => "cloud",
         Some("scenes") => "scene_json",
         Some("mmdet3d") => "mmdet3d",

@@ -30,16 +30,16 @@ pub mod mmdet3d;
 pub mod shard;
 
 use std::collections::BTreeMap;
-use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use image::{ExtendedColorType, ImageBuffer, ImageEncoder, ImageFormat, Luma};
+use image::{ExtendedColorType, ImageEncoder};
 use nalgebra::Isometry3;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use interchange::capture_folder::{CALIBRATION_FILE, DEPTH_FILE, IR_FILE};
 use scenes::OcclusionLevel;
 
 use crate::evaluate::{build_scene, calibrate, prepare_output_dir, RunContext};
@@ -272,7 +272,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
             .collect::<Result<_>>()?,
     };
     let path = root.join(shard_manifest_path(&opts.shard));
-    create_parent(&path)?;
+    interchange::create_parent_dir(&path)?;
     let mut bytes = serde_json::to_vec_pretty(&shard_manifest).context("shard manifest")?;
     bytes.push(b'\n');
     interchange::write_atomic(&path, &bytes)?;
@@ -300,13 +300,6 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     Ok(summary)
 }
 
-fn create_parent(path: &Path) -> Result<()> {
-    if let Some(p) = path.parent() {
-        std::fs::create_dir_all(p).with_context(|| format!("cannot create folder {}", p.display()))?;
-    }
-    Ok(())
-}
-
 /// Collects a scene's files: writes each atomically and keeps its checksum.
 struct FileSet<'a> {
     root: &'a Path,
@@ -316,7 +309,7 @@ struct FileSet<'a> {
 impl FileSet<'_> {
     fn put(&mut self, rel: String, bytes: &[u8]) -> Result<()> {
         let path = self.root.join(&rel);
-        create_parent(&path)?;
+        interchange::create_parent_dir(&path)?;
         interchange::write_atomic(&path, bytes)?;
         self.files.insert(rel, sha256_hex(bytes));
         Ok(())
@@ -327,7 +320,7 @@ impl FileSet<'_> {
     fn put_link(&mut self, rel: String, existing: &str, bytes: &[u8]) -> Result<()> {
         let Some(sha) = self.files.get(existing).cloned() else { bail!("{existing} was not written before {rel}") };
         let path = self.root.join(&rel);
-        create_parent(&path)?;
+        interchange::create_parent_dir(&path)?;
         let tmp = path.with_extension("link.partial");
         let _ = std::fs::remove_file(&tmp);
         if std::fs::hard_link(self.root.join(existing), &tmp).is_ok() {
@@ -373,28 +366,16 @@ struct ViewFile {
     base_from_color_true: [[f64; 4]; 4],
 }
 
-fn png16(width: u32, height: u32, data: &[u16], what: &str) -> Result<Vec<u8>> {
-    let img = ImageBuffer::<Luma<u16>, &[u16]>::from_raw(width, height, data)
-        .with_context(|| format!("{what}: buffer does not match {width}×{height}"))?;
-    let mut buf = Cursor::new(Vec::new());
-    img.write_to(&mut buf, ImageFormat::Png).with_context(|| format!("encoding {what}"))?;
-    Ok(buf.into_inner())
-}
-
-fn color_image(width: u32, height: u32, rgb: &[u8], jpeg: bool) -> Result<Vec<u8>> {
+/// The colour image as JPEG (quality [`JPEG_QUALITY`]); PNG colour is the capture folder's own
+/// (`Capture::color_png`).
+fn jpeg_image(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
     if rgb.len() != width as usize * height as usize * 3 {
         bail!("colour buffer does not match {width}×{height}");
     }
     let mut buf = Vec::new();
-    if jpeg {
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, JPEG_QUALITY)
-            .write_image(rgb, width, height, ExtendedColorType::Rgb8)
-            .context("encoding color.jpg")?;
-    } else {
-        image::codecs::png::PngEncoder::new(&mut buf)
-            .write_image(rgb, width, height, ExtendedColorType::Rgb8)
-            .context("encoding color.png")?;
-    }
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, JPEG_QUALITY)
+        .write_image(rgb, width, height, ExtendedColorType::Rgb8)
+        .context("encoding color.jpg")?;
     Ok(buf)
 }
 
@@ -458,12 +439,12 @@ fn write_scene(
         let cal = &cap.device;
         let view_rel = format!("{dir_rel}/view_{k}");
         let (d, col) = (&cal.depth_lens, &cal.color_lens);
-        files.put(format!("{view_rel}/depth.png"), &png16(d.width, d.height, &cap.depth_mm, "depth.png")?)?;
-        files.put(format!("{view_rel}/ir.png"), &png16(d.width, d.height, &cap.ir, "ir.png")?)?;
-        let color = color_image(col.width, col.height, &cap.color_rgb, jpeg)?;
+        files.put(format!("{view_rel}/{DEPTH_FILE}"), &cap.depth_png()?)?;
+        files.put(format!("{view_rel}/{IR_FILE}"), &cap.ir_png()?)?;
+        let color = if jpeg { jpeg_image(col.width, col.height, &cap.color_rgb)? } else { cap.color_png()? };
         let image_rel = format!("{view_rel}/color.{ext}");
         files.put(image_rel.clone(), &color)?;
-        files.put(format!("{view_rel}/calibration.json"), cal.to_json()?.as_bytes())?;
+        files.put(format!("{view_rel}/{CALIBRATION_FILE}"), cal.to_json()?.as_bytes())?;
         files.put_json(format!("{view_rel}/intrinsic.json"), &crate::render_cmd::Open3dIntrinsic::of_lens(d))?;
         let camera = sensor_model::PosedCamera::new(cal.clone(), cap.base_from_depth);
         files.put_json(

@@ -73,53 +73,11 @@ pub fn check_request(path: &Path) -> Result<()> {
     Ok(())
 }
 
-#[cfg(feature = "rerun")]
-use recorder as backend;
-
-/// A build without the `rerun` feature: every recording is refused with the one-line error of
-/// [`check_request`], which the commands call first.
+/// The error of every recording in a build without the `rerun` feature (the commands call [`check_request`]
+/// first, so a user meets that one-line error instead).
 #[cfg(not(feature = "rerun"))]
-mod backend {
-    use super::*;
-
-    fn unavailable() -> Result<Vec<u8>> {
-        anyhow::bail!("rerun recordings need a build with `--features rerun`")
-    }
-
-    pub(super) fn eval_scene(_: &str, _: &EvalScene<'_>) -> Result<Vec<u8>> {
-        unavailable()
-    }
-
-    pub(super) fn scene_plan(
-        _: &str,
-        _: &str,
-        _: &Scene,
-        _: &[CapturePose],
-        _: &sensor_model::DeviceCalibration,
-    ) -> Result<Vec<u8>> {
-        unavailable()
-    }
-
-    pub(super) fn render_view(
-        _: &str,
-        _: &str,
-        _: &SceneMesh,
-        _: &Capture,
-        _: Option<&Isometry3<f64>>,
-        _: Option<&PointCloud>,
-    ) -> Result<Vec<u8>> {
-        unavailable()
-    }
-
-    pub(super) fn detect_run(
-        _: &str,
-        _: &str,
-        _: &[(String, PointCloud)],
-        _: &PointCloud,
-        _: &[Detection],
-    ) -> Result<Vec<u8>> {
-        unavailable()
-    }
+fn unavailable() -> Result<Vec<u8>> {
+    anyhow::bail!("rerun recordings need a build with `--features rerun`")
 }
 
 /// One scene of `eval`: built, captured, stitched, detected and scored.
@@ -144,7 +102,15 @@ pub struct EvalScene<'a> {
 
 /// The recording of one `eval` scene, as `.rrd` bytes.
 pub fn eval_scene(recording_id: &str, s: &EvalScene<'_>) -> Result<Vec<u8>> {
-    backend::eval_scene(recording_id, s)
+    #[cfg(feature = "rerun")]
+    {
+        recorder::eval_scene(recording_id, s)
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = (recording_id, s);
+        unavailable()
+    }
 }
 
 /// The recording of `lychee-sim scene`: the mesh, the ground truth and the planned capture poses with their
@@ -156,7 +122,15 @@ pub fn scene_plan(
     poses: &[CapturePose],
     device: &sensor_model::DeviceCalibration,
 ) -> Result<Vec<u8>> {
-    backend::scene_plan(recording_id, run, scene, poses, device)
+    #[cfg(feature = "rerun")]
+    {
+        recorder::scene_plan(recording_id, run, scene, poses, device)
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = (recording_id, run, scene, poses, device);
+        unavailable()
+    }
 }
 
 /// The recording of `lychee-sim render`: the mesh, the camera (under the flange where a scene view gives
@@ -169,7 +143,15 @@ pub fn render_view(
     base_from_flange: Option<&Isometry3<f64>>,
     cloud_in_depth: Option<&PointCloud>,
 ) -> Result<Vec<u8>> {
-    backend::render_view(recording_id, run, mesh, capture, base_from_flange, cloud_in_depth)
+    #[cfg(feature = "rerun")]
+    {
+        recorder::render_view(recording_id, run, mesh, capture, base_from_flange, cloud_in_depth)
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = (recording_id, run, mesh, capture, base_from_flange, cloud_in_depth);
+        unavailable()
+    }
 }
 
 /// The recording of `lychee-sim detect`: per input (a capture folder's view, or a PLY file) its filtered
@@ -181,16 +163,22 @@ pub fn detect_run(
     voxelised: &PointCloud,
     detections: &[Detection],
 ) -> Result<Vec<u8>> {
-    backend::detect_run(recording_id, run, views, voxelised, detections)
+    #[cfg(feature = "rerun")]
+    {
+        recorder::detect_run(recording_id, run, views, voxelised, detections)
+    }
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = (recording_id, run, views, voxelised, detections);
+        unavailable()
+    }
 }
 
 /// Writes recordings into one `.rrd` file, concatenated in order, as one unit (a temporary name, then a
 /// rename: a failed run leaves no partial file).
 pub fn write_rrd(path: &Path, recordings: &[Vec<u8>]) -> Result<()> {
     check_request(path)?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
-    }
+    interchange::create_parent_dir(path)?;
     interchange::write_atomic(path, &recordings.concat())?;
     Ok(())
 }

@@ -174,15 +174,11 @@ impl Recorder {
         )?;
         // IR and colour as the PNGs of the capture folder: noise does not compress, so raw pixels would
         // triple the file.
-        let files = capture.encode_files()?;
-        let png = |name: &str| files.iter().find(|(n, _)| *n == name).map(|(_, bytes)| bytes.clone());
-        if let Some(ir) = png("ir.png") {
-            self.rec.log(format!("{depth_camera}/ir"), &rerun::EncodedImage::from_file_contents(ir))?;
-        }
-        if let Some(color) = png("color.png") {
-            self.rec
-                .log(format!("{depth_camera}/color_camera/image"), &rerun::EncodedImage::from_file_contents(color))?;
-        }
+        self.rec.log(format!("{depth_camera}/ir"), &rerun::EncodedImage::from_file_contents(capture.ir_png()?))?;
+        self.rec.log(
+            format!("{depth_camera}/color_camera/image"),
+            &rerun::EncodedImage::from_file_contents(capture.color_png()?),
+        )?;
         Ok(())
     }
 

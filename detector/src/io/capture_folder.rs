@@ -1,5 +1,6 @@
-//! Reading capture folders: ours (what the simulator's `Capture::write_to_dir` writes, and what the robot's
-//! capture tool writes from a real Azure Kinect) and Open3D's Azure Kinect RGB-D folders.
+//! Reading capture folders: ours (the file contract of [`interchange::capture_folder`]: what the simulator's
+//! `Capture::write_to_dir` writes, and what the robot's capture tool writes from a real Azure Kinect) and
+//! Open3D's Azure Kinect RGB-D folders.
 //!
 //! # Our capture folder
 //! - `depth.png`: 16-bit greyscale PNG, DEPTH16 = millimetres of z along the depth camera's optical axis,
@@ -7,7 +8,8 @@
 //! - `color.png`: 8-bit RGB PNG (sRGB), the colour lens's size.
 //! - `calibration.json`: every key carries its unit ([`read_calibration_json`] lists them); format tag
 //!   [`CALIBRATION_FORMAT`].
-//! - `flange_pose.json` (optional, [`FLANGE_POSE_FILE`]): the controller's flange pose at capture time,
+//! - `flange_pose.json` (optional, [`interchange::capture_folder::FLANGE_POSE_FILE`]): the controller's
+//!   flange pose at capture time,
 //!   `{"base_from_flange": [[r00, r01, r02, tx], [r10, r11, r12, ty], [r20, r21, r22, tz], [0, 0, 0, 1]]}`,
 //!   a 4×4 homogeneous matrix, row-major (`[row][column]`), translation in metres. Without it the caller has
 //!   no arm pose, and a cloud built from the capture stays in the depth camera frame.
@@ -27,16 +29,12 @@ use serde_json::{Map, Value};
 use crate::capture::CaptureFrame;
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
+use interchange::capture_folder::{
+    CalibrationRecord, CALIBRATION_FILE, CALIBRATION_FORMAT, COLOR_FILE, DEPTH_FILE, DEPTH_MODES, DEPTH_UNIT,
+    PASSIVE_IR_MODE,
+};
 use interchange::RationalLens;
 
-/// `calibration.json`'s `format` tag.
-pub const CALIBRATION_FORMAT: &str = "lychee-sim-calibration-v1";
-/// `calibration.json`'s `depth_unit`: the only DEPTH16 encoding there is.
-pub const DEPTH_UNIT: &str = "millimetres of z along the depth optical axis, 0 = invalid";
-/// The Azure Kinect depth modes `calibration.json`'s `depth_mode` may name.
-pub const DEPTH_MODES: [&str; 4] = ["nfov-unbinned", "nfov-binned", "wfov-binned", "wfov-unbinned"];
-/// The optional flange-pose file of a capture folder.
-pub const FLANGE_POSE_FILE: &str = "flange_pose.json";
 /// Open3D's depth scale: DEPTH16 values per metre.
 const OPEN3D_DEPTH_UNITS_PER_M: f64 = 1000.0;
 /// Orthonormality tolerance of `color_from_depth_row_major_m` (the simulator writes it exactly).
@@ -208,23 +206,13 @@ pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, Detector
 pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibration, DetectorError> {
     let doc = parse_json(text, path)?;
     let root = JsonObject::new(path, String::new(), &doc)?;
-    root.deny_unknown(&[
-        "format",
-        "depth_mode",
-        "depth_unit",
-        "depth_camera",
-        "color_camera",
-        "color_from_depth_row_major_m",
-        "min_range_m",
-        "max_range_m",
-        "color_resolution",
-    ])?;
+    root.deny_unknown(&CalibrationRecord::KEYS)?;
     let format = root.str("format")?;
     if format != CALIBRATION_FORMAT {
         return Err(root.fail("format", format!("expected {CALIBRATION_FORMAT:?}, found {format:?}")));
     }
     let depth_mode = root.str("depth_mode")?;
-    if depth_mode == "passive-ir" {
+    if depth_mode == PASSIVE_IR_MODE {
         return Err(
             root.fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".to_string())
         );
@@ -284,20 +272,10 @@ pub fn read_flange_pose(path: &Path) -> Result<Option<Isometry3<f64>>, DetectorE
         .map_err(|reason| root.fail("base_from_flange", reason))
 }
 
-/// The bytes of a [`FLANGE_POSE_FILE`]: `{"base_from_flange": 4×4 rows}` (row-major, metres), as
-/// [`write_flange_pose`] writes them. Errors on a non-finite transform.
-pub fn flange_pose_json(base_from_flange: &Isometry3<f64>) -> Result<Vec<u8>, DetectorError> {
-    let m = base_from_flange.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
-    if rows.iter().flatten().any(|v| !v.is_finite()) {
-        return Err(DetectorError::NonFiniteTransform { name: "base_from_flange" });
-    }
-    Ok(serde_json::to_vec_pretty(&serde_json::json!({ "base_from_flange": rows }))?)
-}
-
 /// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
 pub fn write_flange_pose(path: &Path, base_from_flange: &Isometry3<f64>) -> Result<(), DetectorError> {
-    let bytes = flange_pose_json(base_from_flange)?;
+    let bytes = interchange::capture_folder::flange_pose_json(base_from_flange)
+        .ok_or(DetectorError::NonFiniteTransform { name: "base_from_flange" })?;
     interchange::write_atomic_with(path, |tmp| std::fs::write(tmp, &bytes).map_err(|e| io_error(tmp, e)))
 }
 
@@ -361,12 +339,12 @@ fn read_rgb8(path: &Path, expected: (u32, u32), source: &str, allow_rgba: bool) 
 /// a colour image that is not 8-bit RGB, an image whose size differs from its lens in `calibration.json`, a
 /// missing or invalid calibration field, or a non-finite `base_from_flange`.
 pub fn read_capture_dir(dir: &Path, base_from_flange: Isometry3<f64>) -> Result<CaptureFrame, DetectorError> {
-    let calibration_path = dir.join("calibration.json");
+    let calibration_path = dir.join(CALIBRATION_FILE);
     let calibration = read_calibration_json(&calibration_path)?;
     let d = &calibration.depth_lens;
     let c = &calibration.color_lens;
-    let depth_mm = read_depth16(&dir.join("depth.png"), (d.width, d.height), "calibration.json's depth_camera")?;
-    let color_rgb = read_rgb8(&dir.join("color.png"), (c.width, c.height), "calibration.json's color_camera", false)?;
+    let depth_mm = read_depth16(&dir.join(DEPTH_FILE), (d.width, d.height), "calibration.json's depth_camera")?;
+    let color_rgb = read_rgb8(&dir.join(COLOR_FILE), (c.width, c.height), "calibration.json's color_camera", false)?;
     let frame = CaptureFrame {
         depth_mm,
         depth_lens: calibration.depth_lens,
@@ -444,6 +422,7 @@ pub fn read_open3d_rgbd_dir(dir: &Path, frame_index: usize) -> Result<PointCloud
 mod tests {
     use super::*;
     use image::{ImageBuffer, ImageFormat, Luma, Rgb, Rgba};
+    use interchange::capture_folder::FLANGE_POSE_FILE;
 
     /// `calibration.json` as `sensor_model::Capture::write_to_dir` writes it (serde_json pretty-printing of its
     /// `CalibrationRecord`), small lenses so the test images stay tiny.
