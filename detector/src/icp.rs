@@ -730,7 +730,7 @@ mod tests {
         path.exists().then(|| crate::read_ply(path).unwrap_or_else(|e| panic!("{e}")).positions)
     }
 
-    fn isometry_from_rows(m: &serde_json::Value) -> Isometry3<f64> {
+    fn pose_from_json(m: &serde_json::Value) -> Isometry3<f64> {
         let rows = <[[f64; 4]; 4] as serde::Deserialize>::deserialize(m).expect("a 4×4 matrix");
         interchange::isometry_from_rows(
             &rows,
@@ -762,9 +762,9 @@ mod tests {
         };
         let (source, target) = (pair("source")?, pair("target")?);
         // The source was moved by T_offset, so target_from_source is its inverse.
-        let offset = isometry_from_rows(&icp["T_offset"]);
+        let offset = pose_from_json(&icp["T_offset"]);
         let expected = offset.inverse();
-        let (dt, dr) = errors(&expected, &isometry_from_rows(&icp["T_expected_source_to_target"]));
+        let (dt, dr) = errors(&expected, &pose_from_json(&icp["T_expected_source_to_target"]));
         assert!(dt < 1e-12 && dr < 1e-9, "manifest inconsistent: {dt} {dr}");
         Some(Bench { source, target, expected_target_from_source: expected, manifest })
     }
@@ -789,7 +789,7 @@ mod tests {
         let text = std::fs::read_to_string(results).ok()?;
         let json: serde_json::Value = serde_json::from_str(&text).ok()?;
         let row = json["results"].as_array()?.iter().find(|r| r["name"] == "icp_point_to_point_50k_30iter")?;
-        Some(isometry_from_rows(&row["transformation"]))
+        Some(pose_from_json(&row["transformation"]))
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! rendered pixel agree on what was hit whichever structure found it.
 
 pub mod bvh;
+mod packet;
 #[cfg(target_arch = "x86_64")]
 mod packet_avx2;
 pub mod parry_bvh;

@@ -8,7 +8,7 @@
 
 use std::arch::x86_64::*;
 
-use super::bvh::{Lanes, Node, PacketBounds, PacketRays, BOX_MARGIN};
+use super::packet::{Lanes, Node, PacketBounds, PacketRays, BOX_MARGIN};
 use super::triangle::PreparedTriangle;
 
 /// Lanes of one AVX register; a packet is a whole number of them.
