@@ -46,7 +46,7 @@ pub fn write_scene(
     let (scene, poses, _) = build_scene(ctx, seed, level)?;
     // Amodal and visible-only boxes per target and view (only for export: they cost a ray per box pixel).
     let cameras = sim::episode::posed_cameras(&ctx.episode.device, &poses);
-    let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
+    let raycaster = scenes::BvhRaycaster::new(&scene.mesh)?;
     let boxes: Vec<Vec<scenes::ViewBoxes>> = scene
         .targets
         .iter()

@@ -83,7 +83,7 @@ fn a_scene_with_every_target_hidden_has_no_scored_target() {
             add_square(&mut scene.mesh, origin + to_target * 0.5, -to_target, 1.5, Organ::Branch, bark);
         }
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
-        let raycaster = scenes::SceneRaycaster::new(&scene.mesh).expect("raycaster");
+        let raycaster = scenes::BvhRaycaster::new(&scene.mesh).expect("raycaster");
         let thresholds = ctx.scenario.scene.occlusion;
         for t in &mut scene.targets {
             t.occlusion = Some(scenes::occlusion::measure_target(&scene.mesh, &raycaster, &views, t, &thresholds));

@@ -38,7 +38,7 @@ use crate::occlusion::{
 };
 use crate::organ::Organ;
 use crate::primitives::{any_perpendicular, Part};
-use crate::raycast::SceneRaycaster;
+use crate::raycast::BvhRaycaster;
 use crate::rng::{item_stream, stream};
 use crate::scene::Scene;
 use crate::target::{OcclusionLevel, Target};
@@ -73,7 +73,7 @@ pub fn generate(
     for layout in 0..LAYOUT_ATTEMPTS {
         let mut scene = generate_layout(cfg, seed, layout, requested, views)?;
         // Only the faces near the measurement rays go into the BVH: the same answers, a fraction of the build.
-        let raycaster = OcclusionRays::new(views, &scene.targets).raycaster(&scene.mesh)?;
+        let raycaster = OcclusionRays::new(views, &scene.targets).raycaster(&scene.mesh);
         for t in &mut scene.targets {
             t.occlusion = Some(measure_target(&scene.mesh, &raycaster, views, t, &cfg.occlusion));
         }
@@ -215,7 +215,7 @@ fn sun_direction(cfg: &SceneConfig, rng: &mut impl Rng) -> Vec3 {
 /// Visible fraction per view of `samples`, with `removed` instances treated as absent.
 fn visible_fractions(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     views: &[&dyn Viewpoint],
     target: &Target,
     samples: &[Vec3],
@@ -257,7 +257,7 @@ fn control_occlusion(
 ) -> Result<(), SceneError> {
     let (lo, hi) = cfg.occlusion.interval(level);
     let samples = cut_segment_samples(target, CUT_SEGMENT_SAMPLES);
-    let raycaster = OcclusionRays::new(views, [target]).raycaster(&b.mesh)?;
+    let raycaster = OcclusionRays::new(views, [target]).raycaster(&b.mesh);
     let mut removed: HashSet<u32> = HashSet::new();
     let mut per_view = visible_fractions(&b.mesh, &raycaster, views, target, &samples, &removed);
 
@@ -337,7 +337,7 @@ fn control_occlusion(
         let trial_clear = if one.triangles.is_empty() {
             clear.clone()
         } else {
-            let ray = SceneRaycaster::new(&one)?;
+            let ray = BvhRaycaster::new(&one)?;
             views
                 .iter()
                 .zip(&clear)
@@ -675,8 +675,8 @@ mod tests {
             let e = eyes(primary_picking_point(&cfg, seed));
             let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();
             let scene = generate(&cfg, seed, level, &views).expect("scene");
-            let full = SceneRaycaster::new(&scene.mesh).expect("full");
-            let subset = OcclusionRays::new(&views, &scene.targets).raycaster(&scene.mesh).expect("subset");
+            let full = BvhRaycaster::new(&scene.mesh).expect("full");
+            let subset = OcclusionRays::new(&views, &scene.targets).raycaster(&scene.mesh);
             assert!(
                 subset.num_triangles() * 3 < full.num_triangles(),
                 "seed {seed}: {} of {}",

@@ -4,7 +4,7 @@ use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::mesh::SceneMesh;
-use crate::raycast::SceneRaycaster;
+use crate::raycast::BvhRaycaster;
 use crate::target::{OcclusionLevel, OcclusionMeasurement, Target, ViewBoxes};
 
 /// A capture viewpoint as occlusion measurement needs it: where the camera centre is, and whether a point
@@ -66,7 +66,7 @@ impl Viewpoint for RangeViewpoint {
 /// casts every pixel of the amodal box, so it is exact at pixel resolution.
 pub fn view_boxes(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     view: &dyn Viewpoint,
     instances: &std::collections::HashSet<u32>,
 ) -> ViewBoxes {
@@ -167,7 +167,7 @@ pub fn cut_segment_samples(target: &Target, n: usize) -> Vec<Vec3> {
 /// ray from the camera centre meets nothing before it but that MFBB's own skin.
 pub fn sample_visible(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     view: &dyn Viewpoint,
     mfbb_instance: u32,
     sample: Vec3,
@@ -179,7 +179,7 @@ pub fn sample_visible(
 /// or `None` when the segment is clear. Hits on passing instances (a stem's own skin) are stepped through.
 pub fn first_blocker(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     origin: Vec3,
     sample: Vec3,
     passes: impl Fn(u32) -> bool,
@@ -271,15 +271,15 @@ impl OcclusionRays {
 
     /// A ray caster over the faces of `mesh` that may meet the rays: exact for [`measure_target`] and
     /// [`first_blocker`] on these views and targets, wrong for any other ray.
-    pub fn raycaster(&self, mesh: &SceneMesh) -> Result<SceneRaycaster, crate::error::SceneError> {
-        SceneRaycaster::over_faces(mesh, |f| self.may_meet(mesh.triangles[f].map(|v| mesh.vertices[v as usize])))
+    pub fn raycaster(&self, mesh: &SceneMesh) -> BvhRaycaster {
+        BvhRaycaster::over_faces(mesh, |f| self.may_meet(mesh.triangles[f].map(|v| mesh.vertices[v as usize])))
     }
 }
 
 /// Measures one target's occlusion from the given views (ARCHITECTURE.md, "Occlusion").
 pub fn measure_target(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     views: &[&dyn Viewpoint],
     target: &Target,
     thresholds: &OcclusionThresholds,
@@ -342,7 +342,7 @@ mod tests {
     #[test]
     fn target_in_the_open_is_unobstructed() {
         let (mesh, target) = stem_scene(false);
-        let r = SceneRaycaster::new(&mesh).expect("mesh");
+        let r = BvhRaycaster::new(&mesh).expect("mesh");
         let e = eyes();
         let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();
         let m = measure_target(&mesh, &r, &views, &target, &OcclusionThresholds::default());
@@ -353,7 +353,7 @@ mod tests {
     #[test]
     fn target_behind_a_plate_is_hidden() {
         let (mesh, target) = stem_scene(true);
-        let r = SceneRaycaster::new(&mesh).expect("mesh");
+        let r = BvhRaycaster::new(&mesh).expect("mesh");
         let e = eyes();
         let views: Vec<&dyn Viewpoint> = e.iter().map(|v| v as &dyn Viewpoint).collect();
         let m = measure_target(&mesh, &r, &views, &target, &OcclusionThresholds::default());

@@ -19,7 +19,7 @@ use glam::Vec3;
 use nalgebra::Point3;
 use serde::Serialize;
 
-use scenes::{SceneMesh, SceneRaycaster, Target};
+use scenes::{BvhRaycaster, SceneMesh, Target};
 use sensor_model::PosedCamera;
 
 use super::manifest::{KeypointRecord, SceneRecord};
@@ -28,7 +28,7 @@ use super::manifest::{KeypointRecord, SceneRecord};
 /// calibration), with the picking-point box (ARCHITECTURE.md, "Ground truth") of full sizes `box_size_m` (base x, y, z).
 pub fn view_keypoints(
     mesh: &SceneMesh,
-    raycaster: &SceneRaycaster,
+    raycaster: &BvhRaycaster,
     camera: &PosedCamera,
     targets: &[Target],
     box_size_m: [f32; 3],

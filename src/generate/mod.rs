@@ -430,7 +430,7 @@ fn write_scene(
     let out = detector::run_pipeline(&frames, x_hat, &ctx.pipeline).context("pipeline")?;
     drop(frames);
 
-    let raycaster = scenes::SceneRaycaster::new(&scene.mesh)?;
+    let raycaster = scenes::BvhRaycaster::new(&scene.mesh)?;
     let box_size = detector::detection::DEFAULT_BOX_SIZE_M;
     let mut files = FileSet { root, files: BTreeMap::new() };
     let mut views = Vec::with_capacity(episode.captures.len());

@@ -1,5 +1,6 @@
-//! parry3d's BVH over the scene triangles: the reference ray caster (the renderers' former default, kept as the
-//! oracle the [`super::bvh`] caster is tested against).
+//! parry3d's BVH over the scene triangles: the reference ray caster (the former default of the renderers and of
+//! the occlusion and box measurements, kept as the oracle the [`super::bvh`] caster is tested against, and as
+//! the renderers' `parry` backend).
 
 use glam::Vec3;
 use parry3d::query::{Ray, RayCast};
