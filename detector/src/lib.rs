@@ -5,6 +5,7 @@
 //! It depends on none of the simulator crates: it takes captures, calibrations and point clouds only.
 
 mod spatial;
+mod tensors;
 
 pub mod capture;
 pub mod cluster;

@@ -183,7 +183,10 @@ macro_rules! with_module {
     ($name:ident, $keys:ident) => {
         #[doc = concat!("A [`RationalLens`] field spelt as [`", stringify!($keys), "`].")]
         pub mod $name {
-            use super::*;
+            use serde::{Deserializer, Serializer};
+
+            use super::$keys;
+            use crate::lens::RationalLens;
 
             /// Writes the lens.
             pub fn serialize<S: Serializer>(lens: &RationalLens, serializer: S) -> Result<S::Ok, S::Error> {

@@ -29,7 +29,7 @@ use rayon::prelude::*;
 
 use scenes::OcclusionLevel;
 
-use crate::report::plots::ReportFigures;
+use crate::report::figures::ReportFigures;
 use crate::report::Report;
 use sim::hand_eye::HandEyeReport;
 

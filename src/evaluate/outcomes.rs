@@ -8,7 +8,7 @@ use scenes::OcclusionLevel;
 use super::context::RunContext;
 use super::scene_run::SceneOutcome;
 use crate::metrics::{match_scene, score, SceneMatch};
-use crate::report::plots::ReportFigures;
+use crate::report::figures::ReportFigures;
 use crate::report::{
     radius_map, ArmPlanSummary, HandEyeCalibration, HandEyeSummary, Report, StitchSummary, TargetCounts,
     ACCURACY_DEFINITION,

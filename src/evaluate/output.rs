@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use super::context::Timing;
-use crate::report::plots::ReportFigures;
+use crate::report::figures::ReportFigures;
 use crate::report::Report;
 use sim::hand_eye::HandEyeReport;
 

@@ -9,7 +9,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 
 use crate::metrics::LevelScore;
-use crate::report::plots::{loc_error_svg, pr_curve_svg, prf_bars_svg, top_view_svg, NamedCurve, ReportFigures};
+use crate::report::figures::{NamedCurve, ReportFigures};
+use crate::report::plots::{loc_error_svg, pr_curve_svg, prf_bars_svg, top_view_svg};
 use crate::report::Report;
 
 /// Widest colour preview embedded, px (the 720p image is scaled down to keep the page light).

@@ -1,6 +1,7 @@
 //! The evaluation report: `report.json` (results only, byte-deterministic), `report.md`, the terminal
 //! table, and `timing.json` (wall times, which vary run to run).
 
+pub mod figures;
 pub mod html;
 pub mod plots;
 pub mod preview;

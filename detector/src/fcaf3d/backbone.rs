@@ -7,12 +7,12 @@
 use candle_core::Var;
 
 use super::config::Fcaf3dConfig;
-use super::{kaiming_var, tensor_err};
 use crate::error::DetectorError;
 use crate::sparse::{
     conv, max_pool_k2, ConvStride, CoordinateManager, KernelShape, SeResBlock, SeResConfig, SparseBatchNorm,
     SparseTensor,
 };
+use crate::tensors::{kaiming_var, tensor_err};
 
 /// The backbone: stem and four stages.
 #[derive(Debug)]

@@ -29,7 +29,7 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> DetectorError {
 
 /// The tensors a weights file holds for `model`: variables, then running statistics, by name.
 fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>, DetectorError> {
-    let t = super::tensor_err("checkpoint::model_tensors");
+    let t = crate::tensors::tensor_err("checkpoint::model_tensors");
     let mut map = HashMap::new();
     for (name, var) in model.named_vars() {
         map.insert(name, var.as_tensor().to_dtype(dtype).map_err(&t)?);
@@ -126,7 +126,8 @@ pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
         map.insert(format!("m.{i:04}"), m.clone());
         map.insert(format!("v.{i:04}"), v.clone());
     }
-    let step = Tensor::new(&[opt.steps() as f32], &Device::Cpu).map_err(super::tensor_err("save_optimizer"))?;
+    let step =
+        Tensor::new(&[opt.steps() as f32], &Device::Cpu).map_err(crate::tensors::tensor_err("save_optimizer"))?;
     map.insert("step".into(), step);
     write_atomic(path, |tmp| candle_core::safetensors::save(&map, tmp).map_err(|e| ckpt_err(path, e.to_string())))
 }

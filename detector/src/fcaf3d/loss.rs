@@ -10,8 +10,8 @@ use candle_core::{Device, Tensor};
 
 use super::assigner::LevelTargets;
 use super::neck_head::{LevelOutput, Regression};
-use super::{sigmoid, tensor_err};
 use crate::error::DetectorError;
+use crate::tensors::{sigmoid, tensor_err};
 
 /// Focal-loss exponent γ (FCAF3D: 2).
 pub const FOCAL_GAMMA: f64 = 2.0;

@@ -7,9 +7,9 @@ use candle_core::{Device, Tensor, Var};
 use super::backbone::Backbone;
 use super::config::Fcaf3dConfig;
 use super::neck_head::{LevelOutput, NeckHead};
-use super::tensor_err;
 use crate::error::DetectorError;
 use crate::sparse::{CoordinateManager, SparseCoords, SparseTensor};
+use crate::tensors::tensor_err;
 
 /// Fcaf3d-lychee: [`Backbone`] + [`NeckHead`].
 ///

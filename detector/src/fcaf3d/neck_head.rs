@@ -20,12 +20,12 @@ use std::sync::Arc;
 use candle_core::{Tensor, Var};
 
 use super::config::{Fcaf3dConfig, Target};
-use super::{const_var, kaiming_var, normal_var, tensor_err};
 use crate::error::DetectorError;
 use crate::sparse::{
     conv, generative_conv_transpose, prune, union_add, ConvStride, CoordinateManager, KernelShape, SparseBatchNorm,
     SparseCoords, SparseTensor,
 };
+use crate::tensors::{const_var, kaiming_var, normal_var, tensor_err};
 
 /// FCAF3D's class-bias initialisation, `−log((1 − 0.01) / 0.01)`: an initial foreground probability of 0.01.
 pub const CLASS_BIAS_INIT: f32 = -4.595;

@@ -3,8 +3,8 @@
 
 use candle_core::{backprop::GradStore, Tensor, Var};
 
-use super::tensor_err;
 use crate::error::DetectorError;
+use crate::tensors::tensor_err;
 
 /// AdamW state: the variables, their first and second moments, the step count.
 #[derive(Debug)]

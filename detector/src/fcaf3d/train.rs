@@ -270,7 +270,7 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
         targets[0].seg_labels = seg_labels(&levels[0], xs.coords.coords(), &voxel_labels, model.config.seg_classes);
     }
     let parts = fcaf3d_loss(&levels, &targets)?;
-    let loss = parts.total.to_scalar::<f32>().map_err(super::tensor_err("train_step"))?;
+    let loss = parts.total.to_scalar::<f32>().map_err(crate::tensors::tensor_err("train_step"))?;
     if !loss.is_finite() {
         return Err(DetectorError::Sparse {
             operation: "train_step",

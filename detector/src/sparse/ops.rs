@@ -10,6 +10,7 @@ use super::conv::sparse_conv;
 use super::coords::SparseCoords;
 use super::kernel_map::{CoordinateManager, KernelMap, KernelShape};
 use crate::error::DetectorError;
+use crate::tensors::tensor_err;
 
 /// A sparse tensor: features `(n, c)` (f32) on the rows of a coordinate set.
 #[derive(Clone, Debug)]
@@ -18,10 +19,6 @@ pub struct SparseTensor {
     pub features: Tensor,
     /// The coordinates (shared between tensors on the same set).
     pub coords: Arc<SparseCoords>,
-}
-
-fn tensor_err(operation: &'static str) -> impl Fn(candle_core::Error) -> DetectorError {
-    move |source| DetectorError::Tensor { operation, source }
 }
 
 impl SparseTensor {

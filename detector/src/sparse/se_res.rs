@@ -15,15 +15,7 @@ use super::kernel_map::{CoordinateManager, KernelShape};
 use super::ops::{conv_with, ConvImpl, ConvStride, SparseTensor};
 use super::synthetic::{normal_values, uniform_values};
 use crate::error::DetectorError;
-
-fn tensor_err(operation: &'static str) -> impl Fn(candle_core::Error) -> DetectorError {
-    move |source| DetectorError::Tensor { operation, source }
-}
-
-/// `1 / (1 + e^{−x})` from candle's core ops (candle-core has no sigmoid of its own).
-fn sigmoid(xs: &Tensor) -> candle_core::Result<Tensor> {
-    xs.neg()?.exp()?.affine(1.0, 1.0)?.recip()
-}
+use crate::tensors::{sigmoid, tensor_err};
 
 /// Batch normalisation of sparse features `(n, c)` over all `n` voxels of the batch (per channel), with a
 /// learned scale `gamma (c,)` and shift `beta (c,)`, and running statistics for inference (PyTorch's rule:

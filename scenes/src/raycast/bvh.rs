@@ -16,11 +16,11 @@ use obvhs::bvh2::builder::build_bvh2_from_tris;
 use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 
+use super::hit::RayHit;
 use super::packet::{lane_max, lane_min, Lanes, Node, PacketBounds, PacketRays, BOX_MARGIN};
 #[cfg(target_arch = "x86_64")]
 use super::packet_avx2;
 use super::triangle::PreparedTriangle;
-use super::RayHit;
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
 

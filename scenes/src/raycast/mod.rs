@@ -6,24 +6,13 @@
 //! rendered pixel agree on what was hit whichever structure found it.
 
 pub mod bvh;
+mod hit;
 mod packet;
 #[cfg(target_arch = "x86_64")]
 mod packet_avx2;
 pub mod parry_bvh;
 pub mod triangle;
 
-use glam::Vec3;
-
 pub use bvh::BvhRaycaster;
+pub use hit::RayHit;
 pub use parry_bvh::SceneRaycaster;
-
-/// A ray hit.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RayHit {
-    /// Distance from the ray origin along the unit direction, metres.
-    pub distance_m: f32,
-    /// Index of the triangle hit in the [`crate::SceneMesh`].
-    pub triangle: u32,
-    /// Unit geometric normal of that triangle, facing the ray origin.
-    pub normal: Vec3,
-}

@@ -6,7 +6,7 @@ use glam::Vec3;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::TriMesh;
 
-use super::RayHit;
+use super::hit::RayHit;
 use crate::error::SceneError;
 use crate::mesh::SceneMesh;
 

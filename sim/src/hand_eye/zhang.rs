@@ -19,7 +19,7 @@
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use sensor_model::RationalLens;
 
-use super::HandEyeError;
+use super::error::HandEyeError;
 
 /// Views needed for Zhang's closed form without extra constraints.
 pub const MIN_VIEWS: usize = 3;
