@@ -79,18 +79,13 @@ pub fn run_pipeline(
     remove_statistical_outlier(&PointCloud::new(), config.sor_nb_neighbors, config.sor_std_ratio)?;
     voxel_down_sample(&PointCloud::new(), config.voxel_size_m)?;
 
-    let mut table: Option<UnprojectionTable> = None;
     let mut views = Vec::with_capacity(frames.len());
     let mut points_per_view = Vec::with_capacity(frames.len());
     for frame in frames {
         frame.validate()?;
-        // The three captures share one depth camera: unproject its pixels once.
-        let reuse = table.as_ref().is_some_and(|t| *t.lens() == frame.depth_lens);
-        if !reuse {
-            table = Some(UnprojectionTable::new(&frame.depth_lens)?);
-        }
-        let Some(table) = table.as_ref() else { unreachable!("the table was just built") };
-        let cloud_in_depth = depth_to_point_cloud_with_table(frame, table)?;
+        // Every capture of a run shares one depth camera: its pixels are unprojected once per process.
+        let table = UnprojectionTable::shared(&frame.depth_lens)?;
+        let cloud_in_depth = depth_to_point_cloud_with_table(frame, &table)?;
         let near: Vec<usize> =
             (0..cloud_in_depth.len()).filter(|&i| cloud_in_depth.positions[i].z <= config.max_depth_m).collect();
         let filtered = filter_view(&cloud_in_depth.select(&near), config)?;

@@ -1,6 +1,7 @@
 //! Back-projection of a depth image and registration of colour onto its points.
 
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
 
@@ -13,6 +14,8 @@ use interchange::{register_depth_pixel, RationalLens, RegisteredPoint};
 const ZBUFFER_MIN_TOLERANCE_M: f64 = 0.01;
 /// Range-proportional part of the z-buffer tolerance.
 const ZBUFFER_RELATIVE_TOLERANCE: f64 = 0.02;
+/// Tables kept by [`UnprojectionTable::shared`] (a run sees one depth lens per device calibration).
+const SHARED_TABLES_LEN: usize = 4;
 
 /// The normalised ray `[x/z, y/z]` of every pixel of one lens, row-major; NaN where the lens cannot unproject.
 ///
@@ -40,6 +43,26 @@ impl UnprojectionTable {
         Ok(Self { lens: *lens, xy })
     }
 
+    /// The table of `lens` from a process-wide cache, built on first use: every capture of a run shares its
+    /// depth lens, and building the table (a Newton solve per pixel) cost more than the back-projection itself.
+    /// A poisoned lock only costs the caching.
+    pub fn shared(lens: &RationalLens) -> Result<Arc<Self>, DetectorError> {
+        static SHARED: Mutex<Vec<Arc<UnprojectionTable>>> = Mutex::new(Vec::new());
+        if let Ok(tables) = SHARED.lock() {
+            if let Some(t) = tables.iter().find(|t| t.lens == *lens) {
+                return Ok(Arc::clone(t));
+            }
+        }
+        let table = Arc::new(Self::new(lens)?);
+        if let Ok(mut tables) = SHARED.lock() {
+            if tables.len() >= SHARED_TABLES_LEN {
+                tables.remove(0);
+            }
+            tables.push(Arc::clone(&table));
+        }
+        Ok(table)
+    }
+
     /// The lens this table was built for.
     pub fn lens(&self) -> &RationalLens {
         &self.lens
@@ -63,7 +86,7 @@ impl UnprojectionTable {
 /// (see [`crate::capture::instance_of_label`]); otherwise the cloud has no instances.
 pub fn depth_to_point_cloud(frame: &CaptureFrame) -> Result<PointCloud, DetectorError> {
     frame.validate()?;
-    let table = UnprojectionTable::new(&frame.depth_lens)?;
+    let table = UnprojectionTable::shared(&frame.depth_lens)?;
     depth_to_point_cloud_with_table(frame, &table)
 }
 
@@ -152,6 +175,21 @@ mod tests {
         // Row-major order: the first point is the top-left pixel (x < 0, y < 0 in OpenCV's frame).
         assert!(cloud.positions[0].x < 0.0 && cloud.positions[0].y < 0.0);
         assert!(cloud.positions[39].x > 0.0 && cloud.positions[39].y < 0.0);
+    }
+
+    #[test]
+    fn the_shared_table_is_built_once_per_lens_and_equals_a_fresh_one() {
+        let lens = flat_wall_frame(40, 30, 1000, [0, 0, 0]).depth_lens;
+        let (a, b) =
+            (UnprojectionTable::shared(&lens).expect("table"), UnprojectionTable::shared(&lens).expect("table"));
+        assert!(Arc::ptr_eq(&a, &b));
+        let fresh = UnprojectionTable::new(&lens).expect("table");
+        assert_eq!(
+            a.xy.iter().map(|p| p.map(f32::to_bits)).collect::<Vec<_>>(),
+            fresh.xy.iter().map(|p| p.map(f32::to_bits)).collect::<Vec<_>>()
+        );
+        let other = RationalLens { fx: lens.fx * 1.5, ..lens };
+        assert!(!Arc::ptr_eq(&a, &UnprojectionTable::shared(&other).expect("table")));
     }
 
     #[test]
