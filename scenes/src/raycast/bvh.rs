@@ -28,6 +28,13 @@ use crate::mesh::SceneMesh;
 /// among more rays (a coherent packet's inner boxes are tested once for all its rays).
 pub const PACKET: usize = 64;
 
+/// The BVH build: obvhs's slow preset, which splits long triangles (thin stems) across several boxes, with
+/// leaves of up to 16 triangles and the collapse's traversal cost doubled (3 → 6). A coherent packet tests an
+/// inner box once for all its rays but each leaf triangle in every lane, so fewer, fuller leaves pay; the tree
+/// never changes a hit (the module's doc), only the time (docs/benchmarks.md has the comparison).
+const BUILD_PARAMS: BvhBuildParams =
+    BvhBuildParams { max_prims_per_leaf: 16, collapse_traversal_cost: 6.0, ..BvhBuildParams::slow_build() };
+
 /// A leaf reached by at most this many of a packet's rays tests them one by one rather than all lanes.
 const SPARSE_LANES: u32 = 3;
 
@@ -212,8 +219,7 @@ impl BvhRaycaster {
             .map(|&f| Triangle { v0: vertex(f, 0).into(), v1: vertex(f, 1).into(), v2: vertex(f, 2).into() })
             .collect();
         let mut build_time = std::time::Duration::ZERO;
-        // The slow preset splits long triangles (thin stems) across several boxes: faster traversal.
-        let bvh = build_bvh2_from_tris(&tris, BvhBuildParams::slow_build(), &mut build_time);
+        let bvh = build_bvh2_from_tris(&tris, BUILD_PARAMS, &mut build_time);
         let mut faces = Vec::with_capacity(bvh.primitive_indices.len());
         let mut triangles = Vec::with_capacity(bvh.primitive_indices.len());
         for &p in &bvh.primitive_indices {
