@@ -29,7 +29,24 @@ fn tune_malloc() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 fn tune_malloc() {}
 
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: a command whose stdout is a pipe
+/// closed early (`lychee-sim bench raycast ... | head -1`) then ends quietly, as `cat` or `grep` do, instead
+/// of panicking in `println!`. Files are written through temporary files and renames, so none is left
+/// half-written; lychee-sim writes to no other pipe or socket.
+#[cfg(unix)]
+fn restore_sigpipe() {
+    // SAFETY: setting a signal's disposition to its default is async-signal-safe and runs before any thread
+    // exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn restore_sigpipe() {}
+
 fn main() -> ExitCode {
+    restore_sigpipe();
     let cli = match cli::Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) if !e.use_stderr() => e.exit(), // --help, --version

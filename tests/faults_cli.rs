@@ -227,6 +227,30 @@ fn ensure_capture() {
     });
 }
 
+/// A stdout whose reader has gone (`lychee-sim bench ... | head -1` after `head` exits) ends the command quietly,
+/// by SIGPIPE as for any Unix tool, not with a panic from `println!`.
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_pipe_ends_a_command_without_a_panic() {
+    use std::os::fd::{FromRawFd, OwnedFd};
+    use std::os::unix::process::ExitStatusExt;
+    let mut fds = [0; 2];
+    // SAFETY: `pipe` fills both descriptors, which are then owned here (the read end is closed at once, so
+    // the first write to the other fails).
+    assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0, "pipe");
+    let (read_end, write_end) = unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    drop(read_end);
+    let wall = work_dir().join("wall.ply");
+    let o = Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
+        .args(["bench", "voxel", "--input", wall.to_str().expect("utf-8 path")])
+        .stdout(std::process::Stdio::from(write_end))
+        .output()
+        .expect("run lychee-sim");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "a closed stdout made it panic: {stderr}");
+    assert_eq!(o.status.signal(), Some(libc::SIGPIPE), "{:?}; stderr: {stderr}", o.status);
+}
+
 #[test]
 fn read_only_output_folder_fails_clearly_and_writes_nothing() {
     ensure_capture();
