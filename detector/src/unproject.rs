@@ -1,14 +1,14 @@
 //! Back-projection of a depth image and registration of colour onto its points.
 
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use rayon::prelude::*;
 
 use crate::capture::{instance_of_label, CaptureFrame};
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
-use interchange::{register_depth_pixel, RationalLens, RegisteredPoint};
+use interchange::{register_depth_pixel, LensCache, RationalLens, RegisteredPoint};
 
 /// Minimum z-buffer tolerance, metres.
 const ZBUFFER_MIN_TOLERANCE_M: f64 = 0.01;
@@ -47,20 +47,8 @@ impl UnprojectionTable {
     /// depth lens, and building the table (a Newton solve per pixel) cost more than the back-projection itself.
     /// A poisoned lock only costs the caching.
     pub fn shared(lens: &RationalLens) -> Result<Arc<Self>, DetectorError> {
-        static SHARED: Mutex<Vec<Arc<UnprojectionTable>>> = Mutex::new(Vec::new());
-        if let Ok(tables) = SHARED.lock() {
-            if let Some(t) = tables.iter().find(|t| t.lens == *lens) {
-                return Ok(Arc::clone(t));
-            }
-        }
-        let table = Arc::new(Self::new(lens)?);
-        if let Ok(mut tables) = SHARED.lock() {
-            if tables.len() >= SHARED_TABLES_LEN {
-                tables.remove(0);
-            }
-            tables.push(Arc::clone(&table));
-        }
-        Ok(table)
+        static SHARED: LensCache<UnprojectionTable> = LensCache::new(SHARED_TABLES_LEN);
+        SHARED.get_or_try_build(lens, Self::new)
     }
 
     /// The lens this table was built for.

@@ -10,7 +10,8 @@
 //! - [`ply`]: the PLY header (formats, elements, scalar types) that both the cloud and the mesh readers parse;
 //! - [`capture_folder`]: the files of one capture (depth, IR, colour, `calibration.json`, the flange pose)
 //!   that the simulator writes and the robot stack reads;
-//! - [`atomic`]: writing one file or a set of files so that a failure never leaves a half-written one.
+//! - [`atomic`]: writing one file or a set of files so that a failure never leaves a half-written one;
+//! - [`lens_cache`]: values computed once per lens (ray and unprojection tables) and shared by a process.
 //!
 //! It depends on no other crate of the workspace, and every one of them may depend on it.
 
@@ -21,6 +22,7 @@ pub mod atomic;
 pub mod capture_folder;
 pub mod frames;
 pub mod lens;
+pub mod lens_cache;
 pub mod lens_keys;
 pub mod ply;
 pub mod registration;
@@ -28,4 +30,5 @@ pub mod registration;
 pub use atomic::{create_parent_dir, write_all_atomic, write_atomic, write_atomic_with, AtomicWriteError};
 pub use frames::{isometry_from_rows, nearest_rotation, rows_from_isometry, RotationFit};
 pub use lens::RationalLens;
+pub use lens_cache::LensCache;
 pub use registration::{register_depth_pixel, RegisteredPoint};

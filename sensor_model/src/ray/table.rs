@@ -4,12 +4,12 @@
 //! directions every frame, so they are computed once per lens and shared. The ray caster and the wgpu
 //! renderer read the *same* table, which is what makes their pixels comparable ray for ray.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use glam::Vec3;
 use rayon::prelude::*;
 
-use interchange::RationalLens;
+use interchange::{LensCache, RationalLens};
 
 /// Ray-direction tables kept (one per lens seen recently: a run uses one depth and one colour lens).
 const RAY_TABLE_CACHE_LEN: usize = 8;
@@ -23,64 +23,60 @@ pub fn camera_ray(xy: [f64; 2]) -> Vec3 {
 /// A small cache of per-lens ray tables: row-major `(height, width)` unit directions in the camera frame,
 /// `Vec3::NAN` where the lens cannot unproject the pixel centre, and the undistorted normalised coordinates
 /// they come from (`[NaN; 2]` there).
-#[derive(Default)]
 pub struct RayTableCache {
-    tables: Mutex<Vec<CachedTable>>,
+    tables: LensCache<RayTables>,
 }
 
-/// One lens's entry of a [`RayTableCache`]: the lens, its ray directions and its normalised coordinates.
-type CachedTable = (RationalLens, Arc<Vec<Vec3>>, Arc<Vec<[f64; 2]>>);
+/// One lens's entry of a [`RayTableCache`]: its ray directions and its normalised coordinates.
+struct RayTables {
+    dirs: Arc<Vec<Vec3>>,
+    xy: Arc<Vec<[f64; 2]>>,
+}
+
+impl Default for RayTableCache {
+    fn default() -> Self {
+        Self::new()
+    }
+}
 
 impl RayTableCache {
     /// An empty cache.
-    pub fn new() -> Self {
-        Self::default()
+    pub const fn new() -> Self {
+        Self { tables: LensCache::new(RAY_TABLE_CACHE_LEN) }
     }
 
     /// The process-wide cache the renderers share: a renderer is rebuilt for every posed scene (sway moves the
     /// clusters between captures), and recomputing the tables each time cost more than the ray casts.
     pub fn shared() -> &'static RayTableCache {
-        static SHARED: RayTableCache = RayTableCache { tables: Mutex::new(Vec::new()) };
+        static SHARED: RayTableCache = RayTableCache::new();
         &SHARED
     }
 
-    /// The ray table of `lens`, computed on first use (a poisoned lock only costs the caching).
+    /// The ray table of `lens`, computed on first use.
     pub fn get(&self, lens: &RationalLens) -> Arc<Vec<Vec3>> {
-        self.entry(lens).1
+        Arc::clone(&self.tables.get_or_build(lens, build_tables).dirs)
     }
 
     /// `lens.unproject(i, j)` of every pixel centre, row-major, `[NaN; 2]` where it fails: what the ray table is
     /// made of, kept so that the edge pass need not solve the lens again (computed with the ray table).
     pub fn normalised(&self, lens: &RationalLens) -> Arc<Vec<[f64; 2]>> {
-        self.entry(lens).2
+        Arc::clone(&self.tables.get_or_build(lens, build_tables).xy)
     }
+}
 
-    /// The cached entry of `lens`, computed on first use.
-    fn entry(&self, lens: &RationalLens) -> CachedTable {
-        if let Ok(tables) = self.tables.lock() {
-            if let Some((l, dirs, xy)) = tables.iter().find(|(l, _, _)| l == lens) {
-                return (*l, Arc::clone(dirs), Arc::clone(xy));
+/// The ray directions and normalised coordinates of every pixel centre of `lens`.
+fn build_tables(lens: &RationalLens) -> RayTables {
+    let w = lens.width as usize;
+    let mut xy = vec![[f64::NAN; 2]; lens.num_pixels()];
+    xy.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+        for (i, p) in row.iter_mut().enumerate() {
+            if let Some(q) = lens.unproject(i as f64, j as f64) {
+                *p = q;
             }
         }
-        let w = lens.width as usize;
-        let mut xy = vec![[f64::NAN; 2]; lens.num_pixels()];
-        xy.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
-            for (i, p) in row.iter_mut().enumerate() {
-                if let Some(q) = lens.unproject(i as f64, j as f64) {
-                    *p = q;
-                }
-            }
-        });
-        let dirs: Vec<Vec3> = xy.par_iter().map(|&p| if p[0].is_nan() { Vec3::NAN } else { camera_ray(p) }).collect();
-        let entry = (*lens, Arc::new(dirs), Arc::new(xy));
-        if let Ok(mut tables) = self.tables.lock() {
-            if tables.len() >= RAY_TABLE_CACHE_LEN {
-                tables.remove(0);
-            }
-            tables.push((entry.0, Arc::clone(&entry.1), Arc::clone(&entry.2)));
-        }
-        entry
-    }
+    });
+    let dirs: Vec<Vec3> = xy.par_iter().map(|&p| if p[0].is_nan() { Vec3::NAN } else { camera_ray(p) }).collect();
+    RayTables { dirs: Arc::new(dirs), xy: Arc::new(xy) }
 }
 
 #[cfg(test)]
