@@ -496,6 +496,28 @@ pub fn table(results: &[AblationResult], differences: &BTreeMap<String, (f64, [f
     s
 }
 
+/// The Markdown table ([`table`]) of an `ablation.json` that [`ablate`] wrote: how the docs render a kept
+/// ablation record (`docs/results/`).
+///
+/// # Errors
+/// When `record` lacks the rows or their differences, or they are not this version's fields.
+pub fn table_of_record(record: &serde_json::Value) -> Result<String> {
+    let results: Vec<AblationResult> =
+        serde_json::from_value(record["rows"].clone()).context("an ablation record's `rows`")?;
+    let differences = record["f1_difference_from_base"]
+        .as_object()
+        .context("an ablation record has no `f1_difference_from_base`")?
+        .iter()
+        .map(|(name, d)| {
+            let pair: Result<(f64, [f64; 2]), serde_json::Error> = (|| {
+                Ok((serde_json::from_value(d["difference"].clone())?, serde_json::from_value(d["ci95"].clone())?))
+            })();
+            pair.map(|p| (name.clone(), p)).with_context(|| format!("the F1 difference of row `{name}`"))
+        })
+        .collect::<Result<BTreeMap<_, _>>>()?;
+    Ok(table(&results, &differences))
+}
+
 fn write_results(opts: &AblateOptions, setup: &serde_json::Value, results: &[AblationResult]) -> Result<()> {
     let out = &opts.base.out;
     let differences = differences_from_base(out, results)?;
@@ -544,5 +566,35 @@ mod tests {
         // Other scenes are not paired.
         let c: Vec<_> = a.iter().map(|s| SceneCounts { seed: s.seed + 1, ..*s }).collect();
         assert_eq!(paired_f1_difference(&c, &a), None);
+    }
+
+    #[test]
+    fn a_kept_record_renders_the_table_ablate_printed() {
+        let row = |name: &str, f1: f64| AblationResult {
+            name: name.into(),
+            change: "a change".into(),
+            parameters: 1000,
+            best_epoch: 3,
+            threshold: 0.2,
+            val_f1: 0.9,
+            test_f1: f1,
+            test_f1_ci95: [f1 - 0.01, f1 + 0.01],
+            test_precision: 0.9,
+            test_recall: 0.9,
+            test_f1_levels: BTreeMap::from([("severe".to_string(), 0.8)]),
+            scenes: [10, 5, 20],
+            train_s: 12.0,
+            inference_ms: 3.0,
+        };
+        let results = vec![row(BASE_ROW, 0.9), row("no-se", 0.92)];
+        let differences = BTreeMap::from([("no-se".to_string(), (0.02, [0.01, 0.03]))]);
+        let record = serde_json::json!({
+            "rows": results,
+            "f1_difference_from_base": { "no-se": { "difference": 0.02, "ci95": [0.01, 0.03] } },
+        });
+        let want = table(&results, &differences);
+        assert_eq!(table_of_record(&record).expect("a record"), want);
+        assert!(want.contains("| no-se | a change |") && want.contains("+0.020 (+0.010 to +0.030)"), "{want}");
+        assert!(table_of_record(&serde_json::json!({ "rows": [] })).is_err(), "no differences");
     }
 }
