@@ -1,6 +1,7 @@
 //! The result tables of the README and the guides in `docs/` are the `report.json` files (and the ablation's
-//! `ablation.json`, rendered as `ablate` renders it) kept in `docs/results/`: every block between `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->`
-//! must be the table this test renders from that file, and every file there must be shown somewhere.
+//! `ablation.json`, rendered as `ablate` renders it) kept in `docs/results/`: every block between
+//! `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->` must be the table this test renders from
+//! that file, and every file there must be shown somewhere.
 //! `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures` rewrites the blocks from the files (after a new
 //! measurement is copied into `docs/results/`).
 

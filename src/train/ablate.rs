@@ -496,25 +496,25 @@ pub fn table(results: &[AblationResult], differences: &BTreeMap<String, (f64, [f
     s
 }
 
+/// One row's entry of `ablation.json`'s `f1_difference_from_base`: [`differences_from_base`]'s pair, named.
+#[derive(Serialize, Deserialize)]
+struct F1Difference {
+    difference: f64,
+    ci95: [f64; 2],
+}
+
 /// The Markdown table ([`table`]) of an `ablation.json` that [`ablate`] wrote: how the docs render a kept
 /// ablation record (`docs/results/`).
 ///
 /// # Errors
 /// When `record` lacks the rows or their differences, or they are not this version's fields.
 pub fn table_of_record(record: &serde_json::Value) -> Result<String> {
-    let results: Vec<AblationResult> =
-        serde_json::from_value(record["rows"].clone()).context("an ablation record's `rows`")?;
-    let differences = record["f1_difference_from_base"]
-        .as_object()
-        .context("an ablation record has no `f1_difference_from_base`")?
-        .iter()
-        .map(|(name, d)| {
-            let pair: Result<(f64, [f64; 2]), serde_json::Error> = (|| {
-                Ok((serde_json::from_value(d["difference"].clone())?, serde_json::from_value(d["ci95"].clone())?))
-            })();
-            pair.map(|p| (name.clone(), p)).with_context(|| format!("the F1 difference of row `{name}`"))
-        })
-        .collect::<Result<BTreeMap<_, _>>>()?;
+    let results = Vec::<AblationResult>::deserialize(&record["rows"]).context("an ablation record's `rows`")?;
+    let differences = BTreeMap::<String, F1Difference>::deserialize(&record["f1_difference_from_base"])
+        .context("an ablation record's `f1_difference_from_base`")?
+        .into_iter()
+        .map(|(name, d)| (name, (d.difference, d.ci95)))
+        .collect();
     Ok(table(&results, &differences))
 }
 
@@ -526,8 +526,8 @@ fn write_results(opts: &AblateOptions, setup: &serde_json::Value, results: &[Abl
         "rows": results,
         "f1_difference_from_base": differences
             .iter()
-            .map(|(k, (d, ci))| (k.clone(), serde_json::json!({ "difference": d, "ci95": ci })))
-            .collect::<serde_json::Map<_, _>>(),
+            .map(|(k, &(difference, ci95))| (k, F1Difference { difference, ci95 }))
+            .collect::<BTreeMap<_, _>>(),
     });
     interchange::write_atomic(&out.join("ablation.json"), (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
     let test = results.first().map_or(0, |r| r.scenes[2]);
