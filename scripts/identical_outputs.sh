@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Do two lychee-sim builds give the same bytes? Runs `eval --quick` (geometric and fcaf3d-lychee), `scene`,
-# `render`, `detect` (on the rendered view and on a capture folder) and `generate --count 3` with each binary,
-# then compares every output file byte for byte, `timing.json` aside (wall-clock times). For a change that
+# `render`, `detect` (on the rendered view and on a capture folder), `generate --count 3`, `train --scenes 4
+# --epochs 1` and `calibrate --poses 8` with each binary, then compares every output file byte for byte,
+# `timing.json` aside, and with the training's wall-clock fields (`scenes_per_s`, `val_s`) zeroed first. For a change that
 # must not alter outputs: a redesign, formatting, lints.
 #
 # Usage: scripts/identical_outputs.sh BEFORE_BINARY AFTER_BINARY [WORK_DIR]
@@ -15,6 +16,25 @@ before=$(realpath "$1")
 after=$(realpath "$2")
 work=${3:-$(mktemp -d -t lychee-identical-XXXXXX)}
 cd "$(dirname "$0")/.."
+
+# Training records its speed beside its results; those fields are wall-clock times, like timing.json.
+zero_wall_clock() {
+    python3 - "$1" <<'PY'
+import json, pathlib, sys
+
+def zero(value):
+    if isinstance(value, dict):
+        return {k: (0 if k in ("scenes_per_s", "val_s") else zero(v)) for k, v in value.items()}
+    if isinstance(value, list):
+        return [zero(v) for v in value]
+    return value
+
+for name in ("history.json", "train_state.json"):
+    path = pathlib.Path(sys.argv[1]) / name
+    if path.exists():
+        path.write_text(json.dumps(zero(json.loads(path.read_text())), indent=2))
+PY
+}
 
 run_all() {
     local bin=$1 out=$2
@@ -31,6 +51,9 @@ run_all() {
     "$bin" detect --input "$out/render" --hand-eye "$out/eval-geometric/handeye/calibration_0.json" \
         --detector fcaf3d-lychee --out "$out/detect-capture.json" >/dev/null
     "$bin" generate --count 3 --seed 11 --threads 2 --no-progress --out "$out/generate" >/dev/null
+    "$bin" train --scenes 4 --val-scenes 2 --epochs 1 --seed 3 --no-progress --out "$out/train" >/dev/null
+    "$bin" calibrate --poses 8 --seed 2 --out "$out/calibrate" >/dev/null
+    zero_wall_clock "$out/train"
     rm -rf "$out/cache"
 }
 
