@@ -27,6 +27,7 @@ CRATES = [
     ("sensor_model", "sensor_model", "sensor_model/src"),
     ("sim", "sim", "sim/src"),
     ("detector", "detector", "detector/src"),
+    ("learned", "learned", "detector/learned/src"),
     ("lychee_sim", "lychee-sim", "src"),
 ]
 

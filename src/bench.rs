@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, scene_seed, RunContext};
+use crate::runner::{build_scene, scene_seed, RunContext};
 
 /// One benchmark's result line.
 #[derive(Clone, Debug, Serialize)]
@@ -356,7 +356,7 @@ pub fn bench_raycast(
 pub struct SparseConvBenchLine {
     /// Benchmark name.
     pub name: String,
-    /// Median wall time of one fused forward + backward pass (`detector::sparse::sparse_conv`), seconds.
+    /// Median wall time of one fused forward + backward pass (`learned::sparse::sparse_conv`), seconds.
     pub median_s: f64,
     /// Fastest fused run, seconds.
     pub min_s: f64,
@@ -364,7 +364,7 @@ pub struct SparseConvBenchLine {
     pub composed_median_s: f64,
     /// Fastest composed run, seconds.
     pub composed_min_s: f64,
-    /// `composed_median_s / median_s`: the fused op's speed-up (issue 7 asks for ≥ 3).
+    /// `composed_median_s / median_s`: the fused op's speed-up.
     pub ratio: f64,
     /// Runs timed per variant (after one warm-up each), the variants alternating.
     pub runs: usize,
@@ -404,7 +404,7 @@ pub fn bench_sparse_conv(
         .and_then(|v| v.parse::<usize>().ok())
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let case = detector::sparse::synthetic::ConvBenchCase::new(voxels, channels, 7)?;
+    let case = learned::sparse::synthetic::ConvBenchCase::new(voxels, channels, 7)?;
     // The two variants alternate run by run (after one warm-up each), so that load from other processes on a
     // shared machine falls on both alike.
     let (r, threads) = with_threads(threads, || -> Result<_> {
@@ -467,11 +467,11 @@ pub fn bench_fcaf3d(
         Some(path) => detector::io::ply::read_ply(path)?,
         None => {
             let estimates =
-                crate::evaluate::hand_eye_estimates(&crate::evaluate::calibrate(ctx, ctx.scenario.seed, false)?)?;
+                crate::runner::hand_eye_estimates(&crate::runner::calibrate(ctx, ctx.scenario.seed, false)?)?;
             let x_hat = *estimates.first().context("no hand-eye calibration")?;
             {
                 let (seed, level) = (scene_seed(ctx.scenario.seed, 0), OcclusionLevel::Unobstructed);
-                crate::evaluate::capture_scene(ctx, seed, level, &x_hat, sensor_model::ColorCoverage::Registered)?
+                crate::runner::capture_scene(ctx, seed, level, &x_hat, sensor_model::ColorCoverage::Registered)?
             }
             .out
             .cloud_in_base

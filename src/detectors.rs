@@ -1,5 +1,5 @@
 //! The detectors `eval` and `detect` can run, chosen by name: `geometric` (the baseline in `detector`),
-//! `fcaf3d-lychee` (the learned detector, `detector::fcaf3d`, with shipped or given weights) or
+//! `fcaf3d-lychee` (the learned detector, `learned::fcaf3d`, with shipped or given weights) or
 //! `cmd:"PROGRAM ARGS"` (any program, [`crate::external_detector`]).
 
 use std::path::{Path, PathBuf};
@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 
-use detector::fcaf3d::Fcaf3dDetector;
 use detector::{Detection, GeometricDetector, ObservedCloud};
+use learned::fcaf3d::Fcaf3dDetector;
 
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 

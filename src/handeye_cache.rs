@@ -1,6 +1,7 @@
 //! Hand-eye estimates for eval episodes: the simulated calibration of `sim::hand_eye` (the paper's
 //! eq. 1), run once per calibration seed and cached on disk, so a rerun of the same evaluation reuses the
-//! same X̂ instead of rendering the checkerboard again (each calibration takes ~10 s on two cores).
+//! same X̂ instead of rendering the checkerboard again, a calibration being the slowest step of a
+//! short run (docs/benchmarks.md).
 //!
 //! The cache folder is `$LYCHEE_SIM_CACHE_DIR`, else `$XDG_CACHE_HOME/lychee-sim`, else
 //! `$HOME/.cache/lychee-sim`; entries live under `handeye/`, named by the seed and a hash of the whole

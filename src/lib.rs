@@ -18,6 +18,7 @@ pub mod progress;
 pub mod render_cmd;
 pub mod report;
 pub mod rerun_recording;
+pub mod runner;
 pub mod scenario;
 pub mod scene_export;
 pub mod scene_stats;

@@ -411,7 +411,7 @@ mod tests {
     }
 }
 
-/// Property tests of the matching and scoring invariants (Reliability issue). Needs the root dev-dependency
+/// Property tests of the matching and scoring invariants. Needs the root dev-dependency
 /// `proptest = { version = "1", default-features = false, features = ["std"] }`.
 #[cfg(test)]
 mod proptests {

@@ -67,9 +67,9 @@ pub struct Scenario {
     /// The cutting end effector (scissor jaws), `sim::cut::EndEffector`'s fields.
     #[serde(default)]
     pub cut: sim::cut::EndEffector,
-    /// Filtering, stitching and downsampling.
+    /// Filtering, stitching and downsampling: the perception stack's own settings.
     #[serde(default)]
-    pub pipeline: PipelineSection,
+    pub pipeline: detector::PipelineConfig,
     /// Which detector scores the scenes.
     #[serde(default)]
     pub detector: DetectorSection,
@@ -270,37 +270,6 @@ pub struct PhysicsSection {
 impl Default for PhysicsSection {
     fn default() -> Self {
         Self { wind: "breeze".to_string() }
-    }
-}
-
-/// `[pipeline]`: the paper's filtering, stitching and downsampling parameters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PipelineSection {
-    /// Colour filter σ1 of eq. (2): keep points with red > σ1 (0–1).
-    pub color_sigma1_red: f32,
-    /// Colour filter σ2 of eq. (2): keep points with green ≤ σ2 (0–1).
-    pub color_sigma2_green: f32,
-    /// Neighbours of the statistical outlier filter, eq. (3).
-    pub sor_nb_neighbors: usize,
-    /// Width α_v of the statistical filter's interval, eq. (3).
-    pub sor_std_ratio: f32,
-    /// Voxel size of the downsampling, metres.
-    pub voxel_size_m: f32,
-    /// Points farther than this along the optical axis are cropped before filtering, metres.
-    pub max_depth_m: f32,
-}
-
-impl Default for PipelineSection {
-    fn default() -> Self {
-        Self {
-            color_sigma1_red: 0.35,
-            color_sigma2_green: 0.45,
-            sor_nb_neighbors: 20,
-            sor_std_ratio: 2.0,
-            voxel_size_m: 0.01,
-            max_depth_m: 1.5,
-        }
     }
 }
 
@@ -593,7 +562,8 @@ impl Scenario {
             return Err(bad("encoder.sigma_rad", "must be within 0..=0.05 rad"));
         }
         let p = &self.pipeline;
-        if !((0.0..=1.0).contains(&p.color_sigma1_red) && (0.0..=1.0).contains(&p.color_sigma2_green)) {
+        let color = &p.color_filter;
+        if !((0.0..=1.0).contains(&color.sigma1_red) && (0.0..=1.0).contains(&color.sigma2_green)) {
             return Err(bad("pipeline.color_sigma1_red", "colour thresholds must be within 0..=1"));
         }
         if p.sor_nb_neighbors == 0 || p.sor_nb_neighbors > 1000 {
@@ -731,11 +701,11 @@ mod tests {
         let text = "name = \"x\"\n[sensor]\ncolor_resolution = \"1080p\"\ndevice_seed = 3\n";
         let s = Scenario::from_toml_str(text, "t.toml").expect("scenario");
         let expected = s.sensor.device_calibration().expect("device");
-        let ctx = crate::evaluate::RunContext::new(s).expect("context");
+        let ctx = crate::runner::RunContext::new(s).expect("context");
         assert_eq!(ctx.episode.device, expected);
         assert_eq!(ctx.hand_eye.device, expected, "the checkerboard is seen by the same device");
         assert_eq!(ctx.episode.device.color_lens.width, 1920);
-        let d = crate::evaluate::RunContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
+        let d = crate::runner::RunContext::new(Scenario::from_toml_str("name = \"x\"\n", "t.toml").expect("default"))
             .expect("context");
         assert_eq!(d.episode.device, sensor_model::DeviceCalibration::reference());
     }
@@ -756,6 +726,25 @@ mod tests {
         let far = "name = \"x\"\n[capture]\nstandoff_m = 2.5\n[sensor]\ndepth_mode = \"wfov-unbinned\"\n";
         let e = Scenario::from_toml_str(far, "t.toml").expect_err("too far").to_string();
         assert!(e.contains("capture.standoff_m") && e.contains("2.21"), "{e}");
+    }
+
+    #[test]
+    fn the_pipeline_table_is_the_detectors_config_under_its_old_keys() {
+        // `scenario_id` hashes this JSON: the keys and their order are part of every set's identity.
+        let s = Scenario::from_toml_str(
+            "name = \"x\"\n[pipeline]\ncolor_sigma1_red = 0.3\nvoxel_size_m = 0.02\n",
+            "t.toml",
+        )
+        .expect("valid");
+        assert_eq!(
+            serde_json::to_string(&s.pipeline).expect("json"),
+            r#"{"color_sigma1_red":0.3,"color_sigma2_green":0.45,"sor_nb_neighbors":20,"sor_std_ratio":2.0,"voxel_size_m":0.02,"max_depth_m":1.5}"#
+        );
+        assert_eq!(s.pipeline.color_filter.sigma1_red, 0.3);
+        let e = Scenario::from_toml_str("name = \"x\"\n[pipeline]\nvoxel_size = 0.02\n", "t.toml")
+            .expect_err("unknown key")
+            .to_string();
+        assert!(e.contains("voxel_size") && e.contains("pipeline"), "{e}");
     }
 
     #[test]

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, RunContext};
+use crate::runner::{build_scene, RunContext};
 
 /// One capture view in `views.json`.
 #[derive(Clone, Debug, Serialize)]

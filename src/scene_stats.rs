@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, scene_seed, RunContext};
+use crate::runner::{build_scene, scene_seed, RunContext};
 
 /// Measured-ratio summary of one requested level.
 #[derive(Clone, Debug, Serialize)]

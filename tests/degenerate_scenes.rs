@@ -5,8 +5,9 @@
 //! scene is still stitched from the other two views.
 
 use glam::Vec3;
-use lychee_sim::evaluate::{build_scene, capture_built_scene, score_captured_scene, Keep, RunContext, SceneOutcome};
+use lychee_sim::evaluate::{score_captured_scene, Keep, SceneOutcome};
 use lychee_sim::metrics::{match_scene, score};
+use lychee_sim::runner::{build_scene, capture_built_scene, RunContext};
 use lychee_sim::scenario::Scenario;
 use scenes::{Material, OcclusionLevel, Organ, SceneMesh};
 

@@ -1,5 +1,6 @@
-//! ARCHITECTURE.md's layering, checked: `detector` (the real-robot stack) depends on none of the simulator crates,
-//! the simulator crates only on the ones the table allows, and the foundation `interchange` on none of ours.
+//! ARCHITECTURE.md's layering, checked: `detector` and `learned` (the real-robot stack) depend on none of the
+//! simulator crates, `learned` sits on `detector` and never the other way, the simulator crates depend only on
+//! the ones the table allows, and the foundation `interchange` on none of ours.
 
 fn deps_of(krate: &str) -> Vec<String> {
     let path = format!("{}/{krate}/Cargo.toml", env!("CARGO_MANIFEST_DIR"));
@@ -15,10 +16,12 @@ fn deps_of(krate: &str) -> Vec<String> {
 }
 
 #[test]
-fn detector_depends_on_no_simulator_crate() {
-    let deps = deps_of("detector");
-    for sim in ["scenes", "sensor_model", "sim"] {
-        assert!(!deps.iter().any(|d| d == sim), "detector must not depend on {sim}");
+fn robot_stack_depends_on_no_simulator_crate() {
+    for krate in ["detector", "detector/learned"] {
+        let deps = deps_of(krate);
+        for sim in ["scenes", "sensor_model", "sim"] {
+            assert!(!deps.iter().any(|d| d == sim), "{krate} must not depend on {sim}");
+        }
     }
 }
 
@@ -30,10 +33,11 @@ fn simulator_crates_follow_the_table() {
         ("sensor_model", vec!["interchange", "scenes"]),
         ("sim", vec!["interchange", "scenes", "sensor_model"]),
         ("detector", vec!["interchange"]),
+        ("detector/learned", vec!["interchange", "detector"]),
     ];
     for (krate, ok) in allowed {
         for d in deps_of(krate) {
-            if ["interchange", "scenes", "sensor_model", "sim", "detector"].contains(&d.as_str()) {
+            if ["interchange", "scenes", "sensor_model", "sim", "detector", "learned"].contains(&d.as_str()) {
                 assert!(ok.contains(&d.as_str()), "{krate} may not depend on {d}");
             }
         }

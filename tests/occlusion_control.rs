@@ -1,7 +1,7 @@
 //! Occlusion control through the real capture cameras: over 100 seeds per level, at least 95 % of the
-//! primary targets are *measured* in the requested bucket (issue 3's bar), and the label is the measurement.
+//! primary targets are *measured* in the requested bucket, and the label is the measurement.
 
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 use lychee_sim::scene_stats::scene_stats;
 

@@ -5,7 +5,7 @@
 
 use std::process::Command;
 
-/// The floor on the overall F1 of the fixed scenes (issue 17: 0.7).
+/// The floor on the overall F1 of the fixed scenes.
 const F1_FLOOR: f64 = 0.7;
 
 /// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the

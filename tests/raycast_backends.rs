@@ -5,7 +5,7 @@
 //! Embree is optional on a developer machine (the test skips with the reason); `.ci/run` installs it, and under
 //! `CI` a missing library fails the test.
 
-use lychee_sim::evaluate::{build_scene, scene_seed, RunContext};
+use lychee_sim::runner::{build_scene, scene_seed, RunContext};
 use lychee_sim::scenario::Scenario;
 use sensor_model::{NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer};
 

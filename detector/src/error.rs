@@ -144,31 +144,6 @@ pub enum DetectorError {
         /// Index of the first offending element.
         index: usize,
     },
-    /// A sparse-tensor operation got inconsistent input: coordinates off the tensor stride, shapes that do not
-    /// match the coordinates or the kernel, tensors on different strides.
-    #[error("{operation}: {reason}")]
-    Sparse {
-        /// The operation that refused it (e.g. "sparse_conv", "SparseCoords::new").
-        operation: &'static str,
-        /// What is wrong, with the shapes or strides involved.
-        reason: String,
-    },
-    /// A candle tensor operation failed.
-    #[error("{operation}: tensor error: {source}")]
-    Tensor {
-        /// The operation during which candle failed (e.g. "sparse_conv", "union_add").
-        operation: &'static str,
-        /// The underlying candle error.
-        source: candle_core::Error,
-    },
-    /// A weights or training-state file is unreadable, or does not fit the model (missing tensor, wrong shape).
-    #[error("checkpoint {path}: {reason}")]
-    Checkpoint {
-        /// The file.
-        path: String,
-        /// What is wrong, naming the tensor or field.
-        reason: String,
-    },
     /// Reading or writing detections as JSON failed.
     #[error("detections JSON: {source}")]
     Json {

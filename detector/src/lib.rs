@@ -1,17 +1,16 @@
 //! The real-robot perception stack of lychee-sim: point clouds from RGB-D captures, the paper's filters
 //! (colour filter, eq. (2); statistical outlier removal, eq. (3)), stitching into the arm base frame
-//! (eqs. (4)–(7)), voxel downsampling, clustering and picking-point detectors.
+//! (eqs. (4)–(7)), voxel downsampling, clustering and the geometric picking-point detector. The learned
+//! detectors sit on it in their own crate, `learned`.
 //!
 //! It depends on none of the simulator crates: it takes captures, calibrations and point clouds only.
 
 mod spatial;
-mod tensors;
 
 pub mod capture;
 pub mod cluster;
 pub mod detection;
 pub mod error;
-pub mod fcaf3d;
 pub mod filter;
 pub mod geometric;
 pub mod icp;
@@ -20,7 +19,6 @@ pub mod normals;
 pub mod observed_cloud;
 pub mod pipeline;
 pub mod point_cloud;
-pub mod sparse;
 pub mod stitch;
 pub mod unproject;
 

@@ -12,11 +12,13 @@ use crate::point_cloud::PointCloud;
 use crate::stitch::{base_from_depth, stitch};
 use crate::unproject::{depth_to_point_cloud_with_table, UnprojectionTable};
 
-/// Parameters of [`run_pipeline`].
+/// Parameters of [`run_pipeline`]: a scenario's `[pipeline]` table, key for key (the colour filter's two keys
+/// flattened into it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(deny_unknown_fields, default)]
 pub struct PipelineConfig {
     /// The colour filter of eq. (2). Default σ1 = 0.35, σ2 = 0.45.
+    #[serde(flatten)]
     pub color_filter: ColorFilter,
     /// Neighbours (the point itself included) of the statistical outlier removal, eq. (3). Default 20.
     pub sor_nb_neighbors: usize,

@@ -1,4 +1,4 @@
-//! Property tests of the point-cloud filters (Reliability issue): `voxel_down_sample`,
+//! Property tests of the point-cloud filters: `voxel_down_sample`,
 //! `remove_statistical_outlier` and `remove_radius_outlier`, each checked against an independent brute-force
 //! reading of its documented semantics on random clouds (continuous, and snapped to a 5 mm lattice so that
 //! duplicates and points exactly on voxel or radius boundaries are common).

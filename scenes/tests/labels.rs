@@ -1,4 +1,4 @@
-//! Label consistency over many seeds and all three requested levels (issue 3): every face carries an organ
+//! Label consistency over many seeds and all three requested levels: every face carries an organ
 //! and an instance; an instance belongs to exactly one organ and one object; every target's picking point lies
 //! on its MFBB centreline, inside its cut segment, within 0.1 mm — checked against the stored segment and
 //! against the MFBB mesh itself.

@@ -1,5 +1,4 @@
-//! Validation of the sensor model against the Azure Kinect DK specification (issue 4, "Validation tests
-//! against the spec"), through the public API only: scenes built from a [`SceneMesh`], rendered by the CPU
+//! Validation of the sensor model against the Azure Kinect DK specification (docs/sensor.md), through the public API only: scenes built from a [`SceneMesh`], rendered by the CPU
 //! [`RaycastRenderer`] for the reference device in NFOV unbinned.
 //!
 //! Sources (see `docs/reference/azure-kinect.md`):

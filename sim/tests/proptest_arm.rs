@@ -1,4 +1,4 @@
-//! Property tests of the AUBO i5 kinematics (Reliability issue): inverse kinematics inverts forward
+//! Property tests of the AUBO i5 kinematics: inverse kinematics inverts forward
 //! kinematics for random reachable joint vectors.
 
 use nalgebra::Isometry3;

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use super::choices::{self, Backend};

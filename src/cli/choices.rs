@@ -135,7 +135,7 @@ mod tests {
         assert_eq!(names::<DepthMode>().join(", "), sensor_model::DepthMode::NAMES);
         assert_eq!(names::<ColorResolution>().join(", "), sensor_model::ColorResolution::NAMES);
         for p in names::<Preset>() {
-            assert!(detector::fcaf3d::Fcaf3dConfig::preset(&p).is_ok(), "{p}");
+            assert!(learned::fcaf3d::Fcaf3dConfig::preset(&p).is_ok(), "{p}");
         }
         assert_eq!(names::<BuiltInDetector>(), ["geometric", lychee_sim::detectors::LEARNED_NAME]);
         for l in Level::value_variants() {

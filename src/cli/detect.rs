@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use super::choices::{self, BuiltInDetector};
@@ -47,7 +47,7 @@ pub fn run(args: Args) -> Result<()> {
         ctx.scenario.detector.timeout(),
         weights.as_deref(),
     )?;
-    let found = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.pipeline, &chosen)?;
+    let found = lychee_sim::detect_cmd::detect(&input, hand_eye.as_deref(), &ctx.scenario.pipeline, &chosen)?;
     let mut bytes = Vec::new();
     detector::write_detections_json(&found.detections, &mut bytes)?;
     let mut files = vec![(out.clone(), bytes)];

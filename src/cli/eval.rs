@@ -3,9 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use lychee_sim::evaluate::{
-    evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, Evaluation, RunContext,
-};
+use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outputs_with_figures, Evaluation};
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use super::choices::{self, Wind};

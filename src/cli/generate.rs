@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use lychee_sim::evaluate::{prepare_output_dir, RunContext};
+use lychee_sim::evaluate::prepare_output_dir;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 #[derive(clap::Args)]

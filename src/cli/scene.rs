@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use super::choices::Level;

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 #[derive(clap::Args)]

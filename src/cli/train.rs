@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use lychee_sim::evaluate::RunContext;
+use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use super::choices::{self, Preset};
@@ -93,13 +93,13 @@ pub struct TrainArgs {
 /// The evaluation context and training options of `args`.
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
-    let mut model = detector::fcaf3d::Fcaf3dConfig::preset(&choices::name(&args.preset)).context("--preset")?;
+    let mut model = learned::fcaf3d::Fcaf3dConfig::preset(&choices::name(&args.preset)).context("--preset")?;
     model.se = !args.no_se;
     if args.no_aux_seg {
         model.seg_classes = 0;
     }
     let epochs = args.epochs;
-    let mut recipe = detector::fcaf3d::TrainConfig {
+    let mut recipe = learned::fcaf3d::TrainConfig {
         epochs,
         batch_size: args.batch_size,
         lr: args.lr,
@@ -109,7 +109,7 @@ pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::
     // FCAF3D's milestones (after epochs 8 and 11 of 12), scaled to the requested length.
     recipe.lr_milestones = [8usize, 11].iter().map(|&m| (m * epochs).div_ceil(12)).filter(|&m| m < epochs).collect();
     if args.no_augment {
-        recipe.augmentation = detector::fcaf3d::Augmentation::none();
+        recipe.augmentation = learned::fcaf3d::Augmentation::none();
     }
     let ctx = RunContext::new(scenario)?;
     let opts = lychee_sim::train::TrainOptions {

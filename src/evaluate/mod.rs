@@ -1,26 +1,19 @@
 //! The evaluation loop: for every requested level, generate scenes, capture them from the three arm
 //! poses, run the perception pipeline and detector, and score the detections against the ground truth.
 //!
-//! - [`context`]: [`RunContext`], seeds and stage times;
-//! - [`scene_run`]: one scene, build → capture → score;
-//! - [`hand_eye`]: the run's hand-eye calibrations;
+//! The scene itself is built, captured and piped by [`crate::runner`]; this module scores it.
+//!
+//! - [`scene_run`]: one scene, the runner's capture → detect → score;
 //! - this module: the loop over scenes; [`outcomes`]: `Report::from_outcomes`, the report of their outcomes;
 //! - [`output`]: the files.
 
-pub mod context;
-pub mod hand_eye;
 pub mod outcomes;
 pub mod output;
 pub mod scene_run;
 
-pub use context::{scene_seed, RunContext, StageTimes, Timing};
-pub use hand_eye::{calibrate, calibration_seed, hand_eye_estimates};
 pub use outcomes::REPORTED_RADII_M;
 pub use output::{prepare_output_dir, write_outputs_with_figures};
-pub use scene_run::{
-    build_scene, capture_built_scene, capture_scene, run_scene_with_preview, score_captured_scene, ArmPlan,
-    CapturedScene, Keep, SceneOutcome, BLIND_VIEW_VALID_SHARE,
-};
+pub use scene_run::{run_scene_with_preview, score_captured_scene, Keep, SceneOutcome, BLIND_VIEW_VALID_SHARE};
 
 use std::time::Instant;
 
@@ -31,6 +24,7 @@ use scenes::OcclusionLevel;
 
 use crate::report::figures::ReportFigures;
 use crate::report::Report;
+use crate::runner::{calibrate, hand_eye_estimates, scene_seed, RunContext, StageTimes, Timing};
 use sim::hand_eye::HandEyeReport;
 
 /// What [`evaluate_with_figures`] returns.

@@ -5,7 +5,6 @@ use std::collections::BTreeMap;
 
 use scenes::OcclusionLevel;
 
-use super::context::RunContext;
 use super::scene_run::SceneOutcome;
 use crate::metrics::{match_scene, score, SceneMatch};
 use crate::report::figures::ReportFigures;
@@ -13,6 +12,7 @@ use crate::report::{
     radius_map, ArmPlanSummary, HandEyeCalibration, HandEyeSummary, Report, StitchSummary, TargetCounts,
     ACCURACY_DEFINITION,
 };
+use crate::runner::RunContext;
 use sim::hand_eye::HandEyeReport;
 
 /// Match radii reported besides the scenario's own (0.01, 0.02, 0.03 m; ARCHITECTURE.md, "Scoring").

@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::context::Timing;
 use crate::report::figures::ReportFigures;
 use crate::report::Report;
+use crate::runner::Timing;
 use sim::hand_eye::HandEyeReport;
 
 /// Makes sure `dir` exists and is writable before a long run starts, so a bad `--out` fails at once.

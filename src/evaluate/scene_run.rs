@@ -1,17 +1,15 @@
-//! One scene run: build the scene (and plan its views), capture it from the three poses through the pipeline,
-//! then detect, cut and score it.
+//! One scene scored: the runner's captured scene (`crate::runner`), then the detector, the cut and the scoring.
 
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use glam::Vec3;
 
-use scenes::{OcclusionLevel, Scene};
+use scenes::OcclusionLevel;
 use sensor_model::ColorCoverage;
 
-use super::context::{RunContext, StageTimes};
-use crate::frames::capture_frame;
 use crate::metrics::{match_scene, ScoredDetection, ScoredTarget};
+use crate::runner::{capture_scene, ArmPlan, CapturedScene, RunContext, StageTimes};
 
 /// A view whose valid depth pixels are fewer than this share of its image counts as blind
 /// ([`SceneOutcome::blind_views`]).
@@ -56,142 +54,6 @@ pub struct Keep {
     pub recording: bool,
 }
 
-/// How the arm's capture plan of a scene fared in the collision check (`sim::planning`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ArmPlan {
-    /// The requested plan (stand-off, elevation) collided with the canopy and another was used.
-    pub replanned: bool,
-    /// Distinct leaves the arm or camera brushes along the plan (soft: not collisions).
-    pub leaf_contacts: usize,
-}
-
-/// The seed stream of a scene's aim error ([`sim::episode::aim_point`]).
-const AIM_STREAM: &str = "eval/aim";
-
-/// Aim points drawn for a scene before its capture plan is given up as unreachable.
-const AIM_ATTEMPTS: usize = 8;
-
-/// Generates scene `seed` with the primary target at `level`, planning the capture views first (the
-/// occlusion is measured from them). The views are aimed at the primary picking point plus the scene's aim
-/// error (`[capture] aim_error_m`), as a robot aims from its approach estimate. The plan is then checked for arm and camera collisions with the canopy
-/// at the poses and along the moves; a colliding plan is replanned (other stand-off or elevation) and the
-/// scene regenerated for the new views, so its occlusion is controlled for the views actually used.
-pub fn build_scene(
-    ctx: &RunContext,
-    seed: u64,
-    level: Option<OcclusionLevel>,
-) -> Result<(Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan)> {
-    let true_target = scenes::primary_picking_point(&ctx.scenario.scene, seed);
-    // An approach estimate the arm cannot take all three views around is estimated anew, as a robot would
-    // re-estimate (draws from the scene's own stream, so the outcome stays deterministic).
-    let mut aim_rng = scenes::rng::stream(seed, 0, AIM_STREAM);
-    let mut planned = None;
-    let mut last_error = None;
-    for _ in 0..AIM_ATTEMPTS {
-        let aim = sim::episode::aim_point(true_target, ctx.scenario.capture.aim_error_m, &mut aim_rng);
-        match sim::episode::plan_views(&ctx.arm, aim, &ctx.episode) {
-            Ok(p) => {
-                planned = Some((aim, p));
-                break;
-            }
-            Err(e) => last_error = Some(e),
-        }
-    }
-    let (target, poses) = match (planned, last_error) {
-        (Some(p), _) => p,
-        (None, Some(e)) => {
-            return Err(
-                anyhow::Error::new(e).context(format!("scene seed {seed}: capture poses ({AIM_ATTEMPTS} aim points)"))
-            )
-        }
-        (None, None) => anyhow::bail!("scene seed {seed}: no aim point tried"),
-    };
-    let generate = |poses: &[sim::capture_poses::CapturePose]| -> Result<Scene> {
-        let cameras = sim::episode::posed_cameras(&ctx.episode.device, poses);
-        let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
-        scenes::generate(&ctx.scenario.scene, seed, level, &views).with_context(|| format!("scene seed {seed}"))
-    };
-    let scene = generate(&poses)?;
-    let check = sim::planning::check_plan(&ctx.arm, &poses, &scene.mesh);
-    if !check.colliding {
-        return Ok((scene, poses, ArmPlan { replanned: false, leaf_contacts: check.leaf_instances_touched }));
-    }
-    let (poses, _) = sim::planning::plan_views_collision_free(&ctx.arm, &scene.mesh, target, &ctx.episode)
-        .with_context(|| format!("scene seed {seed}: collision-free capture plan"))?;
-    // Occluders are leaves (soft), so the hard geometry the new plan avoids does not change with the views;
-    // the layout choice may, hence the second check.
-    let scene = generate(&poses)?;
-    let check = sim::planning::check_plan(&ctx.arm, &poses, &scene.mesh);
-    if check.colliding {
-        anyhow::bail!("scene seed {seed}: the replanned capture plan still collides with the canopy");
-    }
-    Ok((scene, poses, ArmPlan { replanned: true, leaf_contacts: check.leaf_instances_touched }))
-}
-
-/// A scene built, captured from its three poses and run through the perception pipeline (no detector yet).
-pub struct CapturedScene {
-    /// The scene as built (occlusion measured from the capture views).
-    pub scene: Scene,
-    /// How the capture plan fared in the collision check.
-    pub arm_plan: ArmPlan,
-    /// The captures and the scene at the cut.
-    pub episode: sim::episode::Episode,
-    /// Error of the hand-eye estimate the pipeline was given: (rotation, radians; translation, metres).
-    pub hand_eye_error: (f64, f64),
-    /// The stitched, filtered, voxelised cloud in `base`.
-    pub out: detector::PipelineOutput,
-    /// Stage times of the scene, capture and pipeline (the detector's is 0).
-    pub times: StageTimes,
-}
-
-/// Builds scene `seed` at `requested`, captures it with X̂ = `flange_from_depth_estimate` and runs the
-/// pipeline: everything of [`run_scene_with_preview`] before the detector (training sets use it too). The
-/// captures render colour where `color` says: [`ColorCoverage::Registered`] unless a capture's image is shown.
-pub fn capture_scene(
-    ctx: &RunContext,
-    seed: u64,
-    requested: OcclusionLevel,
-    flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
-    color: ColorCoverage,
-) -> Result<CapturedScene> {
-    let t0 = Instant::now();
-    let built = build_scene(ctx, seed, Some(requested))?;
-    let scene_s = t0.elapsed().as_secs_f64();
-    let mut captured = capture_built_scene(ctx, seed, built, flange_from_depth_estimate, color)?;
-    captured.times.scene_s = scene_s;
-    Ok(captured)
-}
-
-/// [`capture_scene`] for a scene already built (with its capture poses and plan check): the captures and the
-/// pipeline. The scene may be any scene, e.g. one edited to be degenerate (no targets, everything hidden, a
-/// leaf over the lens); its `times.scene_s` is 0.
-pub fn capture_built_scene(
-    ctx: &RunContext,
-    seed: u64,
-    (scene, poses, arm_plan): (Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan),
-    flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
-    color: ColorCoverage,
-) -> Result<CapturedScene> {
-    let t1 = Instant::now();
-    let config = sim::episode::EpisodeConfig { color_coverage: color, ..ctx.episode.clone() };
-    let episode = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &config, seed)
-        .with_context(|| format!("scene seed {seed}: capture"))?;
-    let t2 = Instant::now();
-    let frames: Vec<detector::CaptureFrame> =
-        episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
-    let out = detector::run_pipeline(&frames, flange_from_depth_estimate, &ctx.pipeline)
-        .with_context(|| format!("scene seed {seed}: pipeline"))?;
-    let t3 = Instant::now();
-    let times = StageTimes {
-        scene_s: 0.0,
-        capture_s: (t2 - t1).as_secs_f64(),
-        pipeline_s: (t3 - t2).as_secs_f64(),
-        detect_s: 0.0,
-    };
-    let hand_eye_error = episode.hand_eye_error(flange_from_depth_estimate);
-    Ok(CapturedScene { scene, arm_plan, episode, hand_eye_error, out, times })
-}
-
 /// Runs one scene end to end with the hand-eye estimate `flange_from_depth_estimate` (X̂), keeping what `keep`
 /// asks for besides the scores.
 pub fn run_scene_with_preview(
@@ -215,7 +77,7 @@ pub fn score_captured_scene(
     captured: CapturedScene,
     keep: Keep,
 ) -> Result<SceneOutcome> {
-    let CapturedScene { scene, arm_plan, episode, hand_eye_error, out, times } = captured;
+    let CapturedScene { scene, arm_plan, episode, hand_eye_error, out, times, .. } = captured;
     let blind_views = episode
         .captures
         .iter()

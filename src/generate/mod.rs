@@ -42,8 +42,8 @@ use serde::Serialize;
 use interchange::capture_folder::{CALIBRATION_FILE, DEPTH_FILE, IR_FILE};
 use scenes::OcclusionLevel;
 
-use crate::evaluate::{build_scene, calibrate, prepare_output_dir, RunContext};
-use crate::frames::capture_frame;
+use crate::evaluate::prepare_output_dir;
+use crate::runner::{build_scene, calibrate, capture_built_scene, CapturedScene, RunContext};
 use manifest::{
     sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations,
 };
@@ -207,7 +207,7 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     if !todo.is_empty() {
         let calibrations = calibrate(ctx, opts.run_seed, opts.progress)?;
         scenes_start = Instant::now();
-        let estimates = crate::evaluate::hand_eye_estimates(&calibrations)?;
+        let estimates = crate::runner::hand_eye_estimates(&calibrations)?;
         if estimates.is_empty() {
             bail!("the scenario runs no hand-eye calibration");
         }
@@ -423,12 +423,9 @@ fn write_scene(
         }
     }
 
-    let (scene, poses, _plan) = build_scene(ctx, seed, Some(level))?;
-    let episode = sim::episode::Episode::run(&ctx.arm, &scene, &poses, &ctx.episode, seed).context("capture")?;
-    let frames: Vec<detector::CaptureFrame> =
-        episode.captures.iter().map(|c| capture_frame(&c.capture, c.base_from_flange_measured)).collect();
-    let out = detector::run_pipeline(&frames, x_hat, &ctx.pipeline).context("pipeline")?;
-    drop(frames);
+    let built = build_scene(ctx, seed, Some(level))?;
+    let CapturedScene { scene, poses, episode, out, .. } =
+        capture_built_scene(ctx, seed, built, x_hat, ctx.episode.color_coverage)?;
 
     let raycaster = scenes::BvhRaycaster::new(&scene.mesh)?;
     let box_size = detector::detection::DEFAULT_BOX_SIZE_M;

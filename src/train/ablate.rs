@@ -13,13 +13,13 @@ use anyhow::{Context, Result};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::{Fcaf3dConfig, Fcaf3dDetector};
+use learned::fcaf3d::{Fcaf3dConfig, Fcaf3dDetector};
 use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};
 use super::{scored_detections, train, TrainOptions, TrainState};
-use crate::evaluate::RunContext;
 use crate::metrics::{match_scene, score, SceneMatch};
+use crate::runner::RunContext;
 
 /// One row of the ablation: a name, what it changes, the model and its input.
 #[derive(Clone, Debug)]
@@ -59,7 +59,7 @@ pub fn rows(base: &Fcaf3dConfig) -> Vec<AblationRow> {
                 se: false,
                 head_min_stride: 8,
                 assigner_min_locations: 27,
-                target: detector::fcaf3d::Target::Box,
+                target: learned::fcaf3d::Target::Box,
                 seg_classes: 0,
                 ..wide4(base)
             },

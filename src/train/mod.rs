@@ -1,4 +1,4 @@
-//! `lychee-sim train`: trains the Fcaf3d-lychee network ([`detector::fcaf3d`]) on scenes generated in-process
+//! `lychee-sim train`: trains the Fcaf3d-lychee network ([`learned::fcaf3d`]) on scenes generated in-process
 //! ([`samples`]), validates it every epoch with eval's own matching and F1, and writes safetensors checkpoints.
 //!
 //! Output folder:
@@ -27,15 +27,15 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::checkpoint::{
+use learned::fcaf3d::checkpoint::{
     load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights,
 };
-use detector::fcaf3d::train::train_step;
-use detector::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
+use learned::fcaf3d::train::train_step;
+use learned::fcaf3d::{AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, TrainConfig};
 use scenes::OcclusionLevel;
 
-use crate::evaluate::RunContext;
 use crate::metrics::{match_scene, score, ScoredDetection};
+use crate::runner::RunContext;
 use samples::{load_or_generate, CloudInput, Sample, Split};
 
 /// The score thresholds the validation tries (the best by overall F1 is kept with the weights). Down to 0.01,

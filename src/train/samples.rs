@@ -16,13 +16,13 @@ use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use detector::fcaf3d::TrainSample;
 use detector::{PlyFormat, PointCloud, DEFAULT_BOX_SIZE_M};
+use learned::fcaf3d::TrainSample;
 use scenes::OcclusionLevel;
 use sensor_model::ColorCoverage;
 
-use crate::evaluate::{calibrate, capture_scene, RunContext};
 use crate::metrics::ScoredTarget;
+use crate::runner::{calibrate, capture_scene, RunContext};
 
 /// Which set a scene belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -171,7 +171,7 @@ pub fn load_or_generate(
         anyhow::bail!("the scenario requests no occlusion levels");
     }
     // The hand-eye estimates eval would use, cached between runs.
-    let estimates = crate::evaluate::hand_eye_estimates(&calibrate(ctx, run_seed, false)?)?;
+    let estimates = crate::runner::hand_eye_estimates(&calibrate(ctx, run_seed, false)?)?;
     let thresholds = &ctx.scenario.scene.occlusion;
     (0..count)
         .into_par_iter()
@@ -251,7 +251,7 @@ pub fn load_set(ctx: &RunContext, dir: &Path, input: CloudInput, on_scene: &(dyn
         anyhow::bail!("{} has no complete scenes (no scenes/NNNNNN/scene.json)", dir.display());
     }
     let thresholds = &ctx.scenario.scene.occlusion;
-    let voxel_size_m = ctx.pipeline.voxel_size_m;
+    let voxel_size_m = ctx.scenario.pipeline.voxel_size_m;
     indices
         .into_par_iter()
         .map(|index| {
@@ -362,8 +362,8 @@ mod tests {
     /// on the finest level, and its organ labels reach the segmentation targets.
     #[test]
     fn every_box_of_a_generated_training_set_gets_enough_positives() {
-        use detector::fcaf3d::assigner::seg_labels;
-        use detector::fcaf3d::{assign_for, voxelize_kept, Fcaf3d, Fcaf3dConfig};
+        use learned::fcaf3d::assigner::seg_labels;
+        use learned::fcaf3d::{assign_for, voxelize_kept, Fcaf3d, Fcaf3dConfig};
         const MIN_POSITIVES_PER_BOX: usize = 8;
         let scenario = crate::scenario::Scenario::from_toml_str(
             &SCENARIO.replace("[\"slight\"]", "[\"unobstructed\", \"slight\", \"severe\"]"),
@@ -399,10 +399,10 @@ mod tests {
             }
             let points: Vec<(u32, [f32; 3])> = ts.points.iter().map(|p| (0, *p)).collect();
             let (xs, kept) = voxelize_kept(&points, &ts.colors, config.voxel_m).expect("voxels");
-            let levels = model.forward(&xs, &detector::sparse::CoordinateManager::new(), false).expect("forward");
+            let levels = model.forward(&xs, &learned::sparse::CoordinateManager::new(), false).expect("forward");
             let targets = assign_for(&config, &levels, std::slice::from_ref(&ts.boxes)).expect("assign");
             // Positives per box on the finest level (which sets the detections' precision) and on all levels.
-            let count = |levels: &[detector::fcaf3d::LevelTargets]| {
+            let count = |levels: &[learned::fcaf3d::LevelTargets]| {
                 let mut per_box = vec![0usize; ts.boxes.len()];
                 for b in levels.iter().flat_map(|t| t.box_index.iter().flatten()) {
                     per_box[*b as usize] += 1;

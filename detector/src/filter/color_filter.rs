@@ -8,11 +8,17 @@ use crate::point_cloud::PointCloud;
 /// Colour filter, eq. (2): keep a point when `R_s > σ1` and `G_s ≤ σ2`, channels normalised to 0..1 (value / 255).
 ///
 /// It removes leaves and other green material and keeps the red fruit and the brownish stems.
+///
+/// Its keys are spelled as a scenario's `[pipeline]` table spells them (`color_sigma1_red`,
+/// `color_sigma2_green`), where [`crate::PipelineConfig`] flattens it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct ColorFilter {
     /// σ1: a point is kept only when its normalised red channel is strictly above this.
+    #[serde(rename = "color_sigma1_red")]
     pub sigma1_red: f32,
     /// σ2: a point is kept only when its normalised green channel is at most this.
+    #[serde(rename = "color_sigma2_green")]
     pub sigma2_green: f32,
 }
 

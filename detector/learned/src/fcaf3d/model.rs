@@ -7,15 +7,15 @@ use candle_core::{Device, Tensor, Var};
 use super::backbone::Backbone;
 use super::config::Fcaf3dConfig;
 use super::neck_head::{LevelOutput, NeckHead};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::sparse::{CoordinateManager, SparseCoords, SparseTensor};
 use crate::tensors::tensor_err;
 
 /// Fcaf3d-lychee: [`Backbone`] + [`NeckHead`].
 ///
 /// ```
-/// use detector::fcaf3d::{voxelize, Fcaf3d, Fcaf3dConfig};
-/// use detector::sparse::CoordinateManager;
+/// use learned::fcaf3d::{voxelize, Fcaf3d, Fcaf3dConfig};
+/// use learned::sparse::CoordinateManager;
 ///
 /// let config = Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, ..Fcaf3dConfig::cpu() };
 /// let model = Fcaf3d::new(config)?;
@@ -37,7 +37,7 @@ pub struct Fcaf3d {
 
 impl Fcaf3d {
     /// A freshly initialised network (seeded Kaiming-normal convs, FCAF3D's head init).
-    pub fn new(config: Fcaf3dConfig) -> Result<Self, DetectorError> {
+    pub fn new(config: Fcaf3dConfig) -> Result<Self, LearnedError> {
         config.validate()?;
         Ok(Self { backbone: Backbone::new(&config)?, neck_head: NeckHead::new(&config)?, config })
     }
@@ -50,9 +50,9 @@ impl Fcaf3d {
         xs: &SparseTensor,
         cm: &CoordinateManager,
         train: bool,
-    ) -> Result<Vec<LevelOutput>, DetectorError> {
+    ) -> Result<Vec<LevelOutput>, LearnedError> {
         if xs.channels() != self.config.in_channels {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "Fcaf3d::forward",
                 reason: format!("input has {} channels, the model {}", xs.channels(), self.config.in_channels),
             });
@@ -88,7 +88,7 @@ impl Fcaf3d {
 
 /// Voxelises points `(batch, [x, y, z] metres)` with colours (`colors[i]` for point `i`) at `voxel_m`: one
 /// point per voxel (the first), features RGB / 255, `(n_voxels, 3)` at stride 1 (FCAF3D's input).
-pub fn voxelize(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) -> Result<SparseTensor, DetectorError> {
+pub fn voxelize(points: &[(u32, [f32; 3])], colors: &[[u8; 3]], voxel_m: f32) -> Result<SparseTensor, LearnedError> {
     Ok(voxelize_kept(points, colors, voxel_m)?.0)
 }
 
@@ -97,9 +97,9 @@ pub fn voxelize_kept(
     points: &[(u32, [f32; 3])],
     colors: &[[u8; 3]],
     voxel_m: f32,
-) -> Result<(SparseTensor, Vec<usize>), DetectorError> {
+) -> Result<(SparseTensor, Vec<usize>), LearnedError> {
     if colors.len() != points.len() {
-        return Err(DetectorError::Sparse {
+        return Err(LearnedError::Sparse {
             operation: "voxelize",
             reason: format!("{} colours for {} points", colors.len(), points.len()),
         });
@@ -122,7 +122,7 @@ mod tests {
     fn bench_input() -> (SparseTensor, &'static str) {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/bench/data/cloud300k.ply");
         if std::path::Path::new(path).exists() {
-            let cloud = crate::read_ply(std::path::Path::new(path)).expect("ply");
+            let cloud = detector::read_ply(std::path::Path::new(path)).expect("ply");
             let pts: Vec<(u32, [f32; 3])> = cloud.positions.iter().map(|p| (0, [p.x, p.y, p.z])).collect();
             (voxelize(&pts, &cloud.colors, 0.01).expect("voxels"), "cloud300k.ply")
         } else {

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use rayon::prelude::*;
 
 use super::coords::SparseCoords;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// The cubic kernels of the detector's convolutions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -98,9 +98,9 @@ impl KernelMap {
     /// coordinate `o` and offset `d`, the input row at `o + d · s`, when present (MinkowskiEngine's rule; the
     /// kernel sits at the output coordinate, its offsets scaled by the input stride). Output stride must be `s`
     /// (submanifold) or a multiple of it (strided).
-    pub fn build(input: &SparseCoords, output: &SparseCoords, kernel: KernelShape) -> Result<Self, DetectorError> {
+    pub fn build(input: &SparseCoords, output: &SparseCoords, kernel: KernelShape) -> Result<Self, LearnedError> {
         if output.stride() % input.stride() != 0 {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "KernelMap::build",
                 reason: format!(
                     "output stride {} is not a multiple of input stride {}",
@@ -199,8 +199,8 @@ pub struct CoordinateManager {
     upsampled: Mutex<HashMap<u64, Arc<SparseCoords>>>,
 }
 
-fn poisoned(operation: &'static str) -> DetectorError {
-    DetectorError::Sparse { operation, reason: "cache lock poisoned by a panic in another thread".into() }
+fn poisoned(operation: &'static str) -> LearnedError {
+    LearnedError::Sparse { operation, reason: "cache lock poisoned by a panic in another thread".into() }
 }
 
 impl CoordinateManager {
@@ -215,7 +215,7 @@ impl CoordinateManager {
         input: &SparseCoords,
         output: &SparseCoords,
         kernel: KernelShape,
-    ) -> Result<Arc<KernelMap>, DetectorError> {
+    ) -> Result<Arc<KernelMap>, LearnedError> {
         let key = (input.id(), output.id(), kernel);
         if let Some(m) = self.maps.lock().map_err(|_| poisoned("CoordinateManager::kernel_map"))?.get(&key) {
             return Ok(m.clone());
@@ -232,25 +232,25 @@ impl CoordinateManager {
         coarse: &SparseCoords,
         fine: &SparseCoords,
         kernel: KernelShape,
-    ) -> Result<Arc<KernelMap>, DetectorError> {
+    ) -> Result<Arc<KernelMap>, LearnedError> {
         Ok(self.kernel_map(fine, coarse, kernel)?.transposed())
     }
 
     /// `coords.downsampled()` (stride `2s`), built once per set.
-    pub fn downsampled(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, DetectorError> {
+    pub fn downsampled(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, LearnedError> {
         Self::derived(&self.downsampled, coords, SparseCoords::downsampled)
     }
 
     /// `coords.upsampled()` (stride `s/2`, eight children per cell), built once per set.
-    pub fn upsampled(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, DetectorError> {
+    pub fn upsampled(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, LearnedError> {
         Self::derived(&self.upsampled, coords, SparseCoords::upsampled)
     }
 
     fn derived(
         cache: &Mutex<HashMap<u64, Arc<SparseCoords>>>,
         coords: &Arc<SparseCoords>,
-        f: impl FnOnce(&SparseCoords) -> Result<SparseCoords, DetectorError>,
-    ) -> Result<Arc<SparseCoords>, DetectorError> {
+        f: impl FnOnce(&SparseCoords) -> Result<SparseCoords, LearnedError>,
+    ) -> Result<Arc<SparseCoords>, LearnedError> {
         if let Some(c) = cache.lock().map_err(|_| poisoned("CoordinateManager::derived"))?.get(&coords.id()) {
             return Ok(c.clone());
         }

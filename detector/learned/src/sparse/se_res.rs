@@ -14,7 +14,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use super::kernel_map::{CoordinateManager, KernelShape};
 use super::ops::{conv_with, ConvImpl, ConvStride, SparseTensor};
 use super::synthetic::{normal_values, uniform_values};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::tensors::{sigmoid, tensor_err};
 
 /// Batch normalisation of sparse features `(n, c)` over all `n` voxels of the batch (per channel), with a
@@ -33,7 +33,7 @@ pub struct SparseBatchNorm {
 
 impl SparseBatchNorm {
     /// A norm over `channels` channels: `gamma = 1`, `beta = 0`, running mean 0 and variance 1.
-    pub fn new(channels: usize) -> Result<Self, DetectorError> {
+    pub fn new(channels: usize) -> Result<Self, LearnedError> {
         let t = tensor_err("SparseBatchNorm::new");
         let ones = Tensor::ones(channels, DType::F32, &Device::Cpu).map_err(&t)?;
         let zeros = Tensor::zeros(channels, DType::F32, &Device::Cpu).map_err(&t)?;
@@ -48,7 +48,7 @@ impl SparseBatchNorm {
 
     /// Normalises `xs (n, c)`: with the batch's statistics (and an update of the running ones) when `train`,
     /// with the running statistics otherwise. Errors on an empty batch in training.
-    pub fn forward(&self, xs: &Tensor, train: bool) -> Result<Tensor, DetectorError> {
+    pub fn forward(&self, xs: &Tensor, train: bool) -> Result<Tensor, LearnedError> {
         const OP: &str = "SparseBatchNorm::forward";
         let t = tensor_err(OP);
         let (n, c) = xs.dims2().map_err(&t)?;
@@ -56,7 +56,7 @@ impl SparseBatchNorm {
         let beta = self.beta.as_tensor().reshape((1, c)).map_err(&t)?;
         let (mean, var) = if train {
             if n == 0 {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: OP,
                     reason: "batch statistics of an empty batch".into(),
                 });
@@ -66,7 +66,7 @@ impl SparseBatchNorm {
             let mut running = self
                 .running
                 .lock()
-                .map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+                .map_err(|_| LearnedError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
             let unbiased = if n > 1 { n as f64 / (n - 1) as f64 } else { 1.0 };
             let m = self.momentum;
             let rm = (running.0.affine(1.0 - m, 0.0).and_then(|r| r + mean.detach().reshape(c)?.affine(m, 0.0)?))
@@ -82,7 +82,7 @@ impl SparseBatchNorm {
             let running = self
                 .running
                 .lock()
-                .map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+                .map_err(|_| LearnedError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
             (running.0.reshape((1, c)).map_err(&t)?, running.1.reshape((1, c)).map_err(&t)?)
         };
         let inv_std = var.affine(1.0, self.eps).and_then(|v| v.sqrt()).and_then(|v| v.recip()).map_err(&t)?;
@@ -93,24 +93,24 @@ impl SparseBatchNorm {
     }
 
     /// Replaces the running `(mean, variance)` (each `(c,)`, e.g. from a checkpoint).
-    pub fn set_running_stats(&self, mean: Tensor, variance: Tensor) -> Result<(), DetectorError> {
+    pub fn set_running_stats(&self, mean: Tensor, variance: Tensor) -> Result<(), LearnedError> {
         const OP: &str = "SparseBatchNorm::set_running_stats";
         let c = self.gamma.elem_count();
         if mean.dims() != [c] || variance.dims() != [c] {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: format!("statistics {:?} / {:?} for {c} channels", mean.dims(), variance.dims()),
             });
         }
         let mut r =
-            self.running.lock().map_err(|_| DetectorError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
+            self.running.lock().map_err(|_| LearnedError::Sparse { operation: OP, reason: "lock poisoned".into() })?;
         *r = (mean, variance);
         Ok(())
     }
 
     /// The running `(mean, variance)`, each `(c,)`.
-    pub fn running_stats(&self) -> Result<(Tensor, Tensor), DetectorError> {
-        let r = self.running.lock().map_err(|_| DetectorError::Sparse {
+    pub fn running_stats(&self) -> Result<(Tensor, Tensor), LearnedError> {
+        let r = self.running.lock().map_err(|_| LearnedError::Sparse {
             operation: "SparseBatchNorm::running_stats",
             reason: "lock poisoned".into(),
         })?;
@@ -136,9 +136,9 @@ pub struct SqueezeExcitation {
 impl SqueezeExcitation {
     /// An SE block over `channels` with reduction `reduction` (hidden width `max(channels / reduction, 1)`),
     /// initialised as PyTorch's `Linear` (uniform in ±1/√fan_in), seeded.
-    pub fn new(channels: usize, reduction: usize, seed: u64) -> Result<Self, DetectorError> {
+    pub fn new(channels: usize, reduction: usize, seed: u64) -> Result<Self, LearnedError> {
         if reduction == 0 {
-            return Err(DetectorError::InvalidParameter {
+            return Err(LearnedError::InvalidParameter {
                 name: "se_reduction",
                 value: "0".into(),
                 reason: "must be at least 1",
@@ -146,7 +146,7 @@ impl SqueezeExcitation {
         }
         let hidden = (channels / reduction).max(1);
         let t = tensor_err("SqueezeExcitation::new");
-        let uniform = |dims: &[usize], fan_in: usize, seed: u64| -> Result<Var, DetectorError> {
+        let uniform = |dims: &[usize], fan_in: usize, seed: u64| -> Result<Var, LearnedError> {
             let bound = 1.0 / (fan_in.max(1) as f64).sqrt();
             let v = uniform_values(dims.iter().product(), seed);
             let x = Tensor::from_vec(v, dims, &Device::Cpu).and_then(|x| x.affine(bound, 0.0)).map_err(&t)?;
@@ -161,7 +161,7 @@ impl SqueezeExcitation {
     }
 
     /// Scales `xs (n, c)` by the gate of each voxel's sample; output `(n, c)`.
-    pub fn forward(&self, xs: &SparseTensor) -> Result<Tensor, DetectorError> {
+    pub fn forward(&self, xs: &SparseTensor) -> Result<Tensor, LearnedError> {
         const OP: &str = "SqueezeExcitation::forward";
         let t = tensor_err(OP);
         let batch = xs.coords.batch_indices();
@@ -237,7 +237,7 @@ pub struct SeResBlock {
 }
 
 /// Kaiming-normal conv weights `(K, c_in, c_out)`, std `√(2 / (K · c_out))` (MinkResNet's fan-out mode).
-fn kaiming(k: usize, c_in: usize, c_out: usize, seed: u64) -> Result<Var, DetectorError> {
+fn kaiming(k: usize, c_in: usize, c_out: usize, seed: u64) -> Result<Var, LearnedError> {
     let std = (2.0 / (k * c_out).max(1) as f64).sqrt();
     let t = tensor_err("SeResBlock::new");
     let w = Tensor::from_vec(normal_values(k * c_in * c_out, std, seed), (k, c_in, c_out), &Device::Cpu).map_err(&t)?;
@@ -246,7 +246,7 @@ fn kaiming(k: usize, c_in: usize, c_out: usize, seed: u64) -> Result<Var, Detect
 
 impl SeResBlock {
     /// A block with seeded Kaiming-normal convolutions, unit norms and PyTorch-style SE layers.
-    pub fn new(config: SeResConfig, seed: u64) -> Result<Self, DetectorError> {
+    pub fn new(config: SeResConfig, seed: u64) -> Result<Self, LearnedError> {
         let SeResConfig { c_in, c_out, stride, .. } = config;
         let shortcut = if stride == ConvStride::Two || c_in != c_out {
             Some((kaiming(1, c_in, c_out, seed + 2)?, SparseBatchNorm::new(c_out)?))
@@ -270,7 +270,7 @@ impl SeResBlock {
         xs: &SparseTensor,
         cm: &CoordinateManager,
         train: bool,
-    ) -> Result<SparseTensor, DetectorError> {
+    ) -> Result<SparseTensor, LearnedError> {
         const OP: &str = "SeResBlock::forward";
         let t = tensor_err(OP);
         let imp = self.config.conv_impl;
@@ -289,7 +289,7 @@ impl SeResBlock {
             None => xs.clone(),
         };
         if !Arc::ptr_eq(&h.coords, &residual.coords) {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: "main path and shortcut landed on different coordinates".into(),
             });

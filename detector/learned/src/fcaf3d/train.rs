@@ -16,11 +16,12 @@ use super::inference::detect;
 use super::loss::fcaf3d_loss;
 use super::model::{voxelize, voxelize_kept, Fcaf3d};
 use super::optim::AdamW;
-use crate::detection::Detection;
-use crate::error::DetectorError;
-use crate::observed_cloud::ObservedCloud;
-use crate::point_cloud::PointCloud;
+use crate::error::LearnedError;
 use crate::sparse::CoordinateManager;
+use detector::Detection;
+use detector::DetectorError;
+use detector::ObservedCloud;
+use detector::PointCloud;
 
 /// One training scene: a stitched, voxelised cloud in the arm base frame and its picking-point boxes.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -180,9 +181,9 @@ impl TrainConfig {
     }
 
     /// Checks the recipe, naming the first impossible field.
-    pub fn validate(&self) -> Result<(), DetectorError> {
+    pub fn validate(&self) -> Result<(), LearnedError> {
         let bad = |name: &'static str, value: String, reason: &'static str| {
-            Err(DetectorError::InvalidParameter { name, value, reason })
+            Err(LearnedError::InvalidParameter { name, value, reason })
         };
         if self.epochs == 0 {
             return bad("epochs", "0".into(), "must be at least 1");
@@ -255,9 +256,9 @@ fn batch_points(samples: &[&TrainSample]) -> (Vec<BatchPoint>, Vec<[u8; 3]>) {
 
 /// One optimisation step of `model` on `batch` (already augmented): forward in training mode, assignment,
 /// losses, backward, AdamW update at the optimiser's current learning rate.
-pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Result<StepStats, DetectorError> {
+pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Result<StepStats, LearnedError> {
     if batch.iter().any(|s| s.points.is_empty()) {
-        return Err(DetectorError::EmptyCloud { operation: "train_step", input: "sample" });
+        return Err(DetectorError::EmptyCloud { operation: "train_step", input: "sample" }.into());
     }
     let (pts, cols) = batch_points(batch);
     let (xs, kept) = voxelize_kept(&pts, &cols, model.config.voxel_m)?;
@@ -272,10 +273,7 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
     let parts = fcaf3d_loss(&levels, &targets)?;
     let loss = parts.total.to_scalar::<f32>().map_err(crate::tensors::tensor_err("train_step"))?;
     if !loss.is_finite() {
-        return Err(DetectorError::Sparse {
-            operation: "train_step",
-            reason: format!("the loss is {loss} (diverged)"),
-        });
+        return Err(LearnedError::Sparse { operation: "train_step", reason: format!("the loss is {loss} (diverged)") });
     }
     let grad_norm = opt.backward_step(&parts.total)?;
     Ok(StepStats {
@@ -329,17 +327,17 @@ impl DetectorSettings {
 impl Fcaf3dDetector {
     /// Loads `weights`, the model config beside it and its [`DetectorSettings`] (defaults when that file is
     /// absent).
-    pub fn load(weights: &std::path::Path) -> Result<Self, DetectorError> {
+    pub fn load(weights: &std::path::Path) -> Result<Self, LearnedError> {
         let model = super::checkpoint::load_weights(weights)?;
         let sp = DetectorSettings::path(weights);
         let settings = match std::fs::read_to_string(&sp) {
             Ok(text) => serde_json::from_str::<DetectorSettings>(&text)
-                .map_err(|e| DetectorError::Checkpoint { path: sp.display().to_string(), reason: e.to_string() })?,
+                .map_err(|e| LearnedError::Checkpoint { path: sp.display().to_string(), reason: e.to_string() })?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => DetectorSettings::default(),
-            Err(source) => return Err(DetectorError::Io { path: sp.display().to_string(), error: source }),
+            Err(source) => return Err(LearnedError::Io { path: sp.display().to_string(), error: source }),
         };
         if !(0.0..=1.0).contains(&settings.min_score) {
-            return Err(DetectorError::Checkpoint {
+            return Err(LearnedError::Checkpoint {
                 path: sp.display().to_string(),
                 reason: format!("min_score {} is outside [0, 1]", settings.min_score),
             });
@@ -348,7 +346,7 @@ impl Fcaf3dDetector {
     }
 
     /// Detections in `cloud`'s frame (`base` for stitched clouds), best first. An empty cloud has none.
-    pub fn detect(&self, cloud: &ObservedCloud) -> Result<Vec<Detection>, DetectorError> {
+    pub fn detect(&self, cloud: &ObservedCloud) -> Result<Vec<Detection>, LearnedError> {
         cloud.validate()?;
         if cloud.is_empty() {
             return Ok(Vec::new());

@@ -16,7 +16,7 @@
 use super::boxes::{centerness, Aabb};
 use super::config::{Fcaf3dConfig, Target};
 use super::neck_head::{location_m, LevelOutput};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// The targets of one head level, per row of its coordinates.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -55,14 +55,14 @@ pub fn assign(
     voxel_m: f32,
     min_locations: usize,
     top_k: usize,
-) -> Result<Vec<LevelTargets>, DetectorError> {
+) -> Result<Vec<LevelTargets>, LearnedError> {
     // Locations per level, grouped by sample: (row, location).
     let mut by_sample: LocationsBySample = vec![vec![Vec::new(); levels.len()]; boxes.len()];
     for (l, level) in levels.iter().enumerate() {
         for (r, c) in level.coords.coords().iter().enumerate() {
             let b = c[0] as usize;
             if b >= boxes.len() {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: "assign",
                     reason: format!("sample {b} has no box list ({} given)", boxes.len()),
                 });
@@ -126,7 +126,7 @@ pub fn assign_for(
     config: &Fcaf3dConfig,
     levels: &[LevelOutput],
     boxes: &[Vec<Aabb>],
-) -> Result<Vec<LevelTargets>, DetectorError> {
+) -> Result<Vec<LevelTargets>, LearnedError> {
     match config.target {
         Target::Box => assign(levels, boxes, config.voxel_m, config.assigner_min_locations, config.assigner_top_k),
         Target::Point { positive_radius_m, sigma_m } => {
@@ -147,7 +147,7 @@ pub fn assign_points(
     voxel_m: f32,
     radius_m: f32,
     sigma_m: f32,
-) -> Result<Vec<LevelTargets>, DetectorError> {
+) -> Result<Vec<LevelTargets>, LearnedError> {
     let inv_two_sigma2 = 1.0 / (2.0 * sigma_m * sigma_m);
     levels
         .iter()
@@ -163,7 +163,7 @@ pub fn assign_points(
             let r2 = r * r;
             for (row, c) in level.coords.coords().iter().enumerate() {
                 let Some(sample) = points.get(c[0] as usize) else {
-                    return Err(DetectorError::Sparse {
+                    return Err(LearnedError::Sparse {
                         operation: "assign_points",
                         reason: format!("sample {} has no point list ({} given)", c[0], points.len()),
                     });
@@ -222,7 +222,7 @@ mod tests {
     use crate::sparse::CoordinateManager;
 
     /// Every picking-point box of a generated training set gets at least one positive location, with
-    /// centerness targets in (0, 1] and positive face distances (issue 7's assigner test).
+    /// centerness targets in (0, 1] and positive face distances.
     #[test]
     fn fcaf3d_assigner_gives_every_picking_box_a_positive() {
         let config = Fcaf3dConfig {

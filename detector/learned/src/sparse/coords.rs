@@ -6,7 +6,8 @@ use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::error::DetectorError;
+use crate::error::LearnedError;
+use detector::DetectorError;
 
 /// One voxel coordinate `[batch, x, y, z]`; x, y, z in voxels of the finest grid (multiples of the stride).
 pub type Coord = [i32; 4];
@@ -75,31 +76,31 @@ impl SparseCoords {
     ///
     /// Errors when a batch index is negative, a coordinate is not a multiple of the stride, a coordinate
     /// repeats, or there are more than `u32::MAX` rows.
-    pub fn new(coords: Vec<Coord>, stride: i32) -> Result<Self, DetectorError> {
+    pub fn new(coords: Vec<Coord>, stride: i32) -> Result<Self, LearnedError> {
         const OP: &str = "SparseCoords::new";
         if stride < 1 {
-            return Err(DetectorError::Sparse { operation: OP, reason: format!("tensor stride {stride} < 1") });
+            return Err(LearnedError::Sparse { operation: OP, reason: format!("tensor stride {stride} < 1") });
         }
         if coords.len() >= u32::MAX as usize {
-            return Err(DetectorError::Sparse { operation: OP, reason: format!("{} rows exceed u32", coords.len()) });
+            return Err(LearnedError::Sparse { operation: OP, reason: format!("{} rows exceed u32", coords.len()) });
         }
         let mut index = CoordMap::with_capacity_and_hasher(coords.len(), Default::default());
         let mut batch_size = 0usize;
         for (row, c) in coords.iter().enumerate() {
             if c[0] < 0 {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: OP,
                     reason: format!("row {row}: negative batch index {}", c[0]),
                 });
             }
             if c[1..].iter().any(|v| v.rem_euclid(stride) != 0) {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: OP,
                     reason: format!("row {row}: coordinate {c:?} is not a multiple of the tensor stride {stride}"),
                 });
             }
             if index.insert(*c, row as u32).is_some() {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: OP,
                     reason: format!("row {row}: coordinate {c:?} repeats"),
                 });
@@ -112,9 +113,9 @@ impl SparseCoords {
     /// Voxelises points `(batch, [x, y, z] in metres)` at `voxel_m` (cell = `floor(p / voxel_m)`, the cell's
     /// minimum corner is its location) and keeps the first point per cell; returns the coordinates at
     /// stride 1 and, per row, the index of the point it kept.
-    pub fn from_points(points: &[(u32, [f32; 3])], voxel_m: f32) -> Result<(Self, Vec<usize>), DetectorError> {
+    pub fn from_points(points: &[(u32, [f32; 3])], voxel_m: f32) -> Result<(Self, Vec<usize>), LearnedError> {
         if !(voxel_m.is_finite() && voxel_m > 0.0) {
-            return Err(DetectorError::InvalidParameter {
+            return Err(LearnedError::InvalidParameter {
                 name: "voxel_m",
                 value: voxel_m.to_string(),
                 reason: "must be finite and > 0",
@@ -125,14 +126,15 @@ impl SparseCoords {
         let mut kept = Vec::new();
         for (i, (b, p)) in points.iter().enumerate() {
             if p.iter().any(|v| !v.is_finite()) {
-                return Err(DetectorError::NonFinitePoint { index: i });
+                return Err(DetectorError::NonFinitePoint { index: i }.into());
             }
             let cell = p.map(|v| (v / voxel_m).floor());
             if cell.iter().any(|v| v.abs() > (i32::MAX / 4) as f32) {
                 return Err(DetectorError::CloudTooLarge {
                     operation: "SparseCoords::from_points",
                     reason: format!("point {i} lies outside the i32 voxel range"),
-                });
+                }
+                .into());
             }
             let c = [*b as i32, cell[0] as i32, cell[1] as i32, cell[2] as i32];
             if let std::collections::hash_map::Entry::Vacant(e) = seen.entry(c) {
@@ -186,8 +188,8 @@ impl SparseCoords {
 
     /// The coarser set of a stride-2 convolution or pooling (MinkowskiEngine's rule):
     /// `unique(floor(c / 2s) · 2s)` at stride `2s`, in sorted `(batch, x, y, z)` order.
-    pub fn downsampled(&self) -> Result<Self, DetectorError> {
-        let s2 = self.stride.checked_mul(2).ok_or(DetectorError::Sparse {
+    pub fn downsampled(&self) -> Result<Self, LearnedError> {
+        let s2 = self.stride.checked_mul(2).ok_or(LearnedError::Sparse {
             operation: "SparseCoords::downsampled",
             reason: format!("stride {} overflows", self.stride),
         })?;
@@ -204,9 +206,9 @@ impl SparseCoords {
     /// The finer set of a generative transposed convolution with kernel 2: each cell `c` yields the eight
     /// cells `c + {0,1}³ · (s/2)` at stride `s/2`; row `8·i + k` is child `k = 4·dx + 2·dy + dz` of row `i`.
     /// Errors when the stride is 1 or odd.
-    pub fn upsampled(&self) -> Result<Self, DetectorError> {
+    pub fn upsampled(&self) -> Result<Self, LearnedError> {
         if self.stride < 2 || self.stride % 2 != 0 {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "SparseCoords::upsampled",
                 reason: format!("stride {} cannot be halved", self.stride),
             });
@@ -223,9 +225,9 @@ impl SparseCoords {
     }
 
     /// The rows for which `mask` is true, in order (pruning).
-    pub fn masked(&self, mask: &[bool]) -> Result<(Self, Vec<u32>), DetectorError> {
+    pub fn masked(&self, mask: &[bool]) -> Result<(Self, Vec<u32>), LearnedError> {
         if mask.len() != self.len() {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "SparseCoords::masked",
                 reason: format!("mask has {} entries for {} rows", mask.len(), self.len()),
             });
@@ -237,9 +239,9 @@ impl SparseCoords {
 
     /// The union with `other` (same stride): this set's rows first, then `other`'s coordinates not in it, in
     /// `other`'s order; returns the union and, per row of `other`, its row in the union.
-    pub fn union(&self, other: &SparseCoords) -> Result<(Self, Vec<u32>), DetectorError> {
+    pub fn union(&self, other: &SparseCoords) -> Result<(Self, Vec<u32>), LearnedError> {
         if self.stride != other.stride {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "SparseCoords::union",
                 reason: format!("strides differ: {} vs {}", self.stride, other.stride),
             });

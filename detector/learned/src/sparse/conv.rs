@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use super::kernel_map::{KernelMap, OffsetPairs};
 use super::pair_kernels;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// Output rows per work item of the forward pass, and pairs per accumulation block of the weight gradient
 /// (fixed: the result must not depend on the thread count).
@@ -294,8 +294,8 @@ pub(crate) fn check_operands(
     xs: &Tensor,
     weight: &Tensor,
     map: &KernelMap,
-) -> Result<(), DetectorError> {
-    let bad = |reason: String| DetectorError::Sparse { operation: op, reason };
+) -> Result<(), LearnedError> {
+    let bad = |reason: String| LearnedError::Sparse { operation: op, reason };
     if xs.dtype() != candle_core::DType::F32 || weight.dtype() != candle_core::DType::F32 {
         return Err(bad(format!("dtypes {:?} and {:?}, expected f32", xs.dtype(), weight.dtype())));
     }
@@ -317,10 +317,10 @@ pub(crate) fn check_operands(
 
 /// The fused sparse convolution of features `xs (map.n_in, c_in)` with `weight (K, c_in, c_out)` over `map`:
 /// `(map.n_out, c_out)`, differentiable in both operands (candle autograd). f32 on the CPU.
-pub fn sparse_conv(xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, DetectorError> {
+pub fn sparse_conv(xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, LearnedError> {
     const OP: &str = "sparse_conv";
     check_operands(OP, xs, weight, map)?;
-    let tensor = |source| DetectorError::Tensor { operation: OP, source };
+    let tensor = |source| LearnedError::Tensor { operation: OP, source };
     let xs = xs.contiguous().map_err(tensor)?;
     let weight = weight.contiguous().map_err(tensor)?;
     xs.apply_op2(&weight, FusedSparseConv { map: map.clone() }).map_err(tensor)
@@ -335,7 +335,7 @@ mod tests {
     use crate::sparse::kernel_map::KernelShape;
     use crate::sparse::testing::{random_coords, random_tensor};
 
-    type ConvFn = fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, DetectorError>;
+    type ConvFn = fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, LearnedError>;
 
     /// Output, dL/dxs and dL/dw of `L = Σ conv(xs, w) ⊙ r` through candle's autograd.
     fn forward_backward(f: ConvFn, xs: &Tensor, w: &Tensor, r: &Tensor, map: &Arc<KernelMap>) -> [Vec<f32>; 3] {

@@ -7,7 +7,7 @@
 use candle_core::Var;
 
 use super::config::Fcaf3dConfig;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::sparse::{
     conv, max_pool_k2, ConvStride, CoordinateManager, KernelShape, SeResBlock, SeResConfig, SparseBatchNorm,
     SparseTensor,
@@ -28,7 +28,7 @@ pub struct Backbone {
 impl Backbone {
     /// A backbone for `config`, seeded from `config.seed` (block `j` of stage `i` uses seed
     /// `seed + 1000 · (i + 1) + 10 · j`).
-    pub fn new(config: &Fcaf3dConfig) -> Result<Self, DetectorError> {
+    pub fn new(config: &Fcaf3dConfig) -> Result<Self, LearnedError> {
         config.validate()?;
         let mut stages = Vec::with_capacity(4);
         let mut c_in = config.stem_channels;
@@ -59,10 +59,10 @@ impl Backbone {
         xs: &SparseTensor,
         cm: &CoordinateManager,
         train: bool,
-    ) -> Result<Vec<SparseTensor>, DetectorError> {
+    ) -> Result<Vec<SparseTensor>, LearnedError> {
         const OP: &str = "Backbone::forward";
         if xs.stride() != 1 {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: format!("input at stride {}, expected 1", xs.stride()),
             });

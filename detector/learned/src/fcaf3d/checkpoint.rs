@@ -14,7 +14,7 @@ use candle_core::{DType, Device, Tensor};
 use super::config::Fcaf3dConfig;
 use super::model::Fcaf3d;
 use super::optim::AdamW;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use interchange::write_atomic_with as write_atomic;
 
 /// The config file beside a weights file: same stem, `.json`.
@@ -23,12 +23,12 @@ pub fn config_path(weights: &Path) -> PathBuf {
     weights.with_extension("json")
 }
 
-fn ckpt_err(path: &Path, reason: impl Into<String>) -> DetectorError {
-    DetectorError::Checkpoint { path: path.display().to_string(), reason: reason.into() }
+fn ckpt_err(path: &Path, reason: impl Into<String>) -> LearnedError {
+    LearnedError::Checkpoint { path: path.display().to_string(), reason: reason.into() }
 }
 
 /// The tensors a weights file holds for `model`: variables, then running statistics, by name.
-fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>, DetectorError> {
+fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>, LearnedError> {
     let t = crate::tensors::tensor_err("checkpoint::model_tensors");
     let mut map = HashMap::new();
     for (name, var) in model.named_vars() {
@@ -44,22 +44,22 @@ fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>
 
 /// Saves `model`'s weights to `path` (safetensors, f32, or f16 when `half` — half the size, for shipped
 /// files) and its configuration to [`config_path`]`(path)`.
-pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), DetectorError> {
+pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), LearnedError> {
     let tensors = model_tensors(model, if half { DType::F16 } else { DType::F32 })?;
     let config = serde_json::to_string_pretty(&model.config)?;
     let cfg_path = config_path(path);
     write_atomic(&cfg_path, |tmp| {
         std::fs::write(tmp, config + "\n")
-            .map_err(|source| DetectorError::Io { path: tmp.display().to_string(), error: source })
+            .map_err(|source| LearnedError::Io { path: tmp.display().to_string(), error: source })
     })?;
     write_atomic(path, |tmp| candle_core::safetensors::save(&tensors, tmp).map_err(|e| ckpt_err(path, e.to_string())))
 }
 
 /// Reads the configuration beside `weights` ([`config_path`]).
-pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
+pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, LearnedError> {
     let cfg_path = config_path(weights);
     let text = std::fs::read_to_string(&cfg_path)
-        .map_err(|source| DetectorError::Io { path: cfg_path.display().to_string(), error: source })?;
+        .map_err(|source| LearnedError::Io { path: cfg_path.display().to_string(), error: source })?;
     let config: Fcaf3dConfig =
         serde_json::from_str(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
     config.validate().map_err(|e| ckpt_err(&cfg_path, e.to_string()))?;
@@ -67,19 +67,19 @@ pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, DetectorError> {
 }
 
 /// Loads a model from `weights` and the configuration beside it.
-pub fn load_weights(weights: &Path) -> Result<Fcaf3d, DetectorError> {
+pub fn load_weights(weights: &Path) -> Result<Fcaf3d, LearnedError> {
     let config = load_config(weights)?;
     let bytes = std::fs::read(weights)
-        .map_err(|source| DetectorError::Io { path: weights.display().to_string(), error: source })?;
+        .map_err(|source| LearnedError::Io { path: weights.display().to_string(), error: source })?;
     load_weights_from_bytes(config, &bytes, weights)
 }
 
 /// Builds a model of `config` and fills it from safetensors `bytes` (`origin` names them in errors).
-pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path) -> Result<Fcaf3d, DetectorError> {
+pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path) -> Result<Fcaf3d, LearnedError> {
     let model = Fcaf3d::new(config)?;
     let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
         .map_err(|e| ckpt_err(origin, format!("not a safetensors file: {e}")))?;
-    let mut take = |name: &str, shape: &[usize]| -> Result<Tensor, DetectorError> {
+    let mut take = |name: &str, shape: &[usize]| -> Result<Tensor, LearnedError> {
         let x = file.remove(name).ok_or_else(|| ckpt_err(origin, format!("tensor `{name}` is missing")))?;
         if x.dims() != shape {
             return Err(ckpt_err(
@@ -119,7 +119,7 @@ pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path
 }
 
 /// Saves the optimiser's moments and step count (for `train --resume`) to `path` (safetensors).
-pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
+pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), LearnedError> {
     let mut map = HashMap::new();
     let (m, v) = opt.moments();
     for (i, (m, v)) in m.iter().zip(v).enumerate() {
@@ -133,14 +133,14 @@ pub fn save_optimizer(opt: &AdamW, path: &Path) -> Result<(), DetectorError> {
 }
 
 /// Restores what [`save_optimizer`] wrote into `opt` (built over the same model's variables).
-pub fn load_optimizer(opt: &mut AdamW, path: &Path) -> Result<(), DetectorError> {
+pub fn load_optimizer(opt: &mut AdamW, path: &Path) -> Result<(), LearnedError> {
     let bytes =
-        std::fs::read(path).map_err(|source| DetectorError::Io { path: path.display().to_string(), error: source })?;
+        std::fs::read(path).map_err(|source| LearnedError::Io { path: path.display().to_string(), error: source })?;
     load_optimizer_from_bytes(opt, &bytes, path)
 }
 
 /// [`load_optimizer`] on the bytes of an optimiser file already read (`path` names it in errors).
-pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> Result<(), DetectorError> {
+pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> Result<(), LearnedError> {
     let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
         .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
     let n = opt.num_vars();

@@ -16,8 +16,6 @@ pub struct RunContext {
     pub episode: sim::episode::EpisodeConfig,
     /// The simulated hand-eye calibration whose X̂ the episodes use.
     pub hand_eye: sim::hand_eye::HandEyeConfig,
-    /// Pipeline settings.
-    pub pipeline: detector::PipelineConfig,
     /// The detector.
     pub detector: crate::detectors::SceneDetector,
 }
@@ -40,14 +38,6 @@ impl RunContext {
             || format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES),
         )?)
         .with_device(scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?);
-        let p = &scenario.pipeline;
-        let pipeline = detector::PipelineConfig {
-            color_filter: detector::ColorFilter { sigma1_red: p.color_sigma1_red, sigma2_green: p.color_sigma2_green },
-            sor_nb_neighbors: p.sor_nb_neighbors,
-            sor_std_ratio: p.sor_std_ratio,
-            voxel_size_m: p.voxel_size_m,
-            max_depth_m: p.max_depth_m,
-        };
         let mut hand_eye = sim::hand_eye::HandEyeConfig::with_poses(scenario.hand_eye.poses);
         hand_eye.encoder = episode.encoder.clone();
         hand_eye.flange_from_depth_true = episode.flange_from_depth_true;
@@ -59,7 +49,7 @@ impl RunContext {
             scenario.detector.timeout(),
             scenario.detector.weights.as_deref(),
         )?;
-        Ok(Self { scenario, arm: sim::arm::Arm::aubo_i5(), episode, hand_eye, pipeline, detector })
+        Ok(Self { scenario, arm: sim::arm::Arm::aubo_i5(), episode, hand_eye, detector })
     }
 }
 
@@ -77,7 +67,7 @@ pub struct StageTimes {
 }
 
 impl StageTimes {
-    pub(super) fn add(&mut self, o: &StageTimes) {
+    pub(crate) fn add(&mut self, o: &StageTimes) {
         self.scene_s += o.scene_s;
         self.capture_s += o.capture_s;
         self.pipeline_s += o.pipeline_s;

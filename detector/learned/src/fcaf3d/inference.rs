@@ -3,15 +3,15 @@
 //! (location ± predicted face distances), then greedy axis-aligned 3D NMS (not mmdet3d's bird's-eye one:
 //! picking points stack vertically) at `nms_iou`. The picking point is the box centre. A picking-point network
 //! ([`super::Target::Point`]) predicts the point itself (location + offset); its box is the DESIGN box
-//! ([`crate::DEFAULT_BOX_SIZE_M`]) around it, its NMS may suppress by distance (`nms_radius_m`), and a kept
+//! ([`detector::DEFAULT_BOX_SIZE_M`]) around it, its NMS may suppress by distance (`nms_radius_m`), and a kept
 //! point may be fused with the good candidates around it (`fuse_radius_m`).
 
 use super::boxes::Aabb;
 use super::config::{InferenceConfig, FUSE_MIN_RELATIVE_SCORE};
 use super::neck_head::{level_to_host, location_m, LevelOutput, Regression};
-use crate::detection::Detection;
-use crate::detection::DEFAULT_BOX_SIZE_M;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
+use detector::Detection;
+use detector::DEFAULT_BOX_SIZE_M;
 
 /// `1 / (1 + e^{−x})` on a scalar.
 fn sigmoid(x: f32) -> f32 {
@@ -80,7 +80,7 @@ pub fn detect(
     config: &InferenceConfig,
     voxel_m: f32,
     batch_size: usize,
-) -> Result<Vec<Vec<Detection>>, DetectorError> {
+) -> Result<Vec<Vec<Detection>>, LearnedError> {
     let mut cands: Vec<(Vec<Aabb>, Vec<f32>)> = vec![(Vec::new(), Vec::new()); batch_size];
     for level in levels {
         let (cls, ctr, dist) = level_to_host(level)?;
@@ -88,7 +88,7 @@ pub fn detect(
         for (r, c) in level.coords.coords().iter().enumerate() {
             let b = c[0] as usize;
             if b >= batch_size {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: "detect",
                     reason: format!("sample {b} ≥ batch size {batch_size}"),
                 });

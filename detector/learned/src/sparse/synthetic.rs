@@ -9,7 +9,7 @@ use super::composed::sparse_conv_composed;
 use super::conv::sparse_conv;
 use super::coords::{CoordMap, SparseCoords};
 use super::kernel_map::{KernelMap, KernelShape};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// SplitMix64: a tiny seeded generator (no dependency), good enough for synthetic geometry.
 struct SplitMix64(u64);
@@ -33,9 +33,9 @@ impl SplitMix64 {
 /// random places in a 40 cm cube, each one's surface voxelised at 1 cm and filled completely (about 30 random
 /// surface points per voxel) before the next, until the sample has its share. Coordinates at stride 1, in
 /// generation order. Same seed → same set.
-pub fn surface_coords(n_voxels: usize, batch_size: usize, seed: u64) -> Result<SparseCoords, DetectorError> {
+pub fn surface_coords(n_voxels: usize, batch_size: usize, seed: u64) -> Result<SparseCoords, LearnedError> {
     if batch_size == 0 {
-        return Err(DetectorError::InvalidParameter {
+        return Err(LearnedError::InvalidParameter {
             name: "batch_size",
             value: "0".into(),
             reason: "must be at least 1",
@@ -108,8 +108,8 @@ pub struct ConvBenchCase {
 
 impl ConvBenchCase {
     /// `n_voxels` voxels (seeded), `channels` in and out.
-    pub fn new(n_voxels: usize, channels: usize, seed: u64) -> Result<Self, DetectorError> {
-        let t = |source| DetectorError::Tensor { operation: "ConvBenchCase::new", source };
+    pub fn new(n_voxels: usize, channels: usize, seed: u64) -> Result<Self, LearnedError> {
+        let t = |source| LearnedError::Tensor { operation: "ConvBenchCase::new", source };
         let coords = surface_coords(n_voxels, 1, seed)?;
         let map = Arc::new(KernelMap::build(&coords, &coords, KernelShape::K3)?);
         let n = coords.len();
@@ -128,25 +128,25 @@ impl ConvBenchCase {
     }
 
     /// One forward + backward pass of the fused op ([`sparse_conv`]); returns the loss.
-    pub fn fused_step(&self) -> Result<f32, DetectorError> {
+    pub fn fused_step(&self) -> Result<f32, LearnedError> {
         self.step(sparse_conv)
     }
 
     /// One forward + backward pass of the composed-ops oracle ([`sparse_conv_composed`]); returns the loss.
-    pub fn composed_step(&self) -> Result<f32, DetectorError> {
+    pub fn composed_step(&self) -> Result<f32, LearnedError> {
         self.step(sparse_conv_composed)
     }
 
     fn step(
         &self,
-        f: fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, DetectorError>,
-    ) -> Result<f32, DetectorError> {
-        let t = |source| DetectorError::Tensor { operation: "ConvBenchCase::step", source };
+        f: fn(&Tensor, &Tensor, &Arc<KernelMap>) -> Result<Tensor, LearnedError>,
+    ) -> Result<f32, LearnedError> {
+        let t = |source| LearnedError::Tensor { operation: "ConvBenchCase::step", source };
         let out = f(self.xs.as_tensor(), self.weight.as_tensor(), &self.map)?;
         let loss = (&out * &self.r).and_then(|l| l.sum_all()).map_err(t)?;
         let grads = loss.backward().map_err(t)?;
         if grads.get(self.xs.as_tensor()).is_none() || grads.get(self.weight.as_tensor()).is_none() {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "ConvBenchCase::step",
                 reason: "a gradient is missing".into(),
             });

@@ -8,7 +8,7 @@ use candle_core::{DType, Device, Tensor};
 
 use super::kernel_map::{CoordinateManager, KernelShape};
 use super::ops::SparseTensor;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// A value below any feature: the stand-in of an absent child (never the maximum, since every coarse cell has
 /// at least one child).
@@ -16,9 +16,9 @@ const ABSENT: f32 = -1e30;
 
 /// Max-pooling k2 s2 of `xs (n, c)` at stride `s`: `(n', c)` on `unique(floor(c / 2s) · 2s)` at stride `2s`
 /// (the same coordinate set as a stride-2 convolution's, cached by `cm`).
-pub fn max_pool_k2(xs: &SparseTensor, cm: &CoordinateManager) -> Result<SparseTensor, DetectorError> {
+pub fn max_pool_k2(xs: &SparseTensor, cm: &CoordinateManager) -> Result<SparseTensor, LearnedError> {
     const OP: &str = "max_pool_k2";
-    let t = |source| DetectorError::Tensor { operation: OP, source };
+    let t = |source| LearnedError::Tensor { operation: OP, source };
     let coarse: Arc<_> = cm.downsampled(&xs.coords)?;
     let map = cm.kernel_map(&xs.coords, &coarse, KernelShape::K2)?;
     let (n_out, c) = (coarse.len(), xs.channels());

@@ -7,14 +7,14 @@ use candle_core::{Device, Tensor};
 
 use super::conv::check_operands;
 use super::kernel_map::KernelMap;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// Composed-ops sparse convolution of `xs (map.n_in, c_in)` with `weight (K, c_in, c_out)` over `map`:
 /// `(map.n_out, c_out)`. Same contract as [`super::sparse_conv`], several times slower.
-pub fn sparse_conv_composed(xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, DetectorError> {
+pub fn sparse_conv_composed(xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, LearnedError> {
     const OP: &str = "sparse_conv_composed";
     check_operands(OP, xs, weight, map)?;
-    let tensor = |source| DetectorError::Tensor { operation: OP, source };
+    let tensor = |source| LearnedError::Tensor { operation: OP, source };
     let c_out = weight.dims()[2];
     let mut out = Tensor::zeros((map.n_out, c_out), xs.dtype(), xs.device()).map_err(tensor)?;
     for (k, p) in map.pairs.iter().enumerate() {

@@ -9,7 +9,7 @@ use super::composed::sparse_conv_composed;
 use super::conv::sparse_conv;
 use super::coords::SparseCoords;
 use super::kernel_map::{CoordinateManager, KernelMap, KernelShape};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::tensors::tensor_err;
 
 /// A sparse tensor: features `(n, c)` (f32) on the rows of a coordinate set.
@@ -23,10 +23,10 @@ pub struct SparseTensor {
 
 impl SparseTensor {
     /// Pairs `features (n, c)` with `coords` (`n` rows). Errors when the shapes differ.
-    pub fn new(features: Tensor, coords: Arc<SparseCoords>) -> Result<Self, DetectorError> {
+    pub fn new(features: Tensor, coords: Arc<SparseCoords>) -> Result<Self, LearnedError> {
         match features.dims() {
             [n, _] if *n == coords.len() => Ok(Self { features, coords }),
-            d => Err(DetectorError::Sparse {
+            d => Err(LearnedError::Sparse {
                 operation: "SparseTensor::new",
                 reason: format!("features {d:?} for {} coordinates: expected ({}, c)", coords.len(), coords.len()),
             }),
@@ -54,7 +54,7 @@ impl SparseTensor {
     }
 
     /// The same coordinates with other features `(n, c')`.
-    pub fn with_features(&self, features: Tensor) -> Result<Self, DetectorError> {
+    pub fn with_features(&self, features: Tensor) -> Result<Self, LearnedError> {
         Self::new(features, self.coords.clone())
     }
 }
@@ -80,7 +80,7 @@ pub enum ConvImpl {
 
 impl ConvImpl {
     /// Runs this implementation: `xs (map.n_in, c_in)`, `weight (K, c_in, c_out)` → `(map.n_out, c_out)`.
-    pub fn run(self, xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, DetectorError> {
+    pub fn run(self, xs: &Tensor, weight: &Tensor, map: &Arc<KernelMap>) -> Result<Tensor, LearnedError> {
         match self {
             Self::Fused => sparse_conv(xs, weight, map),
             Self::Composed => sparse_conv_composed(xs, weight, map),
@@ -97,7 +97,7 @@ pub fn conv(
     kernel: KernelShape,
     stride: ConvStride,
     cm: &CoordinateManager,
-) -> Result<SparseTensor, DetectorError> {
+) -> Result<SparseTensor, LearnedError> {
     conv_with(ConvImpl::Fused, xs, weight, kernel, stride, cm)
 }
 
@@ -109,7 +109,7 @@ pub fn conv_with(
     kernel: KernelShape,
     stride: ConvStride,
     cm: &CoordinateManager,
-) -> Result<SparseTensor, DetectorError> {
+) -> Result<SparseTensor, LearnedError> {
     let out_coords = match stride {
         ConvStride::One => xs.coords.clone(),
         ConvStride::Two => cm.downsampled(&xs.coords)?,
@@ -126,7 +126,7 @@ pub fn conv_transpose(
     kernel: KernelShape,
     fine: &Arc<SparseCoords>,
     cm: &CoordinateManager,
-) -> Result<SparseTensor, DetectorError> {
+) -> Result<SparseTensor, LearnedError> {
     let map = cm.transposed_kernel_map(&xs.coords, fine, kernel)?;
     SparseTensor::new(sparse_conv(&xs.features, weight, &map)?, fine.clone())
 }
@@ -138,18 +138,18 @@ pub fn generative_conv_transpose(
     xs: &SparseTensor,
     weight: &Tensor,
     cm: &CoordinateManager,
-) -> Result<SparseTensor, DetectorError> {
+) -> Result<SparseTensor, LearnedError> {
     let fine = cm.upsampled(&xs.coords)?;
     conv_transpose(xs, weight, KernelShape::K2, &fine, cm)
 }
 
 /// Addition of two sparse tensors at the same stride over the union of their coordinates (`a`'s rows first,
 /// then `b`'s new ones); a voxel present in one only keeps that one's features. Both `(·, c)`.
-pub fn union_add(a: &SparseTensor, b: &SparseTensor) -> Result<SparseTensor, DetectorError> {
+pub fn union_add(a: &SparseTensor, b: &SparseTensor) -> Result<SparseTensor, LearnedError> {
     const OP: &str = "union_add";
     let t = tensor_err(OP);
     if a.channels() != b.channels() {
-        return Err(DetectorError::Sparse {
+        return Err(LearnedError::Sparse {
             operation: OP,
             reason: format!("channels differ: {} vs {}", a.channels(), b.channels()),
         });
@@ -171,7 +171,7 @@ pub fn union_add(a: &SparseTensor, b: &SparseTensor) -> Result<SparseTensor, Det
 }
 
 /// Pruning: the rows of `xs` where `mask` (`(n,)`) is true, in order, on a new coordinate set at the same stride.
-pub fn prune(xs: &SparseTensor, mask: &[bool]) -> Result<SparseTensor, DetectorError> {
+pub fn prune(xs: &SparseTensor, mask: &[bool]) -> Result<SparseTensor, LearnedError> {
     const OP: &str = "prune";
     let (coords, rows) = xs.coords.masked(mask)?;
     let m = rows.len();

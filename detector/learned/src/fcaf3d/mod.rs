@@ -1,11 +1,11 @@
-//! The Fcaf3d-lychee detector (issue 7): FCAF3D (Rukhovich et al., "FCAF3D: Fully Convolutional Anchor-Free 3D
+//! The Fcaf3d-lychee detector: FCAF3D (Rukhovich et al., "FCAF3D: Fully Convolutional Anchor-Free 3D
 //! Object Detection", ECCV 2022) with squeeze-excitation residual blocks, on the sparse convolutions of
 //! [`crate::sparse`], adapted to picking points: a head level at a tensor stride of 2 voxels (2 cm), and by
 //! default ([`Target::Point`]) supervision that fits a point rather than a box — positives chosen by distance
 //! from the picking point, a Gaussian centerness target, a regression of the offset to the point — plus an
 //! auxiliary per-voxel organ segmentation of the finest level, which only a simulator can label. FCAF3D's own
 //! box supervision ([`Target::Box`]) stays for the plain-FCAF3D ablation row and for older checkpoints; either
-//! way the detection's box is the picking-point box (0.02 × 0.02 × 0.04 m, [`crate::DEFAULT_BOX_SIZE_M`]).
+//! way the detection's box is the picking-point box (0.02 × 0.02 × 0.04 m, [`detector::DEFAULT_BOX_SIZE_M`]).
 //!
 //! - [`config`]: [`Fcaf3dConfig`] and its presets (`paper`, `fcaf3d`, `cpu`), serialised beside checkpoints.
 //! - [`backbone`]: stem + four stages of [`crate::sparse::SeResBlock`]s (MinkResNet).
@@ -14,7 +14,7 @@
 //! - [`assigner`]: FCAF3D's target assignment for tiny boxes, and the picking-point assignment by distance.
 //! - [`loss`]: focal + centerness BCE + IoU losses as candle ops.
 //! - [`optim`]: a minimal AdamW with global-norm clipping.
-//! - [`inference`]: scores, top-k, axis-aligned 3D NMS → [`crate::Detection`]s.
+//! - [`inference`]: scores, top-k, axis-aligned 3D NMS → [`detector::Detection`]s.
 //! - [`boxes`]: axis-aligned boxes and their IoU.
 //! - [`checkpoint`]: safetensors weights with the config beside them, optimiser state for resuming.
 //! - [`train`]: training samples, FCAF3D's augmentations and step schedule, one training step, and

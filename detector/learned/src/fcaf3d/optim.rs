@@ -3,7 +3,7 @@
 
 use candle_core::{backprop::GradStore, Tensor, Var};
 
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::tensors::tensor_err;
 
 /// AdamW state: the variables, their first and second moments, the step count.
@@ -60,16 +60,16 @@ impl AdamW {
     }
 
     /// Restores moments and the step count saved from an optimiser over the same variables (resume).
-    pub fn restore(&mut self, m: Vec<Tensor>, v: Vec<Tensor>, step: u64) -> Result<(), DetectorError> {
+    pub fn restore(&mut self, m: Vec<Tensor>, v: Vec<Tensor>, step: u64) -> Result<(), LearnedError> {
         if step > 0 && (m.len() != self.vars.len() || v.len() != self.vars.len()) {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "AdamW::restore",
                 reason: format!("{} moments for {} variables", m.len(), self.vars.len()),
             });
         }
         for (i, var) in self.vars.iter().enumerate().take(m.len()) {
             if m[i].dims() != var.dims() || v[i].dims() != var.dims() {
-                return Err(DetectorError::Sparse {
+                return Err(LearnedError::Sparse {
                     operation: "AdamW::restore",
                     reason: format!("moment {i} has shape {:?}, the variable {:?}", m[i].dims(), var.dims()),
                 });
@@ -82,14 +82,14 @@ impl AdamW {
     }
 
     /// `loss.backward()` then [`Self::step`]; returns the gradients' global norm before clipping.
-    pub fn backward_step(&mut self, loss: &Tensor) -> Result<f64, DetectorError> {
+    pub fn backward_step(&mut self, loss: &Tensor) -> Result<f64, LearnedError> {
         let grads = loss.backward().map_err(tensor_err("AdamW::backward_step"))?;
         self.step(&grads)
     }
 
     /// One update from `grads` (a variable without a gradient counts as a zero gradient). Returns the global
     /// L2 norm of the gradients before clipping.
-    pub fn step(&mut self, grads: &GradStore) -> Result<f64, DetectorError> {
+    pub fn step(&mut self, grads: &GradStore) -> Result<f64, LearnedError> {
         let t = tensor_err("AdamW::step");
         if self.m.is_empty() {
             for var in &self.vars {

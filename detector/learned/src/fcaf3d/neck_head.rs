@@ -20,7 +20,7 @@ use std::sync::Arc;
 use candle_core::{Tensor, Var};
 
 use super::config::{Fcaf3dConfig, Target};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::sparse::{
     conv, generative_conv_transpose, prune, union_add, ConvStride, CoordinateManager, KernelShape, SparseBatchNorm,
     SparseCoords, SparseTensor,
@@ -126,7 +126,7 @@ pub struct NeckHead {
 
 impl NeckHead {
     /// The neck and head of `config`, seeded from `config.seed + 50_000`.
-    pub fn new(config: &Fcaf3dConfig) -> Result<Self, DetectorError> {
+    pub fn new(config: &Fcaf3dConfig) -> Result<Self, LearnedError> {
         config.validate()?;
         let first = config.first_head_level()?;
         let ch = config.backbone_channels();
@@ -178,11 +178,11 @@ impl NeckHead {
         levels: &[SparseTensor],
         cm: &CoordinateManager,
         train: bool,
-    ) -> Result<Vec<LevelOutput>, DetectorError> {
+    ) -> Result<Vec<LevelOutput>, LearnedError> {
         const OP: &str = "NeckHead::forward";
         let t = tensor_err(OP);
         if levels.len() != self.strides.len() || levels.iter().zip(&self.strides).any(|(l, &s)| l.stride() != s) {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: format!(
                     "backbone levels at strides {:?}, expected {:?}",
@@ -232,7 +232,7 @@ impl NeckHead {
         coords: Arc<SparseCoords>,
         stride: i32,
         scale: &Var,
-    ) -> Result<LevelOutput, DetectorError> {
+    ) -> Result<LevelOutput, LearnedError> {
         let t = tensor_err("NeckHead::head");
         let lin = |(w, b): &(Var, Var)| f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor()));
         let cls_logits = lin(&self.cls).map_err(&t)?;
@@ -263,11 +263,11 @@ impl NeckHead {
         u: &SparseTensor,
         coarser: &LevelOutput,
         backbone: &SparseTensor,
-    ) -> Result<SparseTensor, DetectorError> {
+    ) -> Result<SparseTensor, LearnedError> {
         let t = tensor_err("NeckHead::prune");
         let n = u.len();
         if n != 8 * coarser.coords.len() {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "NeckHead::prune",
                 reason: format!("{n} children of {} cells", coarser.coords.len()),
             });
@@ -349,7 +349,7 @@ pub(crate) type HostLevel = (Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
 
 /// Host copies of a level's predictions: class and centerness logits `(n,)` and the regression rows (6 face
 /// distances or 3 offset components, metres).
-pub(crate) fn level_to_host(l: &LevelOutput) -> Result<HostLevel, DetectorError> {
+pub(crate) fn level_to_host(l: &LevelOutput) -> Result<HostLevel, LearnedError> {
     let t = tensor_err("LevelOutput::to_host");
     let cls = l.cls_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
     let ctr = l.centerness_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;

@@ -10,7 +10,7 @@ use candle_core::{Device, Tensor};
 
 use super::assigner::LevelTargets;
 use super::neck_head::{LevelOutput, Regression};
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 use crate::tensors::{sigmoid, tensor_err};
 
 /// Focal-loss exponent γ (FCAF3D: 2).
@@ -49,11 +49,11 @@ fn bce_with_logits(x: &Tensor, t: &Tensor) -> candle_core::Result<Tensor> {
 }
 
 /// The losses of one batch: head outputs and targets per level (same order and rows).
-pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<LossParts, DetectorError> {
+pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<LossParts, LearnedError> {
     const OP: &str = "fcaf3d_loss";
     let t = tensor_err(OP);
     if levels.len() != targets.len() || levels.iter().zip(targets).any(|(l, tg)| l.coords.len() != tg.box_index.len()) {
-        return Err(DetectorError::Sparse { operation: OP, reason: "targets do not match the head levels".into() });
+        return Err(LearnedError::Sparse { operation: OP, reason: "targets do not match the head levels".into() });
     }
     let cat =
         |f: &dyn Fn(&LevelOutput) -> &Tensor| Tensor::cat(&levels.iter().map(f).collect::<Vec<_>>(), 0).map_err(&t);
@@ -62,7 +62,7 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     let dist = cat(&|l| l.regression.tensor())?;
     let points = levels.iter().all(|l| matches!(l.regression, Regression::Offsets(_)));
     if !points && levels.iter().any(|l| matches!(l.regression, Regression::Offsets(_))) {
-        return Err(DetectorError::Sparse { operation: OP, reason: "levels mix box and point regressions".into() });
+        return Err(LearnedError::Sparse { operation: OP, reason: "levels mix box and point regressions".into() });
     }
     let n: usize = targets.iter().map(|tg| tg.box_index.len()).sum();
     let mut labels = Vec::with_capacity(n);
@@ -74,7 +74,7 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
             (tg.box_index.len(), tg.face_targets_m.len())
         };
         if want != have {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: "the targets are not of the head's regression kind".into(),
             });
@@ -160,14 +160,14 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
 
 /// The auxiliary segmentation's mean cross-entropy over the labelled rows of the levels that have both
 /// segmentation logits and labels; `None` when no row is labelled.
-fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<Tensor>, DetectorError> {
+fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<Tensor>, LearnedError> {
     let t = tensor_err("fcaf3d_loss (segmentation)");
     let mut parts = Vec::new();
     let mut count = 0usize;
     for (l, tg) in levels.iter().zip(targets) {
         let (Some(logits), false) = (&l.seg_logits, tg.seg_labels.is_empty()) else { continue };
         if tg.seg_labels.len() != l.coords.len() {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "fcaf3d_loss",
                 reason: "segmentation labels do not match the level".into(),
             });
@@ -178,7 +178,7 @@ fn seg_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<Option<T
             continue;
         }
         if rows.iter().any(|&r| tg.seg_labels[r as usize] as usize >= classes) {
-            return Err(DetectorError::Sparse {
+            return Err(LearnedError::Sparse {
                 operation: "fcaf3d_loss",
                 reason: format!("a segmentation label ≥ {classes} classes"),
             });

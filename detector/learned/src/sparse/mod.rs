@@ -1,4 +1,4 @@
-//! Sparse convolution on candle (issue 7), with MinkowskiEngine's semantics (Choy et al., CVPR 2019) as FCAF3D
+//! Sparse convolution on candle, with MinkowskiEngine's semantics (Choy et al., CVPR 2019) as FCAF3D
 //! (Rukhovich et al., ECCV 2022) uses them: voxel coordinates `(batch, x, y, z)` at a tensor stride with one
 //! hash map per coordinate set ([`SparseCoords`]), kernel maps found by hash look-up and cached per
 //! `(input set, output set, kernel)` ([`CoordinateManager`]), a fused gather-GEMM-scatter convolution as a
@@ -9,7 +9,7 @@
 //! ```
 //! use std::sync::Arc;
 //! use candle_core::{Device, Tensor};
-//! use detector::sparse::{conv, ConvStride, CoordinateManager, KernelShape, SparseCoords, SparseTensor};
+//! use learned::sparse::{conv, ConvStride, CoordinateManager, KernelShape, SparseCoords, SparseTensor};
 //!
 //! let coords = Arc::new(SparseCoords::new(vec![[0, 0, 0, 0], [0, 1, 0, 0], [1, 5, 5, 5]], 1)?);
 //! let xs = SparseTensor::new(Tensor::ones((3, 4), candle_core::DType::F32, &Device::Cpu)?, coords)?;

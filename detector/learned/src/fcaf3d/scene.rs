@@ -5,8 +5,8 @@
 //! Gaussian noise; the picking point on the peduncle's axis with a picking-point box (ARCHITECTURE.md) centred on it.
 
 use super::boxes::Aabb;
-use crate::detection::DEFAULT_BOX_SIZE_M;
-use crate::error::DetectorError;
+use crate::error::LearnedError;
+use detector::DEFAULT_BOX_SIZE_M;
 
 /// The knobs of [`synthetic_scene`]. Lengths in metres.
 #[derive(Clone, Debug, PartialEq)]
@@ -64,9 +64,9 @@ impl Rng {
 }
 
 /// Generates a scene (same seed and config → same scene).
-pub fn synthetic_scene(config: &SceneConfig, seed: u64) -> Result<SyntheticScene, DetectorError> {
+pub fn synthetic_scene(config: &SceneConfig, seed: u64) -> Result<SyntheticScene, LearnedError> {
     if !(config.point_spacing_m > 0.0 && config.extent_m > 0.0 && config.noise_m >= 0.0) {
-        return Err(DetectorError::InvalidParameter {
+        return Err(LearnedError::InvalidParameter {
             name: "SceneConfig",
             value: format!("{config:?}"),
             reason: "spacing and extent must be > 0, noise ≥ 0",

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::DetectorError;
+use crate::error::LearnedError;
 
 /// The network's configuration: widths, depths, head level, assigner. Units: voxels of the finest grid for
 /// strides, metres for the voxel size.
@@ -147,12 +147,12 @@ impl Fcaf3dConfig {
     }
 
     /// Looks a preset up by name: `paper`, `fcaf3d` or `cpu`.
-    pub fn preset(name: &str) -> Result<Self, DetectorError> {
+    pub fn preset(name: &str) -> Result<Self, LearnedError> {
         match name {
             "paper" => Ok(Self::paper()),
             "fcaf3d" => Ok(Self::fcaf3d()),
             "cpu" => Ok(Self::cpu()),
-            _ => Err(DetectorError::InvalidParameter {
+            _ => Err(LearnedError::InvalidParameter {
                 name: "preset",
                 value: name.into(),
                 reason: "expected paper, fcaf3d or cpu",
@@ -172,9 +172,9 @@ impl Fcaf3dConfig {
     }
 
     /// Index (into [`Self::backbone_strides`]) of the finest head level.
-    pub fn first_head_level(&self) -> Result<usize, DetectorError> {
+    pub fn first_head_level(&self) -> Result<usize, LearnedError> {
         self.backbone_strides().iter().position(|&s| s == self.head_min_stride).filter(|&i| i <= 2).ok_or(
-            DetectorError::InvalidParameter {
+            LearnedError::InvalidParameter {
                 name: "head_min_stride",
                 value: self.head_min_stride.to_string(),
                 reason: "must be 2, 4 or 8",
@@ -183,9 +183,9 @@ impl Fcaf3dConfig {
     }
 
     /// Checks the numbers: positive widths and depths, a valid head stride, a finite positive voxel size.
-    pub fn validate(&self) -> Result<(), DetectorError> {
+    pub fn validate(&self) -> Result<(), LearnedError> {
         let bad = |name: &'static str, value: String, reason: &'static str| {
-            Err(DetectorError::InvalidParameter { name, value, reason })
+            Err(LearnedError::InvalidParameter { name, value, reason })
         };
         if self.in_channels == 0 || self.stem_channels == 0 || self.head_channels == 0 || self.channels.contains(&0) {
             return bad("channels", format!("{:?}", self.channels), "every width must be at least 1");

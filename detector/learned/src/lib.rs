@@ -1,0 +1,13 @@
+//! The learned picking-point detectors of lychee-sim's perception stack: sparse convolution on candle with
+//! MinkowskiEngine's semantics ([`sparse`]) and the networks built on it, Fcaf3d-lychee ([`fcaf3d`]).
+//!
+//! It sits on the classical stack (`detector`): it takes an [`detector::ObservedCloud`] and returns
+//! [`detector::Detection`]s, as the geometric detector does, and like it depends on no simulator crate.
+
+mod tensors;
+
+pub mod error;
+pub mod fcaf3d;
+pub mod sparse;
+
+pub use error::LearnedError;
