@@ -13,7 +13,10 @@ use learned::fcaf3d::Fcaf3dDetector;
 
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
-/// The names `--detector` accepts, for messages.
+/// The built-in detectors' names (`eval --detector` also takes `cmd:"PROGRAM ARGS"`).
+pub const BUILT_IN_NAMES: [&str; 2] = ["geometric", LEARNED_NAME];
+
+/// The detectors this version has, for messages.
 pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee` or `cmd:\"PROGRAM ARGS\"`";
 
 /// The learned detector's name.

@@ -15,9 +15,7 @@ use glam::Vec3;
 use nalgebra::Isometry3;
 use serde::Serialize;
 
-use sensor_model::{
-    ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer,
-};
+use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RendererKind};
 
 use crate::frames::capture_frame;
 
@@ -76,38 +74,6 @@ impl Open3dIntrinsic {
     }
 }
 
-/// Which renderer produces the capture (both feed the same ToF and colour stage).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RendererKind {
-    /// The parry ray caster (CPU, rayon).
-    Raycast,
-    /// The wgpu rasteriser (any Vulkan adapter, lavapipe on CPU-only machines).
-    Wgpu,
-}
-
-impl RendererKind {
-    /// Parses `raycast` or `wgpu`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "raycast" => Some(Self::Raycast),
-            "wgpu" => Some(Self::Wgpu),
-            _ => None,
-        }
-    }
-}
-
-/// The device calibration of `render`'s command line: depth mode `mode` and colour resolution
-/// `color_resolution` by name, of the reference device (`device_seed` = `None`) or the one that seed draws.
-pub fn device_calibration(mode: &str, color_resolution: &str, device_seed: Option<u64>) -> Result<DeviceCalibration> {
-    let mode = DepthMode::from_name(mode).with_context(|| format!("unknown --mode `{mode}` ({})", DepthMode::NAMES))?;
-    let resolution = ColorResolution::from_name(color_resolution)
-        .with_context(|| format!("unknown --color-resolution `{color_resolution}` ({})", ColorResolution::NAMES))?;
-    Ok(match device_seed {
-        None => DeviceCalibration::reference_for_mode(mode).with_color_resolution(resolution),
-        Some(seed) => DeviceCalibration::sample(mode, resolution, seed),
-    })
-}
-
 /// The files [`render`] writes for `calibration`, in order (no `points.ply` in the passive-IR mode, which has
 /// no depth; `flange_pose.json` comes on top for a scene view).
 pub fn output_files(calibration: &DeviceCalibration) -> &'static [&'static str] {
@@ -164,10 +130,7 @@ pub fn render(
         }
     };
     let camera = PosedCamera::new(calibration.clone(), base_from_depth);
-    let renderer: Box<dyn Renderer> = match kind {
-        RendererKind::Raycast => Box::new(RaycastRenderer::new(&mesh)?),
-        RendererKind::Wgpu => Box::new(sensor_model::WgpuRenderer::new(&mesh)?),
-    };
+    let renderer = kind.build(&mesh, RaycastBackend::default())?;
     let capture = renderer.render(&mesh, &camera, noise, sun, seed, 0)?;
     // Colour registration as the real-robot stack does it; the flange pose is irrelevant in the depth frame.
     let cloud = if calibration.depth_mode.has_depth() {

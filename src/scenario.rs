@@ -165,6 +165,10 @@ pub struct SensorSection {
     /// reference) or `embree` (needs Debian's `libembree3-3`). Embree agrees with the other two on hits up to float rounding, so a report's bytes can
     /// differ with it: compare runs made with the same backend.
     pub raycaster: String,
+    /// The renderer of the captures: `raycast` (default: the ray caster on `raycaster`) or `wgpu` (the
+    /// rasteriser; any Vulkan adapter, lavapipe on machines without a GPU).
+    #[serde(skip_serializing_if = "is_default_renderer")]
+    pub renderer: String,
     /// Depth mode of the captures: `nfov-unbinned` (default), `nfov-binned`, `wfov-binned` or `wfov-unbinned`
     /// (`passive-ir` has no depth, so an evaluation cannot use it).
     #[serde(skip_serializing_if = "is_default_depth_mode")]
@@ -183,11 +187,16 @@ impl Default for SensorSection {
         Self {
             ambient: "indoor".to_string(),
             raycaster: sensor_model::RaycastBackend::default().name().to_string(),
+            renderer: sensor_model::RendererKind::default().name().to_string(),
             depth_mode: sensor_model::DepthMode::NfovUnbinned.name().to_string(),
             color_resolution: sensor_model::ColorResolution::default().name().to_string(),
             device_seed: None,
         }
     }
+}
+
+fn is_default_renderer(name: &str) -> bool {
+    name == sensor_model::RendererKind::default().name()
 }
 
 fn is_default_depth_mode(name: &str) -> bool {
@@ -577,6 +586,12 @@ impl Scenario {
         }
         if !(p.max_depth_m.is_finite() && p.max_depth_m as f64 > c.standoff_m) {
             return Err(bad("pipeline.max_depth_m", "must be beyond the capture stand-off"));
+        }
+        if sensor_model::RendererKind::from_name(&self.sensor.renderer).is_none() {
+            return Err(bad(
+                "sensor.renderer",
+                &format!("unknown renderer `{}` ({})", self.sensor.renderer, sensor_model::RendererKind::NAMES),
+            ));
         }
         if sensor_model::RaycastBackend::from_name(&self.sensor.raycaster).is_none() {
             return Err(bad(

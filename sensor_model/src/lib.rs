@@ -61,7 +61,9 @@ pub use mask::IlluminationMask;
 pub use noise::CounterRng;
 pub use ray::caster::{RayCaster, RaycastBackend};
 pub use reference::{DepthMode, NormalisedIntrinsics};
-pub use render::raycast_renderer::{RaycastRenderer, Renderer};
+pub use render::raycast_renderer::RaycastRenderer;
+pub use render::renderer::Renderer;
+pub use render::renderer_kind::RendererKind;
 #[cfg(feature = "wgpu")]
 pub use render::wgpu_renderer::WgpuRenderer;
 pub use tof::{Ambient, NoiseConfig, TofModel};

@@ -149,6 +149,9 @@ impl NoiseConfig {
         Self { ambient: Ambient::Sunlight, ..Self::indoor() }
     }
 
+    /// The names [`NoiseConfig::from_name`] takes: exact geometry, the spec's indoor condition, sunlight.
+    pub const PRESET_NAMES: [&'static str; 3] = ["none", "indoor", "sunlight"];
+
     /// The preset of a command-line name: `none`, `indoor` or `sunlight`.
     pub fn from_name(name: &str) -> Option<Self> {
         match name {

@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use scenes::Scene;
 use sensor_model::{
-    Capture, ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RaycastRenderer,
+    Capture, ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, Renderer, RendererKind,
 };
 
 use crate::arm::Arm;
@@ -46,6 +46,8 @@ pub struct EpisodeConfig {
     pub timing: TimingConfig,
     /// The clusters' mechanics and the sway simulation's step.
     pub physics: PhysicsConfig,
+    /// The renderer of the captures ([`RendererKind::Raycast`] by default).
+    pub renderer: RendererKind,
     /// The BVH the ray-casting renderer traces with ([`RaycastBackend::default`]).
     pub raycast_backend: RaycastBackend,
     /// Which colour pixels each capture renders: all (the default), or only those its depth points read when
@@ -78,6 +80,7 @@ impl EpisodeConfig {
             wind: WindPreset::Calm,
             timing: TimingConfig::default(),
             physics: PhysicsConfig::default(),
+            renderer: RendererKind::default(),
             raycast_backend: RaycastBackend::default(),
             color_coverage: ColorCoverage::Full,
         })
@@ -94,6 +97,13 @@ impl EpisodeConfig {
     #[must_use]
     pub fn with_timing(mut self, timing: TimingConfig) -> Self {
         self.timing = timing;
+        self
+    }
+
+    /// The same settings with the captures rendered by `renderer`.
+    #[must_use]
+    pub fn with_renderer(mut self, renderer: RendererKind) -> Self {
+        self.renderer = renderer;
         self
     }
 
@@ -185,7 +195,7 @@ impl Episode {
 
     /// Runs an episode over `scene`: schedules the motion ([`schedule_episode`]), simulates the clusters'
     /// sway at the capture times and the cut ([`simulate_sway_each`], skipped without wind), renders each
-    /// planned pose in the scene as posed at its time stamp — as soon as the world reaches it, while the world
+    /// planned pose with `cfg.renderer` in the scene as posed at its time stamp — as soon as the world reaches it, while the world
     /// steps on towards the next (same bytes as stepping first, on any thread count) — and reads the noisy
     /// encoders. The hand-eye estimate X̂ is not part of it: the caller hands it to the pipeline.
     ///
@@ -209,7 +219,7 @@ impl Episode {
         let sensor_seed = scenes::rng::derive_seed(seed, 0, "sensor_model/noise");
         // One renderer serves every view: without wind the clusters hang still, and with it each view refits
         // the renderer to the clusters where they are at its own time stamp.
-        let mut renderer: Option<RaycastRenderer> = None;
+        let mut renderer: Option<Box<dyn Renderer>> = None;
         let mut render_view = |k: usize, pose: &CapturePose, state: PhysicsState| -> Result<EpisodeCapture, SimError> {
             // The camera is where the *true* joints put it.
             let base_from_flange_true = arm.forward_kinematics(&pose.joints_rad);
@@ -223,7 +233,7 @@ impl Episode {
                     }
                     r
                 }
-                None => RaycastRenderer::with_backend(&now.mesh, cfg.raycast_backend)?,
+                None => cfg.renderer.build(&now.mesh, cfg.raycast_backend)?,
             };
             let capture = renderer.insert(r).render_covering(
                 &now.mesh,
@@ -317,7 +327,7 @@ mod tests {
     }
     use crate::physics::simulate_sway;
     use scenes::SceneConfig;
-    use sensor_model::Renderer;
+    use sensor_model::{RaycastRenderer, Renderer};
 
     /// A generated scene with its planned poses, as the evaluation builds them.
     fn scene_and_poses(seed: u64) -> (Arm, Scene, Vec<CapturePose>, EpisodeConfig) {

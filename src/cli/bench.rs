@@ -2,12 +2,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Subcommand;
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
-use super::choices::{self, Backend};
+use sensor_model::RaycastBackend;
+
+use super::choices::library_enum;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -73,9 +75,10 @@ pub enum What {
         /// The cameras (the Open3D benchmark's camera.json: `kinect_nfov_640x576`, `hd_1280x720`).
         #[arg(long)]
         camera: PathBuf,
-        /// Ray-casting backend.
-        #[arg(long, value_enum, default_value_t = Backend::Bvh)]
-        backend: Backend,
+        /// Ray-casting backend (`embree` needs libembree3-3).
+        #[arg(long, value_parser = library_enum(&RaycastBackend::ALL, RaycastBackend::name),
+              default_value = RaycastBackend::default().name())]
+        backend: RaycastBackend,
         /// Timed runs (after one warm-up).
         #[arg(long, default_value_t = 5)]
         runs: usize,
@@ -85,9 +88,10 @@ pub enum What {
     },
     /// One noisy three-view capture of the default scene (NFOV depth + IR + 720p colour per view).
     Capture {
-        /// Ray-casting backend.
-        #[arg(long, value_enum, default_value_t = Backend::Bvh)]
-        backend: Backend,
+        /// Ray-casting backend (`embree` needs libembree3-3).
+        #[arg(long, value_parser = library_enum(&RaycastBackend::ALL, RaycastBackend::name),
+              default_value = RaycastBackend::default().name())]
+        backend: RaycastBackend,
         /// Colour pixels rendered: `registered` (only those the depth points read: eval's and train's
         /// captures) or `full` (every pixel: generate's).
         #[arg(long, default_value = "registered", value_parser = color_coverage)]
@@ -140,7 +144,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         What::Capture { backend, color, runs, threads } => {
             let mut scenario = Scenario::load("paper")?;
-            scenario.sensor.raycaster = choices::name(&backend);
+            scenario.sensor.raycaster = backend.name().to_string();
             serde_json::to_string(&bench::bench_capture(&RunContext::new(scenario)?, color, runs, threads)?)?
         }
         What::Voxel { input, runs, threads } => serde_json::to_string(&bench::bench_voxel(&input, runs, threads)?)?,
@@ -156,7 +160,6 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::to_string(&bench::bench_icp(&source, &target, runs, threads)?)?
         }
         What::Raycast { mesh, camera, backend, runs, threads } => {
-            let backend = sensor_model::RaycastBackend::from_name(&choices::name(&backend)).context("backend")?;
             bench::bench_raycast(&mesh, &camera, backend, runs, threads)?
                 .iter()
                 .map(serde_json::to_string)

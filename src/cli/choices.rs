@@ -1,145 +1,62 @@
-//! The command line's closed choices as `ValueEnum`s, so `--help` lists them and a wrong value is refused
-//! while parsing. Each value's name is the name the library parses (`from_name`), checked by the tests below.
+//! The command line's closed choices, parsed by the library's own types and names, so `--help` lists them, a
+//! wrong value is refused while parsing, and no list of names is written twice.
 
-use clap::ValueEnum;
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 
-/// The name clap shows and parses for `value`, which is also the library's name for it.
-pub fn name(value: &impl ValueEnum) -> String {
-    value.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default()
+/// A clap parser for a library enum: `all` its values, `name` the library's name of each (the name scenarios
+/// and files use).
+pub fn library_enum<T>(all: &'static [T], name: fn(T) -> &'static str) -> impl TypedValueParser<Value = T>
+where
+    T: Copy + Send + Sync + 'static,
+{
+    PossibleValuesParser::new(all.iter().map(|&value| name(value))).try_map(move |given: String| {
+        all.iter().copied().find(|&value| name(value) == given).ok_or_else(|| format!("unknown value `{given}`"))
+    })
 }
 
-/// `--wind`: the sway preset between the captures and the cut.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Wind {
-    Calm,
-    Breeze,
-    Gusty,
-}
-
-/// `--occlusion`: the requested level of the primary target (`hidden` is measured, never requested).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Level {
-    Unobstructed,
-    Slight,
-    Severe,
-}
-
-impl Level {
-    /// The scene generator's level.
-    pub fn occlusion_level(self) -> scenes::OcclusionLevel {
-        match self {
-            Level::Unobstructed => scenes::OcclusionLevel::Unobstructed,
-            Level::Slight => scenes::OcclusionLevel::Slight,
-            Level::Severe => scenes::OcclusionLevel::Severe,
-        }
-    }
-}
-
-/// `--noise`: the sensor-noise preset.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Noise {
-    /// Exact geometry.
-    None,
-    Indoor,
-    Sunlight,
-}
-
-/// `--renderer`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Renderer {
-    /// The ray caster (parry, CPU).
-    Raycast,
-    /// The rasteriser (Vulkan; lavapipe without a GPU).
-    Wgpu,
-}
-
-/// `--backend`: the ray caster's backend.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Backend {
-    /// parry3d's BVH, one ray at a time (the reference).
-    Parry,
-    /// obvhs BVH2, packets of up to 64 rays; parry's hits.
-    Bvh,
-    /// Needs libembree3-3.
-    Embree,
-}
-
-/// `--mode`: the depth mode (`passive-ir`: no depth, IR from ambient light only).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum DepthMode {
-    NfovUnbinned,
-    NfovBinned,
-    WfovBinned,
-    WfovUnbinned,
-    PassiveIr,
-}
-
-/// `--color-resolution` (1536p and 3072p are 4:3).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ColorResolution {
-    #[value(name = "720p")]
-    P720,
-    #[value(name = "1080p")]
-    P1080,
-    #[value(name = "1440p")]
-    P1440,
-    #[value(name = "1536p")]
-    P1536,
-    #[value(name = "2160p")]
-    P2160,
-    #[value(name = "3072p")]
-    P3072,
-}
-
-/// `--preset`: the learned detector's model size.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Preset {
-    /// The documented light configuration for CPU training.
-    Cpu,
-    /// The paper's widths.
-    Paper,
-    /// FCAF3D's widths (layer 4 at 512).
-    Fcaf3d,
-}
-
-/// `detect --detector`: the built-in detectors (`eval` also takes `cmd:"PROGRAM ARGS"`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum BuiltInDetector {
-    Geometric,
-    #[value(name = "fcaf3d-lychee")]
-    Fcaf3dLychee,
+/// A clap parser for a library's named presets, `names`: the name is checked and handed on as given, for the
+/// library's `from_name` to build.
+pub fn library_name(names: &'static [&'static str]) -> PossibleValuesParser {
+    PossibleValuesParser::new(names)
 }
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use clap::CommandFactory;
 
-    fn names<T: ValueEnum>() -> Vec<String> {
-        T::value_variants().iter().map(name).collect()
+    /// The names the command line offers for `--ARG` of the subcommand at `path` (`["bench", "raycast"]`).
+    fn offered(path: &[&str], arg: &str) -> Vec<String> {
+        let mut command = super::super::Cli::command();
+        for name in path {
+            command = command.find_subcommand(name).unwrap_or_else(|| panic!("no subcommand {name}")).clone();
+        }
+        let arg = command.get_arguments().find(|a| a.get_id() == arg).unwrap_or_else(|| panic!("no --{arg}"));
+        let names: Vec<String> = arg.get_possible_values().iter().map(|v| v.get_name().to_string()).collect();
+        for default in arg.get_default_values() {
+            assert!(names.iter().any(|n| n.as_str() == default), "--{arg}'s default {default:?} is not offered");
+        }
+        names
     }
 
     #[test]
     fn every_choice_is_a_name_the_library_parses() {
-        for w in names::<Wind>() {
-            assert!(sim::wind::WindPreset::from_name(&w).is_some(), "{w}");
+        let wind = offered(&["eval"], "wind");
+        assert_eq!(wind.len(), sim::wind::WindPreset::ALL.len());
+        assert!(wind.iter().all(|w| sim::wind::WindPreset::from_name(w).is_some()), "{wind:?}");
+        let levels = offered(&["scene"], "occlusion");
+        assert!(levels.iter().all(|l| scenes::OcclusionLevel::from_name(l).is_some()), "{levels:?}");
+        assert!(!levels.iter().any(|l| l == "hidden"), "hidden is measured, never requested");
+        let noise = offered(&["render"], "noise");
+        assert!(noise.iter().all(|n| sensor_model::NoiseConfig::from_name(n).is_some()), "{noise:?}");
+        let renderers = offered(&["render"], "renderer");
+        assert_eq!(renderers.join(", "), sensor_model::RendererKind::NAMES);
+        assert_eq!(offered(&["render"], "mode").join(", "), sensor_model::DepthMode::NAMES);
+        assert_eq!(offered(&["render"], "color_resolution").join(", "), sensor_model::ColorResolution::NAMES);
+        for path in [&["bench", "raycast"][..], &["bench", "capture"][..]] {
+            assert_eq!(offered(path, "backend").join(", "), sensor_model::RaycastBackend::NAMES);
         }
-        for n in names::<Noise>() {
-            assert!(sensor_model::NoiseConfig::from_name(&n).is_some(), "{n}");
-        }
-        for r in names::<Renderer>() {
-            assert!(lychee_sim::render_cmd::RendererKind::from_name(&r).is_some(), "{r}");
-        }
-        for b in names::<Backend>() {
-            assert!(sensor_model::RaycastBackend::from_name(&b).is_some(), "{b}");
-        }
-        assert_eq!(names::<DepthMode>().join(", "), sensor_model::DepthMode::NAMES);
-        assert_eq!(names::<ColorResolution>().join(", "), sensor_model::ColorResolution::NAMES);
-        for p in names::<Preset>() {
-            assert!(learned::fcaf3d::Fcaf3dConfig::preset(&p).is_ok(), "{p}");
-        }
-        assert_eq!(names::<BuiltInDetector>(), ["geometric", lychee_sim::detectors::LEARNED_NAME]);
-        for l in Level::value_variants() {
-            assert_eq!(scenes::OcclusionLevel::from_name(&name(l)), Some(l.occlusion_level()));
-        }
+        let presets = offered(&["train"], "preset");
+        assert!(presets.iter().all(|p| learned::fcaf3d::Fcaf3dConfig::preset(p).is_ok()), "{presets:?}");
+        assert_eq!(offered(&["detect"], "detector"), ["geometric", lychee_sim::detectors::LEARNED_NAME]);
     }
 }

@@ -7,7 +7,7 @@ use anyhow::Result;
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
-use super::choices::{self, BuiltInDetector};
+use super::choices::library_name;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -19,8 +19,8 @@ pub struct Args {
     #[arg(long)]
     hand_eye: Option<PathBuf>,
     /// Detector.
-    #[arg(long, value_enum, default_value_t = BuiltInDetector::Geometric)]
-    detector: BuiltInDetector,
+    #[arg(long, value_parser = library_name(&lychee_sim::detectors::BUILT_IN_NAMES), default_value = "geometric")]
+    detector: String,
     /// Weights of `fcaf3d-lychee` (default: the shipped ones).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -43,7 +43,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let ctx = RunContext::new(Scenario::load(&scenario)?)?;
     let chosen = lychee_sim::detectors::SceneDetector::from_name(
-        &choices::name(&detector),
+        &detector,
         ctx.scenario.detector.timeout(),
         weights.as_deref(),
     )?;
@@ -52,7 +52,7 @@ pub fn run(args: Args) -> Result<()> {
     detector::write_detections_json(&found.detections, &mut bytes)?;
     let mut files = vec![(out.clone(), bytes)];
     if let Some(path) = &rerun {
-        let run = format!("detect: detector `{}`, {:?} frame", choices::name(&detector), found.frame);
+        let run = format!("detect: detector `{}`, {:?} frame", detector, found.frame);
         let recording = lychee_sim::rerun_recording::detect_run(
             "detect",
             &run,

@@ -7,7 +7,10 @@ use lychee_sim::evaluate::{evaluate_with_figures, prepare_output_dir, write_outp
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
-use super::choices::{self, Wind};
+use sensor_model::RendererKind;
+use sim::wind::WindPreset;
+
+use super::choices::library_enum;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -28,8 +31,12 @@ pub struct Args {
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Wind between the captures and the cut (default: the scenario's).
-    #[arg(long, value_enum)]
-    wind: Option<Wind>,
+    #[arg(long, value_parser = library_enum(&WindPreset::ALL, WindPreset::name))]
+    wind: Option<WindPreset>,
+    /// Renderer of the captures (default: the scenario's `[sensor] renderer`, the ray caster): `wgpu` is the
+    /// rasteriser (any Vulkan adapter; lavapipe on machines without a GPU).
+    #[arg(long, value_parser = library_enum(&RendererKind::ALL, RendererKind::name))]
+    renderer: Option<RendererKind>,
     /// Output folder for report.json, report.md and timing.json.
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
@@ -56,6 +63,7 @@ pub fn run(args: Args) -> Result<()> {
         detector,
         weights,
         wind,
+        renderer,
         out,
         quick,
         no_progress,
@@ -76,7 +84,10 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     if let Some(w) = wind {
-        scenario.physics.wind = choices::name(&w);
+        scenario.physics.wind = w.name().to_string();
+    }
+    if let Some(r) = renderer {
+        scenario.sensor.renderer = r.name().to_string();
     }
     if let Some(d) = detector {
         scenario.detector.name = d;

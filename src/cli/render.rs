@@ -3,9 +3,10 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use lychee_sim::render_cmd::{device_calibration, output_files, render, RenderInput, RendererKind};
+use lychee_sim::render_cmd::{output_files, render, RenderInput};
+use sensor_model::{ColorResolution, DepthMode, DeviceCalibration, NoiseConfig, RendererKind};
 
-use super::choices::{self, ColorResolution, DepthMode, Noise, Renderer};
+use super::choices::{library_enum, library_name};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -22,24 +23,27 @@ pub struct Args {
     #[arg(long)]
     pose: Option<PathBuf>,
     /// Depth mode (passive-ir: no depth, IR from ambient light only).
-    #[arg(long, value_enum, default_value_t = DepthMode::NfovUnbinned)]
+    #[arg(long, value_parser = library_enum(&DepthMode::ALL_WITH_PASSIVE_IR, DepthMode::name),
+          default_value = DepthMode::NfovUnbinned.name())]
     mode: DepthMode,
     /// Colour resolution (1536p and 3072p are 4:3).
-    #[arg(long, value_enum, default_value_t = ColorResolution::P720)]
+    #[arg(long, value_parser = library_enum(&ColorResolution::ALL, ColorResolution::name),
+          default_value = ColorResolution::default().name())]
     color_resolution: ColorResolution,
     /// Draw the device's factory calibration from this seed (around the reference device); absent: the
     /// reference device.
     #[arg(long)]
     device_seed: Option<u64>,
-    /// Sensor noise.
-    #[arg(long, value_enum, default_value_t = Noise::Indoor)]
-    noise: Noise,
+    /// Sensor noise (`none`: exact geometry).
+    #[arg(long, value_parser = library_name(&NoiseConfig::PRESET_NAMES), default_value = "indoor")]
+    noise: String,
     /// Noise seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Renderer.
-    #[arg(long, value_enum, default_value_t = Renderer::Raycast)]
-    renderer: Renderer,
+    /// Renderer: the ray caster (CPU), or the rasteriser (Vulkan; lavapipe without a GPU).
+    #[arg(long, value_parser = library_enum(&RendererKind::ALL, RendererKind::name),
+          default_value = RendererKind::default().name())]
+    renderer: RendererKind,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -50,15 +54,17 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let Args { scene, view, mesh, pose, mode, color_resolution, device_seed, noise, seed, renderer, out, rerun } = args;
-    let kind = RendererKind::from_name(&choices::name(&renderer)).context("renderer")?;
     let input = match (scene, mesh, pose) {
         (Some(dir), None, _) => RenderInput::SceneView { dir, view },
         (None, Some(mesh), Some(pose)) => RenderInput::MeshPose { mesh, pose },
         _ => bail!("give --scene DIR [--view K], or --mesh FILE.ply --pose FILE.json"),
     };
-    let calibration = device_calibration(&choices::name(&mode), &choices::name(&color_resolution), device_seed)?;
-    let noise = sensor_model::NoiseConfig::from_name(&choices::name(&noise)).context("noise")?;
-    render(&input, &calibration, &noise, seed, kind, &out, rerun.as_deref())?;
+    let calibration = match device_seed {
+        None => DeviceCalibration::reference_for_mode(mode).with_color_resolution(color_resolution),
+        Some(seed) => DeviceCalibration::sample(mode, color_resolution, seed),
+    };
+    let noise = NoiseConfig::from_name(&noise).context("--noise")?;
+    render(&input, &calibration, &noise, seed, renderer, &out, rerun.as_deref())?;
     println!("wrote {}/{}", out.display(), output_files(&calibration).join(", "));
     if let Some(path) = &rerun {
         println!("wrote {}", path.display());

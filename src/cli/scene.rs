@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
-use super::choices::Level;
+use scenes::OcclusionLevel;
+
+use super::choices::library_enum;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -14,8 +16,8 @@ pub struct Args {
     #[arg(long)]
     seed: u64,
     /// Requested occlusion level of the primary target; none: natural.
-    #[arg(long, value_enum)]
-    occlusion: Option<Level>,
+    #[arg(long, value_parser = library_enum(&OcclusionLevel::SCORED, OcclusionLevel::name))]
+    occlusion: Option<OcclusionLevel>,
     /// Scenario: `paper` (embedded) or a TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
@@ -34,15 +36,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let Args { seed, occlusion, scenario, out, preview, rerun } = args;
     let ctx = RunContext::new(Scenario::load(&scenario)?)?;
-    lychee_sim::scene_export::write_scene(
-        &ctx,
-        seed,
-        occlusion.map(Level::occlusion_level),
-        preview,
-        &out,
-        rerun.as_deref(),
-    )
-    .with_context(|| format!("scene --seed {seed}"))?;
+    lychee_sim::scene_export::write_scene(&ctx, seed, occlusion, preview, &out, rerun.as_deref())
+        .with_context(|| format!("scene --seed {seed}"))?;
     let extra = if preview { ", preview.png" } else { "" };
     println!("wrote {}/scene.ply, scene.obj, scene.mtl, targets.json, views.json{extra}", out.display());
     if let Some(path) = &rerun {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
-use super::choices::{self, Preset};
+use super::choices::library_name;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -45,9 +45,10 @@ pub struct TrainArgs {
     /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// Model preset.
-    #[arg(long, value_enum, default_value_t = Preset::Cpu)]
-    preset: Preset,
+    /// Model preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
+    /// widths) or `fcaf3d` (FCAF3D's widths, layer 4 at 512).
+    #[arg(long, value_parser = library_name(&learned::fcaf3d::Fcaf3dConfig::PRESET_NAMES), default_value = "cpu")]
+    preset: String,
     /// Turn the squeeze-excitation blocks off (the paper's ablation).
     #[arg(long)]
     no_se: bool,
@@ -93,7 +94,7 @@ pub struct TrainArgs {
 /// The evaluation context and training options of `args`.
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
-    let mut model = learned::fcaf3d::Fcaf3dConfig::preset(&choices::name(&args.preset)).context("--preset")?;
+    let mut model = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
     model.se = !args.no_se;
     if args.no_aux_seg {
         model.seg_classes = 0;

@@ -79,6 +79,8 @@ impl Report {
             primary_measured_levels: primary,
             hand_eye_error,
             wind: ctx.scenario.physics.wind.clone(),
+            renderer: (ctx.episode.renderer != sensor_model::RendererKind::Raycast)
+                .then(|| ctx.episode.renderer.name().to_string()),
             stitching,
             arm_plans: ArmPlanSummary {
                 scenes: outcomes.len(),

@@ -73,6 +73,9 @@ pub struct Report {
     pub hand_eye_error: HandEyeSummary,
     /// The wind preset of the episodes (`calm`, `breeze`, `gusty`).
     pub wind: String,
+    /// The renderer of the captures when it is not the ray caster (`wgpu`); absent: the ray caster.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub renderer: Option<String>,
     /// Stitching error: RMS distance of the stitched cloud's MFBB points (before voxels) from the true MFBB
     /// surface at the cut, per level and `overall`.
     pub stitching: BTreeMap<String, StitchSummary>,

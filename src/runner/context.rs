@@ -37,6 +37,9 @@ impl RunContext {
         .with_raycast_backend(sensor_model::RaycastBackend::from_name(&scenario.sensor.raycaster).with_context(
             || format!("unknown raycaster `{}` ({})", scenario.sensor.raycaster, sensor_model::RaycastBackend::NAMES),
         )?)
+        .with_renderer(sensor_model::RendererKind::from_name(&scenario.sensor.renderer).with_context(|| {
+            format!("unknown renderer `{}` ({})", scenario.sensor.renderer, sensor_model::RendererKind::NAMES)
+        })?)
         .with_device(scenario.sensor.device_calibration().map_err(|reason| anyhow::anyhow!("[sensor]: {reason}"))?);
         let mut hand_eye = sim::hand_eye::HandEyeConfig::with_poses(scenario.hand_eye.poses);
         hand_eye.encoder = episode.encoder.clone();

@@ -124,6 +124,9 @@ pub enum RaycastBackend {
 }
 
 impl RaycastBackend {
+    /// Every backend, the reference first.
+    pub const ALL: [RaycastBackend; 3] = [Self::Parry, Self::Bvh, Self::Embree];
+
     /// The names [`Self::from_name`] accepts, for messages.
     pub const NAMES: &'static str = "parry, bvh, embree";
 

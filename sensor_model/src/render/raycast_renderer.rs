@@ -27,6 +27,7 @@ use crate::error::SensorError;
 use crate::ray::caster::{tile_order, RayCaster, RaycastBackend, PACKET_TILE};
 use crate::ray::table::RayTableCache;
 use crate::render::passive_ir;
+use crate::render::renderer::Renderer;
 use crate::render::stage::{self, RayFrame};
 use crate::sample::{Primary, SubSample};
 use crate::tof::{NoiseConfig, TofModel};
@@ -39,22 +40,6 @@ use crate::color::SKY_SRGB;
 use nalgebra::Isometry3;
 #[cfg(test)]
 use scenes::Material;
-
-/// A renderer of captures: the CPU ray caster ([`RaycastRenderer`]) and, with the `wgpu` feature, the GPU
-/// rasteriser (`WgpuRenderer`).
-pub trait Renderer {
-    /// Renders the depth, IR and colour images of `camera` looking at `mesh` under the sun at `sun_direction`
-    /// (unit, `base`, towards the sun), with noise drawn from `(seed, frame_index)`.
-    fn render(
-        &self,
-        mesh: &SceneMesh,
-        camera: &PosedCamera,
-        noise: &NoiseConfig,
-        sun_direction: Vec3,
-        seed: u64,
-        frame_index: u32,
-    ) -> Result<Capture, SensorError>;
-}
 
 /// The CPU ray-casting renderer of one scene state (build it again after the geometry moves).
 pub struct RaycastRenderer {
@@ -410,6 +395,23 @@ impl Renderer for RaycastRenderer {
         frame_index: u32,
     ) -> Result<Capture, SensorError> {
         self.render_covering(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
+    }
+
+    fn render_covering(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+        coverage: ColorCoverage,
+    ) -> Result<Capture, SensorError> {
+        RaycastRenderer::render_covering(self, mesh, camera, noise, sun_direction, seed, frame_index, coverage)
+    }
+
+    fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {
+        RaycastRenderer::refit(self, mesh)
     }
 }
 

@@ -74,7 +74,8 @@ use crate::device::isometry_is_finite;
 use crate::error::SensorError;
 use crate::ray::table::RayTableCache;
 use crate::render::passive_ir;
-use crate::render::raycast_renderer::{check_mesh_labels, check_render_inputs, Renderer};
+use crate::render::raycast_renderer::{check_mesh_labels, check_render_inputs};
+use crate::render::renderer::Renderer;
 use crate::render::stage::{self, RayFrame, SunShadows, COLOR_MAX_DISTANCE_M};
 use crate::sample::Primary;
 use crate::tof::{NoiseConfig, TofModel};
@@ -209,7 +210,7 @@ impl DispatchGrid {
     }
 }
 
-/// The GPU renderer of one scene state (build it again after the geometry moves).
+/// The GPU renderer of one scene state ([`WgpuRenderer::refit`] after the geometry moves).
 pub struct WgpuRenderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -242,11 +243,7 @@ impl WgpuRenderer {
         if mesh.triangles.is_empty() {
             return Err(scenes::SceneError::EmptyMesh.into());
         }
-        let (vertices, triangles) = mesh_buffers(mesh)?;
-        let bounds_m = vertices.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), v| {
-            let p = Vec3::from_array(v.position_m);
-            (lo.min(p), hi.max(p))
-        });
+        let mesh_data = MeshData::of(mesh)?;
         let (device, queue, adapter_info) = request_device()?;
         let gpu_errors = Arc::new(Mutex::new(Vec::new()));
         let sink = Arc::clone(&gpu_errors);
@@ -316,16 +313,7 @@ impl WgpuRenderer {
         };
         let resolve_pipeline = compute("visibility resolve", "resolve");
         let shadow_pipeline = compute("shadow resolve", "resolve_shadow");
-        let vertex_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("raster vertices"),
-            contents: bytemuck::cast_slice(&vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let triangle_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("resolve triangles"),
-            contents: bytemuck::cast_slice(&triangles),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
+        let (vertex_buffer, triangle_buffer) = mesh_data.upload(&device);
         let renderer = Self {
             device,
             queue,
@@ -337,7 +325,7 @@ impl WgpuRenderer {
             vertices: vertex_buffer,
             triangles: triangle_buffer,
             num_triangles: mesh.triangles.len(),
-            bounds_m,
+            bounds_m: mesh_data.bounds_m,
             ray_tables: RayTableCache::shared(),
             raster_scale: DEFAULT_RASTER_SCALE,
             search_radius_texels: DEFAULT_SEARCH_RADIUS_TEXELS,
@@ -345,6 +333,25 @@ impl WgpuRenderer {
         };
         renderer.take_gpu_errors()?;
         Ok(renderer)
+    }
+
+    /// Moves the renderer onto `mesh`, the mesh it was built over with its vertices moved (the same faces in the
+    /// same order): its buffers are uploaded again on the same device.
+    ///
+    /// # Errors
+    /// [`SensorError::MeshMismatch`] for a mesh with another number of triangles, a malformed mesh, and GPU
+    /// errors.
+    pub fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {
+        if mesh.triangles.len() != self.num_triangles {
+            return Err(SensorError::MeshMismatch {
+                expected_triangles: self.num_triangles,
+                found_triangles: mesh.triangles.len(),
+            });
+        }
+        let mesh_data = MeshData::of(mesh)?;
+        (self.vertices, self.triangles) = mesh_data.upload(&self.device);
+        self.bounds_m = mesh_data.bounds_m;
+        self.take_gpu_errors()
     }
 
     /// The same renderer with the raster's focal length at `scale`× the lens's (clamped to 0.5–8; see
@@ -879,6 +886,43 @@ impl Renderer for WgpuRenderer {
     ) -> Result<Capture, SensorError> {
         check_render_inputs(mesh, self.num_triangles, camera)?;
         WgpuRenderer::render(self, mesh, camera, noise, sun_direction, seed, frame_index)
+    }
+
+    fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {
+        WgpuRenderer::refit(self, mesh)
+    }
+}
+
+/// A mesh ready for upload: [`mesh_buffers`] and its bounding box in `base`, metres (lower, upper corner).
+struct MeshData {
+    vertices: Vec<RasterVertex>,
+    triangles: Vec<[f32; 4]>,
+    bounds_m: (Vec3, Vec3),
+}
+
+impl MeshData {
+    fn of(mesh: &SceneMesh) -> Result<Self, SensorError> {
+        let (vertices, triangles) = mesh_buffers(mesh)?;
+        let bounds_m = vertices.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), v| {
+            let p = Vec3::from_array(v.position_m);
+            (lo.min(p), hi.max(p))
+        });
+        Ok(Self { vertices, triangles, bounds_m })
+    }
+
+    /// The raster's vertex buffer and the resolve's triangle buffer on `device`.
+    fn upload(&self, device: &wgpu::Device) -> (wgpu::Buffer, wgpu::Buffer) {
+        let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("raster vertices"),
+            contents: bytemuck::cast_slice(&self.vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let triangles = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("resolve triangles"),
+            contents: bytemuck::cast_slice(&self.triangles),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        (vertices, triangles)
     }
 }
 

@@ -146,6 +146,9 @@ impl Fcaf3dConfig {
         }
     }
 
+    /// The names [`Fcaf3dConfig::preset`] takes, the light CPU configuration first.
+    pub const PRESET_NAMES: [&'static str; 3] = ["cpu", "paper", "fcaf3d"];
+
     /// Looks a preset up by name: `paper`, `fcaf3d` or `cpu`.
     pub fn preset(name: &str) -> Result<Self, LearnedError> {
         match name {

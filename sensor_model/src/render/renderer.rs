@@ -1,0 +1,57 @@
+//! The renderer trait that episodes and `render` take.
+
+use glam::Vec3;
+use scenes::SceneMesh;
+
+use crate::camera::PosedCamera;
+use crate::capture::Capture;
+use crate::color_coverage::ColorCoverage;
+use crate::error::SensorError;
+use crate::tof::NoiseConfig;
+
+/// A renderer of captures over one scene mesh: the CPU ray caster ([`crate::RaycastRenderer`]) and, with the
+/// `wgpu` feature, the GPU rasteriser (`WgpuRenderer`). Both hand their hits to the same ToF and colour stage.
+pub trait Renderer: Send + Sync {
+    /// Renders the depth, IR and colour images of `camera` looking at `mesh` under the sun at `sun_direction`
+    /// (unit, `base`, towards the sun), with noise drawn from `(seed, frame_index)`.
+    ///
+    /// # Errors
+    /// A mesh that is not this renderer's, a bad calibration or pose, or a failure of the device.
+    fn render(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+    ) -> Result<Capture, SensorError>;
+
+    /// [`Renderer::render`] with the colour image needed only at the pixels `coverage` names. A renderer may
+    /// render more of it (the default renders it all); every pixel `coverage` names holds the bytes of a full
+    /// render either way.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    #[allow(clippy::too_many_arguments)]
+    fn render_covering(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
+        coverage: ColorCoverage,
+    ) -> Result<Capture, SensorError> {
+        let _ = coverage;
+        self.render(mesh, camera, noise, sun_direction, seed, frame_index)
+    }
+
+    /// Moves the renderer onto `mesh`, the mesh it was built over with its vertices moved (the same faces in
+    /// the same order: the clusters swayed); renders afterwards are those of a renderer built over `mesh`.
+    ///
+    /// # Errors
+    /// [`SensorError::MeshMismatch`] for a mesh with another number of triangles, and build errors.
+    fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError>;
+}
