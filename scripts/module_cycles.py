@@ -6,6 +6,12 @@ For each crate (default: every library of the workspace) this runs cargo-modules
 items, without the structural "owns" edges), folds every item into the module (file) that defines it, and
 prints the module cycles it finds (Tarjan's strongly connected components). Exit 0 when there are none.
 
+cargo-modules sees `use` items only, so a parent that calls into a child by path (`curve::draw(..)` in a
+`mod.rs` that declares `mod curve;`) while the child imports from its parent (`use super::Record;`) would pass
+unseen. The script therefore also reads every file's path expressions (`crate::`, `super::`, `self::` and the
+names of the child modules it declares), outside comments and `#[cfg(test)]` modules, and adds those edges:
+parent/child loops count as cycles.
+
     cargo install cargo-modules --version 0.27.0 --locked   # 0.27 is the last for rustc 1.95
     python3 scripts/module_cycles.py [CRATE ...]
 
@@ -63,6 +69,59 @@ def module_edges(dot, mods):
     return edges
 
 
+PATH = re.compile(r"\b((?:crate|super|self|[a-z_][a-z0-9_]*)(?:::[A-Za-z_][A-Za-z0-9_]*)+)")
+CHILD = re.compile(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+([a-z_][a-z0-9_]*)\s*;", re.M)
+
+
+def path_edges(crate, src, mods, edges):
+    """Adds to `edges` the module references written as paths in each file of `src` (see the module doc)."""
+    def module_of(path):
+        parts = path.split("::")
+        for i in range(len(parts), 1, -1):
+            prefix = "::".join(parts[:i])
+            if prefix in mods:
+                return prefix
+        return None
+
+    for root, _, files in os.walk(src):
+        for f in files:
+            if not f.endswith(".rs"):
+                continue
+            rel = os.path.relpath(os.path.join(root, f), src)[:-3].split(os.sep)
+            if rel[-1] in ("lib", "mod", "main"):
+                rel = rel[:-1]
+            here = [crate] + rel
+            with open(os.path.join(root, f), encoding="utf-8") as fh:
+                text = fh.read()
+            test_mod = re.search(r"^#\[cfg\(test\)\]\s*\n\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+\w+\s*\{", text, re.M)
+            if test_mod:
+                text = text[: test_mod.start()]
+            children = set(CHILD.findall(text))
+            for line in text.splitlines():
+                code = line.split("//", 1)[0]
+                if re.match(r"\s*(pub(\([^)]*\))?\s+)?mod\s", code):
+                    continue
+                for m in PATH.finditer(code):
+                    parts = m.group(1).split("::")
+                    head = parts[0]
+                    if head == "crate":
+                        target = [crate] + parts[1:]
+                    elif head == "super":
+                        base = here[:]
+                        while parts and parts[0] == "super":
+                            base, parts = base[:-1], parts[1:]
+                        target = base + parts
+                    elif head == "self":
+                        target = here + parts[1:]
+                    elif head in children:
+                        target = here + parts
+                    else:
+                        continue
+                    a, b = "::".join(here), module_of("::".join(target))
+                    if b and a in mods and a != b:
+                        edges[a].add(b)
+
+
 def cycles(nodes, edges):
     index, low, on, stack, found = {}, {}, set(), [], []
     counter = [0]
@@ -110,6 +169,7 @@ def main():
             return 2
         mods = modules_of_files(crate, os.path.join(ROOT, src))
         edges = module_edges(run.stdout, mods)
+        path_edges(crate, os.path.join(ROOT, src), mods, edges)
         found = cycles(mods | set(edges), edges)
         total += len(found)
         print(f"{crate}: {len(mods)} modules, {sum(len(b) for b in edges.values())} module imports, "

@@ -9,8 +9,9 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 
+use super::layout::scene_dir;
 use super::manifest::{sha256_hex, split_of, Manifest, ManifestScene, SceneRecord, ShardManifest, MANIFEST_FORMAT};
-use super::{keypoints, mmdet3d, scene_dir};
+use super::{keypoints, mmdet3d};
 
 /// What [`merge`] found.
 #[derive(Clone, Debug)]

@@ -24,10 +24,13 @@
 
 pub mod disk_usage;
 pub mod keypoints;
+pub mod layout;
 pub mod manifest;
 pub mod merge;
 pub mod mmdet3d;
 pub mod shard;
+
+pub use layout::{scene_dir, shard_manifest_path};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -112,16 +115,6 @@ pub fn scene_level(levels: &[OcclusionLevel], index: u64) -> Result<OcclusionLev
 pub fn scenario_id(scenario: &crate::scenario::Scenario) -> Result<ScenarioId> {
     let json = serde_json::to_vec(scenario).context("serialising the scenario")?;
     Ok(ScenarioId { name: scenario.name.clone(), sha256: sha256_hex(&json) })
-}
-
-/// Folder of scene `index`, relative to the set's root.
-pub fn scene_dir(index: u64) -> String {
-    format!("scenes/{index:06}")
-}
-
-/// Path of a shard's manifest, relative to the set's root.
-pub fn shard_manifest_path(shard: &Shard) -> String {
-    format!("shards/{}.json", shard.file_stem())
 }
 
 /// What a complete scene's record must say to be kept on resume.

@@ -6,8 +6,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use scenes::OcclusionLevel;
 
+use super::epoch_record::EpochRecord;
 use super::raster::{RasterBackend, RgbCanvas};
-use super::EpochRecord;
 use crate::report::plots::{level_color, plot_err, FONT};
 
 /// Size of the training curve, pixels (both files).

@@ -16,8 +16,11 @@
 
 pub mod ablate;
 pub mod curve;
+pub mod epoch_record;
 pub mod raster;
 pub mod samples;
+
+pub use epoch_record::EpochRecord;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -73,38 +76,6 @@ pub struct TrainOptions {
     pub train_from_set: Option<PathBuf>,
     /// Validate on the scenes of this generated set instead of `val_scenes` generated in-process.
     pub val_from_set: Option<PathBuf>,
-}
-
-/// One epoch's figures.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpochRecord {
-    /// 1-based epoch.
-    pub epoch: usize,
-    /// Learning rate of the epoch.
-    pub lr: f64,
-    /// Mean training loss over the epoch's steps, and its parts.
-    pub loss: f32,
-    /// Mean focal loss.
-    pub focal: f32,
-    /// Mean centerness loss.
-    pub centerness: f32,
-    /// Mean regression loss (box IoU or picking-point offset).
-    pub bbox: f32,
-    /// Mean auxiliary segmentation loss (0 without the segmentation head).
-    #[serde(default)]
-    pub seg: f32,
-    /// Positive locations per ground-truth box (mean over steps with boxes).
-    pub positives_per_box: f32,
-    /// Validation at the best threshold: the threshold, overall F1 and per-level F1.
-    pub val_threshold: f32,
-    /// Overall validation F1 at `val_threshold`.
-    pub val_f1: f64,
-    /// Per-level validation F1 at `val_threshold`, by level name.
-    pub val_f1_levels: std::collections::BTreeMap<String, f64>,
-    /// Training scenes per second over the epoch (steps only).
-    pub scenes_per_s: f64,
-    /// Wall time of validation, seconds.
-    pub val_s: f64,
 }
 
 /// `train_state.json`: where a resumed run continues.
