@@ -96,10 +96,10 @@ mod tests {
         [detector::stitch(&views), voxels]
     }
 
-    fn rms(cloud: &detector::PointCloud, scene: &scenes::Scene) -> sim::stitch_error::StitchErrorStats {
+    fn rms(cloud: &detector::PointCloud, scene: &scenes::Scene) -> sim::judge::stitch_error::StitchErrorStats {
         let instances = cloud.instances.as_ref().expect("labels carried");
         let target = scene.primary().expect("primary");
-        sim::stitch_error::mfbb_stitch_error(&cloud.positions, instances, &scene.mesh, target)
+        sim::judge::stitch_error::mfbb_stitch_error(&cloud.positions, instances, &scene.mesh, target)
             .expect("metric")
             .expect("stem points")
     }

@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use sim::arm::Arm;
 use sim::hand_eye::{run_hand_eye_calibration, HandEyeConfig, HandEyeReport};
+use sim::robot::arm::Arm;
 
 /// Bumped whenever the calibration procedure changes its results, so stale cache entries are not reused —
 /// including changes of the sensor model it renders the checkerboard with (2: `CounterRng::normal_pair` noise).

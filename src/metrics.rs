@@ -15,7 +15,7 @@ pub struct ScoredTarget {
     /// Measured level; `None` for hidden targets.
     pub level: Option<OcclusionLevel>,
     /// Whether a cut at one of the scene's detections severed this target's MFBB within its cut segment
-    /// without touching fruit (`sim::cut`, against the scene at the cut).
+    /// without touching fruit (`sim::judge::cut`, against the scene at the cut).
     pub cut_success: bool,
 }
 

@@ -64,9 +64,9 @@ pub struct Scenario {
     /// Wind and cluster sway between the captures and the cut.
     #[serde(default)]
     pub physics: PhysicsSection,
-    /// The cutting end effector (scissor jaws), `sim::cut::EndEffector`'s fields.
+    /// The cutting end effector (scissor jaws), `sim::judge::cut::EndEffector`'s fields.
     #[serde(default)]
-    pub cut: sim::cut::EndEffector,
+    pub cut: sim::judge::cut::EndEffector,
     /// Filtering, stitching and downsampling: the perception stack's own settings.
     #[serde(default)]
     pub pipeline: detector::PipelineConfig,
@@ -268,7 +268,7 @@ impl Default for EncoderSection {
     }
 }
 
-/// `[physics]`: wind acting on the clusters (rapier3d, `sim::physics`).
+/// `[physics]`: wind acting on the clusters (rapier3d, `sim::world::physics`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsSection {
@@ -561,7 +561,7 @@ impl Scenario {
         if !(1..=32).contains(&h.calibrations) {
             return Err(bad("hand_eye.calibrations", "must be within 1..=32"));
         }
-        if sim::wind::WindPreset::from_name(&self.physics.wind).is_none() {
+        if sim::world::wind::WindPreset::from_name(&self.physics.wind).is_none() {
             return Err(bad("physics.wind", "must be `calm`, `breeze` or `gusty`"));
         }
         if let Err(e) = self.cut.validate() {

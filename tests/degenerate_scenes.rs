@@ -37,7 +37,10 @@ fn add_square(mesh: &mut SceneMesh, centre: Vec3, normal: Vec3, half_m: f32, org
 }
 
 /// The scene's outcome through eval's stages, with the nominal hand-eye transform as X̂.
-fn run(ctx: &RunContext, edit: impl FnOnce(&mut scenes::Scene, &[sim::capture_poses::CapturePose])) -> SceneOutcome {
+fn run(
+    ctx: &RunContext,
+    edit: impl FnOnce(&mut scenes::Scene, &[sim::planning::capture_poses::CapturePose]),
+) -> SceneOutcome {
     let (mut scene, poses, plan) = build_scene(ctx, SEED, Some(OcclusionLevel::Unobstructed)).expect("scene");
     edit(&mut scene, &poses);
     let x_hat = sim::hand_eye::nominal_flange_from_depth();

@@ -2,8 +2,8 @@
 //! and the controller reports noisy joint angles; the pipeline later gets only those, the captures and
 //! the hand-eye *estimate* X̂ (never the true X).
 //!
-//! Time runs through the episode ([`crate::timing`]): each capture has a time stamp, and with wind the
-//! clusters sway ([`crate::physics`]), so each capture renders the scene as posed at its own time and the
+//! Time runs through the episode ([`crate::planning::timing`]): each capture has a time stamp, and with wind the
+//! clusters sway ([`crate::world::physics`]), so each capture renders the scene as posed at its own time and the
 //! ground truth for scoring is the scene as posed when the cutter closes (`Episode::scene_at_cut`).
 //! Without wind nothing is stepped or re-posed: the captures are byte-identical to rendering the scene
 //! as generated.
@@ -18,14 +18,14 @@ use sensor_model::{
     Capture, ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, Renderer, RendererKind,
 };
 
-use crate::arm::Arm;
-use crate::capture_poses::{plan_capture_poses, CapturePlanConfig, CapturePose};
-use crate::encoder::EncoderNoise;
 use crate::error::SimError;
 use crate::hand_eye::{nominal_flange_from_depth, rotation_error_rad, translation_error_m};
-use crate::physics::{pose_scene, simulate_sway_each, PhysicsConfig, PhysicsState};
-use crate::timing::{schedule_episode, EpisodeSchedule, TimingConfig};
-use crate::wind::WindPreset;
+use crate::planning::capture_poses::{plan_capture_poses, CapturePlanConfig, CapturePose};
+use crate::planning::timing::{schedule_episode, EpisodeSchedule, TimingConfig};
+use crate::robot::arm::Arm;
+use crate::robot::encoder::EncoderNoise;
+use crate::world::physics::{pose_scene, simulate_sway_each, PhysicsConfig, PhysicsState};
+use crate::world::wind::WindPreset;
 
 /// Settings of an episode.
 #[derive(Clone, Debug)]
@@ -325,7 +325,7 @@ mod tests {
         };
         assert_eq!(errors, again, "same seed, same aim points");
     }
-    use crate::physics::simulate_sway;
+    use crate::world::physics::simulate_sway;
     use scenes::SceneConfig;
     use sensor_model::{RaycastRenderer, Renderer};
 
@@ -444,7 +444,8 @@ mod tests {
                 let states = simulate_sway(&scene, &cfg.physics, &preset.params(), &times, seed).expect("sway");
                 wall_s.push(t0.elapsed().as_secs_f64());
                 let k = scene.targets.iter().position(|t| t.primary).expect("primary");
-                let model = crate::physics::ClusterModel::from_target(&scene.mesh, &scene.targets[k], &cfg.physics);
+                let model =
+                    crate::world::physics::ClusterModel::from_target(&scene.mesh, &scene.targets[k], &cfg.physics);
                 fruit_at_cut.push((states[3].cluster_sway[k] * model.com_in_base - model.com_in_base).norm());
                 for s in &states[..3] {
                     at_captures.push(s.picking_point_displacement_m(&scene, k));

@@ -2,8 +2,8 @@
 
 use thiserror::Error;
 
-use crate::capture_poses::CapturePlanError;
 use crate::hand_eye::HandEyeError;
+use crate::planning::capture_poses::CapturePlanError;
 
 /// What can go wrong in an episode.
 #[derive(Debug, Error)]

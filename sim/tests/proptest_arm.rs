@@ -3,7 +3,7 @@
 
 use nalgebra::Isometry3;
 use proptest::prelude::*;
-use sim::arm::{Arm, IkOptions};
+use sim::robot::arm::{Arm, IkOptions};
 
 /// Pose difference `(position m, rotation angle rad)` between two flange poses, computed directly (not
 /// through `Arm::pose_error`, which the IK itself minimises).

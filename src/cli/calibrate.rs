@@ -28,7 +28,7 @@ pub fn run(args: Args) -> Result<()> {
         cfg = cfg.noise_free();
     }
     let started = std::time::Instant::now();
-    let report = sim::hand_eye::run_hand_eye_calibration(&sim::arm::Arm::aubo_i5(), &cfg, seed)?;
+    let report = sim::hand_eye::run_hand_eye_calibration(&sim::robot::arm::Arm::aubo_i5(), &cfg, seed)?;
     let path = report.write_report(&out)?;
     println!(
         "X̂ (eq. 1, {} of {} views): rotation error {:.3}°, translation error {:.2} mm, reprojection RMS {:.3} px; {}: {:.3}°, {:.2} mm; {:.1} s → {}",

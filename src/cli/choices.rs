@@ -41,8 +41,8 @@ mod tests {
     #[test]
     fn every_choice_is_a_name_the_library_parses() {
         let wind = offered(&["eval"], "wind");
-        assert_eq!(wind.len(), sim::wind::WindPreset::ALL.len());
-        assert!(wind.iter().all(|w| sim::wind::WindPreset::from_name(w).is_some()), "{wind:?}");
+        assert_eq!(wind.len(), sim::world::wind::WindPreset::ALL.len());
+        assert!(wind.iter().all(|w| sim::world::wind::WindPreset::from_name(w).is_some()), "{wind:?}");
         let levels = offered(&["scene"], "occlusion");
         assert!(levels.iter().all(|l| scenes::OcclusionLevel::from_name(l).is_some()), "{levels:?}");
         assert!(!levels.iter().any(|l| l == "hidden"), "hidden is measured, never requested");

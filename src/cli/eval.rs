@@ -8,7 +8,7 @@ use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
 
 use sensor_model::RendererKind;
-use sim::wind::WindPreset;
+use sim::world::wind::WindPreset;
 
 use super::choices::library_enum;
 

@@ -119,7 +119,7 @@ fn gather_figures(outcomes: &mut [SceneOutcome], headline: &[SceneMatch], radius
 
 /// RMS stitching error per level and overall, pooled over all measured points.
 fn stitch_summary<'a>(
-    entries: impl Iterator<Item = &'a (OcclusionLevel, sim::stitch_error::StitchErrorStats)> + Clone,
+    entries: impl Iterator<Item = &'a (OcclusionLevel, sim::judge::stitch_error::StitchErrorStats)> + Clone,
 ) -> BTreeMap<String, StitchSummary> {
     let pool = |pred: &dyn Fn(OcclusionLevel) -> bool| {
         let (mut sq, mut n, mut targets) = (0.0, 0usize, 0usize);

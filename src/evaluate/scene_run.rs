@@ -27,7 +27,7 @@ pub struct SceneOutcome {
     pub detections: Vec<ScoredDetection>,
     /// Stitching error of each scored target whose MFBB reached the stitched cloud: its level and the
     /// distances of its MFBB-labelled points from the true MFBB surface at the cut.
-    pub stitch: Vec<(OcclusionLevel, sim::stitch_error::StitchErrorStats)>,
+    pub stitch: Vec<(OcclusionLevel, sim::judge::stitch_error::StitchErrorStats)>,
     /// The collision check of the capture plan.
     pub arm_plan: ArmPlan,
     /// Capture views that saw (almost) nothing: under [`BLIND_VIEW_VALID_SHARE`] of their depth pixels valid
@@ -91,9 +91,9 @@ pub fn score_captured_scene(
     // Ground truth for scoring is the scene as it is at the cut (the clusters may have swayed since the
     // captures); the occlusion labels are those measured when the scene was built.
     let truth = &episode.scene_at_cut;
-    let requests: Vec<sim::cut::CutRequest> = dets
+    let requests: Vec<sim::judge::cut::CutRequest> = dets
         .iter()
-        .map(|d| sim::cut::CutRequest {
+        .map(|d| sim::judge::cut::CutRequest {
             picking_point_in_base: Vec3::from_array(d.picking_point_in_base),
             stem_axis_in_base: d.stem_axis_in_base.map(Vec3::from_array),
         })
@@ -102,7 +102,7 @@ pub fn score_captured_scene(
     let cuts = if truth.targets.is_empty() {
         Vec::new()
     } else {
-        sim::cut::evaluate_cuts(&ctx.scenario.cut, &truth.mesh, &truth.targets, &requests)
+        sim::judge::cut::evaluate_cuts(&ctx.scenario.cut, &truth.mesh, &truth.targets, &requests)
             .with_context(|| format!("scene seed {seed}: cut"))?
     };
     let harvested: std::collections::BTreeSet<u32> = cuts.iter().filter(|c| c.success).map(|c| c.target_id).collect();
@@ -116,7 +116,7 @@ pub fn score_captured_scene(
         targets.push(ScoredTarget { picking_point: t.picking_point, level, cut_success: harvested.contains(&t.id) });
         if let (Some(level), false) = (level, instances.is_empty()) {
             if let Some(st) =
-                sim::stitch_error::mfbb_stitch_error(&out.stitched_in_base.positions, instances, &truth.mesh, t)
+                sim::judge::stitch_error::mfbb_stitch_error(&out.stitched_in_base.positions, instances, &truth.mesh, t)
                     .with_context(|| format!("scene seed {seed}: stitching error"))?
             {
                 stitch.push((level, st));

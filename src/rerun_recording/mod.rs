@@ -15,8 +15,8 @@ use nalgebra::Isometry3;
 use detector::{Detection, PipelineOutput, PointCloud};
 use scenes::{OcclusionLevel, Scene, SceneMesh};
 use sensor_model::Capture;
-use sim::capture_poses::CapturePose;
 use sim::episode::Episode;
+use sim::planning::capture_poses::CapturePose;
 
 use crate::report::records::DetectionLine;
 

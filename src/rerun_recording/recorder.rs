@@ -6,8 +6,8 @@ use nalgebra::Isometry3;
 use detector::{Detection, PointCloud};
 use scenes::{Organ, Scene, SceneMesh, Target};
 use sensor_model::{Capture, DeviceCalibration, RationalLens};
-use sim::capture_poses::CapturePose;
-use sim::physics::PhysicsState;
+use sim::planning::capture_poses::CapturePose;
+use sim::world::physics::PhysicsState;
 
 use super::{paths, EvalScene, APPLICATION_ID, TIMELINE};
 use crate::report::records::DetectionLine;

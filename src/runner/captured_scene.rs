@@ -17,7 +17,7 @@ pub struct CapturedScene {
     /// The scene as built (occlusion measured from the capture views).
     pub scene: Scene,
     /// The capture poses the episode was planned with (true joints and `base_from_depth`).
-    pub poses: Vec<sim::capture_poses::CapturePose>,
+    pub poses: Vec<sim::planning::capture_poses::CapturePose>,
     /// How the capture plan fared in the collision check.
     pub arm_plan: ArmPlan,
     /// The captures and the scene at the cut.
@@ -54,7 +54,7 @@ pub fn capture_scene(
 pub fn capture_built_scene(
     ctx: &RunContext,
     seed: u64,
-    (scene, poses, arm_plan): (Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan),
+    (scene, poses, arm_plan): (Scene, Vec<sim::planning::capture_poses::CapturePose>, ArmPlan),
     flange_from_depth_estimate: &nalgebra::Isometry3<f64>,
     color: ColorCoverage,
 ) -> Result<CapturedScene> {

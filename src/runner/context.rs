@@ -11,7 +11,7 @@ pub struct RunContext {
     /// The scenario.
     pub scenario: Scenario,
     /// The arm.
-    pub arm: sim::arm::Arm,
+    pub arm: sim::robot::arm::Arm,
     /// Episode settings (capture plan, encoder and sensor noise).
     pub episode: sim::episode::EpisodeConfig,
     /// The simulated hand-eye calibration whose X̂ the episodes use.
@@ -31,7 +31,7 @@ impl RunContext {
             &scenario.sensor.ambient,
         )?
         .with_wind(
-            sim::wind::WindPreset::from_name(&scenario.physics.wind)
+            sim::world::wind::WindPreset::from_name(&scenario.physics.wind)
                 .with_context(|| format!("unknown wind `{}` (calm, breeze, gusty)", scenario.physics.wind))?,
         )
         .with_raycast_backend(sensor_model::RaycastBackend::from_name(&scenario.sensor.raycaster).with_context(
@@ -52,7 +52,7 @@ impl RunContext {
             scenario.detector.timeout(),
             scenario.detector.weights.as_deref(),
         )?;
-        Ok(Self { scenario, arm: sim::arm::Arm::aubo_i5(), episode, hand_eye, detector })
+        Ok(Self { scenario, arm: sim::robot::arm::Arm::aubo_i5(), episode, hand_eye, detector })
     }
 }
 

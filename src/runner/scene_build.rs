@@ -7,7 +7,7 @@ use scenes::{OcclusionLevel, Scene};
 
 use super::context::RunContext;
 
-/// How the arm's capture plan of a scene fared in the collision check (`sim::planning`).
+/// How the arm's capture plan of a scene fared in the collision check (`sim::planning::collision_free`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ArmPlan {
     /// The requested plan (stand-off, elevation) collided with the canopy and another was used.
@@ -31,7 +31,7 @@ pub fn build_scene(
     ctx: &RunContext,
     seed: u64,
     level: Option<OcclusionLevel>,
-) -> Result<(Scene, Vec<sim::capture_poses::CapturePose>, ArmPlan)> {
+) -> Result<(Scene, Vec<sim::planning::capture_poses::CapturePose>, ArmPlan)> {
     let true_target = scenes::primary_picking_point(&ctx.scenario.scene, seed);
     // An approach estimate the arm cannot take all three views around is estimated anew, as a robot would
     // re-estimate (draws from the scene's own stream, so the outcome stays deterministic).
@@ -57,22 +57,23 @@ pub fn build_scene(
         }
         (None, None) => anyhow::bail!("scene seed {seed}: no aim point tried"),
     };
-    let generate = |poses: &[sim::capture_poses::CapturePose]| -> Result<Scene> {
+    let generate = |poses: &[sim::planning::capture_poses::CapturePose]| -> Result<Scene> {
         let cameras = sim::episode::posed_cameras(&ctx.episode.device, poses);
         let views: Vec<&dyn scenes::Viewpoint> = cameras.iter().map(|c| c as &dyn scenes::Viewpoint).collect();
         scenes::generate(&ctx.scenario.scene, seed, level, &views).with_context(|| format!("scene seed {seed}"))
     };
     let scene = generate(&poses)?;
-    let check = sim::planning::check_plan(&ctx.arm, &poses, &scene.mesh);
+    let check = sim::planning::collision_free::check_plan(&ctx.arm, &poses, &scene.mesh);
     if !check.colliding {
         return Ok((scene, poses, ArmPlan { replanned: false, leaf_contacts: check.leaf_instances_touched }));
     }
-    let (poses, _) = sim::planning::plan_views_collision_free(&ctx.arm, &scene.mesh, target, &ctx.episode)
-        .with_context(|| format!("scene seed {seed}: collision-free capture plan"))?;
+    let (poses, _) =
+        sim::planning::collision_free::plan_views_collision_free(&ctx.arm, &scene.mesh, target, &ctx.episode)
+            .with_context(|| format!("scene seed {seed}: collision-free capture plan"))?;
     // Occluders are leaves (soft), so the hard geometry the new plan avoids does not change with the views;
     // the layout choice may, hence the second check.
     let scene = generate(&poses)?;
-    let check = sim::planning::check_plan(&ctx.arm, &poses, &scene.mesh);
+    let check = sim::planning::collision_free::check_plan(&ctx.arm, &poses, &scene.mesh);
     if check.colliding {
         anyhow::bail!("scene seed {seed}: the replanned capture plan still collides with the canopy");
     }

@@ -84,7 +84,8 @@ mod tests {
     use crate::camera::PosedCamera;
     use crate::device::DeviceCalibration;
     use crate::reference::DepthMode;
-    use crate::render::raycast_renderer::{RaycastRenderer, Renderer};
+    use crate::render::raycast_renderer::RaycastRenderer;
+    use crate::render::renderer::Renderer;
     use crate::tof::TofModel;
     use nalgebra::Isometry3;
     use scenes::{Material, Organ};

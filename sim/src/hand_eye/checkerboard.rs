@@ -34,7 +34,7 @@ pub const BOARD_INSTANCE: u32 = 1;
 
 /// Centre of the board's printed pattern in the arm base frame by default, m: 0.95 m in front of the base,
 /// centred, 0.40 m above the base plane — where the capture poses' stand-offs are reachable
-/// ([`crate::capture_poses::DEFAULT_TARGET_IN_BASE_M`] is nearby).
+/// ([`crate::planning::capture_poses::DEFAULT_TARGET_IN_BASE_M`] is nearby).
 pub const DEFAULT_BOARD_CENTRE_IN_BASE_M: [f64; 3] = [0.95, 0.0, 0.40];
 
 /// A planar checkerboard target.

@@ -28,7 +28,7 @@
 //! report compare this `flange_from_depth` estimate with the true one.
 //!
 //! ```no_run
-//! use sim::arm::Arm;
+//! use sim::robot::arm::Arm;
 //! use sim::hand_eye::{run_hand_eye_calibration, HandEyeConfig};
 //! let report = run_hand_eye_calibration(&Arm::aubo_i5(), &HandEyeConfig::default(), 1)?;
 //! report.write_report(std::path::Path::new("out/calibrate"))?; // → out/calibrate/handeye_report.json
@@ -68,9 +68,9 @@ use serde::{Deserialize, Serialize};
 use interchange::{isometry_from_rows, rows_from_isometry, RotationFit};
 use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RationalLens, RaycastRenderer};
 
-use crate::arm::{Arm, IkOptions};
-use crate::capture_poses::READY_JOINTS_RAD;
-use crate::encoder::EncoderNoise;
+use crate::planning::capture_poses::READY_JOINTS_RAD;
+use crate::robot::arm::{Arm, IkOptions};
+use crate::robot::encoder::EncoderNoise;
 
 use checkerboard::{default_base_from_board, Checkerboard};
 use corners::{detect_checkerboard, CornerDetectorConfig};

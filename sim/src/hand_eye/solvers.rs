@@ -134,8 +134,8 @@ fn least_squares(a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::Arm;
-    use crate::encoder::EncoderNoise;
+    use crate::robot::arm::Arm;
+    use crate::robot::encoder::EncoderNoise;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -208,7 +208,7 @@ mod tests {
         let x = crate::hand_eye::nominal_flange_from_depth();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let base_from_board = Isometry3::from_parts(Translation3::new(0.9, 0.0, 0.4), random_rotation(&mut rng, 3.0));
-        let q_ready = crate::capture_poses::READY_JOINTS_RAD;
+        let q_ready = crate::planning::capture_poses::READY_JOINTS_RAD;
         let joints: Vec<[f64; 6]> = (0..16)
             .map(|_| {
                 let mut q = q_ready;

@@ -22,9 +22,9 @@
 //! collision is not modelled (the capture poses come from IK within the joint limits).
 //!
 //! ```
-//! use sim::arm::Arm;
-//! use sim::capture_poses::READY_JOINTS_RAD;
-//! use sim::collision::{check_configuration, ArmCollisionModel, CanopyCollider};
+//! use sim::robot::arm::Arm;
+//! use sim::planning::capture_poses::READY_JOINTS_RAD;
+//! use sim::robot::collision::{check_configuration, ArmCollisionModel, CanopyCollider};
 //! use sim::hand_eye::nominal_flange_from_depth;
 //! let arm = Arm::aubo_i5();
 //! let model = ArmCollisionModel::aubo_i5_with_azure_kinect(&nominal_flange_from_depth());
@@ -44,7 +44,7 @@ use parry3d::shape::{Capsule, Cuboid, Shape, TriMesh};
 use scenes::{Organ, SceneMesh};
 use serde::Serialize;
 
-use crate::arm::{Arm, N_JOINTS};
+use crate::robot::arm::{Arm, N_JOINTS};
 
 /// Radius of the base capsule (base plate up to joint 1's frame), m. Estimate: the AUBO i5 base is
 /// about as wide as the UR5's Ø 149 mm, which the arm copies in size; rounded up to Ø 150 mm.
@@ -556,7 +556,7 @@ pub fn motion_steps(
     }
 }
 
-/// Checks the straight joint-space motion `from_rad → to_rad` — the path of [`crate::timing::JointMove`],
+/// Checks the straight joint-space motion `from_rad → to_rad` — the path of [`crate::planning::timing::JointMove`],
 /// whose synchronised profile only changes the timing along it — at [`motion_steps`] + 1 evenly
 /// spaced samples, end points included, stopping at the first colliding sample.
 #[must_use]
@@ -619,8 +619,8 @@ fn norm3(v: &[f64; 3]) -> f64 {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::capture_poses::READY_JOINTS_RAD;
     use crate::hand_eye::nominal_flange_from_depth;
+    use crate::planning::capture_poses::READY_JOINTS_RAD;
     use scenes::Material;
 
     /// Adds an axis-aligned box (12 outward triangles) of `organ` to `mesh` as a new instance.

@@ -8,16 +8,16 @@
 //! or acceleration limit (the limits of s are the tightest over the joints).
 //!
 //! ```
-//! use sim::arm::Arm;
-//! use sim::timing::{JointMove, TimingConfig};
+//! use sim::robot::arm::Arm;
+//! use sim::planning::timing::{JointMove, TimingConfig};
 //! let arm = Arm::aubo_i5();
 //! let m = JointMove::plan(&arm, &[0.0; 6], &[0.5, 0.0, 0.0, 0.0, 0.0, 0.0], &TimingConfig::default(), 0.0);
 //! assert!(m.duration_s > 0.0);
 //! assert!(m.joint_speeds_rad_s(0.5 * m.duration_s)[0] <= 0.5 * arm.max_speed_rad_s[0] + 1e-12);
 //! ```
 
-use crate::arm::{Arm, N_JOINTS};
-use crate::capture_poses::{CapturePose, READY_JOINTS_RAD};
+use crate::planning::capture_poses::{CapturePose, READY_JOINTS_RAD};
+use crate::robot::arm::{Arm, N_JOINTS};
 
 /// Default joint acceleration limit, rad/s², for every joint. AUBO publishes no joint acceleration
 /// figure for the i5; this is an estimate: half the 5 rad/s² that MoveIt configurations of comparable
@@ -245,8 +245,8 @@ pub fn schedule_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
     use crate::hand_eye::nominal_flange_from_depth;
+    use crate::planning::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
 
     fn default_poses(arm: &Arm) -> Vec<CapturePose> {
         let [x, y, z] = DEFAULT_TARGET_IN_BASE_M;

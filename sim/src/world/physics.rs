@@ -13,8 +13,8 @@
 //!
 //! ```no_run
 //! # fn demo(scene: &scenes::Scene) -> Result<(), sim::SimError> {
-//! use sim::physics::{pose_scene, simulate_sway, PhysicsConfig};
-//! use sim::wind::WindPreset;
+//! use sim::world::physics::{pose_scene, simulate_sway, PhysicsConfig};
+//! use sim::world::wind::WindPreset;
 //! let states = simulate_sway(scene, &PhysicsConfig::default(), &WindPreset::Breeze.params(), &[1.0, 2.0], 7)?;
 //! let scene_at_1s = pose_scene(scene, &states[0]);
 //! # let _ = scene_at_1s; Ok(()) }
@@ -31,7 +31,7 @@ use rapier3d::prelude::{
 use scenes::{Scene, SceneMesh, Target};
 
 use crate::error::SimError;
-use crate::wind::{WindField, WindParams};
+use crate::world::wind::{WindField, WindParams};
 
 /// Young's modulus along the grain of a green (living) lychee fruiting shoot, Pa (1.5 GPa). No
 /// measurement for *Litchi chinensis* shoots was found; this is an estimate at the lower middle of the
@@ -649,7 +649,7 @@ fn posed_bounds(mesh: &SceneMesh, t: &Target, sway: &Isometry3<f64>) -> (Vec3, V
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wind::WindPreset;
+    use crate::world::wind::WindPreset;
     use scenes::{builder::SceneBuilder, primitives, Material, Organ};
 
     /// A small hand-made scene: one cluster of `n_fruit` fruit under a 6 mm, 8 cm stem, plus a static

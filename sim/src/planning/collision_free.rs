@@ -1,22 +1,22 @@
-//! Collision-free capture planning: the three capture poses of [`crate::capture_poses`], checked pose
-//! by pose and move by move against the canopy ([`crate::collision`]), and — when any collides — planned
+//! Collision-free capture planning: the three capture poses of [`crate::planning::capture_poses`], checked pose
+//! by pose and move by move against the canopy ([`crate::robot::collision`]), and — when any collides — planned
 //! again at other stand-offs and elevations in a fixed order.
 //!
-//! The moves checked are the episode's ([`crate::timing::schedule_episode`] with the default approach):
+//! The moves checked are the episode's ([`crate::planning::timing::schedule_episode`] with the default approach):
 //! ready → frontal → left45 → right45, then right45 → frontal for the cut approach. Each is a straight
-//! line in joint space, which is the path [`crate::timing::JointMove`] follows.
+//! line in joint space, which is the path [`crate::planning::timing::JointMove`] follows.
 //!
 //! Candidates ([`candidate_configs`]): the requested plan first; then, for each elevation offset of
 //! [`ReplanConfig::elevation_offsets_rad`] in order (default 0, +10°, −10°, +20°, −20°), each stand-off
 //! of [`ReplanConfig::standoffs_m`] (default 0.60, 0.55, 0.50, 0.45 m, the reachable range of
-//! [`crate::capture_poses::REACHABLE_STANDOFF_RANGE_M`]) nearest the requested one first. The first
+//! [`crate::planning::capture_poses::REACHABLE_STANDOFF_RANGE_M`]) nearest the requested one first. The first
 //! candidate whose poses are all reachable and whose poses and moves are all free wins.
 //!
 //! ```
-//! use sim::arm::Arm;
-//! use sim::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
+//! use sim::robot::arm::Arm;
+//! use sim::planning::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
 //! use sim::hand_eye::nominal_flange_from_depth;
-//! use sim::planning::check_plan;
+//! use sim::planning::collision_free::check_plan;
 //! let arm = Arm::aubo_i5();
 //! let [x, y, z] = DEFAULT_TARGET_IN_BASE_M;
 //! let target = nalgebra::Point3::new(x, y, z);
@@ -24,7 +24,7 @@
 //! let check = check_plan(&arm, &poses, &scenes::SceneMesh::new());
 //! assert!(!check.colliding);
 //! assert_eq!(check.moves.len(), 4);
-//! # Ok::<(), sim::capture_poses::CapturePlanError>(())
+//! # Ok::<(), sim::planning::capture_poses::CapturePlanError>(())
 //! ```
 
 use std::collections::BTreeSet;
@@ -34,14 +34,16 @@ use nalgebra::{Isometry3, Point3};
 use scenes::SceneMesh;
 use serde::Serialize;
 
-use crate::arm::Arm;
-use crate::capture_poses::{plan_capture_poses, CapturePlanConfig, CapturePlanError, CapturePose, READY_JOINTS_RAD};
-use crate::collision::{
+use crate::episode::EpisodeConfig;
+use crate::error::SimError;
+use crate::planning::capture_poses::{
+    plan_capture_poses, CapturePlanConfig, CapturePlanError, CapturePose, READY_JOINTS_RAD,
+};
+use crate::robot::arm::Arm;
+use crate::robot::collision::{
     check_configuration, check_motion, ArmCollisionModel, CanopyCollider, CollisionReport, Contact, MotionCheckOptions,
     MotionReport,
 };
-use crate::episode::EpisodeConfig;
-use crate::error::SimError;
 
 /// Name of the arm's start configuration ([`READY_JOINTS_RAD`]) in move reports.
 pub const READY_NAME: &str = "ready";
@@ -55,7 +57,7 @@ pub struct PlanCheckOptions {
     /// Sampling of the moves.
     pub motion: MotionCheckOptions,
     /// Also check the move from the last capture back to the frontal joints, where the cut approach
-    /// starts (default true, as [`crate::timing::schedule_episode`] makes that move).
+    /// starts (default true, as [`crate::planning::timing::schedule_episode`] makes that move).
     pub check_return_move: bool,
 }
 
@@ -403,10 +405,10 @@ pub fn plan_views_collision_free(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capture_poses::{nominal_camera_poses, DEFAULT_TARGET_IN_BASE_M};
-    use crate::collision::tests::{add_box, add_sheet};
-    use crate::collision::DEFAULT_CLEARANCE_QUERY_M;
     use crate::hand_eye::nominal_flange_from_depth;
+    use crate::planning::capture_poses::{nominal_camera_poses, DEFAULT_TARGET_IN_BASE_M};
+    use crate::robot::collision::tests::{add_box, add_sheet};
+    use crate::robot::collision::DEFAULT_CLEARANCE_QUERY_M;
     use scenes::Organ;
 
     fn default_target() -> Point3<f64> {
@@ -505,7 +507,7 @@ mod tests {
         assert!(report.attempts.last().is_some_and(|a| a.rejection.is_none()));
         assert!(!report.check.colliding);
         assert!(!check_plan_with(&arm, &model(), &canopy, &poses, &PlanCheckOptions::default()).colliding);
-        let [lo, hi] = crate::capture_poses::REACHABLE_STANDOFF_RANGE_M;
+        let [lo, hi] = crate::planning::capture_poses::REACHABLE_STANDOFF_RANGE_M;
         assert!(report.standoff_m >= lo && report.standoff_m <= hi);
         assert!(report.elevation_rad.abs() <= 20f64.to_radians() + 1e-12);
         // Deterministic: the same scene gives the same plan and report.

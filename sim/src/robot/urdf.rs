@@ -1,31 +1,29 @@
 //! A minimal reader of URDF serial chains (revolute and fixed joints: `origin` xyz/rpy, `axis`,
 //! `limit`), its forward kinematics with plain 4 × 4 homogeneous matrices, and the conversion of a
-//! chain to the modified-DH joints [`crate::arm::Arm`] computes with.
+//! chain to the modified-DH joints [`crate::robot::arm::Arm`] computes with.
 //!
 //! Only what a kinematic chain needs is read: `<robot>`, its `<joint>` elements and their
 //! `<parent>`, `<child>`, `<origin>`, `<axis>` and `<limit>`; links, visuals, collisions, inertials,
-//! transmissions and text are skipped. The XML reader is a small hand parser (elements, attributes
-//! in single or double quotes, the five predefined entities and numeric character references,
-//! comments, processing instructions, CDATA and DOCTYPE skipped) — enough for URDF files, and it
-//! keeps the dependency set unchanged.
+//! transmissions and text are skipped. The XML is read by [`crate::robot::xml`].
 //!
 //! ```
-//! use sim::arm::Arm;
-//! use sim::urdf::{UrdfChain, AUBO_I5_URDF};
+//! use sim::robot::arm::Arm;
+//! use sim::robot::urdf::{UrdfChain, AUBO_I5_URDF};
 //! let chain = UrdfChain::parse(AUBO_I5_URDF)?;
 //! let arm = Arm::from_urdf_str(AUBO_I5_URDF)?;
 //! let q = [0.1, -0.2, 0.3, -0.4, 0.5, -0.6];
 //! let from_matrices = chain.forward_kinematics(&q);
 //! let from_dh = arm.forward_kinematics(&q).to_homogeneous();
 //! assert!((from_matrices - from_dh).norm() < 1e-12);
-//! # Ok::<(), sim::arm::ArmError>(())
+//! # Ok::<(), sim::robot::arm::ArmError>(())
 //! ```
 
 use std::collections::HashSet;
 
 use nalgebra::{Matrix3, Matrix4, Unit, Vector3};
 
-use crate::dh::DhJoint;
+use crate::robot::dh::DhJoint;
+use crate::robot::xml::{parse_xml, XmlElement};
 
 /// A URDF robot description that could not be parsed, is not a serial chain, or has no modified-DH form.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -35,304 +33,23 @@ pub struct UrdfError {
     pub reason: String,
 }
 
+impl From<crate::robot::xml::XmlError> for UrdfError {
+    fn from(e: crate::robot::xml::XmlError) -> Self {
+        UrdfError { reason: e.to_string() }
+    }
+}
+
 /// The AUBO i5 as a URDF chain, written from the joint-origin table of
 /// `docs/reference/robot-physics-gpu.md` ("AUBO i5 kinematics", from AuboRobot/aubo_robot's
 /// `aubo_i5.urdf`): origins, axes and the ±3.05 rad limits are the vendor file's; the velocities are
 /// the datasheet figures of `assets/robots/aubo_i5.toml` (150°/s joints 1–3, 180°/s joints 4–6).
-/// Links carry no geometry. It is the independent description the DH table is tested against.
-pub const AUBO_I5_URDF: &str = r#"<?xml version="1.0"?>
-<!-- AUBO i5 kinematic chain (no meshes). -->
-<robot name="aubo_i5">
-  <link name="base_link"/>
-  <link name="shoulder_Link"/>
-  <link name="upperArm_Link"/>
-  <link name="foreArm_Link"/>
-  <link name="wrist1_Link"/>
-  <link name="wrist2_Link"/>
-  <link name="wrist3_Link"/>
-  <joint name="shoulder_joint" type="revolute">
-    <parent link="base_link"/>
-    <child link="shoulder_Link"/>
-    <origin xyz="0 0 0.122" rpy="0 0 3.141592653589793"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="150" velocity="2.6179938779914944"/>
-  </joint>
-  <joint name="upperArm_joint" type="revolute">
-    <parent link="shoulder_Link"/>
-    <child link="upperArm_Link"/>
-    <origin xyz="0 0.1215 0" rpy="-1.5707963267948966 -1.5707963267948966 0"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="150" velocity="2.6179938779914944"/>
-  </joint>
-  <joint name="foreArm_joint" type="revolute">
-    <parent link="upperArm_Link"/>
-    <child link="foreArm_Link"/>
-    <origin xyz="0.408 0 0" rpy="-3.141592653589793 0 0"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="150" velocity="2.6179938779914944"/>
-  </joint>
-  <joint name="wrist1_joint" type="revolute">
-    <parent link="foreArm_Link"/>
-    <child link="wrist1_Link"/>
-    <origin xyz="0.376 0 0" rpy="3.141592653589793 0 1.5707963267948966"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="28" velocity="3.141592653589793"/>
-  </joint>
-  <joint name="wrist2_joint" type="revolute">
-    <parent link="wrist1_Link"/>
-    <child link="wrist2_Link"/>
-    <origin xyz="0 0.1025 0" rpy="-1.5707963267948966 0 0"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="28" velocity="3.141592653589793"/>
-  </joint>
-  <joint name="wrist3_joint" type="revolute">
-    <parent link="wrist2_Link"/>
-    <child link="wrist3_Link"/>
-    <origin xyz="0 -0.094 0" rpy="1.5707963267948966 0 0"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-3.05" upper="3.05" effort="28" velocity="3.141592653589793"/>
-  </joint>
-</robot>
-"#;
+/// Links carry no geometry. It is the independent description the DH table is tested against; the file is
+/// `assets/robots/aubo_i5.urdf`.
+pub const AUBO_I5_URDF: &str = include_str!("../../../assets/robots/aubo_i5.urdf");
 
 /// Tolerance of the geometric tests of the DH conversion (parallel axes, points on lines), m or
 /// unitless: far above f64 round-off of arm-sized chains, far below any real offset.
 const GEOMETRY_EPS: f64 = 1e-9;
-
-/// One XML element: its name, attributes in document order and child elements (text is dropped).
-#[derive(Debug, Clone, PartialEq)]
-pub struct XmlElement {
-    /// Tag name.
-    pub name: String,
-    /// `(name, value)` pairs, entities decoded.
-    pub attributes: Vec<(String, String)>,
-    /// Child elements in document order.
-    pub children: Vec<XmlElement>,
-}
-
-impl XmlElement {
-    /// The value of attribute `key`, if present.
-    #[must_use]
-    pub fn attribute(&self, key: &str) -> Option<&str> {
-        self.attributes.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
-    }
-
-    /// The first child element named `name`.
-    #[must_use]
-    pub fn child(&self, name: &str) -> Option<&XmlElement> {
-        self.children.iter().find(|c| c.name == name)
-    }
-}
-
-/// Parses an XML document into its root element (see the module docs for what is supported).
-///
-/// # Errors
-/// [`UrdfError`] naming the line of the first syntax error: an unterminated tag, comment or
-/// attribute value, a mismatched end tag, an unknown entity, no root or more than one.
-pub fn parse_xml(text: &str) -> Result<XmlElement, UrdfError> {
-    XmlReader { text, pos: 0 }.document()
-}
-
-/// Cursor over the document text; every index it stops at is an ASCII byte, so slicing is safe.
-struct XmlReader<'a> {
-    text: &'a str,
-    pos: usize,
-}
-
-impl XmlReader<'_> {
-    fn error(&self, what: &str) -> UrdfError {
-        let line = self.text.as_bytes()[..self.pos.min(self.text.len())].iter().filter(|&&b| b == b'\n').count() + 1;
-        UrdfError { reason: format!("XML line {line}: {what}") }
-    }
-
-    fn rest(&self) -> &str {
-        &self.text[self.pos..]
-    }
-
-    /// Moves past the next occurrence of `end`, or fails with `what`.
-    fn skip_past(&mut self, end: &str, what: &str) -> Result<(), UrdfError> {
-        match self.rest().find(end) {
-            Some(i) => {
-                self.pos += i + end.len();
-                Ok(())
-            }
-            None => Err(self.error(what)),
-        }
-    }
-
-    fn skip_whitespace(&mut self) {
-        let skipped = self.rest().len() - self.rest().trim_start().len();
-        self.pos += skipped;
-    }
-
-    fn name(&mut self) -> Result<String, UrdfError> {
-        let rest = self.rest();
-        let end = rest
-            .find(|c: char| c.is_whitespace() || matches!(c, '/' | '>' | '=' | '<' | '"' | '\''))
-            .unwrap_or(rest.len());
-        if end == 0 {
-            return Err(self.error("expected a name"));
-        }
-        let name = rest[..end].to_string();
-        self.pos += end;
-        Ok(name)
-    }
-
-    fn document(mut self) -> Result<XmlElement, UrdfError> {
-        let mut stack: Vec<XmlElement> = Vec::new();
-        let mut root: Option<XmlElement> = None;
-        while let Some(i) = self.rest().find('<') {
-            self.pos += i;
-            let rest = self.rest();
-            if rest.starts_with("<!--") {
-                self.skip_past("-->", "unterminated comment")?;
-            } else if rest.starts_with("<?") {
-                self.skip_past("?>", "unterminated processing instruction")?;
-            } else if rest.starts_with("<![CDATA[") {
-                self.skip_past("]]>", "unterminated CDATA section")?;
-            } else if rest.starts_with("<!") {
-                self.skip_declaration()?;
-            } else if rest.starts_with("</") {
-                self.pos += 2;
-                let name = self.name()?;
-                self.skip_whitespace();
-                if !self.rest().starts_with('>') {
-                    return Err(self.error(&format!("end tag </{name}> is not closed by `>`")));
-                }
-                self.pos += 1;
-                let Some(element) = stack.pop() else {
-                    return Err(self.error(&format!("end tag </{name}> without a start tag")));
-                };
-                if element.name != name {
-                    return Err(self.error(&format!("end tag </{name}> closes <{}>", element.name)));
-                }
-                self.attach(element, &mut stack, &mut root)?;
-            } else {
-                self.pos += 1;
-                let (element, self_closing) = self.start_tag()?;
-                if self_closing {
-                    self.attach(element, &mut stack, &mut root)?;
-                } else {
-                    stack.push(element);
-                }
-            }
-        }
-        if let Some(open) = stack.last() {
-            return Err(self.error(&format!("<{}> is never closed", open.name)));
-        }
-        root.ok_or_else(|| self.error("the document has no root element"))
-    }
-
-    /// Skips `<!DOCTYPE …>` and similar declarations, including a bracketed internal subset.
-    fn skip_declaration(&mut self) -> Result<(), UrdfError> {
-        let mut depth = 0i32;
-        for (i, c) in self.rest().char_indices() {
-            match c {
-                '[' => depth += 1,
-                ']' => depth -= 1,
-                '>' if depth <= 0 => {
-                    self.pos += i + 1;
-                    return Ok(());
-                }
-                _ => {}
-            }
-        }
-        Err(self.error("unterminated declaration"))
-    }
-
-    /// Reads a start tag after its `<`: the element (no children yet) and whether it ended in `/>`.
-    fn start_tag(&mut self) -> Result<(XmlElement, bool), UrdfError> {
-        let name = self.name()?;
-        let mut attributes = Vec::new();
-        loop {
-            self.skip_whitespace();
-            let rest = self.rest();
-            if rest.starts_with("/>") {
-                self.pos += 2;
-                return Ok((XmlElement { name, attributes, children: Vec::new() }, true));
-            }
-            if rest.starts_with('>') {
-                self.pos += 1;
-                return Ok((XmlElement { name, attributes, children: Vec::new() }, false));
-            }
-            if rest.is_empty() {
-                return Err(self.error(&format!("unterminated start tag <{name}>")));
-            }
-            let key = self.name()?;
-            self.skip_whitespace();
-            if !self.rest().starts_with('=') {
-                return Err(self.error(&format!("attribute `{key}` of <{name}> has no `=`")));
-            }
-            self.pos += 1;
-            self.skip_whitespace();
-            let quote = match self.rest().chars().next() {
-                Some(q @ ('"' | '\'')) => q,
-                _ => return Err(self.error(&format!("attribute `{key}` of <{name}> is not quoted"))),
-            };
-            self.pos += 1;
-            let Some(len) = self.rest().find(quote) else {
-                return Err(self.error(&format!("unterminated value of attribute `{key}` of <{name}>")));
-            };
-            let raw = &self.rest()[..len];
-            let value = decode_entities(raw).map_err(|e| self.error(&format!("attribute `{key}` of <{name}>: {e}")))?;
-            self.pos += len + 1;
-            attributes.push((key, value));
-        }
-    }
-
-    /// Hands a finished element to its parent, or makes it the root.
-    fn attach(
-        &self,
-        element: XmlElement,
-        stack: &mut [XmlElement],
-        root: &mut Option<XmlElement>,
-    ) -> Result<(), UrdfError> {
-        match stack.last_mut() {
-            Some(parent) => parent.children.push(element),
-            None if root.is_none() => *root = Some(element),
-            None => return Err(self.error(&format!("second root element <{}>", element.name))),
-        }
-        Ok(())
-    }
-}
-
-/// Replaces the predefined entities and numeric character references of an attribute value.
-fn decode_entities(raw: &str) -> Result<String, String> {
-    if !raw.contains('&') {
-        return Ok(raw.to_string());
-    }
-    let mut out = String::with_capacity(raw.len());
-    let mut rest = raw;
-    while let Some(i) = rest.find('&') {
-        out.push_str(&rest[..i]);
-        let after = &rest[i + 1..];
-        let Some(end) = after.find(';') else {
-            return Err("`&` without a closing `;`".to_string());
-        };
-        let entity = &after[..end];
-        let c = match entity {
-            "lt" => '<',
-            "gt" => '>',
-            "amp" => '&',
-            "quot" => '"',
-            "apos" => '\'',
-            _ => {
-                let code = if let Some(hex) = entity.strip_prefix("#x").or_else(|| entity.strip_prefix("#X")) {
-                    u32::from_str_radix(hex, 16).ok()
-                } else if let Some(dec) = entity.strip_prefix('#') {
-                    dec.parse().ok()
-                } else {
-                    None
-                };
-                code.and_then(char::from_u32).ok_or_else(|| format!("unknown entity `&{entity};`"))?
-            }
-        };
-        out.push(c);
-        rest = &after[end + 1..];
-    }
-    out.push_str(rest);
-    Ok(out)
-}
 
 /// One revolute joint of a URDF chain, with the fixed joints before it folded into its origin.
 #[derive(Debug, Clone, PartialEq)]
@@ -728,7 +445,7 @@ fn raw_joint(e: &XmlElement) -> Result<RawJoint, UrdfError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::{Arm, ArmError};
+    use crate::robot::arm::{Arm, ArmError};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -7,8 +7,8 @@
 //! flange_from_depth⁻¹` with the true hand-eye transform and solves the arm's IK for it.
 //!
 //! ```
-//! use sim::arm::Arm;
-//! use sim::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
+//! use sim::robot::arm::Arm;
+//! use sim::planning::capture_poses::{plan_capture_poses, CapturePlanConfig, DEFAULT_TARGET_IN_BASE_M};
 //! use sim::hand_eye::nominal_flange_from_depth;
 //! let [x, y, z] = DEFAULT_TARGET_IN_BASE_M;
 //! let poses = plan_capture_poses(
@@ -19,12 +19,12 @@
 //! )?;
 //! assert_eq!(poses.len(), 3);
 //! assert_eq!(poses[0].name, "frontal");
-//! # Ok::<(), sim::capture_poses::CapturePlanError>(())
+//! # Ok::<(), sim::planning::capture_poses::CapturePlanError>(())
 //! ```
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
-use crate::arm::{Arm, ArmError, IkOptions};
+use crate::robot::arm::{Arm, ArmError, IkOptions};
 
 /// Default picking point in the arm base frame, m: 0.97 m in front of the base, centred, 0.30 m
 /// above the base plane (the arm base sits on the platform above the orchard floor). With
@@ -95,7 +95,7 @@ pub enum CapturePlanError {
         source: ArmError,
     },
     /// No candidate plan is reachable and collision-free
-    /// ([`crate::planning::plan_capture_poses_collision_free`]).
+    /// ([`crate::planning::collision_free::plan_capture_poses_collision_free`]).
     #[error(
         "no collision-free capture plan in {attempts} attempts; first: {}; last: {}",
         .reasons.first().map_or("none", String::as_str),

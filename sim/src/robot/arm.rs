@@ -6,13 +6,13 @@
 //! Poses are `nalgebra::Isometry3<f64>` named `a_from_b`; joint vectors are in radians.
 //!
 //! ```
-//! use sim::arm::{Arm, IkOptions};
+//! use sim::robot::arm::{Arm, IkOptions};
 //! let arm = Arm::aubo_i5();
 //! let base_from_flange = arm.forward_kinematics(&[0.0; 6]);
 //! assert!((base_from_flange.translation.vector.z - 1.0085).abs() < 1e-12);
 //! let q = arm.inverse_kinematics(&base_from_flange, &[0.1; 6], &IkOptions::default())?;
 //! assert!(arm.pose_error(&base_from_flange, &q).0 < 1e-6);
-//! # Ok::<(), sim::arm::ArmError>(())
+//! # Ok::<(), sim::robot::arm::ArmError>(())
 //! ```
 
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
@@ -20,11 +20,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-pub use crate::dh::DhJoint;
-use crate::urdf::UrdfError;
+pub use crate::robot::dh::DhJoint;
+use crate::robot::urdf::UrdfError;
 
 /// The AUBO i5 description shipped in `assets/robots/aubo_i5.toml`, embedded at compile time.
-pub const AUBO_I5_TOML: &str = include_str!("../../assets/robots/aubo_i5.toml");
+pub const AUBO_I5_TOML: &str = include_str!("../../../assets/robots/aubo_i5.toml");
 
 /// Number of joints of the arms this module models.
 pub const N_JOINTS: usize = 6;
@@ -275,7 +275,7 @@ impl Arm {
 
     /// Builds the arm from a URDF serial chain of six revolute joints (origin `xyz`/`rpy`, `axis`,
     /// `limit` lower/upper/velocity; `fixed` joints between them are folded in), converted to the
-    /// modified-DH chain this module computes with ([`crate::urdf::UrdfChain::to_dh`]).
+    /// modified-DH chain this module computes with ([`crate::robot::urdf::UrdfChain::to_dh`]).
     ///
     /// Frames: `base` is the chain's root link; `flange` is the child link of the sixth revolute
     /// joint (fixed joints after it, e.g. a `tool0` frame, are not part of the flange, since `Arm`
@@ -287,7 +287,7 @@ impl Arm {
     /// not meet the first joint axis at a right angle, or a flange frame whose z axis is not the last
     /// joint axis); [`ArmError::InvalidLimits`] and [`ArmError::InvalidSpeed`] for bad limits.
     pub fn from_urdf_str(text: &str) -> Result<Arm, ArmError> {
-        let chain = crate::urdf::UrdfChain::parse(text)?;
+        let chain = crate::robot::urdf::UrdfChain::parse(text)?;
         if chain.joints.len() != N_JOINTS {
             return Err(ArmError::JointCount { found: chain.joints.len(), expected: N_JOINTS });
         }
@@ -320,7 +320,7 @@ impl Arm {
     /// Every joint frame at `q_rad`: element `i` is `base_from_frame_{i+1}`, the modified-DH frame of
     /// joint `i + 1` (origin on that joint's axis, z along it), so the last element is
     /// `base_from_flange`. The link between joint `i` and joint `i + 1` runs between the origins of
-    /// elements `i − 1` and `i` (the base origin for `i = 0`); [`crate::collision`] puts its capsules there.
+    /// elements `i − 1` and `i` (the base origin for `i = 0`); [`crate::robot::collision`] puts its capsules there.
     #[must_use]
     pub fn joint_frames(&self, q_rad: &[f64; 6]) -> [Isometry3<f64>; 6] {
         let mut frames = [Isometry3::identity(); 6];

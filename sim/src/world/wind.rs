@@ -5,7 +5,7 @@
 //! inside one gust (a gust's length is roughly mean speed × time scale, several metres).
 //!
 //! ```
-//! use sim::wind::{WindField, WindPreset};
+//! use sim::world::wind::{WindField, WindPreset};
 //! let mut wind = WindField::new(&WindPreset::Breeze.params(), 7);
 //! wind.advance(0.01);
 //! assert!(wind.velocity_m_s().norm() > 0.0);
