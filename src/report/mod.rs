@@ -207,7 +207,7 @@ impl Report {
         let _ = writeln!(s, "# lychee-sim evaluation: scenario `{}`, seed {}\n", self.scenario, self.seed);
         let _ = writeln!(
             s,
-            "Detector `{}`; {} scenes; match radius {} m; wind `{}`. {}. Cut success: share of scored targets harvested by a cut at one of the scene's detections (`sim::cut`). Stitch RMS: distance of the stitched MFBB points (before voxels) from the true MFBB surface at the cut.\n",
+            "Detector `{}`; {} scenes; match radius {} m; wind `{}`. {}. Cut success: share of scored targets harvested by a cut at one of the scene's detections (the simulated cut test, `sim::judge::cut`). Stitch RMS: distance of the stitched MFBB points (before voxels) from the true MFBB surface at the cut.\n",
             self.detector, self.scenes, self.match_radius_m, self.wind, self.accuracy_definition
         );
         s.push_str(&self.table());
