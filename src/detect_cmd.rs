@@ -121,7 +121,7 @@ pub fn detect(
     let frames = inputs
         .iter()
         .zip(&poses)
-        .map(|(d, p)| detector::io::capture_folder::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
+        .map(|(d, p)| detector::io::capture_reader::read_capture_dir(d, p.unwrap_or_else(Isometry3::identity)))
         .collect::<Result<Vec<_>, _>>()?;
     let out = detector::run_pipeline(&frames, &flange_from_depth, pipeline)?;
     let detections = detector.detect(&detector::ObservedCloud::from_cloud(&out.cloud_in_base)?, 0)?;

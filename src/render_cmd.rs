@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RendererKind};
 
-use crate::frames::capture_frame;
+use crate::runner::handover::capture_frame;
 
 /// Where the camera is.
 pub enum RenderInput {

@@ -7,7 +7,7 @@
 
 mod spatial;
 
-pub mod capture;
+pub mod capture_frame;
 pub mod cluster;
 pub mod detection;
 pub mod error;
@@ -22,7 +22,7 @@ pub mod point_cloud;
 pub mod stitch;
 pub mod unproject;
 
-pub use capture::CaptureFrame;
+pub use capture_frame::CaptureFrame;
 pub use cluster::euclidean_clusters;
 pub use detection::{read_detections_json, write_detections_json, Detection, DEFAULT_BOX_SIZE_M};
 pub use error::DetectorError;
@@ -34,7 +34,7 @@ pub use filter::voxel::voxel_down_sample;
 pub use geometric::{GeometricConfig, GeometricDetector};
 pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
 pub use interchange::RationalLens;
-pub use io::capture_folder::{
+pub use io::capture_reader::{
     read_calibration_json, read_capture_dir, read_flange_pose, read_open3d_intrinsic, read_open3d_rgbd_dir,
     write_flange_pose, CaptureCalibration,
 };

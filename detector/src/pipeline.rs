@@ -3,7 +3,7 @@
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use crate::capture::{check_finite, CaptureFrame};
+use crate::capture_frame::{check_finite, CaptureFrame};
 use crate::error::DetectorError;
 use crate::filter::color_filter::ColorFilter;
 use crate::filter::statistical_outlier::remove_statistical_outlier;
@@ -110,7 +110,7 @@ pub fn filter_view(cloud: &PointCloud, config: &PipelineConfig) -> Result<PointC
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capture::tests::flat_wall_frame;
+    use crate::capture_frame::tests::flat_wall_frame;
     use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]

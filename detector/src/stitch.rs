@@ -2,7 +2,7 @@
 
 use nalgebra::Isometry3;
 
-use crate::capture::CaptureFrame;
+use crate::capture_frame::CaptureFrame;
 use crate::point_cloud::PointCloud;
 
 /// The depth camera's pose in the base frame for one capture, eqs. (5)–(6):
@@ -25,7 +25,7 @@ pub fn stitch(clouds_in_depth: &[(PointCloud, Isometry3<f64>)]) -> PointCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capture::tests::flat_wall_frame;
+    use crate::capture_frame::tests::flat_wall_frame;
     use glam::Vec3;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
 

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use crate::capture::{instance_of_label, CaptureFrame};
+use crate::capture_frame::{instance_of_label, CaptureFrame};
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
 use interchange::{register_depth_pixel, LensCache, RationalLens, RegisteredPoint};
@@ -71,7 +71,7 @@ impl UnprojectionTable {
 /// Output points are in the DEPTH camera frame (metres), in row-major depth-pixel order. Points that fall outside
 /// the colour image or in the colour camera's occlusion shadow get no colour and are dropped. When the frame has
 /// [`CaptureFrame::instance_labels`], each point's pixel label goes into [`PointCloud::instances`]
-/// (see [`crate::capture::instance_of_label`]); otherwise the cloud has no instances.
+/// (see [`crate::capture_frame::instance_of_label`]); otherwise the cloud has no instances.
 pub fn depth_to_point_cloud(frame: &CaptureFrame) -> Result<PointCloud, DetectorError> {
     frame.validate()?;
     let table = UnprojectionTable::shared(&frame.depth_lens)?;
@@ -148,7 +148,7 @@ pub fn depth_to_point_cloud_with_table(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::capture::tests::flat_wall_frame;
+    use crate::capture_frame::tests::flat_wall_frame;
     use nalgebra::{Isometry3, Translation3};
 
     #[test]

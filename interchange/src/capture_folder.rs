@@ -1,5 +1,5 @@
 //! Our capture folder: the file contract between the simulator, which writes it (`sensor_model`'s
-//! `Capture::write_to_dir`), and the robot stack, which reads it (`detector::io::capture_folder`) as it
+//! `Capture::write_to_dir`), and the robot stack, which reads it (`detector::io::capture_reader`) as it
 //! would read what the robot's capture tool writes from a real Azure Kinect DK.
 //!
 //! - [`DEPTH_FILE`]: 16-bit greyscale PNG, DEPTH16 = millimetres of z along the depth camera's optical axis

@@ -10,7 +10,7 @@ use sensor_model::ColorCoverage;
 
 use super::context::{RunContext, StageTimes};
 use super::scene_build::{build_scene, ArmPlan};
-use crate::frames::capture_frame;
+use crate::runner::handover::capture_frame;
 
 /// A scene built, captured from its three poses and run through the perception pipeline (no detector yet).
 pub struct CapturedScene {

@@ -22,15 +22,15 @@ pub fn hand_eye_estimates(calibrations: &[HandEyeReport]) -> Result<Vec<nalgebra
         .collect()
 }
 
-/// Runs (or reads from the cache, [`crate::handeye_cache`]) the run's hand-eye calibrations.
+/// Runs (or reads from the cache, [`crate::runner::hand_eye_cache`]) the run's hand-eye calibrations.
 pub fn calibrate(ctx: &RunContext, run_seed: u64, progress: bool) -> Result<Vec<HandEyeReport>> {
-    let cache = crate::handeye_cache::cache_dir();
+    let cache = crate::runner::hand_eye_cache::cache_dir();
     (0..ctx.scenario.hand_eye.calibrations as u64)
         .map(|k| {
             let seed = calibration_seed(run_seed, k);
             let t = Instant::now();
             let (report, cached) =
-                crate::handeye_cache::calibrate_cached(&ctx.arm, &ctx.hand_eye, seed, cache.as_deref())?;
+                crate::runner::hand_eye_cache::calibrate_cached(&ctx.arm, &ctx.hand_eye, seed, cache.as_deref())?;
             if progress {
                 eprintln!(
                     "hand-eye calibration {}/{}: {:.3}°, {:.2} mm, reprojection {:.3} px ({})",

@@ -11,6 +11,8 @@
 pub mod captured_scene;
 pub mod context;
 pub mod hand_eye;
+pub mod hand_eye_cache;
+pub mod handover;
 pub mod scene_build;
 
 pub use captured_scene::{capture_built_scene, capture_scene, CapturedScene};

@@ -1,5 +1,5 @@
 //! What the stack reads and writes: PLY point clouds, capture folders (ours and Open3D's), and the atomic
 //! file writes both use.
 
-pub mod capture_folder;
+pub mod capture_reader;
 pub mod ply;

@@ -26,7 +26,7 @@ use image::{DynamicImage, ImageReader};
 use nalgebra::Isometry3;
 use serde_json::{Map, Value};
 
-use crate::capture::CaptureFrame;
+use crate::capture_frame::CaptureFrame;
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
 use interchange::capture_folder::{

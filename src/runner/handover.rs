@@ -14,7 +14,7 @@ pub fn capture_frame(
     base_from_flange_measured: Isometry3<f64>,
 ) -> detector::CaptureFrame {
     // The two crates spell "no object" the same way; keep it so if either changes.
-    const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture::NO_INSTANCE_LABEL);
+    const _: () = assert!(sensor_model::capture::NO_INSTANCE == detector::capture_frame::NO_INSTANCE_LABEL);
     detector::CaptureFrame {
         depth_mm: capture.depth_mm.clone(),
         depth_lens: capture.device.depth_lens,
