@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use glam::Vec3;
 use nalgebra::Isometry3;
-use serde::Serialize;
 
 use sensor_model::{DeviceCalibration, NoiseConfig, PosedCamera, RaycastBackend, RendererKind};
 
@@ -52,26 +51,6 @@ pub fn isometry_from_json(rows: &serde_json::Value, what: &str) -> Result<Isomet
 fn read_json(path: &Path) -> Result<serde_json::Value> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))
-}
-
-/// Open3D's `intrinsic.json` (pinhole, column-major `intrinsic_matrix`) of the depth camera. The rational
-/// distortion is not expressible there: `calibration.json` holds the full model.
-#[derive(Serialize)]
-pub struct Open3dIntrinsic {
-    /// Image width, pixels.
-    pub width: u32,
-    /// Image height, pixels.
-    pub height: u32,
-    /// `[fx, 0, 0, 0, fy, 0, cx, cy, 1]`, pixels (column-major 3×3).
-    pub intrinsic_matrix: [f64; 9],
-}
-
-impl Open3dIntrinsic {
-    /// The pinhole part of `lens`.
-    pub fn of_lens(lens: &sensor_model::RationalLens) -> Self {
-        let l = lens;
-        Self { width: l.width, height: l.height, intrinsic_matrix: [l.fx, 0.0, 0.0, 0.0, l.fy, 0.0, l.cx, l.cy, 1.0] }
-    }
 }
 
 /// The files [`render`] writes for `calibration`, in order (no `points.ply` in the passive-IR mode, which has
@@ -149,7 +128,10 @@ pub fn render(
     // Every file is encoded first and then written as one unit: a full disk leaves no partial capture (and no
     // new image beside an old points.ply).
     let mut files: Vec<(&str, Vec<u8>)> = capture.encode_files()?;
-    files.push(("intrinsic.json", serde_json::to_vec_pretty(&Open3dIntrinsic::of_lens(&calibration.depth_lens))?));
+    files.push((
+        "intrinsic.json",
+        serde_json::to_vec_pretty(&interchange::open3d_intrinsic::Open3dIntrinsic::of_lens(&calibration.depth_lens))?,
+    ));
     if let Some(pose) = base_from_flange {
         let json = interchange::capture_folder::flange_pose_json(&pose).context("the flange pose is not finite")?;
         files.push((interchange::capture_folder::FLANGE_POSE_FILE, json));

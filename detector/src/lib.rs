@@ -36,7 +36,7 @@ pub use icp::{registration_icp, IcpConfig, IcpMethod, IcpResult, RobustKernel};
 pub use interchange::RationalLens;
 pub use io::capture_reader::{
     read_calibration_json, read_capture_dir, read_flange_pose, read_open3d_intrinsic, read_open3d_rgbd_dir,
-    write_flange_pose, CaptureCalibration,
+    write_flange_pose,
 };
 pub use io::ply::{read_ply, read_ply_from, write_ply, write_ply_to, PlyFormat};
 pub use normals::{estimate_normals, orient_normals_towards_camera_location, NormalSearch};

@@ -15,7 +15,7 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(cal) =
         detector::io::capture_reader::parse_calibration_json(text, Path::new("fuzz/calibration.json"))
     {
-        for lens in [cal.depth_lens, cal.color_lens] {
+        for lens in [cal.depth_camera, cal.color_camera] {
             assert!(
                 lens.fx.is_finite() && lens.fy.is_finite() && lens.width > 0 && lens.height > 0
             );

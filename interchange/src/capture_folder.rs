@@ -18,6 +18,7 @@
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use crate::json::FieldError;
 use crate::lens::RationalLens;
 
 /// The depth image's file name.
@@ -73,19 +74,15 @@ pub struct CalibrationRecord {
 }
 
 impl CalibrationRecord {
-    /// The record's keys, in the order they are written: a reader that checks a file field by field refuses
-    /// any other key (the schema is closed, as `deny_unknown_fields` makes it for this type).
-    pub const KEYS: [&'static str; 9] = [
-        "format",
-        "depth_mode",
-        "color_resolution",
-        "depth_unit",
-        "depth_camera",
-        "color_camera",
-        "color_from_depth_row_major_m",
-        "min_range_m",
-        "max_range_m",
-    ];
+    /// Parses the text of a [`CALIBRATION_FILE`]: every key of the record is required (but
+    /// `color_resolution`), none other allowed. What the values mean (the format tag, a mode name, a valid
+    /// lens, a rigid transform) is the reader's to check.
+    ///
+    /// # Errors
+    /// [`FieldError`] naming the field: missing, of the wrong type, or unknown.
+    pub fn from_json(text: &str) -> Result<Self, FieldError> {
+        crate::json::from_json(text)
+    }
 }
 
 fn default_color_resolution() -> String {
@@ -98,10 +95,22 @@ fn is_default_color_resolution(name: &str) -> bool {
 
 /// The contents of [`FLANGE_POSE_FILE`]: `{"base_from_flange": [[r00, r01, r02, tx], …, [0, 0, 0, 1]]}`, a
 /// 4×4 homogeneous matrix, row-major (`[row][column]`), translation in metres.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FlangePoseRecord {
     /// The controller's flange pose in the arm base frame.
     pub base_from_flange: [[f64; 4]; 4],
+}
+
+impl FlangePoseRecord {
+    /// Parses the text of a [`FLANGE_POSE_FILE`] (whether the matrix is a rigid transform is the reader's
+    /// to check).
+    ///
+    /// # Errors
+    /// [`FieldError`] naming the field: missing, of the wrong type, or unknown.
+    pub fn from_json(text: &str) -> Result<Self, FieldError> {
+        crate::json::from_json(text)
+    }
 }
 
 /// The bytes of a [`FLANGE_POSE_FILE`] (pretty-printed JSON). `None` for a non-finite transform.
@@ -118,7 +127,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn keys_are_the_fields_the_record_writes() {
+    fn a_record_reads_back_and_refuses_unknown_keys() {
         let lens = RationalLens::pinhole(4, 3, 2.0, 2.0, 1.5, 1.0, 1.0);
         let record = CalibrationRecord {
             format: CALIBRATION_FORMAT.into(),
@@ -131,13 +140,10 @@ mod tests {
             min_range_m: 0.5,
             max_range_m: 3.86,
         };
-        let value = serde_json::to_value(&record).expect("serialises");
-        let written: Vec<&str> = value.as_object().expect("object").keys().map(String::as_str).collect();
-        let mut keys = CalibrationRecord::KEYS.to_vec();
-        keys.sort_unstable();
-        let mut written_sorted = written.clone();
-        written_sorted.sort_unstable();
-        assert_eq!(written_sorted, keys);
+        let text = serde_json::to_string(&record).expect("serialises");
+        assert_eq!(CalibrationRecord::from_json(&text).expect("parses"), record);
+        let unknown = text.replacen("\"min_range_m\"", "\"range\":1,\"min_range_m\"", 1);
+        assert!(CalibrationRecord::from_json(&unknown).expect_err("unknown").reason.contains("range"));
         let default = CalibrationRecord { color_resolution: DEFAULT_COLOR_RESOLUTION.into(), ..record };
         let text = serde_json::to_string(&default).expect("serialises");
         assert!(!text.contains("color_resolution"), "{text}");

@@ -21,9 +21,11 @@
 pub mod atomic;
 pub mod capture_folder;
 pub mod frames;
+pub mod json;
 pub mod lens;
 pub mod lens_cache;
 pub mod lens_keys;
+pub mod open3d_intrinsic;
 pub mod ply;
 pub mod registration;
 

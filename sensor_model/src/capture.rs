@@ -254,7 +254,7 @@ impl DeviceCalibration {
 
     /// Parses `calibration.json` text.
     pub fn from_json(text: &str) -> Result<Self, SensorError> {
-        let record: CalibrationRecord = serde_json::from_str(text)
+        let record = CalibrationRecord::from_json(text)
             .map_err(|e| SensorError::Json { path: "<memory>".into(), reason: e.to_string() })?;
         Self::from_record(&record)
     }

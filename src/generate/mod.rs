@@ -435,7 +435,10 @@ fn write_scene(
         let image_rel = format!("{view_rel}/color.{ext}");
         files.put(image_rel.clone(), &color)?;
         files.put(format!("{view_rel}/{CALIBRATION_FILE}"), cal.to_json()?.as_bytes())?;
-        files.put_json(format!("{view_rel}/intrinsic.json"), &crate::render_cmd::Open3dIntrinsic::of_lens(d))?;
+        files.put_json(
+            format!("{view_rel}/intrinsic.json"),
+            &interchange::open3d_intrinsic::Open3dIntrinsic::of_lens(d),
+        )?;
         let camera = sensor_model::PosedCamera::new(cal.clone(), cap.base_from_depth);
         files.put_json(
             format!("{view_rel}/view.json"),

@@ -6,7 +6,7 @@
 //! - `depth.png`: 16-bit greyscale PNG, DEPTH16 = millimetres of z along the depth camera's optical axis,
 //!   0 = invalid; the depth lens's size.
 //! - `color.png`: 8-bit RGB PNG (sRGB), the colour lens's size.
-//! - `calibration.json`: every key carries its unit ([`read_calibration_json`] lists them); format tag
+//! - `calibration.json` ([`CalibrationRecord`]): every key carries its unit ([`read_calibration_json`] lists them); format tag
 //!   [`CALIBRATION_FORMAT`].
 //! - `flange_pose.json` (optional, [`interchange::capture_folder::FLANGE_POSE_FILE`]): the controller's
 //!   flange pose at capture time,
@@ -24,15 +24,15 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 use image::{DynamicImage, ImageReader};
 use nalgebra::Isometry3;
-use serde_json::{Map, Value};
 
 use crate::capture_frame::CaptureFrame;
 use crate::error::DetectorError;
 use crate::point_cloud::PointCloud;
 use interchange::capture_folder::{
-    CalibrationRecord, CALIBRATION_FILE, CALIBRATION_FORMAT, COLOR_FILE, DEPTH_FILE, DEPTH_MODES, DEPTH_UNIT,
-    PASSIVE_IR_MODE,
+    CalibrationRecord, FlangePoseRecord, CALIBRATION_FILE, CALIBRATION_FORMAT, COLOR_FILE, DEPTH_FILE, DEPTH_MODES,
+    DEPTH_UNIT, PASSIVE_IR_MODE,
 };
+use interchange::open3d_intrinsic::Open3dIntrinsic;
 use interchange::RationalLens;
 
 /// Open3D's depth scale: DEPTH16 values per metre.
@@ -42,115 +42,8 @@ const CALIBRATION_ROTATION_TOLERANCE: f64 = 1e-6;
 /// Orthonormality tolerance of a flange pose (controllers may print a few digits only); it is re-orthonormalised.
 const FLANGE_ROTATION_TOLERANCE: f64 = 1e-4;
 
-/// The contents of `calibration.json`, every field of its schema.
-#[derive(Clone, Debug, PartialEq)]
-pub struct CaptureCalibration {
-    /// Depth mode name, one of [`DEPTH_MODES`].
-    pub depth_mode: String,
-    /// Depth camera intrinsics (`depth_camera`).
-    pub depth_lens: RationalLens,
-    /// Colour camera intrinsics (`color_camera`).
-    pub color_lens: RationalLens,
-    /// Maps points in the depth camera frame to the colour camera frame (`color_from_depth_row_major_m`).
-    pub color_from_depth: Isometry3<f64>,
-    /// Minimum valid depth z, metres (`min_range_m`).
-    pub min_range_m: f64,
-    /// Maximum valid depth z, metres (`max_range_m`).
-    pub max_range_m: f64,
-}
-
-/// A JSON object being read, with the file and the dotted path of the object for errors.
-struct JsonObject<'a> {
-    file: &'a Path,
-    prefix: String,
-    map: &'a Map<String, Value>,
-}
-
-impl<'a> JsonObject<'a> {
-    fn new(file: &'a Path, prefix: String, value: &'a Value) -> Result<Self, DetectorError> {
-        match value.as_object() {
-            Some(map) => Ok(Self { file, prefix, map }),
-            None => {
-                Err(json_error(file, if prefix.is_empty() { "(document)" } else { &prefix }, "must be a JSON object"))
-            }
-        }
-    }
-
-    fn name(&self, key: &str) -> String {
-        if self.prefix.is_empty() {
-            key.to_string()
-        } else {
-            format!("{}.{key}", self.prefix)
-        }
-    }
-
-    fn fail(&self, key: &str, reason: impl Into<String>) -> DetectorError {
-        json_error(self.file, &self.name(key), reason)
-    }
-
-    fn get(&self, key: &str) -> Result<&'a Value, DetectorError> {
-        self.map.get(key).ok_or_else(|| self.fail(key, "missing"))
-    }
-
-    fn f64(&self, key: &str) -> Result<f64, DetectorError> {
-        match self.get(key)?.as_f64() {
-            Some(v) if v.is_finite() => Ok(v),
-            _ => Err(self.fail(key, "must be a finite number")),
-        }
-    }
-
-    fn u32(&self, key: &str) -> Result<u32, DetectorError> {
-        self.get(key)?
-            .as_u64()
-            .and_then(|v| u32::try_from(v).ok())
-            .ok_or_else(|| self.fail(key, "must be a non-negative integer below 2^32"))
-    }
-
-    fn str(&self, key: &str) -> Result<&'a str, DetectorError> {
-        self.get(key)?.as_str().ok_or_else(|| self.fail(key, "must be a string"))
-    }
-
-    fn object(&self, key: &str) -> Result<JsonObject<'a>, DetectorError> {
-        JsonObject::new(self.file, self.name(key), self.get(key)?)
-    }
-
-    fn numbers<const N: usize>(&self, key: &str, value: &Value) -> Result<[f64; N], DetectorError> {
-        let items = value.as_array().filter(|a| a.len() == N);
-        let mut out = [0.0; N];
-        let ok = items.is_some_and(|items| {
-            items.iter().zip(&mut out).all(|(v, o)| {
-                *o = v.as_f64().unwrap_or(f64::NAN);
-                o.is_finite()
-            })
-        });
-        if ok {
-            Ok(out)
-        } else {
-            Err(self.fail(key, format!("must be an array of {N} finite numbers")))
-        }
-    }
-
-    /// A 4×4 matrix as four rows of four numbers.
-    fn rows4(&self, key: &str) -> Result<[[f64; 4]; 4], DetectorError> {
-        let value = self.get(key)?;
-        let rows = value
-            .as_array()
-            .filter(|r| r.len() == 4)
-            .ok_or_else(|| self.fail(key, "must be 4 rows of 4 numbers (row-major)"))?;
-        let mut m = [[0.0; 4]; 4];
-        for (r, row) in rows.iter().enumerate() {
-            m[r] = self.numbers::<4>(&format!("{key}[{r}]"), row)?;
-        }
-        Ok(m)
-    }
-
-    /// Errors on a key not in `known` (the schema is closed, like the writer's `deny_unknown_fields`).
-    fn deny_unknown(&self, known: &[&str]) -> Result<(), DetectorError> {
-        match self.map.keys().find(|k| !known.contains(&k.as_str())) {
-            Some(k) => Err(self.fail(k, "unknown field")),
-            None => Ok(()),
-        }
-    }
+fn field_error(file: &Path, e: interchange::json::FieldError) -> DetectorError {
+    json_error(file, &e.field, e.reason)
 }
 
 fn json_error(file: &Path, field: &str, reason: impl Into<String>) -> DetectorError {
@@ -165,27 +58,8 @@ fn image_error(path: &Path, reason: impl Into<String>) -> DetectorError {
     DetectorError::Image { path: path.display().to_string(), reason: reason.into() }
 }
 
-/// Reads and parses a JSON file.
-fn read_json(path: &Path) -> Result<Value, DetectorError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
-    parse_json(&text, path)
-}
-
-/// Parses JSON text; `path` names its source in errors.
-fn parse_json(text: &str, path: &Path) -> Result<Value, DetectorError> {
-    serde_json::from_str(text).map_err(|e| json_error(path, "(document)", e.to_string()))
-}
-
-/// Reads one lens record (`depth_camera` or `color_camera`).
-fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, DetectorError> {
-    let keys = &interchange::lens_keys::CALIBRATION_JSON;
-    lens.deny_unknown(&keys.keys())?;
-    let out = keys.read(|k| lens.f64(k), |k| lens.u32(k), |k| lens.numbers::<6>(k, lens.get(k)?))?;
-    crate::error::check_lens(&out, name).map_err(|e| json_error(lens.file, &lens.prefix, e.to_string()))?;
-    Ok(out)
-}
-
-/// Reads `calibration.json` (format `lychee-sim-calibration-v1`). Its keys, all required, none other allowed:
+/// Reads `calibration.json` (format `lychee-sim-calibration-v1`, [`CalibrationRecord`]) and checks what its
+/// values mean. Its keys, all required, none other allowed:
 ///
 /// - `format`: [`CALIBRATION_FORMAT`]; `depth_mode`: one of [`DEPTH_MODES`]; `depth_unit`: [`DEPTH_UNIT`];
 /// - `depth_camera`, `color_camera`: `width_px`, `height_px` (pixels), `fx_px`, `fy_px`, `cx_px`, `cy_px`
@@ -196,66 +70,58 @@ fn read_lens(lens: &JsonObject<'_>, name: &'static str) -> Result<RationalLens, 
 /// - `color_resolution` (optional, `720p` when absent): the colour mode's name; the colour lens gives its size.
 ///
 /// Errors name the file and the field (`depth_camera.fx_px`, `color_from_depth_row_major_m[3]`, …).
-pub fn read_calibration_json(path: &Path) -> Result<CaptureCalibration, DetectorError> {
+pub fn read_calibration_json(path: &Path) -> Result<CalibrationRecord, DetectorError> {
     let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
     parse_calibration_json(&text, path)
 }
 
 /// [`read_calibration_json`] on the text of a `calibration.json`; `path` names its source in errors (it is not
 /// opened). The entry point of the `calibration_json` fuzz target.
-pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CaptureCalibration, DetectorError> {
-    let doc = parse_json(text, path)?;
-    let root = JsonObject::new(path, String::new(), &doc)?;
-    root.deny_unknown(&CalibrationRecord::KEYS)?;
-    let format = root.str("format")?;
-    if format != CALIBRATION_FORMAT {
-        return Err(root.fail("format", format!("expected {CALIBRATION_FORMAT:?}, found {format:?}")));
+pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CalibrationRecord, DetectorError> {
+    let record = CalibrationRecord::from_json(text).map_err(|e| field_error(path, e))?;
+    let fail = |field: &str, reason: String| json_error(path, field, reason);
+    if record.format != CALIBRATION_FORMAT {
+        return Err(fail("format", format!("expected {CALIBRATION_FORMAT:?}, found {:?}", record.format)));
     }
-    let depth_mode = root.str("depth_mode")?;
+    let depth_mode = record.depth_mode.as_str();
     if depth_mode == PASSIVE_IR_MODE {
-        return Err(
-            root.fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".to_string())
-        );
+        return Err(fail("depth_mode", "a passive-IR capture has no depth to build a point cloud from".into()));
     }
     if !DEPTH_MODES.contains(&depth_mode) {
-        return Err(root.fail("depth_mode", format!("unknown mode {depth_mode:?}; expected one of {DEPTH_MODES:?}")));
+        return Err(fail("depth_mode", format!("unknown mode {depth_mode:?}; expected one of {DEPTH_MODES:?}")));
     }
-    let depth_unit = root.str("depth_unit")?;
-    if depth_unit != DEPTH_UNIT {
-        return Err(root.fail("depth_unit", format!("expected {DEPTH_UNIT:?}, found {depth_unit:?}")));
+    if record.depth_unit != DEPTH_UNIT {
+        return Err(fail("depth_unit", format!("expected {DEPTH_UNIT:?}, found {:?}", record.depth_unit)));
     }
-    // Optional (absent = 720p): the colour camera's size is read from `color_camera` itself.
-    if root.map.contains_key("color_resolution") {
-        root.str("color_resolution")?;
+    for (lens, field, name) in
+        [(&record.depth_camera, "depth_camera", "depth_lens"), (&record.color_camera, "color_camera", "color_lens")]
+    {
+        crate::error::check_lens(lens, name).map_err(|e| fail(field, e.to_string()))?;
     }
-    let depth_lens = read_lens(&root.object("depth_camera")?, "depth_lens")?;
-    let color_lens = read_lens(&root.object("color_camera")?, "color_lens")?;
-    let key = "color_from_depth_row_major_m";
-    let color_from_depth = interchange::isometry_from_rows(
-        &root.rows4(key)?,
+    color_from_depth(&record, path)?;
+    let (min_range_m, max_range_m) = (record.min_range_m, record.max_range_m);
+    if min_range_m < 0.0 {
+        return Err(fail("min_range_m", format!("{min_range_m} must be non-negative")));
+    }
+    if max_range_m <= min_range_m {
+        return Err(fail("max_range_m", format!("{max_range_m} must exceed min_range_m = {min_range_m}")));
+    }
+    Ok(record)
+}
+
+/// The record's `color_from_depth` as a rigid transform (orthonormal within 1e-6, snapped to the nearest
+/// rotation); `path` names the file in errors.
+fn color_from_depth(record: &CalibrationRecord, path: &Path) -> Result<Isometry3<f64>, DetectorError> {
+    interchange::isometry_from_rows(
+        &record.color_from_depth_row_major_m,
         CALIBRATION_ROTATION_TOLERANCE,
         interchange::RotationFit::Nearest,
     )
-    .map_err(|reason| root.fail(key, reason))?;
-    let min_range_m = root.f64("min_range_m")?;
-    let max_range_m = root.f64("max_range_m")?;
-    if min_range_m < 0.0 {
-        return Err(root.fail("min_range_m", format!("{min_range_m} must be non-negative")));
-    }
-    if max_range_m <= min_range_m {
-        return Err(root.fail("max_range_m", format!("{max_range_m} must exceed min_range_m = {min_range_m}")));
-    }
-    Ok(CaptureCalibration {
-        depth_mode: depth_mode.to_string(),
-        depth_lens,
-        color_lens,
-        color_from_depth,
-        min_range_m,
-        max_range_m,
-    })
+    .map_err(|reason| json_error(path, "color_from_depth_row_major_m", reason))
 }
 
-/// Reads the optional `flange_pose.json` (`{"base_from_flange": 4×4 row-major, metres}`, see the module docs).
+/// Reads the optional `flange_pose.json` ([`FlangePoseRecord`]: `{"base_from_flange": 4×4 row-major, metres}`,
+/// see the module docs).
 ///
 /// `Ok(None)` when the file does not exist; an error when it exists but cannot be read, is not that object,
 /// or does not hold a rigid transform (rotation orthonormal within 1e-4, then snapped to the nearest rotation).
@@ -263,13 +129,15 @@ pub fn read_flange_pose(path: &Path) -> Result<Option<Isometry3<f64>>, DetectorE
     if !path.exists() {
         return Ok(None);
     }
-    let doc = read_json(path)?;
-    let root = JsonObject::new(path, String::new(), &doc)?;
-    root.deny_unknown(&["base_from_flange"])?;
-    let rows = root.rows4("base_from_flange")?;
-    interchange::isometry_from_rows(&rows, FLANGE_ROTATION_TOLERANCE, interchange::RotationFit::Nearest)
-        .map(Some)
-        .map_err(|reason| root.fail("base_from_flange", reason))
+    let text = std::fs::read_to_string(path).map_err(|e| io_error(path, e))?;
+    let record = FlangePoseRecord::from_json(&text).map_err(|e| field_error(path, e))?;
+    interchange::isometry_from_rows(
+        &record.base_from_flange,
+        FLANGE_ROTATION_TOLERANCE,
+        interchange::RotationFit::Nearest,
+    )
+    .map(Some)
+    .map_err(|reason| json_error(path, "base_from_flange", reason))
 }
 
 /// Writes `flange_pose.json` (see [`read_flange_pose`]), atomically (temporary file, then rename).
@@ -341,16 +209,17 @@ fn read_rgb8(path: &Path, expected: (u32, u32), source: &str, allow_rgba: bool) 
 pub fn read_capture_dir(dir: &Path, base_from_flange: Isometry3<f64>) -> Result<CaptureFrame, DetectorError> {
     let calibration_path = dir.join(CALIBRATION_FILE);
     let calibration = read_calibration_json(&calibration_path)?;
-    let d = &calibration.depth_lens;
-    let c = &calibration.color_lens;
+    let color_from_depth = color_from_depth(&calibration, &calibration_path)?;
+    let d = &calibration.depth_camera;
+    let c = &calibration.color_camera;
     let depth_mm = read_depth16(&dir.join(DEPTH_FILE), (d.width, d.height), "calibration.json's depth_camera")?;
     let color_rgb = read_rgb8(&dir.join(COLOR_FILE), (c.width, c.height), "calibration.json's color_camera", false)?;
     let frame = CaptureFrame {
         depth_mm,
-        depth_lens: calibration.depth_lens,
+        depth_lens: calibration.depth_camera,
         color_rgb,
-        color_lens: calibration.color_lens,
-        color_from_depth: calibration.color_from_depth,
+        color_lens: calibration.color_camera,
+        color_from_depth,
         base_from_flange,
         instance_labels: None,
     };
@@ -369,21 +238,10 @@ pub fn read_open3d_intrinsic(path: &Path) -> Result<RationalLens, DetectorError>
 /// [`read_open3d_intrinsic`] on the text of an `intrinsic.json`; `path` names its source in errors (it is not
 /// opened). Used by the `calibration_json` fuzz target.
 pub fn parse_open3d_intrinsic(text: &str, path: &Path) -> Result<RationalLens, DetectorError> {
-    let doc = parse_json(text, path)?;
-    let root = JsonObject::new(path, String::new(), &doc)?;
-    let intrinsic = if root.map.contains_key("intrinsic_matrix") { root } else { root.object("intrinsic")? };
-    let width = intrinsic.u32("width")?;
-    let height = intrinsic.u32("height")?;
-    let key = "intrinsic_matrix";
-    let m: [f64; 9] = intrinsic.numbers(key, intrinsic.get(key)?)?;
-    let zeros_ok = [m[1], m[2], m[3], m[5]].iter().all(|&v| v == 0.0);
-    if !zeros_ok || m[8] != 1.0 {
-        let hint = if m[2] != 0.0 && m[6] == 0.0 { " (it looks row-major)" } else { "" };
-        return Err(intrinsic
-            .fail(key, format!("must be column-major [fx,0,0, 0,fy,0, cx,cy,1] without skew, found {m:?}{hint}")));
-    }
-    let lens = RationalLens::pinhole(width, height, m[0], m[4], m[6], m[7], f64::INFINITY);
-    crate::error::check_lens(&lens, "open3d_intrinsic").map_err(|e| intrinsic.fail(key, e.to_string()))?;
+    let intrinsic = Open3dIntrinsic::from_json(text).map_err(|e| field_error(path, e))?;
+    let lens = intrinsic.lens().map_err(|reason| json_error(path, "intrinsic_matrix", reason))?;
+    crate::error::check_lens(&lens, "open3d_intrinsic")
+        .map_err(|e| json_error(path, "intrinsic_matrix", e.to_string()))?;
     Ok(lens)
 }
 
@@ -526,13 +384,6 @@ mod tests {
         (depth, color)
     }
 
-    fn field_of(result: Result<impl std::fmt::Debug, DetectorError>) -> String {
-        match result {
-            Err(DetectorError::CalibrationFile { field, .. }) => field,
-            other => panic!("expected a calibration-file error, got {other:?}"),
-        }
-    }
-
     #[test]
     fn reads_a_simulator_capture_folder() {
         let dir = temp_dir("capture");
@@ -569,26 +420,35 @@ mod tests {
             std::fs::write(&path, CALIBRATION_JSON.replacen(from, to, 1)).expect("write");
             read_capture_dir(&dir, Isometry3::identity())
         };
-        assert_eq!(field_of(with("\"fx_px\": 8.0", "\"fx_px\": \"8\"")), "depth_camera.fx_px");
-        assert_eq!(field_of(with("\"fx_px\": 8.0,", "")), "depth_camera.fx_px");
-        assert_eq!(field_of(with("\"fx_px\": 8.0", "\"fx_px\": -8.0")), "depth_camera");
-        assert_eq!(field_of(with("\"p2\": -0.0003", "\"p2\": -0.0003, \"p3\": 0")), "color_camera.p3");
-        assert_eq!(field_of(with("\"width_px\": 16", "\"width_px\": -16")), "color_camera.width_px");
-        assert_eq!(field_of(with("lychee-sim-calibration-v1", "v2")), "format");
-        assert_eq!(field_of(with("nfov-unbinned", "nfov-quadrupled")), "depth_mode");
-        assert_eq!(field_of(with("millimetres", "metres")), "depth_unit");
-        assert_eq!(field_of(with("\"min_range_m\": 0.5", "\"min_range_m\": 5.0")), "max_range_m");
-        assert_eq!(field_of(with("\"max_range_m\": 3.86", "\"range\": 3.86")), "range");
-        assert_eq!(
-            field_of(with("0.9945218953682733,\n      -0.1", "0.5,\n      -0.1")),
-            "color_from_depth_row_major_m"
-        );
-        assert_eq!(
-            field_of(with("      0.0,\n      1.0\n", "      0.5,\n      1.0\n")),
-            "color_from_depth_row_major_m"
-        );
-        assert_eq!(field_of(with("      -0.032\n", "      -0.032, 7\n")), "color_from_depth_row_major_m[0]");
-        assert_eq!(field_of(with("{\n  \"format\"", "[{\n  \"format\"")), "(document)");
+        // (edit, the field the error is filed under, a word its message must hold). An error that shows only
+        // at the end of an object (a missing key, an invalid lens) is filed under the object.
+        let cases = [
+            ("\"fx_px\": 8.0", "\"fx_px\": \"8\"", "depth_camera.fx_px", "string"),
+            ("\"fx_px\": 8.0,", "", "depth_camera", "fx_px"),
+            ("\"fx_px\": 8.0", "\"fx_px\": -8.0", "depth_camera", "fx"),
+            ("\"p2\": -0.0003", "\"p2\": -0.0003, \"p3\": 0", "color_camera", "p3"),
+            ("\"width_px\": 16", "\"width_px\": -16", "color_camera.width_px", "-16"),
+            ("lychee-sim-calibration-v1", "v2", "format", "v2"),
+            ("nfov-unbinned", "nfov-quadrupled", "depth_mode", "nfov-quadrupled"),
+            ("millimetres", "metres", "depth_unit", "metres"),
+            ("\"min_range_m\": 0.5", "\"min_range_m\": 5.0", "max_range_m", "min_range_m"),
+            ("\"max_range_m\": 3.86", "\"range\": 3.86", "range", "unknown field"),
+            ("0.9945218953682733,\n      -0.1", "0.5,\n      -0.1", "color_from_depth_row_major_m", "rotation"),
+            ("      0.0,\n      1.0\n", "      0.5,\n      1.0\n", "color_from_depth_row_major_m", ""),
+            ("      -0.032\n", "      -0.032, 7\n", "color_from_depth_row_major_m[0]", "4"),
+            // A list where the object should be: serde reads a record from a list too, and its first item is no
+            // format tag.
+            ("{\n  \"format\"", "[{\n  \"format\"", "[0]", "expected a string"),
+        ];
+        let mut wrong = Vec::new();
+        for (from, to, field, word) in cases {
+            match with(from, to) {
+                Err(DetectorError::CalibrationFile { field: found, reason, .. })
+                    if found == field && reason.contains(word) => {}
+                other => wrong.push(format!("{to:?}: expected {field} ({word}), got {other:?}")),
+            }
+        }
+        assert!(wrong.is_empty(), "{}", wrong.join("\n"));
         match with("\"max_range_m\": 3.86", "\"max_range_m\": 3.86, \"x\": 1") {
             Err(e) => assert!(e.to_string().contains("calibration.json: field x: unknown field"), "{e}"),
             Ok(_) => panic!("unknown field accepted"),
