@@ -38,18 +38,22 @@ CRATES = [
 ]
 
 
-def modules_of_files(crate, src):
-    """Every module a file defines: `lib.rs` the crate, `a/b.rs` and `a/b/mod.rs` the module `crate::a::b`."""
-    mods = set()
+def source_files(crate, src):
+    """Each `.rs` file under `src` with the module path it defines: `lib.rs` the crate, `a/b.rs` and
+    `a/b/mod.rs` the module `crate::a::b` (as a list of names)."""
     for root, _, files in os.walk(src):
-        for f in files:
+        for f in sorted(files):
             if not f.endswith(".rs"):
                 continue
             rel = os.path.relpath(os.path.join(root, f), src)[:-3].split(os.sep)
             if rel[-1] in ("lib", "mod", "main"):
                 rel = rel[:-1]
-            mods.add("::".join([crate] + rel))
-    return mods
+            yield os.path.join(root, f), [crate] + rel
+
+
+def modules_of_files(crate, src):
+    """Every module a file defines."""
+    return {"::".join(module) for _, module in source_files(crate, src)}
 
 
 def module_edges(dot, mods):
@@ -83,43 +87,36 @@ def path_edges(crate, src, mods, edges):
                 return prefix
         return None
 
-    for root, _, files in os.walk(src):
-        for f in files:
-            if not f.endswith(".rs"):
+    for path, here in source_files(crate, src):
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        test_mod = re.search(r"^#\[cfg\(test\)\]\s*\n\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+\w+\s*\{", text, re.M)
+        if test_mod:
+            text = text[: test_mod.start()]
+        children = set(CHILD.findall(text))
+        for line in text.splitlines():
+            code = line.split("//", 1)[0]
+            if re.match(r"\s*(pub(\([^)]*\))?\s+)?mod\s", code):
                 continue
-            rel = os.path.relpath(os.path.join(root, f), src)[:-3].split(os.sep)
-            if rel[-1] in ("lib", "mod", "main"):
-                rel = rel[:-1]
-            here = [crate] + rel
-            with open(os.path.join(root, f), encoding="utf-8") as fh:
-                text = fh.read()
-            test_mod = re.search(r"^#\[cfg\(test\)\]\s*\n\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+\w+\s*\{", text, re.M)
-            if test_mod:
-                text = text[: test_mod.start()]
-            children = set(CHILD.findall(text))
-            for line in text.splitlines():
-                code = line.split("//", 1)[0]
-                if re.match(r"\s*(pub(\([^)]*\))?\s+)?mod\s", code):
+            for m in PATH.finditer(code):
+                parts = m.group(1).split("::")
+                head = parts[0]
+                if head == "crate":
+                    target = [crate] + parts[1:]
+                elif head == "super":
+                    base = here[:]
+                    while parts and parts[0] == "super":
+                        base, parts = base[:-1], parts[1:]
+                    target = base + parts
+                elif head == "self":
+                    target = here + parts[1:]
+                elif head in children:
+                    target = here + parts
+                else:
                     continue
-                for m in PATH.finditer(code):
-                    parts = m.group(1).split("::")
-                    head = parts[0]
-                    if head == "crate":
-                        target = [crate] + parts[1:]
-                    elif head == "super":
-                        base = here[:]
-                        while parts and parts[0] == "super":
-                            base, parts = base[:-1], parts[1:]
-                        target = base + parts
-                    elif head == "self":
-                        target = here + parts[1:]
-                    elif head in children:
-                        target = here + parts
-                    else:
-                        continue
-                    a, b = "::".join(here), module_of("::".join(target))
-                    if b and a in mods and a != b:
-                        edges[a].add(b)
+                a, b = "::".join(here), module_of("::".join(target))
+                if b and a in mods and a != b:
+                    edges[a].add(b)
 
 
 def cycles(nodes, edges):

@@ -1,29 +1,11 @@
 //! `lychee-sim render` with the sensor options: the passive-IR mode, the colour resolutions and a device drawn
 //! by seed, plus the one-line errors of unknown names.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lychee-sim")).args(args).output().expect("run lychee-sim")
-}
-
-fn ok(args: &[&str]) -> Output {
-    let o = run(args);
-    assert!(o.status.success(), "lychee-sim {args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
-    o
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("lychee-sim-render-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
+#[path = "common/cli.rs"]
+mod cli;
+use cli::{ok, run, s, tmp};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).expect("JSON")
