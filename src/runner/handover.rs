@@ -31,7 +31,7 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
     use scenes::{generate, SceneConfig};
-    use sensor_model::{ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer};
+    use sensor_model::{ColorCoverage, DeviceCalibration, NoiseConfig, PosedCamera, RaycastRenderer, Renderer};
 
     /// Three views of the primary target (frontal, ±45° about the vertical) through `capture_frame`, with the
     /// flange poses exact for the true hand-eye X.

@@ -131,7 +131,8 @@ impl RaycastRenderer {
         check_mesh_labels(mesh, self.num_triangles)
     }
 
-    /// Renders a capture (see [`Renderer::render`] for the checked version). Never panics: a mesh that does not
+    /// Renders a capture (see [`Renderer::render`] for the checked version, [`Renderer::render_covering`] for
+    /// a colour coverage). Never panics: a mesh that does not
     /// match the renderer renders with [`FALLBACK_MATERIAL`] where its labels are missing.
     pub fn render(
         &self,
@@ -143,27 +144,6 @@ impl RaycastRenderer {
         frame_index: u32,
     ) -> Capture {
         self.render_unchecked(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
-    }
-
-    /// [`Renderer::render`] with the colour image rendered at the pixels `coverage` names: with
-    /// [`ColorCoverage::Registered`] the depth image is rendered first and colour only where its valid pixels
-    /// register; each of those pixels holds the bytes of a full render.
-    ///
-    /// # Errors
-    /// As [`Renderer::render`]: a mesh that is not this renderer's, a bad calibration or pose.
-    #[allow(clippy::too_many_arguments)]
-    pub fn render_covering(
-        &self,
-        mesh: &SceneMesh,
-        camera: &PosedCamera,
-        noise: &NoiseConfig,
-        sun_direction: Vec3,
-        seed: u64,
-        frame_index: u32,
-        coverage: ColorCoverage,
-    ) -> Result<Capture, SensorError> {
-        check_render_inputs(mesh, self.num_triangles, camera)?;
-        Ok(self.render_unchecked(mesh, camera, noise, sun_direction, seed, frame_index, coverage))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -384,19 +364,9 @@ impl BandRays {
     }
 }
 
+/// With [`ColorCoverage::Registered`] the depth image is rendered first and colour only where its valid pixels
+/// register.
 impl Renderer for RaycastRenderer {
-    fn render(
-        &self,
-        mesh: &SceneMesh,
-        camera: &PosedCamera,
-        noise: &NoiseConfig,
-        sun_direction: Vec3,
-        seed: u64,
-        frame_index: u32,
-    ) -> Result<Capture, SensorError> {
-        self.render_covering(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
-    }
-
     fn render_covering(
         &self,
         mesh: &SceneMesh,
@@ -407,7 +377,8 @@ impl Renderer for RaycastRenderer {
         frame_index: u32,
         coverage: ColorCoverage,
     ) -> Result<Capture, SensorError> {
-        RaycastRenderer::render_covering(self, mesh, camera, noise, sun_direction, seed, frame_index, coverage)
+        check_render_inputs(mesh, self.num_triangles, camera)?;
+        Ok(self.render_unchecked(mesh, camera, noise, sun_direction, seed, frame_index, coverage))
     }
 
     fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {

@@ -13,26 +13,12 @@ use crate::tof::NoiseConfig;
 /// `wgpu` feature, the GPU rasteriser (`WgpuRenderer`). Both hand their hits to the same ToF and colour stage.
 pub trait Renderer: Send + Sync {
     /// Renders the depth, IR and colour images of `camera` looking at `mesh` under the sun at `sun_direction`
-    /// (unit, `base`, towards the sun), with noise drawn from `(seed, frame_index)`.
+    /// (unit, `base`, towards the sun), with noise drawn from `(seed, frame_index)`, and the colour image at
+    /// least at the pixels `coverage` names (a renderer may render more of it); every pixel `coverage` names
+    /// holds the bytes of a full render.
     ///
     /// # Errors
     /// A mesh that is not this renderer's, a bad calibration or pose, or a failure of the device.
-    fn render(
-        &self,
-        mesh: &SceneMesh,
-        camera: &PosedCamera,
-        noise: &NoiseConfig,
-        sun_direction: Vec3,
-        seed: u64,
-        frame_index: u32,
-    ) -> Result<Capture, SensorError>;
-
-    /// [`Renderer::render`] with the colour image needed only at the pixels `coverage` names. A renderer may
-    /// render more of it (the default renders it all); every pixel `coverage` names holds the bytes of a full
-    /// render either way.
-    ///
-    /// # Errors
-    /// As [`Renderer::render`].
     #[allow(clippy::too_many_arguments)]
     fn render_covering(
         &self,
@@ -43,9 +29,22 @@ pub trait Renderer: Send + Sync {
         seed: u64,
         frame_index: u32,
         coverage: ColorCoverage,
+    ) -> Result<Capture, SensorError>;
+
+    /// [`Renderer::render_covering`] of every colour pixel.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_covering`].
+    fn render(
+        &self,
+        mesh: &SceneMesh,
+        camera: &PosedCamera,
+        noise: &NoiseConfig,
+        sun_direction: Vec3,
+        seed: u64,
+        frame_index: u32,
     ) -> Result<Capture, SensorError> {
-        let _ = coverage;
-        self.render(mesh, camera, noise, sun_direction, seed, frame_index)
+        self.render_covering(mesh, camera, noise, sun_direction, seed, frame_index, ColorCoverage::Full)
     }
 
     /// Moves the renderer onto `mesh`, the mesh it was built over with its vertices moved (the same faces in

@@ -70,6 +70,7 @@ use wgpu::util::DeviceExt;
 use crate::camera::PosedCamera;
 use crate::capture::{Capture, NO_INSTANCE};
 use crate::color::SHADOW_RAY_LENGTH_M;
+use crate::color_coverage::ColorCoverage;
 use crate::device::isometry_is_finite;
 use crate::error::SensorError;
 use crate::ray::table::RayTableCache;
@@ -382,28 +383,6 @@ impl WgpuRenderer {
     /// Checks that `mesh` is the one this renderer was built for and that its per-face arrays are complete.
     pub fn check_mesh(&self, mesh: &SceneMesh) -> Result<(), SensorError> {
         check_mesh_labels(mesh, self.num_triangles)
-    }
-
-    /// Renders a capture (see [`Renderer::render`] for the checked version).
-    pub fn render(
-        &self,
-        mesh: &SceneMesh,
-        camera: &PosedCamera,
-        noise: &NoiseConfig,
-        sun_direction: Vec3,
-        seed: u64,
-        frame_index: u32,
-    ) -> Result<Capture, SensorError> {
-        let (depth_mm, ir, instance_gt) = self.render_depth_with_instances(mesh, camera, noise, seed, frame_index)?;
-        let color_rgb = self.render_color(mesh, camera, noise, sun_direction, seed, frame_index)?;
-        Ok(Capture {
-            depth_mm,
-            ir,
-            instance_gt,
-            color_rgb,
-            device: camera.device.clone(),
-            base_from_depth: camera.base_from_depth,
-        })
     }
 
     /// Renders DEPTH16 (mm of z, 0 = invalid) and IR16, each row-major `(height, width)` of the depth lens.
@@ -874,8 +853,9 @@ impl WgpuRenderer {
     }
 }
 
+/// The rasteriser renders the whole colour image whatever the coverage asks.
 impl Renderer for WgpuRenderer {
-    fn render(
+    fn render_covering(
         &self,
         mesh: &SceneMesh,
         camera: &PosedCamera,
@@ -883,9 +863,19 @@ impl Renderer for WgpuRenderer {
         sun_direction: Vec3,
         seed: u64,
         frame_index: u32,
+        _coverage: ColorCoverage,
     ) -> Result<Capture, SensorError> {
         check_render_inputs(mesh, self.num_triangles, camera)?;
-        WgpuRenderer::render(self, mesh, camera, noise, sun_direction, seed, frame_index)
+        let (depth_mm, ir, instance_gt) = self.render_depth_with_instances(mesh, camera, noise, seed, frame_index)?;
+        let color_rgb = self.render_color(mesh, camera, noise, sun_direction, seed, frame_index)?;
+        Ok(Capture {
+            depth_mm,
+            ir,
+            instance_gt,
+            color_rgb,
+            device: camera.device.clone(),
+            base_from_depth: camera.base_from_depth,
+        })
     }
 
     fn refit(&mut self, mesh: &SceneMesh) -> Result<(), SensorError> {
