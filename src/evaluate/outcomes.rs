@@ -31,13 +31,15 @@ impl Report {
         let matches_at = |r: f32| -> Vec<SceneMatch> {
             outcomes.iter().map(|o| match_scene(&o.targets, &o.detections, r)).collect()
         };
-        let headline = matches_at(radius);
+        // Each scene was matched at the headline radius when it ran; only the other reported radii match again.
+        let headline: Vec<SceneMatch> = outcomes.iter().map(|o| o.matched.clone()).collect();
         let scores = score(&headline);
         let mut radii: Vec<f32> = REPORTED_RADII_M.to_vec();
         if !radii.iter().any(|r| (r - radius).abs() < 1e-6) {
             radii.push(radius);
         }
-        let by_radius = radius_map(radii.iter().map(|&r| (r, score(&matches_at(r)))).collect());
+        let score_at = |r: f32| if r == radius { scores.clone() } else { score(&matches_at(r)) };
+        let by_radius = radius_map(radii.iter().map(|&r| (r, score_at(r))).collect());
         let figures = gather_figures(outcomes, &headline, radius);
         let breakdown = crate::report::records::Breakdown::of(&figures.records.0, &figures.records.1);
 

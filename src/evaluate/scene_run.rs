@@ -8,7 +8,7 @@ use glam::Vec3;
 use scenes::OcclusionLevel;
 use sensor_model::ColorCoverage;
 
-use crate::metrics::{match_scene, ScoredDetection, ScoredTarget};
+use crate::metrics::{match_scene, SceneMatch, ScoredDetection, ScoredTarget};
 use crate::runner::{capture_scene, ArmPlan, CapturedScene, RunContext, StageTimes};
 
 /// A view whose valid depth pixels are fewer than this share of its image counts as blind
@@ -25,6 +25,9 @@ pub struct SceneOutcome {
     pub targets: Vec<ScoredTarget>,
     /// The detections.
     pub detections: Vec<ScoredDetection>,
+    /// The targets and detections matched at the scenario's radius, once: the report's headline figures and
+    /// the scene's records both read it.
+    pub matched: SceneMatch,
     /// Stitching error of each scored target whose MFBB reached the stitched cloud: its level and the
     /// distances of its MFBB-labelled points from the true MFBB surface at the cut.
     pub stitch: Vec<(OcclusionLevel, sim::judge::stitch_error::StitchErrorStats)>,
@@ -129,6 +132,8 @@ pub fn score_captured_scene(
         .iter()
         .map(|d| ScoredDetection { picking_point: Vec3::from_array(d.picking_point_in_base), score: d.score })
         .collect();
+    let radius = ctx.scenario.match_radius_m;
+    let matched = match_scene(&targets, &detections, radius);
     let records = {
         // The organ under each point of the detector's cloud, for what the false positives lie on.
         let organ_codes = match &out.cloud_in_base.instances {
@@ -145,14 +150,7 @@ pub fn score_captured_scene(
             cloud_m: &out.cloud_in_base.positions,
             organ_codes: &organ_codes,
         };
-        let radius = ctx.scenario.match_radius_m;
-        crate::report::records::scene_records(
-            &facts,
-            &targets,
-            &detections,
-            &match_scene(&targets, &detections, radius),
-            radius,
-        )
+        crate::report::records::scene_records(&facts, &targets, &detections, &matched, radius)
     };
     let recording = if keep.recording {
         let run = format!(
@@ -190,6 +188,7 @@ pub fn score_captured_scene(
         primary_measured,
         targets,
         detections,
+        matched,
         stitch,
         arm_plan,
         blind_views,
