@@ -56,14 +56,20 @@ def modules_of_files(crate, src):
     return {"::".join(module) for _, module in source_files(crate, src)}
 
 
+def defining_module(path, mods, min_names=1):
+    """The longest prefix of the item path `path` that is a module of `mods`, trying prefixes of at least
+    `min_names` names; None when there is none."""
+    parts = path.split("::")
+    for i in range(len(parts), min_names - 1, -1):
+        prefix = "::".join(parts[:i])
+        if prefix in mods:
+            return prefix
+    return None
+
+
 def module_edges(dot, mods):
     def module_of(path):
-        parts = path.split("::")
-        for i in range(len(parts), 0, -1):
-            prefix = "::".join(parts[:i])
-            if prefix in mods:
-                return prefix
-        return parts[0]
+        return defining_module(path, mods) or path.split("::")[0]
 
     edges = collections.defaultdict(set)
     for m in re.finditer(r'^\s+"([^"]+)" -> "([^"]+)" \[label="uses"', dot, re.M):
@@ -78,15 +84,8 @@ CHILD = re.compile(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+([a-z_][a-z0-9_]*)\s*;",
 
 
 def path_edges(crate, src, mods, edges):
-    """Adds to `edges` the module references written as paths in each file of `src` (see the module doc)."""
-    def module_of(path):
-        parts = path.split("::")
-        for i in range(len(parts), 1, -1):
-            prefix = "::".join(parts[:i])
-            if prefix in mods:
-                return prefix
-        return None
-
+    """Adds to `edges` the module references written as paths in each file of `src` (see the module doc).
+    A path that names only the crate root (a re-export in `lib.rs`) adds no edge."""
     for path, here in source_files(crate, src):
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
@@ -114,7 +113,7 @@ def path_edges(crate, src, mods, edges):
                     target = here + parts
                 else:
                     continue
-                a, b = "::".join(here), module_of("::".join(target))
+                a, b = "::".join(here), defining_module("::".join(target), mods, min_names=2)
                 if b and a in mods and a != b:
                     edges[a].add(b)
 

@@ -30,8 +30,7 @@ pub const DOCUMENT: &str = "(document)";
 /// [`FieldError`] for text that is not JSON, or JSON that does not fit `T`.
 pub fn from_json<T: DeserializeOwned>(text: &str) -> Result<T, FieldError> {
     let mut deserializer = serde_json::Deserializer::from_str(text);
-    let value = serde_path_to_error::deserialize(&mut deserializer)
-        .map_err(|e| FieldError { field: field_name(&e.path().to_string()), reason: e.into_inner().to_string() })?;
+    let value = serde_path_to_error::deserialize(&mut deserializer).map_err(field_error)?;
     deserializer.end().map_err(|e| FieldError { field: DOCUMENT.to_string(), reason: e.to_string() })?;
     Ok(value)
 }
@@ -41,16 +40,14 @@ pub fn from_json<T: DeserializeOwned>(text: &str) -> Result<T, FieldError> {
 /// # Errors
 /// [`FieldError`] for a value that does not fit `T`.
 pub fn from_value<T: DeserializeOwned>(value: &serde_json::Value) -> Result<T, FieldError> {
-    serde_path_to_error::deserialize(value)
-        .map_err(|e| FieldError { field: field_name(&e.path().to_string()), reason: e.into_inner().to_string() })
+    serde_path_to_error::deserialize(value).map_err(field_error)
 }
 
-fn field_name(path: &str) -> String {
-    if path == "." || path.is_empty() {
-        DOCUMENT.to_string()
-    } else {
-        path.to_string()
-    }
+/// The field error of a serde error at `e.path()` (the root, `.`, is [`DOCUMENT`]).
+fn field_error(e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+    let path = e.path().to_string();
+    let field = if path == "." || path.is_empty() { DOCUMENT.to_string() } else { path };
+    FieldError { field, reason: e.into_inner().to_string() }
 }
 
 #[cfg(test)]

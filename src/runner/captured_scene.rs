@@ -31,7 +31,7 @@ pub struct CapturedScene {
 }
 
 /// Builds scene `seed` at `requested`, captures it with X̂ = `flange_from_depth_estimate` and runs the
-/// pipeline: everything of [`run_scene_with_preview`] before the detector (training sets use it too). The
+/// pipeline: everything of [`crate::evaluate::run_scene_with_preview`] before the detector (training sets use it too). The
 /// captures render colour where `color` says: [`ColorCoverage::Registered`] unless a capture's image is shown.
 pub fn capture_scene(
     ctx: &RunContext,

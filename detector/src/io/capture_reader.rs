@@ -78,6 +78,12 @@ pub fn read_calibration_json(path: &Path) -> Result<CalibrationRecord, DetectorE
 /// [`read_calibration_json`] on the text of a `calibration.json`; `path` names its source in errors (it is not
 /// opened). The entry point of the `calibration_json` fuzz target.
 pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CalibrationRecord, DetectorError> {
+    checked_calibration(text, path).map(|(record, _)| record)
+}
+
+/// [`parse_calibration_json`] with the record's `color_from_depth` as the rigid transform its check made
+/// (orthonormal within 1e-6, snapped to the nearest rotation).
+fn checked_calibration(text: &str, path: &Path) -> Result<(CalibrationRecord, Isometry3<f64>), DetectorError> {
     let record = CalibrationRecord::from_json(text).map_err(|e| field_error(path, e))?;
     let fail = |field: &str, reason: String| json_error(path, field, reason);
     if record.format != CALIBRATION_FORMAT {
@@ -98,7 +104,12 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CalibrationReco
     {
         crate::error::check_lens(lens, name).map_err(|e| fail(field, e.to_string()))?;
     }
-    color_from_depth(&record, path)?;
+    let color_from_depth = interchange::isometry_from_rows(
+        &record.color_from_depth_row_major_m,
+        CALIBRATION_ROTATION_TOLERANCE,
+        interchange::RotationFit::Nearest,
+    )
+    .map_err(|reason| fail("color_from_depth_row_major_m", reason))?;
     let (min_range_m, max_range_m) = (record.min_range_m, record.max_range_m);
     if min_range_m < 0.0 {
         return Err(fail("min_range_m", format!("{min_range_m} must be non-negative")));
@@ -106,18 +117,7 @@ pub fn parse_calibration_json(text: &str, path: &Path) -> Result<CalibrationReco
     if max_range_m <= min_range_m {
         return Err(fail("max_range_m", format!("{max_range_m} must exceed min_range_m = {min_range_m}")));
     }
-    Ok(record)
-}
-
-/// The record's `color_from_depth` as a rigid transform (orthonormal within 1e-6, snapped to the nearest
-/// rotation); `path` names the file in errors.
-fn color_from_depth(record: &CalibrationRecord, path: &Path) -> Result<Isometry3<f64>, DetectorError> {
-    interchange::isometry_from_rows(
-        &record.color_from_depth_row_major_m,
-        CALIBRATION_ROTATION_TOLERANCE,
-        interchange::RotationFit::Nearest,
-    )
-    .map_err(|reason| json_error(path, "color_from_depth_row_major_m", reason))
+    Ok((record, color_from_depth))
 }
 
 /// Reads the optional `flange_pose.json` ([`FlangePoseRecord`]: `{"base_from_flange": 4×4 row-major, metres}`,
@@ -208,8 +208,8 @@ fn read_rgb8(path: &Path, expected: (u32, u32), source: &str, allow_rgba: bool) 
 /// missing or invalid calibration field, or a non-finite `base_from_flange`.
 pub fn read_capture_dir(dir: &Path, base_from_flange: Isometry3<f64>) -> Result<CaptureFrame, DetectorError> {
     let calibration_path = dir.join(CALIBRATION_FILE);
-    let calibration = read_calibration_json(&calibration_path)?;
-    let color_from_depth = color_from_depth(&calibration, &calibration_path)?;
+    let text = std::fs::read_to_string(&calibration_path).map_err(|e| io_error(&calibration_path, e))?;
+    let (calibration, color_from_depth) = checked_calibration(&text, &calibration_path)?;
     let d = &calibration.depth_camera;
     let c = &calibration.color_camera;
     let depth_mm = read_depth16(&dir.join(DEPTH_FILE), (d.width, d.height), "calibration.json's depth_camera")?;
