@@ -67,6 +67,22 @@ pub enum SceneDetector {
     Learned(Arc<Fcaf3dDetector>, String),
     /// An external program run per scene.
     External(ExternalDetector),
+    /// A function in this process (the Python package's callables).
+    InProcess(InProcessDetector),
+}
+
+/// The detections of a cloud, or why there are none.
+pub type DetectFn = dyn Fn(&ObservedCloud) -> Result<Vec<Detection>> + Send + Sync;
+
+/// A detector that is a function in this process, given the observed cloud only. Its detections are checked
+/// like an external program's ([`crate::external_detector::validate_detections`]).
+#[derive(Clone)]
+pub struct InProcessDetector(pub Arc<DetectFn>);
+
+impl std::fmt::Debug for InProcessDetector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("InProcessDetector")
+    }
 }
 
 impl SceneDetector {
@@ -107,7 +123,7 @@ impl SceneDetector {
     pub fn weights_sha256(&self) -> Option<&str> {
         match self {
             Self::Learned(_, sha256) => Some(sha256),
-            Self::Geometric(_) | Self::External(_) => None,
+            Self::Geometric(_) | Self::External(_) | Self::InProcess(_) => None,
         }
     }
 
@@ -120,6 +136,9 @@ impl SceneDetector {
                 d.detect(cloud_in_base).with_context(|| format!("scene seed {scene_seed}: {LEARNED_NAME}"))
             }
             Self::External(d) => d.detect(cloud_in_base, scene_seed),
+            Self::InProcess(d) => (d.0)(cloud_in_base)
+                .and_then(|dets| crate::external_detector::validate_detections(&dets).map(|()| dets))
+                .with_context(|| format!("scene seed {scene_seed}: detector")),
         }
     }
 }

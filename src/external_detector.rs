@@ -168,7 +168,7 @@ impl ExternalDetector {
 /// `detections_json` fuzz target.
 pub fn read_detections(r: impl std::io::Read) -> Result<Vec<Detection>> {
     let dets = detector::read_detections_json(r).context("malformed detections.json")?;
-    validate(&dets).context("detections.json")?;
+    validate_detections(&dets).context("detections.json")?;
     Ok(dets)
 }
 
@@ -189,8 +189,9 @@ fn stderr_tail(file: &mut std::fs::File) -> String {
     format!("; stderr: {}", lines[lines.len().saturating_sub(3)..].join(" | "))
 }
 
-/// Rejects values the scoring cannot use: non-finite coordinates, scores outside (0, 1], bad box sizes.
-fn validate(dets: &[Detection]) -> Result<()> {
+/// Rejects values the scoring cannot use: non-finite coordinates, scores outside (0, 1], bad box sizes, stem
+/// axes that are not unit vectors. Every detector that is not ours passes through it.
+pub fn validate_detections(dets: &[Detection]) -> Result<()> {
     for (i, d) in dets.iter().enumerate() {
         let finite = |v: &[f32; 3]| v.iter().all(|x| x.is_finite());
         if !finite(&d.picking_point_in_base) || !finite(&d.box_center_in_base) {
@@ -252,15 +253,15 @@ mod tests {
     #[test]
     fn validate_rejects_unusable_detections() {
         let good = Detection::with_default_box([0.1, 0.2, 0.3], 0.5);
-        assert!(validate(std::slice::from_ref(&good)).is_ok());
+        assert!(validate_detections(std::slice::from_ref(&good)).is_ok());
         let mut d = good.clone();
         d.score = 0.0;
-        assert!(validate(&[d]).is_err());
+        assert!(validate_detections(&[d]).is_err());
         let mut d = good.clone();
         d.picking_point_in_base[1] = f32::NAN;
-        assert!(validate(&[d]).is_err());
+        assert!(validate_detections(&[d]).is_err());
         let mut d = good;
         d.stem_axis_in_base = Some([0.0, 0.0, 2.0]);
-        assert!(validate(&[d]).is_err());
+        assert!(validate_detections(&[d]).is_err());
     }
 }

@@ -22,3 +22,12 @@ pub mod scenario;
 pub mod scene_export;
 pub mod scene_stats;
 pub mod train;
+
+/// The crate version (`lychee-sim --version`, the Python package's `__version__`).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// An error and its causes on one line, as the CLI prints them: `what: why: why of why`.
+#[must_use]
+pub fn error_line(e: &anyhow::Error) -> String {
+    e.chain().map(ToString::to_string).collect::<Vec<_>>().join(": ")
+}

@@ -78,12 +78,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let mut scenario = Scenario::load(&scenario)?;
-    if scenario.mix.is_some() {
-        bail!(
-            "scenario `{}` has a [mix] section, which only `generate` uses: eval scores one cultivar, wind and ambient per run",
-            scenario.name
-        );
-    }
+    lychee_sim::evaluate::check_eval_scenario(&scenario)?;
     if let Some(w) = wind {
         scenario.physics.wind = w;
     }

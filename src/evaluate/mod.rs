@@ -42,6 +42,17 @@ pub struct Evaluation {
     pub recordings: Vec<Vec<u8>>,
 }
 
+/// Refuses a scenario `eval` cannot score: one with a `[mix]` section (`generate`'s alone).
+pub fn check_eval_scenario(scenario: &crate::scenario::Scenario) -> Result<()> {
+    if scenario.mix.is_some() {
+        anyhow::bail!(
+            "scenario `{}` has a [mix] section, which only `generate` uses: eval scores one cultivar, wind and ambient per run",
+            scenario.name
+        );
+    }
+    Ok(())
+}
+
 /// Runs the evaluation of `ctx.scenario` with `scenes_per_level` scenes per requested level, recording the
 /// first `recorded_per_level` scenes of each level for rerun.
 pub fn evaluate_with_figures(

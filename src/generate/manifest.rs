@@ -171,6 +171,17 @@ impl SceneRecord {
         Ok(b)
     }
 
+    /// The bytes of file `rel` of this scene (relative to the set's `root`), checked against its SHA-256 here.
+    pub fn read_file(&self, root: &Path, rel: &str) -> Result<Vec<u8>> {
+        let want = self.files.get(rel).with_context(|| format!("scene {}: scene.json lists no {rel}", self.index))?;
+        let path = root.join(rel);
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        if sha256_hex(&bytes) != *want {
+            anyhow::bail!("{}: SHA-256 differs from scene.json (changed since generate?)", path.display());
+        }
+        Ok(bytes)
+    }
+
     /// Whether every listed file under `root` exists with its checksum.
     pub fn files_verify(&self, root: &Path) -> bool {
         self.files.iter().all(|(rel, sum)| sha256_file(&root.join(rel)).is_ok_and(|s| &s == sum))

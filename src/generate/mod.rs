@@ -28,6 +28,8 @@ pub mod layout;
 pub mod manifest;
 pub mod merge;
 pub mod mmdet3d;
+pub mod scene_data;
+pub mod scene_maker;
 pub mod shard;
 
 pub use layout::{scene_dir, shard_manifest_path};
@@ -38,7 +40,6 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use image::{ExtendedColorType, ImageEncoder};
-use nalgebra::Isometry3;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -46,10 +47,11 @@ use interchange::capture_folder::{CALIBRATION_FILE, DEPTH_FILE, IR_FILE};
 use scenes::OcclusionLevel;
 
 use crate::evaluate::prepare_output_dir;
-use crate::runner::{build_scene, calibrate, capture_built_scene, CapturedScene, RunContext};
+use crate::runner::{CapturedScene, RunContext};
 use manifest::{
     sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations,
 };
+pub use scene_maker::{MadeScene, SceneMaker};
 use shard::Shard;
 
 /// JPEG quality of `--jpeg` colour images (0–100).
@@ -117,6 +119,32 @@ pub fn scene_level(levels: &[OcclusionLevel], index: u64) -> Result<OcclusionLev
 pub fn scenario_id(scenario: &crate::scenario::Scenario) -> Result<ScenarioId> {
     let json = serde_json::to_vec(scenario).context("serialising the scenario")?;
     Ok(ScenarioId { name: scenario.name.clone(), sha256: sha256_hex(&json) })
+}
+
+/// The indices of the scenes of the set at `dir` that are complete (`scenes/NNNNNN/scene.json` written),
+/// ascending; an error when `dir` holds no set or no complete scene.
+pub fn complete_scene_indices(dir: &Path) -> Result<Vec<u64>> {
+    let scenes_dir = dir.join("scenes");
+    let entries = std::fs::read_dir(&scenes_dir).with_context(|| {
+        format!(
+            "{} is not a generated set (no scenes/ folder; make one with `lychee-sim generate --out DIR`)",
+            dir.display()
+        )
+    })?;
+    let mut indices = Vec::new();
+    for e in entries {
+        let e = e.with_context(|| format!("listing {}", scenes_dir.display()))?;
+        let name = e.file_name();
+        let index = name.to_str().filter(|n| n.len() == 6).and_then(|n| n.parse::<u64>().ok());
+        if let (Some(index), true) = (index, e.path().join("scene.json").is_file()) {
+            indices.push(index);
+        }
+    }
+    indices.sort_unstable();
+    if indices.is_empty() {
+        bail!("{} has no complete scenes (no scenes/NNNNNN/scene.json)", dir.display());
+    }
+    Ok(indices)
 }
 
 /// What a complete scene's record must say to be kept on resume.
@@ -200,46 +228,17 @@ fn run_shard(ctx: &RunContext, opts: &GenerateOptions, start: Instant) -> Result
     let threads = rayon::current_num_threads();
     let mut scenes_start = Instant::now();
     if !todo.is_empty() {
-        let calibrations = calibrate(ctx, opts.run_seed, opts.progress)?;
+        let maker = SceneMaker::new(ctx, opts.run_seed, opts.progress)?;
         scenes_start = Instant::now();
-        let estimates = crate::runner::hand_eye_estimates(&calibrations)?;
-        if estimates.is_empty() {
-            bail!("the scenario runs no hand-eye calibration");
-        }
-        // One context per `[mix]` combination (the run's hand-eye estimates serve them all: the arm is
-        // calibrated once, whatever the orchard's conditions).
-        let mut contexts: BTreeMap<crate::scenario::Conditions, RunContext> = BTreeMap::new();
-        if ctx.scenario.mix.is_some() {
-            for &index in &todo {
-                let c = ctx.scenario.scene_conditions(opts.run_seed, index);
-                if let std::collections::btree_map::Entry::Vacant(slot) = contexts.entry(c) {
-                    let scenario = ctx.scenario.with_conditions(slot.key())?;
-                    slot.insert(RunContext::new(scenario)?);
-                }
-            }
-        }
         let bar = crate::progress::bar(opts.progress, todo.len(), "scenes", "generate");
         // `threads` scenes in flight at a time: bounded memory, every core busy.
         for chunk in todo.chunks(threads.max(1)) {
             let done: Vec<Result<SceneRecord>> = chunk
                 .par_iter()
                 .map(|&index| {
-                    let x_hat = &estimates[(index % estimates.len() as u64) as usize];
-                    let level = scene_level(&levels, index)?;
-                    let conditions = ctx.scenario.scene_conditions(opts.run_seed, index);
-                    let scene_ctx = contexts.get(&conditions).unwrap_or(ctx);
-                    let r = write_scene(
-                        scene_ctx,
-                        root,
-                        index,
-                        opts.run_seed,
-                        level,
-                        x_hat,
-                        &scenario,
-                        opts.jpeg,
-                        ctx.scenario.mix.is_some(),
-                    )
-                    .with_context(|| format!("scene {index} (seed {})", scene_seed(opts.run_seed, index)));
+                    let r = maker.make(ctx, index, None, |scene_ctx, made| {
+                        write_scene(scene_ctx, root, made, &scenario, opts.jpeg)
+                    });
                     bar.inc(1);
                     r
                 })
@@ -395,20 +394,25 @@ fn cloud_ply(cloud: &detector::PointCloud) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// Makes scene `index` and writes its files under `root`; returns its record (already written, last).
-#[allow(clippy::too_many_arguments)]
+/// Writes the files of scene `made` (made in `ctx`) under `root`; returns its record (already written, last).
 fn write_scene(
     ctx: &RunContext,
     root: &Path,
-    index: u64,
-    run_seed: u64,
-    level: OcclusionLevel,
-    x_hat: &Isometry3<f64>,
+    made: MadeScene,
     scenario: &ScenarioId,
     jpeg: bool,
-    mixed: bool,
 ) -> Result<SceneRecord> {
-    let seed = scene_seed(run_seed, index);
+    let MadeScene {
+        index,
+        run_seed: seed_of_run,
+        seed,
+        requested: level,
+        flange_from_depth_estimate: x_hat,
+        captured,
+        labelled_cloud,
+        conditions,
+    } = made;
+    let x_hat = &x_hat;
     let split = split_of(index);
     let dir_rel = scene_dir(index);
     let dir = root.join(&dir_rel);
@@ -424,9 +428,7 @@ fn write_scene(
         }
     }
 
-    let built = build_scene(ctx, seed, Some(level))?;
-    let CapturedScene { scene, poses, episode, out, aim, .. } =
-        capture_built_scene(ctx, seed, built, x_hat, ctx.episode.color_coverage)?;
+    let CapturedScene { scene, poses, episode, aim, .. } = captured;
 
     let raycaster = scenes::BvhRaycaster::new(&scene.mesh)?;
     let box_size = detector::detection::DEFAULT_BOX_SIZE_M;
@@ -482,10 +484,8 @@ fn write_scene(
     }
 
     // The stitched, filtered cloud with each point's organ and instance from the exact ray hits.
-    let mut cloud = out.stitched_in_base;
+    let cloud = labelled_cloud;
     let n = cloud.len();
-    crate::organ_labels::label_organs(&scene.mesh, &mut cloud)?;
-    cloud.normals = None;
     files.put(format!("{dir_rel}/cloud.ply"), &cloud_ply(&cloud)?)?;
     files.put(mmdet3d::points_path(index), &mmdet3d::points_bin(&cloud.positions, &cloud.colors))?;
 
@@ -515,14 +515,14 @@ fn write_scene(
         format: manifest::SCENE_RECORD_FORMAT.into(),
         index,
         seed,
-        run_seed,
+        run_seed: seed_of_run,
         scenario: scenario.clone(),
         requested_level: level.name().into(),
         measured_level: measured.name().into(),
         sky: scene.sky,
         split: split.into(),
         image_ext: ext.into(),
-        conditions: mixed.then(|| ctx.scenario.conditions()),
+        conditions,
         points: n,
         boxes_3d,
         aim: Some(manifest::SceneAim::of(&aim)),

@@ -42,6 +42,22 @@ impl RunContext {
         )?;
         Ok(Self { scenario, arm: sim::robot::arm::Arm::aubo_i5(), episode, hand_eye, detector })
     }
+
+    /// The context of a scenario scored with `detector` (an in-process one, which `[detector] name` cannot
+    /// name), reported under `name`.
+    pub fn with_detector(
+        mut scenario: Scenario,
+        name: &str,
+        detector: crate::detectors::SceneDetector,
+    ) -> Result<Self> {
+        // The scenario's own detector is never loaded: the geometric one stands in while the context is built.
+        scenario.detector.name = "geometric".into();
+        scenario.detector.weights = None;
+        let mut ctx = Self::new(scenario)?;
+        ctx.scenario.detector.name = name.to_string();
+        ctx.detector = detector;
+        Ok(ctx)
+    }
 }
 
 /// Wall time of each stage of one scene, seconds.

@@ -245,27 +245,9 @@ pub fn load_or_generate(
 /// with its level from the measured ratio and the scenario's thresholds. Files are checked against the SHA-256
 /// sums of `scene.json`; incomplete scenes (no `scene.json` yet) are skipped. `on_scene` is called per scene.
 pub fn load_set(ctx: &RunContext, dir: &Path, input: CloudInput, on_scene: &(dyn Fn() + Sync)) -> Result<Vec<Sample>> {
-    use crate::generate::manifest::{sha256_hex, SceneRecord, SCENE_RECORD_FORMAT};
+    use crate::generate::manifest::{SceneRecord, SCENE_RECORD_FORMAT};
     let scenes_dir = dir.join("scenes");
-    let entries = std::fs::read_dir(&scenes_dir).with_context(|| {
-        format!(
-            "{} is not a generated set (no scenes/ folder; make one with `lychee-sim generate --out DIR`)",
-            dir.display()
-        )
-    })?;
-    let mut indices = Vec::new();
-    for e in entries {
-        let e = e.with_context(|| format!("listing {}", scenes_dir.display()))?;
-        let name = e.file_name();
-        let index = name.to_str().filter(|n| n.len() == 6).and_then(|n| n.parse::<u64>().ok());
-        if let (Some(index), true) = (index, e.path().join("scene.json").is_file()) {
-            indices.push(index);
-        }
-    }
-    indices.sort_unstable();
-    if indices.is_empty() {
-        anyhow::bail!("{} has no complete scenes (no scenes/NNNNNN/scene.json)", dir.display());
-    }
+    let indices = crate::generate::complete_scene_indices(dir)?;
     let thresholds = &ctx.scenario.scene.occlusion;
     let voxel_size_m = ctx.scenario.pipeline.voxel_size_m;
     indices
@@ -278,17 +260,7 @@ pub fn load_set(ctx: &RunContext, dir: &Path, input: CloudInput, on_scene: &(dyn
                 anyhow::bail!("{}: format `{}`, expected `{SCENE_RECORD_FORMAT}`", scene_json.display(), record.format);
             }
             // A scene file as generate wrote it (its SHA-256 recorded in scene.json).
-            let read = |name: &str| -> Result<Vec<u8>> {
-                let rel = format!("{}/{name}", crate::generate::scene_dir(index));
-                let want =
-                    record.files.get(&rel).with_context(|| format!("{}: lists no {rel}", scene_json.display()))?;
-                let path = dir.join(&rel);
-                let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-                if sha256_hex(&bytes) != *want {
-                    anyhow::bail!("{}: SHA-256 differs from scene.json (changed since generate?)", path.display());
-                }
-                Ok(bytes)
-            };
+            let read = |name: &str| record.read_file(dir, &format!("{}/{name}", crate::generate::scene_dir(index)));
             let ply_rel = format!("{}/cloud.ply", crate::generate::scene_dir(index));
             let ply = read("cloud.ply")?;
             // A scene the robot could not aim at has a cloud of 0 points, which PLY readers refuse.

@@ -149,8 +149,13 @@ pub fn write_flange_pose(path: &Path, base_from_flange: &Isometry3<f64>) -> Resu
 
 /// Decodes an image file (format from its content).
 fn decode_image(path: &Path) -> Result<DynamicImage, DetectorError> {
-    let reader =
-        ImageReader::open(path).map_err(|e| io_error(path, e))?.with_guessed_format().map_err(|e| io_error(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| io_error(path, e))?;
+    decode_image_bytes(&bytes, path)
+}
+
+/// Decodes an image held in memory (format from its content); `path` names it in errors.
+fn decode_image_bytes(bytes: &[u8], path: &Path) -> Result<DynamicImage, DetectorError> {
+    let reader = ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| io_error(path, e))?;
     reader.decode().map_err(|e| image_error(path, e.to_string()))
 }
 
@@ -165,23 +170,46 @@ fn check_image_size(path: &Path, found: (u32, u32), expected: (u32, u32), source
     }
 }
 
-/// A DEPTH16 PNG of the given size, row-major millimetres.
-fn read_depth16(path: &Path, expected: (u32, u32), source: &str) -> Result<Vec<u16>, DetectorError> {
-    match decode_image(path)? {
+/// A 16-bit greyscale PNG (`depth.png`, DEPTH16 millimetres, or `ir.png`) held in memory, of the size `expected`
+/// (width, height) that `source` gives; row-major. `path` names the file in errors.
+pub fn decode_luma16(bytes: &[u8], path: &Path, expected: (u32, u32), source: &str) -> Result<Vec<u16>, DetectorError> {
+    match decode_image_bytes(bytes, path)? {
         DynamicImage::ImageLuma16(img) => {
             check_image_size(path, img.dimensions(), expected, source)?;
             Ok(img.into_raw())
         }
         other => Err(image_error(
             path,
-            format!("is {:?}; a depth image must be 16-bit greyscale (L16, millimetres)", other.color()),
+            format!("is {:?}; a depth or IR image must be 16-bit greyscale (L16)", other.color()),
         )),
     }
 }
 
+/// An 8-bit RGB image (`color.png` or `color.jpg`) held in memory, of the size `expected` (width, height) that
+/// `source` gives; row-major RGB. `path` names the file in errors.
+pub fn decode_rgb8(bytes: &[u8], path: &Path, expected: (u32, u32), source: &str) -> Result<Vec<u8>, DetectorError> {
+    rgb8_of(decode_image_bytes(bytes, path)?, path, expected, source, false)
+}
+
+/// A DEPTH16 PNG of the given size, row-major millimetres.
+fn read_depth16(path: &Path, expected: (u32, u32), source: &str) -> Result<Vec<u16>, DetectorError> {
+    let bytes = std::fs::read(path).map_err(|e| io_error(path, e))?;
+    decode_luma16(&bytes, path, expected, source)
+}
+
 /// An 8-bit colour image of the given size, row-major RGB; RGBA is accepted (alpha dropped) when `allow_rgba`.
 fn read_rgb8(path: &Path, expected: (u32, u32), source: &str, allow_rgba: bool) -> Result<Vec<u8>, DetectorError> {
-    let img = match decode_image(path)? {
+    rgb8_of(decode_image(path)?, path, expected, source, allow_rgba)
+}
+
+fn rgb8_of(
+    img: DynamicImage,
+    path: &Path,
+    expected: (u32, u32),
+    source: &str,
+    allow_rgba: bool,
+) -> Result<Vec<u8>, DetectorError> {
+    let img = match img {
         DynamicImage::ImageRgb8(img) => img,
         DynamicImage::ImageRgba8(img) if allow_rgba => DynamicImage::ImageRgba8(img).into_rgb8(),
         other => {
