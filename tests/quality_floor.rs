@@ -5,8 +5,9 @@
 
 use std::process::Command;
 
-/// The floor on the overall F1 of the fixed scenes.
-const F1_FLOOR: f64 = 0.7;
+/// The floor on the overall F1 of the fixed scenes: no more than 0.05 below what the shipped weights measure on
+/// them (docs/learned-detector.md), so that a regression of a few targets fails.
+const F1_FLOOR: f64 = 0.83;
 
 /// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the
 /// README's figures come from.
