@@ -444,7 +444,7 @@ pub fn bench_sparse_conv(
     })
 }
 
-/// `bench fcaf3d`: the learned detector (`fcaf3d-lychee`, weights `weights` or the shipped ones) on one
+/// `bench fcaf3d-lychee`: the learned detector (`fcaf3d-lychee`, weights `weights` or the shipped ones) on one
 /// stitched cloud: `input` (a PLY in `base`) or, by default, the first scene of the default eval (captured
 /// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
 /// NMS; `n_out` is the number of input points.
@@ -461,7 +461,7 @@ pub fn bench_fcaf3d(
         weights,
     )? {
         crate::detectors::SceneDetector::Learned(d, _) => d,
-        _ => anyhow::bail!("bench fcaf3d: not the learned detector"),
+        _ => anyhow::bail!("bench fcaf3d-lychee: not the learned detector"),
     };
     let cloud = match input {
         Some(path) => detector::io::ply::read_ply(path)?,

@@ -83,8 +83,9 @@ pub enum What {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// The learned detector on one stitched cloud (default: the default eval's first scene).
-    Fcaf3d {
+    /// The learned detector `fcaf3d-lychee` on one stitched cloud (default: the default eval's first scene).
+    #[command(name = "fcaf3d-lychee")]
+    Fcaf3dLychee {
         /// A stitched cloud in the base frame (PLY); default: captured from the default scenario.
         #[arg(long)]
         input: Option<PathBuf>,
@@ -147,7 +148,7 @@ pub fn run(args: Args) -> Result<()> {
         What::Sor(CloudBench { input, runs, threads }) => {
             serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?
         }
-        What::Fcaf3d { input, weights, runs, threads } => {
+        What::Fcaf3dLychee { input, weights, runs, threads } => {
             let ctx = RunContext::new(Scenario::load("paper")?)?;
             serde_json::to_string(&bench::bench_fcaf3d(&ctx, input.as_deref(), weights.as_deref(), runs, threads)?)?
         }

@@ -46,7 +46,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// Model preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
-    /// widths) or `fcaf3d` (FCAF3D's widths, layer 4 at 512).
+    /// widths) or `layer4-512` (the paper's widths with layer 4 at 512, FCAF3D's own). Presets name widths only.
     #[arg(long, value_parser = library_name(&learned::fcaf3d::Fcaf3dConfig::PRESET_NAMES), default_value = "cpu")]
     preset: String,
     /// Turn the squeeze-excitation blocks off (the paper's ablation).

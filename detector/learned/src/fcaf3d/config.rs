@@ -118,9 +118,10 @@ impl Fcaf3dConfig {
         }
     }
 
-    /// Plain FCAF3D's widths (64, 128, 256, 512), SE on (the paper's Table 2 "layer-4 512" row).
+    /// The paper's widths with layer 4 at 512 (64, 128, 256, 512: FCAF3D's own), SE on (the paper's Table 2
+    /// "layer-4 512" row). A width preset of Fcaf3d-lychee, not the FCAF3D model.
     #[must_use]
-    pub fn fcaf3d() -> Self {
+    pub fn layer4_512() -> Self {
         Self { channels: [64, 128, 256, 512], ..Self::paper() }
     }
 
@@ -147,18 +148,18 @@ impl Fcaf3dConfig {
     }
 
     /// The names [`Fcaf3dConfig::preset`] takes, the light CPU configuration first.
-    pub const PRESET_NAMES: [&'static str; 3] = ["cpu", "paper", "fcaf3d"];
+    pub const PRESET_NAMES: [&'static str; 3] = ["cpu", "paper", "layer4-512"];
 
-    /// Looks a preset up by name: `paper`, `fcaf3d` or `cpu`.
+    /// Looks a preset up by name: `paper`, `layer4-512` or `cpu`.
     pub fn preset(name: &str) -> Result<Self, LearnedError> {
         match name {
             "paper" => Ok(Self::paper()),
-            "fcaf3d" => Ok(Self::fcaf3d()),
+            "layer4-512" => Ok(Self::layer4_512()),
             "cpu" => Ok(Self::cpu()),
             _ => Err(LearnedError::InvalidParameter {
                 name: "preset",
                 value: name.into(),
-                reason: "expected paper, fcaf3d or cpu",
+                reason: "expected paper, layer4-512 or cpu",
             }),
         }
     }
@@ -280,7 +281,7 @@ mod tests {
 
     #[test]
     fn fcaf3d_config_presets_validate_and_roundtrip_json() {
-        for name in ["paper", "fcaf3d", "cpu"] {
+        for name in ["paper", "layer4-512", "cpu"] {
             let c = Fcaf3dConfig::preset(name).expect("preset");
             c.validate().expect("valid");
             let json = serde_json::to_string(&c).expect("json");

@@ -7,7 +7,7 @@
 //! box supervision ([`Target::Box`]) stays for the plain-FCAF3D ablation row and for older checkpoints; either
 //! way the detection's box is the picking-point box (0.02 × 0.02 × 0.04 m, [`detector::DEFAULT_BOX_SIZE_M`]).
 //!
-//! - [`config`]: [`Fcaf3dConfig`] and its presets (`paper`, `fcaf3d`, `cpu`), serialised beside checkpoints.
+//! - [`config`]: [`Fcaf3dConfig`] and its width presets (`cpu`, `paper`, `layer4-512`), serialised beside checkpoints.
 //! - [`backbone`]: stem + four stages of [`crate::sparse::SeResBlock`]s (MinkResNet).
 //! - [`neck_head`]: the generative neck with pruning and the shared anchor-free head.
 //! - [`model`]: [`Fcaf3d`], the whole network, and the voxelisation of its input.

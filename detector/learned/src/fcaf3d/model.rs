@@ -154,7 +154,7 @@ mod tests {
     #[test]
     #[ignore]
     fn fcaf3d_bench_cpu_preset() {
-        for name in ["paper", "fcaf3d", "cpu"] {
+        for name in ["paper", "layer4-512", "cpu"] {
             let m = Fcaf3d::new(Fcaf3dConfig::preset(name).expect("preset")).expect("model");
             println!("params {name}: {}", m.num_parameters());
         }
