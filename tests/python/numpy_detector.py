@@ -1,9 +1,12 @@
-"""A small numpy detector, usable both ways: as a callable (`detect(cloud)`) for `lychee_sim.evaluate`, and as
-an external program for `eval --detector cmd:"python3 numpy_detector.py"` (reads cloud.ply, writes
-detections.json). The tests score it both ways and compare the reports.
+"""Two detectors usable both ways: as callables for `lychee_sim.evaluate`, and as an external program for
+`eval --detector cmd:"python3 numpy_detector.py [--geometric]"` (reads cloud.ply, writes detections.json). The
+tests score each both ways and compare the reports.
 
-It is not a good detector: it lifts the centroids of the three most populated 5 cm cells of reddish points.
-Every step runs in float32 on the same values either way, so both ways give the same detections bit for bit.
+- `detect`: numpy alone. It is not a good detector: it lifts the centroids of the three most populated 5 cm cells
+  of reddish points. Every step runs in float32 on the same values either way, so both ways give the same
+  detections bit for bit.
+- `detect_geometric`: the package's geometric baseline (`lychee_sim.detect`), with stem axes, so that the
+  comparison also covers true positives and the cut test's use of the axis.
 """
 import json
 import sys
@@ -35,6 +38,13 @@ def detect(cloud):
     return np.array(out, dtype=np.float32)
 
 
+def detect_geometric(cloud):
+    """N×6 float32 → M×7 float32 (x y z score, stem axis): the geometric baseline through the package."""
+    import lychee_sim
+
+    return lychee_sim.detect(cloud, "geometric")
+
+
 def read_cloud_ply(path):
     """The external-detector cloud: binary little-endian PLY, float x y z then uchar red green blue."""
     with open(path, "rb") as f:
@@ -56,13 +66,18 @@ def read_cloud_ply(path):
 
 
 def main(argv):
-    input_ply, output_json = argv
-    dets = detect(read_cloud_ply(input_ply))
+    geometric = argv[:1] == ["--geometric"]
+    input_ply, output_json = argv[1:] if geometric else argv
+    cloud = read_cloud_ply(input_ply)
+    dets = detect_geometric(cloud) if geometric else detect(cloud)
     records = []
-    for x, y, z, s in dets:
-        point = [float(x), float(y), float(z)]
-        records.append({"picking_point_in_base": point, "box_center_in_base": point,
-                        "box_size_m": [0.02, 0.02, 0.04], "score": float(s)})
+    for row in dets:
+        point = [float(v) for v in row[:3]]
+        record = {"picking_point_in_base": point, "box_center_in_base": point,
+                  "box_size_m": [0.02, 0.02, 0.04], "score": float(row[3])}
+        if len(row) == 7 and not np.isnan(row[4:]).all():
+            record["stem_axis_in_base"] = [float(v) for v in row[4:]]
+        records.append(record)
     with open(output_json, "w") as f:
         json.dump(records, f)
 

@@ -19,27 +19,33 @@ def _without(report, keys):
     return {k: v for k, v in report.items() if k not in keys}
 
 
-@pytest.fixture(scope="module")
-def both_ways(tmp_path_factory):
+@pytest.fixture(scope="module", params=["numpy", "geometric"])
+def both_ways(request, tmp_path_factory):
+    """The detector scored as a callable and as a `cmd:` program, with eval's outputs of each."""
     out_callable = tmp_path_factory.mktemp("callable")
     out_cmd = tmp_path_factory.mktemp("cmd")
-    by_callable = lychee_sim.evaluate(numpy_detector.detect, out=out_callable, **SCENES)
-    command = f'cmd:"{sys.executable}" "{HERE / "numpy_detector.py"}"'
+    fn, flag = {"numpy": (numpy_detector.detect, ""), "geometric": (numpy_detector.detect_geometric, " --geometric")}[
+        request.param
+    ]
+    by_callable = lychee_sim.evaluate(fn, out=out_callable, **SCENES)
+    command = f'cmd:"{sys.executable}" "{HERE / "numpy_detector.py"}"{flag}'
     by_cmd = lychee_sim.evaluate(command, out=out_cmd, **SCENES)
-    return by_callable, by_cmd, out_callable, out_cmd
+    return request.param, by_callable, by_cmd, out_callable, out_cmd
 
 
 def test_a_callable_and_a_cmd_program_score_the_same(both_ways):
-    by_callable, by_cmd, _, _ = both_ways
-    assert by_callable["detector"] == "python:numpy_detector.detect"
+    kind, by_callable, by_cmd, _, _ = both_ways
+    assert by_callable["detector"].startswith("python:numpy_detector.detect")
     assert by_cmd["detector"].startswith("cmd:")
     assert by_callable["scenes"] == 6
     assert by_callable["overall"]["tp"] + by_callable["overall"]["fp"] > 0, "the detector detected something"
+    if kind == "geometric":
+        assert by_callable["overall"]["tp"] > 0, "true positives are compared too"
     assert _without(by_callable, NAMING) == _without(by_cmd, NAMING)
 
 
 def test_out_writes_evals_outputs_and_its_records_match(both_ways):
-    by_callable, _, out_callable, out_cmd = both_ways
+    _, by_callable, _, out_callable, out_cmd = both_ways
     for name in ("report.json", "report.md", "report.html", "targets.jsonl", "detections.jsonl", "timing.json",
                  "provenance.json"):
         assert (out_callable / name).is_file(), name
