@@ -51,7 +51,7 @@ use crate::runner::{CapturedScene, RunContext};
 use manifest::{
     sha256_hex, split_of, Box3dRecord, ScenarioId, SceneRecord, ShardManifest, ShardScene, ViewAnnotations,
 };
-pub use scene_maker::{MadeScene, SceneMaker};
+pub use scene_maker::{scene_level, scene_seed, MadeScene, SceneMaker};
 use shard::Shard;
 
 /// JPEG quality of `--jpeg` colour images (0–100).
@@ -99,20 +99,6 @@ pub struct GenerateSummary {
     pub disk: Option<disk_usage::DiskUsage>,
     /// The commit the binary was built from ([`crate::provenance::COMMIT`]).
     pub commit: String,
-}
-
-/// The seed of scene `index` of a training-set run: its own stream (`generate/scene`), so training scenes are
-/// never the scenes `eval` scores with the same run seed.
-pub fn scene_seed(run_seed: u64, index: u64) -> u64 {
-    scenes::rng::derive_seed(run_seed, index, "generate/scene")
-}
-
-/// The requested level of scene `index`: the scenario's requested levels in turn.
-pub fn scene_level(levels: &[OcclusionLevel], index: u64) -> Result<OcclusionLevel> {
-    if levels.is_empty() {
-        bail!("the scenario requests no occlusion level");
-    }
-    Ok(levels[(index % levels.len() as u64) as usize])
 }
 
 /// The scenario's identity: its name and the SHA-256 of its canonical JSON (all fields, presets applied).

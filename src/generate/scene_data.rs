@@ -11,8 +11,9 @@ use serde::Deserialize;
 use interchange::capture_folder::{CalibrationRecord, CALIBRATION_FILE, DEPTH_FILE, IR_FILE};
 use scenes::OcclusionLevel;
 
+use super::layout::scene_dir;
 use super::manifest::{SceneRecord, SCENE_RECORD_FORMAT};
-use super::{scene_dir, MadeScene};
+use super::scene_maker::MadeScene;
 
 /// One capture view.
 pub struct ViewData {

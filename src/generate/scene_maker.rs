@@ -12,7 +12,19 @@ use scenes::OcclusionLevel;
 use crate::runner::{build_scene, calibrate, capture_built_scene, hand_eye_estimates, CapturedScene, RunContext};
 use crate::scenario::Conditions;
 
-use super::{scene_level, scene_seed};
+/// The seed of scene `index` of a training-set run: its own stream (`generate/scene`), so training scenes are
+/// never the scenes `eval` scores with the same run seed.
+pub fn scene_seed(run_seed: u64, index: u64) -> u64 {
+    scenes::rng::derive_seed(run_seed, index, "generate/scene")
+}
+
+/// The requested level of scene `index`: the scenario's requested levels in turn.
+pub fn scene_level(levels: &[OcclusionLevel], index: u64) -> Result<OcclusionLevel> {
+    if levels.is_empty() {
+        bail!("the scenario requests no occlusion level");
+    }
+    Ok(levels[(index % levels.len() as u64) as usize])
+}
 
 /// One scene of a run, captured and piped, before anything is written.
 pub struct MadeScene {
