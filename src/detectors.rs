@@ -14,19 +14,31 @@ use learned::fcaf3d::Fcaf3dDetector;
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
 /// The built-in detectors' names (`eval --detector` also takes `cmd:"PROGRAM ARGS"`).
-pub const BUILT_IN_NAMES: [&str; 2] = ["geometric", LEARNED_NAME];
+pub const BUILT_IN_NAMES: [&str; 3] = ["geometric", LEARNED_NAME, FCAF3D_NAME];
 
 /// The detectors this version has, for messages.
-pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee` or `cmd:\"PROGRAM ARGS\"`";
+pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee`, `fcaf3d` or `cmd:\"PROGRAM ARGS\"`";
 
-/// The learned detector's name.
+/// The paper's learned detector, Fcaf3d-lychee: the default.
 pub const LEARNED_NAME: &str = "fcaf3d-lychee";
+
+/// FCAF3D (`learned::fcaf3d::Fcaf3dConfig::fcaf3d`), Table 1's first row.
+pub const FCAF3D_NAME: &str = "fcaf3d";
+
+/// The learned models, by the name `--detector`, `train --model` and the weights' files use.
+pub const LEARNED_NAMES: [&str; 2] = [LEARNED_NAME, FCAF3D_NAME];
 
 /// The weights `fcaf3d-lychee` uses when none are given: the CPU config trained by `lychee-sim train`
 /// (docs/learned-detector.md), with `.json` (model config) and `.detector.json` (score threshold) beside it.
 #[must_use]
 pub fn shipped_weights() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/fcaf3d-lychee-cpu.safetensors")
+    shipped_weights_of(LEARNED_NAME)
+}
+
+/// The shipped weights of learned model `name` ([`LEARNED_NAMES`]): `assets/models/NAME-cpu.safetensors`.
+#[must_use]
+pub fn shipped_weights_of(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("assets/models/{name}-cpu.safetensors"))
 }
 
 /// The files a learned detector is loaded from: the weights, then the model config and the detector settings
@@ -89,26 +101,28 @@ impl SceneDetector {
     /// The detector called `name`; `timeout` limits an external program per scene; `weights` are the learned
     /// detector's (default [`shipped_weights`]) and refused for the others.
     pub fn from_name(name: &str, timeout: Duration, weights: Option<&Path>) -> Result<Self> {
-        if name != LEARNED_NAME {
+        let learned = LEARNED_NAMES.contains(&name);
+        if !learned {
             if let Some(w) = weights {
                 anyhow::bail!(
-                    "weights {} given, but detector `{name}` takes none (only `{LEARNED_NAME}` does)",
-                    w.display()
+                    "weights {} given, but detector `{name}` takes none (only the learned ones do: {})",
+                    w.display(),
+                    LEARNED_NAMES.join(", ")
                 );
             }
         }
         if name == "geometric" {
             return Ok(Self::Geometric(GeometricDetector { config: detector::GeometricConfig::default() }));
         }
-        if name == LEARNED_NAME {
-            let path = weights.map_or_else(shipped_weights, Path::to_path_buf);
+        if learned {
+            let path = weights.map_or_else(|| shipped_weights_of(name), Path::to_path_buf);
             if weights.is_none() && !path.exists() {
                 anyhow::bail!(
-                    "detector `{LEARNED_NAME}`: no trained weights at {} (train some with `lychee-sim train` and pass --weights FILE)",
+                    "detector `{name}`: no trained weights at {} (train some with `lychee-sim train --model {name}` and pass --weights FILE)",
                     path.display()
                 );
             }
-            let d = Fcaf3dDetector::load(&path).with_context(|| format!("detector `{LEARNED_NAME}`"))?;
+            let d = Fcaf3dDetector::load(&path).with_context(|| format!("detector `{name}`"))?;
             return Ok(Self::Learned(Arc::new(d), learned_detector_sha256(&path)?));
         }
         match name.strip_prefix(COMMAND_PREFIX) {
@@ -167,6 +181,6 @@ mod tests {
         let err = SceneDetector::from_name("geometric", Duration::from_secs(1), Some(&shipped_weights()))
             .expect_err("weights refused");
         assert!(err.to_string().contains("takes none"));
-        assert!(SceneDetector::from_name("fcaf3d", Duration::from_secs(1), None).is_err());
+        assert!(SceneDetector::from_name("fcaf3d-plain", Duration::from_secs(1), None).is_err());
     }
 }

@@ -40,6 +40,9 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--stop-after must be at least 1");
     }
     let (ctx, mut base) = train_options(train)?;
+    if base.model_name != lychee_sim::detectors::LEARNED_NAME {
+        bail!("ablate varies Fcaf3d-lychee (its `fcaf3d-plain` row is FCAF3D): drop --model {}", base.model_name);
+    }
     base.resume = resume;
     base.stop_after_epochs = stop_after;
     let opts = lychee_sim::train::ablate::AblateOptions { base, test_scenes, test_from_set, only };

@@ -57,6 +57,6 @@ mod tests {
         }
         let presets = offered(&["train"], "preset");
         assert!(presets.iter().all(|p| learned::fcaf3d::Fcaf3dConfig::preset(p).is_ok()), "{presets:?}");
-        assert_eq!(offered(&["detect"], "detector"), ["geometric", lychee_sim::detectors::LEARNED_NAME]);
+        assert_eq!(offered(&["detect"], "detector"), lychee_sim::detectors::BUILT_IN_NAMES);
     }
 }

@@ -33,7 +33,7 @@ pub fn run(args: Args) -> Result<()> {
             best.epoch,
             best.val_f1,
             best.val_threshold,
-            opts.out.join("fcaf3d-lychee.safetensors").display()
+            opts.out.join(format!("{}.safetensors", opts.model_name)).display()
         );
     }
     Ok(())
@@ -45,10 +45,18 @@ pub struct TrainArgs {
     /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// Model preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
+    /// The model: `fcaf3d-lychee` (the paper's) or `fcaf3d` (FCAF3D: no SE, layer 4 at 2×, head from stride 8,
+    /// the inside-box assigner 27 / 18, box targets and the IoU loss, no segmentation).
+    #[arg(long, value_parser = library_name(&lychee_sim::detectors::LEARNED_NAMES), default_value = "fcaf3d-lychee")]
+    model: String,
+    /// Width preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
     /// widths) or `layer4-512` (the paper's widths with layer 4 at 512, FCAF3D's own). Presets name widths only.
     #[arg(long, value_parser = library_name(&learned::fcaf3d::Fcaf3dConfig::PRESET_NAMES), default_value = "cpu")]
     preset: String,
+    /// The training box around each picking point: W × W × 2W metres (the default 2 × 2 × 4 cm: 0.02). Labels
+    /// only: detections are scored at their point.
+    #[arg(long, value_name = "W")]
+    box_width_m: Option<f32>,
     /// Turn the squeeze-excitation blocks off (the paper's ablation).
     #[arg(long)]
     no_se: bool,
@@ -94,10 +102,24 @@ pub struct TrainArgs {
 /// The evaluation context and training options of `args`.
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
-    let mut model = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
-    model.se = !args.no_se;
+    let widths = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
+    let mut model = if args.model == lychee_sim::detectors::FCAF3D_NAME {
+        if args.no_se || args.no_aux_seg {
+            anyhow::bail!("--no-se and --no-aux-seg are Fcaf3d-lychee's ablations; `fcaf3d` has neither");
+        }
+        learned::fcaf3d::Fcaf3dConfig::fcaf3d(&widths)
+    } else {
+        widths
+    };
+    if args.no_se {
+        model.se = false;
+    }
     if args.no_aux_seg {
         model.seg_classes = 0;
+    }
+    if let Some(w) = args.box_width_m {
+        model.train_box_m = Some([w, w, 2.0 * w]);
+        model.validate().context("--box-width-m")?;
     }
     let epochs = args.epochs;
     let mut recipe = learned::fcaf3d::TrainConfig {
@@ -114,6 +136,7 @@ pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::
     }
     let ctx = RunContext::new(scenario)?;
     let opts = lychee_sim::train::TrainOptions {
+        model_name: args.model,
         model,
         recipe,
         train_scenes: args.scenes,

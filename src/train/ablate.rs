@@ -55,14 +55,7 @@ pub fn rows(base: &Fcaf3dConfig) -> Vec<AblationRow> {
         AblationRow {
             name: "fcaf3d-plain",
             change: "plain FCAF3D: no SE, layer 4 at 2×, head from stride 8, box targets with the 27-location assigner, no segmentation",
-            model: Fcaf3dConfig {
-                se: false,
-                head_min_stride: 8,
-                assigner_min_locations: 27,
-                target: learned::fcaf3d::Target::Box,
-                seg_classes: 0,
-                ..wide4(base)
-            },
+            model: Fcaf3dConfig::fcaf3d(base),
             input: CloudInput::Voxelised,
         },
     ]
@@ -267,6 +260,8 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         let resume = opts.base.resume && state_path.exists();
         let before = if resume { read_state(&state_path)?.epochs_done } else { 0 };
         let row_opts = TrainOptions {
+            // Every row is a variant of Fcaf3d-lychee, its weights named so (`fcaf3d-plain` included).
+            model_name: crate::detectors::LEARNED_NAME.to_string(),
             model: row.model.clone(),
             out: row_out.clone(),
             samples_dir: Some(samples_dir.clone()),

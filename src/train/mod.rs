@@ -7,10 +7,10 @@
 //!   after the last finished epoch, for `--resume`; `previous.safetensors` and `previous.optimizer.safetensors`:
 //!   the epoch before, kept so that a run killed while saving resumes from the files its `train_state.json`
 //!   names (by SHA-256).
-//! - `fcaf3d-lychee.safetensors` (+ `.json`, `.detector.json` with the score threshold): the epoch with the
-//!   best validation F1, the file `eval --detector fcaf3d-lychee --weights` takes.
+//! - `MODEL.safetensors` (`fcaf3d-lychee` or `fcaf3d`, + `.json`, `.detector.json` with the score threshold): the
+//!   epoch with the best validation F1, the file `eval --detector MODEL --weights` takes.
 //! - `history.json`, `training_curve.svg` and `training_curve.png`: loss and validation F1 per epoch.
-//! - `fcaf3d-lychee.record.json` ([`record`]): what made the best weights (their SHA-256, the sets, the recipe,
+//! - `MODEL.record.json` ([`record`]): what made the best weights (their SHA-256, the sets, the recipe,
 //!   each invocation's command, commit and wall time).
 //!
 //! Scenes without a cloud (the robot could not aim at them) are left out of training; validation scores
@@ -59,6 +59,8 @@ pub const SCORE_THRESHOLDS: [f32; 22] = [
 /// What `lychee-sim train` is asked to do.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
+    /// The model's name ([`crate::detectors::LEARNED_NAMES`]): the best weights are `out/NAME.safetensors`.
+    pub model_name: String,
     /// The model configuration (a preset by default).
     pub model: Fcaf3dConfig,
     /// The recipe.
@@ -216,7 +218,8 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
     // What a resumed run must match: the scenes actually used (a set's count when read from one).
     let scene_counts = [train_set.len(), val_set.len()];
     // Scenes the robot could not aim at have no cloud: nothing to learn from (validation keeps them, as misses).
-    let train_samples: Vec<_> = train_set.iter().filter(|s| !s.cloud.is_empty()).map(Sample::train_sample).collect();
+    let train_samples: Vec<_> =
+        train_set.iter().filter(|s| !s.cloud.is_empty()).map(|s| s.train_sample(opts.model.train_box())).collect();
     if train_samples.is_empty() {
         anyhow::bail!("none of the {} training scenes has a cloud (the robot aimed at none)", train_set.len());
     }
@@ -237,7 +240,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
     let last = opts.out.join("last.safetensors");
     let last_opt = opts.out.join("last.optimizer.safetensors");
     let state_path = opts.out.join("train_state.json");
-    let best_path = opts.out.join("fcaf3d-lychee.safetensors");
+    let best_path = opts.out.join(format!("{}.safetensors", opts.model_name));
     let (model, mut opt, mut state) = if opts.resume {
         let text = std::fs::read_to_string(&state_path)
             .with_context(|| format!("--resume: reading {}", state_path.display()))?;
@@ -299,7 +302,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
         });
         let best = &state.history[state.best_epoch - 1];
         record::TrainingRecord {
-            model: crate::detectors::LEARNED_NAME.to_string(),
+            model: opts.model_name.clone(),
             detector_weights_sha256: crate::detectors::learned_detector_sha256(&best_path)?,
             detector_weights_sha256_covers: crate::detectors::LEARNED_SHA256_COVERS.to_string(),
             best_epoch: state.best_epoch,

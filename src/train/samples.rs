@@ -16,7 +16,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use detector::{PlyFormat, PointCloud, DEFAULT_BOX_SIZE_M};
+use detector::{PlyFormat, PointCloud};
 use learned::fcaf3d::TrainSample;
 use scenes::OcclusionLevel;
 use sensor_model::ColorCoverage;
@@ -102,9 +102,10 @@ pub struct Sample {
 }
 
 impl Sample {
-    /// The training sample: the cloud and a [`DEFAULT_BOX_SIZE_M`] box on every scored (not hidden) target.
+    /// The training sample: the cloud and a box of `box_size_m` (the model's [`learned::fcaf3d::Fcaf3dConfig::train_box`]) on
+    /// every scored (not hidden) target.
     #[must_use]
-    pub fn train_sample(&self) -> TrainSample {
+    pub fn train_sample(&self, box_size_m: [f32; 3]) -> TrainSample {
         // A scene without a cloud (not aimed) has nothing to learn: no boxes either.
         let picks: Vec<[f32; 3]> = self
             .record
@@ -113,7 +114,7 @@ impl Sample {
             .filter(|t| t.level.is_some() && !self.cloud.is_empty())
             .map(|t| t.picking_point)
             .collect();
-        TrainSample::from_cloud(&self.cloud, &picks, DEFAULT_BOX_SIZE_M)
+        TrainSample::from_cloud(&self.cloud, &picks, box_size_m)
     }
 
     /// The targets as the scorer sees them (no cut test: `cut_success` false).
@@ -351,7 +352,10 @@ mod tests {
         assert_eq!(from_set[0].record.targets, want);
         assert_eq!(from_set[0].record.seed, scene_seed(run_seed, 0));
         // The boxes the network is trained on.
-        assert_eq!(from_set[0].train_sample().boxes.len(), want.iter().filter(|t| t.level.is_some()).count());
+        assert_eq!(
+            from_set[0].train_sample(detector::DEFAULT_BOX_SIZE_M).boxes.len(),
+            want.iter().filter(|t| t.level.is_some()).count()
+        );
     }
 
     /// The picking-point assigner on the scenes `train --from-set` really uses: every box of a generated
@@ -385,7 +389,7 @@ mod tests {
         let model = Fcaf3d::new(config.clone()).expect("model");
         let mut per_box_all = Vec::new();
         for sample in &samples {
-            let ts = sample.train_sample();
+            let ts = sample.train_sample(detector::DEFAULT_BOX_SIZE_M);
             assert_eq!(
                 ts.labels.len(),
                 ts.points.len(),

@@ -48,6 +48,10 @@ pub struct Fcaf3dConfig {
     pub seg_classes: usize,
     /// Seed of the weight initialisation.
     pub seed: u64,
+    /// The training box put around each picking point, metres (x, y, z); `None`: `detector::DEFAULT_BOX_SIZE_M`
+    /// (2 × 2 × 4 cm). It shapes the labels only: a detection is scored at its point.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_box_m: Option<[f32; 3]>,
 }
 
 /// The supervision of the head.
@@ -115,6 +119,7 @@ impl Fcaf3dConfig {
             target: Target::picking_point(),
             seg_classes: ORGAN_CLASSES,
             seed: 0,
+            train_box_m: None,
         }
     }
 
@@ -145,6 +150,32 @@ impl Fcaf3dConfig {
             prune_count: 5_000,
             ..Self::paper()
         }
+    }
+
+    /// The FCAF3D model (Table 1's FCAF3D, mmdetection3d's `configs/fcaf3d`) at the widths of `widths`: the
+    /// MinkResNet backbone without squeeze-excitation, layer 4 at twice layer 3 (FCAF3D's 512 against 256), the
+    /// head from tensor stride 8, FCAF3D's inside-box assigner (`pts_assign_threshold` 27,
+    /// `pts_center_threshold` 18: [`Self::assigner_min_locations`], [`Self::assigner_top_k`]), box targets with
+    /// centerness and the IoU loss, no segmentation head. The ablation's `fcaf3d-plain` row is this model.
+    #[must_use]
+    pub fn fcaf3d(widths: &Self) -> Self {
+        let c = widths.channels;
+        Self {
+            channels: [c[0], c[1], c[2], 2 * c[2]],
+            se: false,
+            head_min_stride: 8,
+            assigner_min_locations: 27,
+            assigner_top_k: 18,
+            target: Target::Box,
+            seg_classes: 0,
+            ..widths.clone()
+        }
+    }
+
+    /// The training box around each picking point, metres ([`Self::train_box_m`] or the 2 × 2 × 4 cm default).
+    #[must_use]
+    pub fn train_box(&self) -> [f32; 3] {
+        self.train_box_m.unwrap_or(detector::DEFAULT_BOX_SIZE_M)
     }
 
     /// The names [`Fcaf3dConfig::preset`] takes, the light CPU configuration first.
@@ -219,6 +250,11 @@ impl Fcaf3dConfig {
                 return bad("target", format!("{:?}", self.target), "radius and σ must be finite and > 0");
             }
         }
+        if let Some(b) = self.train_box_m {
+            if !b.iter().all(|s| s.is_finite() && *s > 0.0 && *s < 1.0) {
+                return bad("train_box_m", format!("{b:?}"), "every side must be finite, > 0 and < 1 m");
+            }
+        }
         if self.seg_classes == 1 || self.seg_classes > 64 {
             return bad("seg_classes", self.seg_classes.to_string(), "must be 0 (off) or 2..=64");
         }
@@ -278,6 +314,21 @@ impl InferenceConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fcaf3d_is_the_plain_model_and_a_default_box_leaves_the_json_as_it_was() {
+        let m = Fcaf3dConfig::fcaf3d(&Fcaf3dConfig::cpu());
+        assert!(!m.se && m.target == Target::Box && m.seg_classes == 0 && m.head_min_stride == 8);
+        assert_eq!((m.assigner_min_locations, m.assigner_top_k), (27, 18));
+        assert_eq!(m.channels[3], 2 * m.channels[2]);
+        m.validate().expect("FCAF3D validates");
+        let json = serde_json::to_string(&Fcaf3dConfig::cpu()).expect("json");
+        assert!(!json.contains("train_box_m"), "configs written before the option keep their bytes");
+        let wide = Fcaf3dConfig { train_box_m: Some([0.04, 0.04, 0.08]), ..Fcaf3dConfig::cpu() };
+        assert_eq!(wide.train_box(), [0.04, 0.04, 0.08]);
+        assert_eq!(Fcaf3dConfig::cpu().train_box(), detector::DEFAULT_BOX_SIZE_M);
+        assert!(Fcaf3dConfig { train_box_m: Some([0.0, 0.04, 0.08]), ..Fcaf3dConfig::cpu() }.validate().is_err());
+    }
 
     #[test]
     fn fcaf3d_config_presets_validate_and_roundtrip_json() {
