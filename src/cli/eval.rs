@@ -24,11 +24,11 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Detector (default: the scenario's, `fcaf3d-lychee` in the built-in ones): `fcaf3d-lychee` (learned;
-    /// docs/learned-detector.md), `geometric` (the baseline) or `cmd:"PROGRAM ARGS"` (an external program per
-    /// scene; docs/eval.md, "External detectors").
+    /// docs/learned-detector.md), `fcaf3d` (FCAF3D; no shipped weights yet: give --weights), `geometric` (the
+    /// baseline) or `cmd:"PROGRAM ARGS"` (an external program per scene; docs/eval.md, "External detectors").
     #[arg(long)]
     detector: Option<String>,
-    /// Weights of `fcaf3d-lychee` (`.safetensors`, with its `.json` beside it; default: the shipped ones).
+    /// Weights of a learned detector (`.safetensors`, with its `.json` beside it; default: the shipped ones).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Wind between the captures and the cut (default: the scenario's).
