@@ -103,14 +103,16 @@ fn level_of(name: &str) -> PyResult<OcclusionLevel> {
     }
 }
 
-/// An N×6 float32 array: x y z in the base frame, metres, then r g b in 0–1 (colour / 255).
-fn cloud_array<'py>(py: Python<'py>, cloud: &detector::PointCloud) -> PyResult<Bound<'py, PyAny>> {
-    let mut flat = Vec::with_capacity(cloud.len() * 6);
-    for (p, c) in cloud.positions.iter().zip(&cloud.colors) {
+/// An N×6 float32 array: x y z in the base frame, metres, then r g b in 0–1 (colour / 255). Episodes and the
+/// clouds handed to a callable detector both come through here, so a `cmd:` program that divides the PLY's bytes
+/// by 255 sees the same values.
+fn cloud_array<'py>(py: Python<'py>, positions: &[glam::Vec3], colors: &[[u8; 3]]) -> PyResult<Bound<'py, PyAny>> {
+    let mut flat = Vec::with_capacity(positions.len() * 6);
+    for (p, c) in positions.iter().zip(colors) {
         flat.extend_from_slice(&[p.x, p.y, p.z]);
         flat.extend(c.iter().map(|&v| f32::from(v) / 255.0));
     }
-    Ok(PyArray1::from_vec(py, flat).reshape([cloud.len(), 6])?.into_any())
+    Ok(PyArray1::from_vec(py, flat).reshape([positions.len(), 6])?.into_any())
 }
 
 fn int_array<'py>(py: Python<'py>, values: Option<&Vec<i32>>, n: usize) -> Bound<'py, PyAny> {
@@ -180,10 +182,10 @@ fn scene_dict<'py>(py: Python<'py>, scene: SceneData) -> PyResult<Bound<'py, PyD
     out.set_item("sky", scene.sky.name())?;
     out.set_item("aimed", scene.aimed)?;
     out.set_item("targets_json", targets_json(&scene)?)?;
-    out.set_item("cloud", cloud_array(py, &scene.cloud)?)?;
+    out.set_item("cloud", cloud_array(py, &scene.cloud.positions, &scene.cloud.colors)?)?;
     out.set_item("labels", int_array(py, scene.cloud.labels.as_ref(), scene.cloud.len()))?;
     out.set_item("instances", int_array(py, scene.cloud.instances.as_ref(), scene.cloud.len()))?;
-    out.set_item("stitched_cloud", cloud_array(py, &scene.stitched)?)?;
+    out.set_item("stitched_cloud", cloud_array(py, &scene.stitched.positions, &scene.stitched.colors)?)?;
     out.set_item("stitched_labels", int_array(py, scene.stitched.labels.as_ref(), scene.stitched.len()))?;
     out.set_item("stitched_instances", int_array(py, scene.stitched.instances.as_ref(), scene.stitched.len()))?;
     let views = PyList::empty(py);
@@ -320,13 +322,8 @@ fn detections_of(array: &Bound<'_, PyAny>) -> anyhow::Result<Vec<detector::Detec
 fn callable_detector(callable: Py<PyAny>, raised: Arc<Mutex<Option<PyErr>>>) -> SceneDetector {
     SceneDetector::InProcess(InProcessDetector(Arc::new(move |cloud: &detector::ObservedCloud| {
         Python::attach(|py| {
-            let n = cloud.len();
-            let mut flat = Vec::with_capacity(n * 6);
-            for (p, c) in cloud.positions().iter().zip(cloud.colors()) {
-                flat.extend_from_slice(&[p.x, p.y, p.z]);
-                flat.extend(c.iter().map(|&v| f32::from(v) / 255.0));
-            }
-            let result = PyArray1::from_vec(py, flat).reshape([n, 6]).and_then(|arr| callable.bind(py).call1((arr,)));
+            let result =
+                cloud_array(py, cloud.positions(), cloud.colors()).and_then(|arr| callable.bind(py).call1((arr,)));
             match result {
                 Ok(out) => detections_of(&out),
                 Err(e) => {
