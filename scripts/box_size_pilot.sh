@@ -7,7 +7,8 @@
 #   scripts/box_size_pilot.sh MODEL RECIPE_DIR OUT_DIR
 #
 # Environment: WIDTHS (default "0.02 0.03 0.04 0.06 0.08"), TRAIN (300), VAL (100), EPOCHS (4), THREADS (1),
-# BIN (default target/release/lychee-sim).
+# BIN (default target/release/lychee-sim), EXTRA (more `train` options, e.g. "--head-level 1" for TR3D), TAG
+# (appended to each run's folder name, e.g. "-level1").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model="$1" recipe="$2" out="$3"
@@ -34,10 +35,10 @@ subset "$recipe/train" "${TRAIN:-300}" "$out/train"
 subset "$recipe/val" "${VAL:-100}" "$out/val"
 
 for w in $widths; do
-    run="$out/$model-w$w"
+    run="$out/$model-w$w${TAG:-}"
     resume=()
     [ -f "$run/train_state.json" ] && resume=(--resume)
     "$bin" train --scenario "$scenario" --model "$model" --preset cpu --box-width-m "$w" --epochs "${EPOCHS:-4}" \
-        --from-set "$out/train" --val-from-set "$out/val" --out "$run" --no-progress "${resume[@]}" 2>&1 \
+        --from-set "$out/train" --val-from-set "$out/val" --out "$run" --no-progress ${EXTRA:-} "${resume[@]}" 2>&1 \
         | grep -E "positives/box|best epoch" | tail -2 | sed "s/^/w=$w: /"
 done

@@ -14,10 +14,10 @@ use learned::fcaf3d::Fcaf3dDetector;
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
 /// The built-in detectors' names (`eval --detector` also takes `cmd:"PROGRAM ARGS"`).
-pub const BUILT_IN_NAMES: [&str; 3] = ["geometric", LEARNED_NAME, FCAF3D_NAME];
+pub const BUILT_IN_NAMES: [&str; 4] = ["geometric", LEARNED_NAME, FCAF3D_NAME, TR3D_NAME];
 
 /// The detectors this version has, for messages.
-pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee`, `fcaf3d` or `cmd:\"PROGRAM ARGS\"`";
+pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee`, `fcaf3d`, `tr3d` or `cmd:\"PROGRAM ARGS\"`";
 
 /// The paper's learned detector, Fcaf3d-lychee: the default.
 pub const LEARNED_NAME: &str = "fcaf3d-lychee";
@@ -25,8 +25,11 @@ pub const LEARNED_NAME: &str = "fcaf3d-lychee";
 /// FCAF3D (`learned::fcaf3d::Fcaf3dConfig::fcaf3d`), Table 1's first row.
 pub const FCAF3D_NAME: &str = "fcaf3d";
 
+/// TR3D (`learned::fcaf3d::Fcaf3dConfig::tr3d`), Table 1's third row.
+pub const TR3D_NAME: &str = "tr3d";
+
 /// The learned models, by the name `--detector`, `train --model` and the weights' files use.
-pub const LEARNED_NAMES: [&str; 2] = [LEARNED_NAME, FCAF3D_NAME];
+pub const LEARNED_NAMES: [&str; 3] = [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME];
 
 /// The weights `fcaf3d-lychee` uses when none are given: the CPU config trained by `lychee-sim train`
 /// (docs/learned-detector.md), with `.json` (model config) and `.detector.json` (score threshold) beside it.

@@ -1,5 +1,5 @@
-//! `lychee-sim train`: the learned Fcaf3d-lychee detector (docs/learned-detector.md), and the options it
-//! shares with `ablate`.
+//! `lychee-sim train`: the learned detectors (Fcaf3d-lychee, FCAF3D, TR3D; docs/learned-detector.md), and the
+//! options it shares with `ablate`.
 
 use std::path::PathBuf;
 
@@ -45,8 +45,10 @@ pub struct TrainArgs {
     /// Scenario whose scenes, sensor and pipeline produce the training clouds (`paper` or a TOML file).
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// The model: `fcaf3d-lychee` (the paper's) or `fcaf3d` (FCAF3D: no SE, layer 4 at 2×, head from stride 8,
-    /// the inside-box assigner 27 / 18, box targets and the IoU loss, no segmentation).
+    /// The model: `fcaf3d-lychee` (the paper's), `fcaf3d` (FCAF3D: no SE, layer 4 at 2×, head from stride 8,
+    /// the inside-box assigner 27 / 18, box targets and the IoU loss, no segmentation) or `tr3d` (TR3D: no SE,
+    /// stages 2–4 at one width, TR3D's neck with head levels at strides 16 and 32, the 6 locations nearest a
+    /// box's centre, the DIoU loss, no centerness, no segmentation).
     #[arg(long, value_parser = library_name(&lychee_sim::detectors::LEARNED_NAMES), default_value = "fcaf3d-lychee")]
     model: String,
     /// Width preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
@@ -57,6 +59,10 @@ pub struct TrainArgs {
     /// only: detections are scored at their point.
     #[arg(long, value_name = "W")]
     box_width_m: Option<f32>,
+    /// TR3D: the head level every box is assigned to (TR3D's `label2level`, one level for the one class):
+    /// 0 (stride 16) or 1 (stride 32).
+    #[arg(long, value_name = "LEVEL")]
+    head_level: Option<usize>,
     /// Turn the squeeze-excitation blocks off (the paper's ablation).
     #[arg(long)]
     no_se: bool,
@@ -103,14 +109,19 @@ pub struct TrainArgs {
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
     let widths = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
-    let mut model = if args.model == lychee_sim::detectors::FCAF3D_NAME {
-        if args.no_se || args.no_aux_seg {
-            anyhow::bail!("--no-se and --no-aux-seg are Fcaf3d-lychee's ablations; `fcaf3d` has neither");
-        }
-        learned::fcaf3d::Fcaf3dConfig::fcaf3d(&widths)
-    } else {
-        widths
+    let name = args.model.as_str();
+    if (args.no_se || args.no_aux_seg) && name != lychee_sim::detectors::LEARNED_NAME {
+        anyhow::bail!("--no-se and --no-aux-seg are Fcaf3d-lychee's ablations; `{name}` has neither");
+    }
+    if args.head_level.is_some() && name != lychee_sim::detectors::TR3D_NAME {
+        anyhow::bail!("--head-level is TR3D's choice of head level; `{name}` has no such option");
+    }
+    let mut model = match name {
+        lychee_sim::detectors::FCAF3D_NAME => learned::fcaf3d::Fcaf3dConfig::fcaf3d(&widths),
+        lychee_sim::detectors::TR3D_NAME => learned::fcaf3d::Fcaf3dConfig::tr3d(&widths, args.head_level.unwrap_or(0)),
+        _ => widths,
     };
+    model.validate().context("--head-level")?;
     if args.no_se {
         model.se = false;
     }

@@ -31,6 +31,9 @@ pub struct LevelTargets {
     /// Picking-point targets ([`assign_points`]): the offset from the location to the point, metres (0 for
     /// background); empty for box targets.
     pub offset_targets_m: Vec<[f32; 3]>,
+    /// TR3D's targets ([`assign_nearest`]): the offset from the location to the box centre and the box size
+    /// `[dx, dy, dz, size_x, size_y, size_z]`, metres (0 for background); empty for the others.
+    pub center_size_targets_m: Vec<[f32; 6]>,
     /// Organ class per row for the auxiliary segmentation (the majority label of the input voxels in the
     /// row's cell; −1: unlabelled or no input voxel, ignored); empty when not supervised.
     pub seg_labels: Vec<i32>,
@@ -133,7 +136,69 @@ pub fn assign_for(
             let points: Vec<Vec<[f32; 3]>> = boxes.iter().map(|bs| bs.iter().map(|b| b.center_m).collect()).collect();
             assign_points(levels, &points, config.voxel_m, positive_radius_m, sigma_m)
         }
+        Target::NearestBox { level } => assign_nearest(levels, boxes, config.voxel_m, level, config.assigner_top_k),
     }
+}
+
+/// TR3D's assignment (`TR3DHead._get_targets`): every box goes to head level `level` (its class's
+/// `label2level`); there, the `top_k` locations of its sample nearest its centre are its candidates (ties by
+/// row), and a location that is a candidate of several boxes goes to the one whose centre is nearest (ties:
+/// the lower index). Unlike FCAF3D's, a positive need not lie inside its box. Centerness targets are 1 on
+/// positives (TR3D has no centerness; the loss does not read them).
+pub fn assign_nearest(
+    levels: &[LevelOutput],
+    boxes: &[Vec<Aabb>],
+    voxel_m: f32,
+    level: usize,
+    top_k: usize,
+) -> Result<Vec<LevelTargets>, LearnedError> {
+    let Some(on) = levels.get(level) else {
+        return Err(LearnedError::Sparse {
+            operation: "assign_nearest",
+            reason: format!("head level {level} of {}", levels.len()),
+        });
+    };
+    let mut targets: Vec<LevelTargets> = levels
+        .iter()
+        .map(|l| LevelTargets {
+            box_index: vec![None; l.coords.len()],
+            center_targets: vec![0.0; l.coords.len()],
+            center_size_targets_m: vec![[0.0; 6]; l.coords.len()],
+            ..LevelTargets::default()
+        })
+        .collect();
+    let mut rows_of: Vec<Vec<(u32, [f32; 3])>> = vec![Vec::new(); boxes.len()];
+    for (r, c) in on.coords.coords().iter().enumerate() {
+        let Some(sample) = rows_of.get_mut(c[0] as usize) else {
+            return Err(LearnedError::Sparse {
+                operation: "assign_nearest",
+                reason: format!("sample {} has no box list ({} given)", c[0], boxes.len()),
+            });
+        };
+        sample.push((r as u32, location_m(c, on.stride, voxel_m)));
+    }
+    let d2 = |p: [f32; 3], q: [f32; 3]| (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum::<f32>();
+    let t = &mut targets[level];
+    let mut held = vec![f32::INFINITY; t.box_index.len()];
+    for (sample_boxes, rows) in boxes.iter().zip(&rows_of) {
+        for (j, gt) in sample_boxes.iter().enumerate() {
+            let mut cands: Vec<(f32, u32, [f32; 3])> = rows.iter().map(|&(r, p)| (d2(p, gt.center_m), r, p)).collect();
+            cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            cands.truncate(top_k);
+            for (d, r, p) in cands {
+                let r = r as usize;
+                if d < held[r] {
+                    held[r] = d;
+                    t.box_index[r] = Some(j as u32);
+                    t.center_targets[r] = 1.0;
+                    let c = gt.center_m;
+                    let s = gt.size_m;
+                    t.center_size_targets_m[r] = [c[0] - p[0], c[1] - p[1], c[2] - p[2], s[0], s[1], s[2]];
+                }
+            }
+        }
+    }
+    Ok(targets)
 }
 
 /// Picking-point assignment: on every level, the locations within `max(radius_m, stride · voxel_m)` of one of
@@ -287,6 +352,34 @@ mod tests {
             n_boxes += per_box.len();
         }
         assert!(n_boxes >= 30, "{n_boxes} boxes");
+    }
+
+    #[test]
+    fn tr3d_assigner_takes_the_nearest_locations_of_one_level() {
+        let config = Fcaf3dConfig::tr3d(
+            &Fcaf3dConfig { channels: [8, 8, 8, 8], stem_channels: 8, head_channels: 8, ..Fcaf3dConfig::cpu() },
+            0,
+        );
+        let model = Fcaf3d::new(config.clone()).expect("model");
+        let scene = synthetic_scene(&SceneConfig { n_clusters: 3, ..SceneConfig::default() }, 4).expect("scene");
+        let points: Vec<(u32, [f32; 3])> = scene.points.iter().map(|p| (0, *p)).collect();
+        let xs = voxelize(&points, &scene.colors, config.voxel_m).expect("voxels");
+        let levels = model.forward(&xs, &CoordinateManager::new(), false).expect("forward");
+        assert_eq!(levels.iter().map(|l| l.stride).collect::<Vec<_>>(), vec![16, 32]);
+        let t = assign_for(&config, &levels, std::slice::from_ref(&scene.boxes)).expect("assign");
+        assert!(t[1].box_index.iter().all(Option::is_none), "every box on level 0");
+        let mut per_box = vec![0usize; scene.boxes.len()];
+        for (r, b) in t[0].box_index.iter().enumerate() {
+            let Some(b) = b else { continue };
+            per_box[*b as usize] += 1;
+            let p = location_m(&levels[0].coords.coords()[r], 16, 0.01);
+            let d = t[0].center_size_targets_m[r];
+            let c = scene.boxes[*b as usize].center_m;
+            assert!((0..3).all(|a| (p[a] + d[a] - c[a]).abs() < 1e-5));
+            assert_eq!(&d[3..], &scene.boxes[*b as usize].size_m[..]);
+        }
+        // Boxes far apart each get their six; boxes sharing locations split them.
+        assert!(per_box.iter().sum::<usize>() <= 6 * per_box.len() && per_box.contains(&6), "{per_box:?}");
     }
 
     #[test]

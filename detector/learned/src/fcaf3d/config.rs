@@ -52,7 +52,38 @@ pub struct Fcaf3dConfig {
     /// (2 × 2 × 4 cm). It shapes the labels only: a detection is scored at its point.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub train_box_m: Option<[f32; 3]>,
+    /// The neck between backbone and head: FCAF3D's (also Fcaf3d-lychee's) or TR3D's. Configs written before
+    /// TR3D existed are FCAF3D necks, and an FCAF3D neck is left out of the JSON so that they keep their bytes.
+    #[serde(default, skip_serializing_if = "Neck::is_fcaf3d")]
+    pub neck: Neck,
 }
+
+/// The neck of the network: how the backbone's levels become the head's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Neck {
+    /// FCAF3D's generative neck with pruning (kernel-2 generative transposed convolutions, ELU), head levels
+    /// from [`Fcaf3dConfig::head_min_stride`] to stride 64, with centerness ([`crate::fcaf3d::neck_head`]).
+    #[default]
+    Fcaf3d,
+    /// TR3D's neck (Rukhovich et al., "TR3D: Towards Real-Time Indoor 3D Object Detection", ICIP 2023;
+    /// mmdetection3d's `projects/TR3D`): the backbone's stride-16, 32 and 64 levels, top-down through
+    /// kernel-3 generative transposed convolutions (BN, ReLU) added to the lateral level, a lateral and an
+    /// output block (conv k3, BN, ReLU) per level; two head levels, strides 16 and 32; no pruning, no
+    /// centerness ([`crate::fcaf3d::tr3d_neck`]).
+    Tr3d,
+}
+
+impl Neck {
+    /// Whether this is FCAF3D's neck (the serde default).
+    #[must_use]
+    pub fn is_fcaf3d(&self) -> bool {
+        *self == Self::Fcaf3d
+    }
+}
+
+/// The tensor strides of TR3D's two head levels, voxels.
+pub const TR3D_HEAD_STRIDES: [i32; 2] = [16, 32];
 
 /// The supervision of the head.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,6 +100,14 @@ pub enum Target {
         positive_radius_m: f32,
         /// σ of the Gaussian centerness target, metres.
         sigma_m: f32,
+    },
+    /// TR3D's: every box on one head level (`label2level`; with one class, one level for all), the
+    /// [`Fcaf3dConfig::assigner_top_k`] locations of that level nearest its centre (TR3D's
+    /// `pts_center_threshold`, 6) are its positives, a location chosen by several boxes going to the nearest
+    /// centre; the head regresses the centre's offset and the box's size (`exp`), with a DIoU loss.
+    NearestBox {
+        /// The head level of every box: 0 (stride 16) or 1 (stride 32).
+        level: usize,
     },
 }
 
@@ -89,7 +128,7 @@ impl Target {
     #[must_use]
     pub fn regression_outputs(&self) -> usize {
         match self {
-            Self::Box => 6,
+            Self::Box | Self::NearestBox { .. } => 6,
             Self::Point { .. } => 3,
         }
     }
@@ -120,6 +159,7 @@ impl Fcaf3dConfig {
             seg_classes: ORGAN_CLASSES,
             seed: 0,
             train_box_m: None,
+            neck: Neck::Fcaf3d,
         }
     }
 
@@ -172,6 +212,25 @@ impl Fcaf3dConfig {
         }
     }
 
+    /// The TR3D model (Table 1's TR3D, mmdetection3d's `projects/TR3D`) at the widths of `widths`: the
+    /// MinkResNet backbone without squeeze-excitation with stages 2–4 at one width (TR3D's planes 64, 128, 128,
+    /// 128 from `widths`' first two), TR3D's neck ([`Neck::Tr3d`]), the nearest-centre assigner with 6
+    /// positives per box on `level` ([`Target::NearestBox`]), the DIoU loss, no segmentation head.
+    #[must_use]
+    pub fn tr3d(widths: &Self, level: usize) -> Self {
+        let c = widths.channels;
+        Self {
+            channels: [c[0], c[1], c[1], c[1]],
+            se: false,
+            head_min_stride: TR3D_HEAD_STRIDES[0],
+            neck: Neck::Tr3d,
+            assigner_top_k: 6,
+            target: Target::NearestBox { level },
+            seg_classes: 0,
+            ..widths.clone()
+        }
+    }
+
     /// The training box around each picking point, metres ([`Self::train_box_m`] or the 2 × 2 × 4 cm default).
     #[must_use]
     pub fn train_box(&self) -> [f32; 3] {
@@ -208,13 +267,25 @@ impl Fcaf3dConfig {
 
     /// Index (into [`Self::backbone_strides`]) of the finest head level.
     pub fn first_head_level(&self) -> Result<usize, LearnedError> {
-        self.backbone_strides().iter().position(|&s| s == self.head_min_stride).filter(|&i| i <= 2).ok_or(
-            LearnedError::InvalidParameter {
-                name: "head_min_stride",
-                value: self.head_min_stride.to_string(),
-                reason: "must be 2, 4 or 8",
-            },
-        )
+        let (allowed, reason): (&[i32], _) = match self.neck {
+            Neck::Fcaf3d => (&[2, 4, 8], "must be 2, 4 or 8 with FCAF3D's neck"),
+            Neck::Tr3d => (&TR3D_HEAD_STRIDES[..1], "must be 16 with TR3D's neck"),
+        };
+        let bad =
+            LearnedError::InvalidParameter { name: "head_min_stride", value: self.head_min_stride.to_string(), reason };
+        if !allowed.contains(&self.head_min_stride) {
+            return Err(bad);
+        }
+        self.backbone_strides().iter().position(|&s| s == self.head_min_stride).ok_or(bad)
+    }
+
+    /// Tensor strides of the head's levels, finest first, voxels.
+    pub fn head_strides(&self) -> Result<Vec<i32>, LearnedError> {
+        let first = self.first_head_level()?;
+        Ok(match self.neck {
+            Neck::Fcaf3d => self.backbone_strides()[first..].to_vec(),
+            Neck::Tr3d => TR3D_HEAD_STRIDES.to_vec(),
+        })
     }
 
     /// Checks the numbers: positive widths and depths, a valid head stride, a finite positive voxel size.
@@ -253,6 +324,19 @@ impl Fcaf3dConfig {
         if let Some(b) = self.train_box_m {
             if !b.iter().all(|s| s.is_finite() && *s > 0.0 && *s < 1.0) {
                 return bad("train_box_m", format!("{b:?}"), "every side must be finite, > 0 and < 1 m");
+            }
+        }
+        let tr3d_pair = matches!(self.target, Target::NearestBox { .. }) == (self.neck == Neck::Tr3d);
+        if !tr3d_pair {
+            return bad(
+                "target",
+                format!("{:?} with neck {:?}", self.target, self.neck),
+                "TR3D's neck and TR3D's nearest-box targets go together",
+            );
+        }
+        if let Target::NearestBox { level } = self.target {
+            if level >= TR3D_HEAD_STRIDES.len() {
+                return bad("target", format!("level {level}"), "TR3D has head levels 0 (stride 16) and 1 (stride 32)");
             }
         }
         if self.seg_classes == 1 || self.seg_classes > 64 {
@@ -305,7 +389,7 @@ impl InferenceConfig {
     #[must_use]
     pub fn for_target(target: &Target) -> Self {
         match target {
-            Target::Box => Self::default(),
+            Target::Box | Target::NearestBox { .. } => Self::default(),
             Target::Point { .. } => Self::picking_point(),
         }
     }
@@ -328,6 +412,21 @@ mod tests {
         assert_eq!(wide.train_box(), [0.04, 0.04, 0.08]);
         assert_eq!(Fcaf3dConfig::cpu().train_box(), detector::DEFAULT_BOX_SIZE_M);
         assert!(Fcaf3dConfig { train_box_m: Some([0.0, 0.04, 0.08]), ..Fcaf3dConfig::cpu() }.validate().is_err());
+    }
+
+    #[test]
+    fn tr3d_is_its_own_neck_and_targets_and_round_trips_json() {
+        let m = Fcaf3dConfig::tr3d(&Fcaf3dConfig::paper(), 0);
+        assert_eq!(m.channels, [64, 128, 128, 128], "TR3D's planes");
+        assert!(!m.se && m.neck == Neck::Tr3d && m.seg_classes == 0 && m.assigner_top_k == 6);
+        m.validate().expect("TR3D validates");
+        assert_eq!(m.head_strides().expect("strides"), vec![16, 32]);
+        let back: Fcaf3dConfig = serde_json::from_str(&serde_json::to_string(&m).expect("json")).expect("parse");
+        assert_eq!(back, m);
+        assert!(Fcaf3dConfig::tr3d(&Fcaf3dConfig::cpu(), 2).validate().is_err());
+        assert!(Fcaf3dConfig { neck: Neck::Tr3d, ..Fcaf3dConfig::cpu() }.validate().is_err());
+        assert!(Fcaf3dConfig { head_min_stride: 8, ..m.clone() }.validate().is_err());
+        assert_eq!(Fcaf3dConfig::cpu().head_strides().expect("strides"), vec![2, 4, 8, 16, 32, 64]);
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! Inference: FCAF3D's test procedure with a 3D NMS. Per level and sample the score of a location is
-//! `sigmoid(cls) · sigmoid(centerness)`; the `top_k_per_level` best above the threshold become boxes
+//! `sigmoid(cls) · sigmoid(centerness)` (TR3D, without centerness: `sigmoid(cls)`); the `top_k_per_level` best above the threshold become boxes
 //! (location ± predicted face distances), then greedy axis-aligned 3D NMS (not mmdet3d's bird's-eye one:
 //! picking points stack vertically) at `nms_iou`. The picking point is the box centre. A picking-point network
 //! ([`super::Target::Point`]) predicts the point itself (location + offset); its box is the DESIGN box
@@ -93,7 +93,8 @@ pub fn detect(
                     reason: format!("sample {b} ≥ batch size {batch_size}"),
                 });
             }
-            let s = sigmoid(cls[r]) * sigmoid(ctr[r]);
+            // TR3D's head has no centerness: its score is the class probability alone.
+            let s = sigmoid(cls[r]) * ctr.get(r).map_or(1.0, |&c| sigmoid(c));
             if s.is_finite() && s >= config.score_threshold {
                 per_sample[b].push((s, r));
             }
@@ -111,6 +112,9 @@ pub fn detect(
                     ),
                     Regression::Offsets(_) => {
                         Aabb { center_m: [p[0] + d[0], p[1] + d[1], p[2] + d[2]], size_m: DEFAULT_BOX_SIZE_M }
+                    }
+                    Regression::CenterSize(_) => {
+                        Aabb { center_m: [p[0] + d[0], p[1] + d[1], p[2] + d[2]], size_m: [d[3], d[4], d[5]] }
                     }
                 };
                 cands[b].0.push(bx);

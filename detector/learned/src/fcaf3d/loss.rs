@@ -58,22 +58,25 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     let cat =
         |f: &dyn Fn(&LevelOutput) -> &Tensor| Tensor::cat(&levels.iter().map(f).collect::<Vec<_>>(), 0).map_err(&t);
     let cls = cat(&|l| &l.cls_logits)?.flatten_all().map_err(&t)?;
-    let ctr = cat(&|l| &l.centerness_logits)?.flatten_all().map_err(&t)?;
     let dist = cat(&|l| l.regression.tensor())?;
-    let points = levels.iter().all(|l| matches!(l.regression, Regression::Offsets(_)));
-    if !points && levels.iter().any(|l| matches!(l.regression, Regression::Offsets(_))) {
-        return Err(LearnedError::Sparse { operation: OP, reason: "levels mix box and point regressions".into() });
+    let kind = |l: &LevelOutput| std::mem::discriminant(&l.regression);
+    if levels.iter().any(|l| kind(l) != kind(&levels[0])) {
+        return Err(LearnedError::Sparse { operation: OP, reason: "levels mix regression kinds".into() });
     }
+    let points = levels.first().is_some_and(|l| matches!(l.regression, Regression::Offsets(_)));
+    let center_size = levels.first().is_some_and(|l| matches!(l.regression, Regression::CenterSize(_)));
     let n: usize = targets.iter().map(|tg| tg.box_index.len()).sum();
     let mut labels = Vec::with_capacity(n);
     let (mut pos, mut ctr_t, mut face_t) = (Vec::new(), Vec::new(), Vec::new());
     for tg in targets {
-        let (want, have) = if points {
-            (tg.box_index.len(), tg.offset_targets_m.len())
+        let rows: Vec<&[f32]> = if points {
+            tg.offset_targets_m.iter().map(|r| &r[..]).collect()
+        } else if center_size {
+            tg.center_size_targets_m.iter().map(|r| &r[..]).collect()
         } else {
-            (tg.box_index.len(), tg.face_targets_m.len())
+            tg.face_targets_m.iter().map(|r| &r[..]).collect()
         };
-        if want != have {
+        if rows.len() != tg.box_index.len() {
             return Err(LearnedError::Sparse {
                 operation: OP,
                 reason: "the targets are not of the head's regression kind".into(),
@@ -83,11 +86,7 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
             if b.is_some() {
                 pos.push(labels.len() as u32);
                 ctr_t.push(tg.center_targets[r]);
-                if points {
-                    face_t.extend_from_slice(&tg.offset_targets_m[r]);
-                } else {
-                    face_t.extend_from_slice(&tg.face_targets_m[r]);
-                }
+                face_t.extend_from_slice(rows[r]);
             }
             labels.push(if b.is_some() { 1f32 } else { 0.0 });
         }
@@ -118,10 +117,22 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
         return Ok(LossParts { total: classification, focal: focal_v, centerness: 0.0, bbox: 0.0, seg: seg_v, n_pos });
     }
     let idx = Tensor::from_vec(pos, n_pos, &dev).map_err(&t)?;
+    let pd = dist.index_select(&idx, 0).map_err(&t)?;
+    let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
+    if center_size {
+        // TR3D: no centerness; the mean DIoU loss over the positives.
+        let td = Tensor::from_vec(face_t, (n_pos, 6), &dev).map_err(&t)?;
+        let diou = diou_loss(&pd, &td).and_then(|l| l.mean_all()).map_err(&t)?;
+        let total = (&classification + &diou).map_err(&t)?;
+        return Ok(LossParts { focal: focal_v, centerness: 0.0, bbox: v(&diou)?, seg: seg_v, total, n_pos });
+    }
+    let ctr = cat(&|l| l.centerness_logits.as_ref().unwrap_or(&l.cls_logits))?.flatten_all().map_err(&t)?;
+    if levels.iter().any(|l| l.centerness_logits.is_none()) {
+        return Err(LearnedError::Sparse { operation: OP, reason: "a box or point head without centerness".into() });
+    }
     // Centerness BCE on the positives.
     let ctr_targets = Tensor::from_vec(ctr_t.clone(), n_pos, &dev).map_err(&t)?;
     let ctr_loss = ctr.index_select(&idx, 0).and_then(|c| bce_with_logits(&c, &ctr_targets)?.mean_all()).map_err(&t)?;
-    let pd = dist.index_select(&idx, 0).map_err(&t)?;
     let weight_sum: f32 = ctr_t.iter().sum();
     let weighted_mean = |per_row: Tensor| -> candle_core::Result<Tensor> {
         per_row.mul(&ctr_targets)?.sum_all()?.affine(1.0 / f64::from(weight_sum.max(1e-6)), 0.0)
@@ -134,7 +145,6 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
             .and_then(weighted_mean)
             .map_err(&t)?;
         let total = ((&classification + &ctr_loss).and_then(|s| s + &l1)).map_err(&t)?;
-        let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
         return Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&l1)?, seg: seg_v, total, n_pos });
     }
     // 1 − IoU, weighted by the centerness targets.
@@ -154,8 +164,32 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
     .map_err(&t)?;
     let bbox = iou.affine(-1.0, 1.0).and_then(weighted_mean).map_err(&t)?;
     let total = ((&classification + &ctr_loss).and_then(|s| s + &bbox)).map_err(&t)?;
-    let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
     Ok(LossParts { focal: focal_v, centerness: v(&ctr_loss)?, bbox: v(&bbox)?, seg: seg_v, total, n_pos })
+}
+
+/// The axis-aligned DIoU loss per row (Zheng et al., AAAI 2020; TR3D's `TR3DAxisAlignedIoULoss`, mode
+/// `diou`): `1 − IoU + ρ² / c²`, ρ the distance of the centres and c the diagonal of the smallest box holding
+/// both. Boxes are `[cx, cy, cz, size_x, size_y, size_z]` rows (`(n, 6)`, any common origin), metres.
+pub fn diou_loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    let col = |x: &Tensor, k: usize| x.narrow(1, k, 1);
+    // Per axis: overlap, the two sizes, squared centre distance, squared enclosing extent.
+    let axes = (0..3)
+        .map(|a| {
+            let (cp, sp, ct, st) = (col(pred, a)?, col(pred, a + 3)?, col(target, a)?, col(target, a + 3)?);
+            let (lo_p, hi_p) = ((&cp - sp.affine(0.5, 0.0)?)?, (&cp + sp.affine(0.5, 0.0)?)?);
+            let (lo_t, hi_t) = ((&ct - st.affine(0.5, 0.0)?)?, (&ct + st.affine(0.5, 0.0)?)?);
+            let overlap = (hi_p.minimum(&hi_t)? - lo_p.maximum(&lo_t)?)?.relu()?;
+            let enclosing = (hi_p.maximum(&hi_t)? - lo_p.minimum(&lo_t)?)?;
+            Ok([overlap, sp, st, (&cp - &ct)?.sqr()?, enclosing.sqr()?])
+        })
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let product = |k: usize| axes[0][k].mul(&axes[1][k])?.mul(&axes[2][k]);
+    let sum = |k: usize| (&axes[0][k] + &axes[1][k])? + &axes[2][k];
+    let inter = product(0)?;
+    let union = ((product(1)? + product(2)?)? - &inter)?;
+    let iou = inter.div(&union.affine(1.0, 1e-12)?)?;
+    let penalty = sum(3)?.div(&sum(4)?.affine(1.0, 1e-12)?)?;
+    (iou.affine(-1.0, 1.0)? + penalty)?.flatten_all()
 }
 
 /// The auxiliary segmentation's mean cross-entropy over the labelled rows of the levels that have both
@@ -220,6 +254,23 @@ mod tests {
     use crate::fcaf3d::{Fcaf3d, Fcaf3dConfig};
     use crate::sparse::{CoordinateManager, SparseTensor};
 
+    #[test]
+    fn tr3d_diou_is_zero_on_equal_boxes_and_grows_with_the_centre_distance() {
+        let t = |rows: &[[f32; 6]]| Tensor::from_vec(rows.concat(), (rows.len(), 6), &Device::Cpu).expect("tensor");
+        let target = t(&[[0.0, 0.0, 0.0, 0.08, 0.08, 0.16]; 3]);
+        let pred = t(&[
+            [0.0, 0.0, 0.0, 0.08, 0.08, 0.16],
+            [0.04, 0.0, 0.0, 0.08, 0.08, 0.16],
+            [1.0, 0.0, 0.0, 0.08, 0.08, 0.16],
+        ]);
+        let l = diou_loss(&pred, &target).and_then(|x| x.to_vec1::<f32>()).expect("loss");
+        assert!(l[0].abs() < 1e-5, "{l:?}");
+        // Half overlap in x: IoU 1/3; centres 4 cm apart in an enclosing box 12 × 8 × 16 cm.
+        let expect = 1.0 - 1.0 / 3.0 + 0.04f32.powi(2) / (0.12f32.powi(2) + 0.08f32.powi(2) + 0.16f32.powi(2));
+        assert!((l[1] - expect).abs() < 1e-4, "{} vs {expect}", l[1]);
+        assert!(l[2] > 1.8 && l[2] < 2.0, "disjoint and far: 1 + ρ²/c² → 2, got {}", l[2]);
+    }
+
     /// A tiny network for `target` and one synthetic scene: its voxels, boxes, and per-voxel organ labels
     /// (fruit where red dominates, leaf elsewhere).
     fn tiny(target: crate::fcaf3d::Target) -> (Fcaf3d, SparseTensor, Vec<Vec<crate::fcaf3d::Aabb>>, Vec<i32>) {
@@ -232,6 +283,10 @@ mod tests {
             prune_count: 2000,
             target,
             ..Fcaf3dConfig::cpu()
+        };
+        let config = match target {
+            crate::fcaf3d::Target::NearestBox { level } => Fcaf3dConfig::tr3d(&config, level),
+            _ => config,
         };
         let model = Fcaf3d::new(config).expect("model");
         let scene = synthetic_scene(
@@ -257,11 +312,19 @@ mod tests {
 
     #[test]
     fn fcaf3d_loss_gradients_are_finite_and_nonzero_for_every_parameter() {
-        for target in [crate::fcaf3d::Target::picking_point(), crate::fcaf3d::Target::Box] {
+        use crate::fcaf3d::Target;
+        for target in [Target::picking_point(), Target::Box, Target::NearestBox { level: 0 }] {
             let (model, xs, boxes, labels) = tiny(target);
             let parts = loss_of(&model, &xs, &boxes, &labels);
             assert!(parts.n_pos >= boxes[0].len(), "{} positives", parts.n_pos);
-            for v in [parts.focal, parts.centerness, parts.bbox, parts.seg] {
+            let tr3d = matches!(target, Target::NearestBox { .. });
+            // TR3D has neither centerness nor the segmentation head.
+            let parts_on = if tr3d {
+                vec![parts.focal, parts.bbox]
+            } else {
+                vec![parts.focal, parts.centerness, parts.bbox, parts.seg]
+            };
+            for v in parts_on {
                 assert!(v.is_finite() && v > 0.0, "{parts:?}");
             }
             let grads = parts.total.backward().expect("backward");
@@ -273,7 +336,7 @@ mod tests {
                 crate::fcaf3d::Target::Box => {
                     (1..n_levels).map(|k| format!("head.scale{}", k + model.neck_head.first_level)).collect()
                 }
-                crate::fcaf3d::Target::Point { .. } => Vec::new(),
+                crate::fcaf3d::Target::Point { .. } | crate::fcaf3d::Target::NearestBox { .. } => Vec::new(),
             };
             for (name, var) in model.named_vars() {
                 if exempt.contains(&name) {

@@ -10,6 +10,8 @@
 //! - [`config`]: [`Fcaf3dConfig`] and its width presets (`cpu`, `paper`, `layer4-512`), serialised beside checkpoints.
 //! - [`backbone`]: stem + four stages of [`crate::sparse::SeResBlock`]s (MinkResNet).
 //! - [`neck_head`]: the generative neck with pruning and the shared anchor-free head.
+//! - [`tr3d_neck`]: TR3D's neck (two head levels, kernel-3 generative up-blocks, no pruning): with
+//!   [`Target::NearestBox`] and no centerness, the network is TR3D ([`Fcaf3dConfig::tr3d`]).
 //! - [`model`]: [`Fcaf3d`], the whole network, and the voxelisation of its input.
 //! - [`assigner`]: FCAF3D's target assignment for tiny boxes, and the picking-point assignment by distance.
 //! - [`loss`]: focal + centerness BCE + IoU losses as candle ops.
@@ -32,15 +34,17 @@ pub mod model;
 pub mod neck_head;
 pub mod optim;
 pub mod scene;
+pub mod tr3d_neck;
 pub mod train;
 
 pub use assigner::{assign, assign_for, assign_points, LevelTargets};
 pub use backbone::Backbone;
 pub use boxes::Aabb;
-pub use config::{Fcaf3dConfig, InferenceConfig, Target};
+pub use config::{Fcaf3dConfig, InferenceConfig, Neck, Target};
 pub use inference::detect;
 pub use loss::{fcaf3d_loss, LossParts};
 pub use model::{voxelize, voxelize_kept, Fcaf3d};
 pub use neck_head::{LevelOutput, NeckHead, Regression};
 pub use optim::AdamW;
+pub use tr3d_neck::Tr3dNeck;
 pub use train::{Augmentation, DetectorSettings, Fcaf3dDetector, LossFigures, StepStats, TrainConfig, TrainSample};

@@ -19,7 +19,8 @@ use std::sync::Arc;
 
 use candle_core::{Tensor, Var};
 
-use super::config::{Fcaf3dConfig, Target};
+use super::config::{Fcaf3dConfig, Neck, Target, TR3D_HEAD_STRIDES};
+use super::tr3d_neck::Tr3dNeck;
 use crate::error::LearnedError;
 use crate::sparse::{
     generative_conv_transpose, prune, union_add, ConvImpl, ConvStride, CoordinateManager, KernelShape, SparseBatchNorm,
@@ -43,13 +44,49 @@ pub struct UpBlock {
     pub bn2: SparseBatchNorm,
 }
 
-/// One output block: conv k3 `c → head_channels` → BN → ELU.
+/// A conv k3 → BN block, followed by the neck's activation: FCAF3D's output blocks (`c → head_channels`,
+/// ELU), TR3D's lateral and output blocks (ReLU).
 #[derive(Debug)]
-pub struct OutBlock {
-    /// Conv k3, `(27, c, head_channels)`.
+pub struct ConvBnBlock {
+    /// Conv k3, `(27, c_in, c_out)`.
     pub conv: Var,
     /// Its norm.
     pub bn: SparseBatchNorm,
+}
+
+/// The activation after a block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Activation {
+    /// ELU (α 1): FCAF3D's.
+    Elu,
+    /// ReLU: TR3D's.
+    Relu,
+}
+
+impl ConvBnBlock {
+    /// A block `c_in → c_out`, Kaiming-normal from `seed`.
+    pub fn new(c_in: usize, c_out: usize, seed: u64) -> Result<Self, LearnedError> {
+        Ok(Self { conv: kaiming_var(27, c_in, c_out, seed)?, bn: SparseBatchNorm::new(c_out)? })
+    }
+
+    /// conv k3 (submanifold) → BN → `activation` on `x`; `train` selects batch statistics.
+    pub fn forward(
+        &self,
+        x: &SparseTensor,
+        cm: &CoordinateManager,
+        train: bool,
+        activation: Activation,
+    ) -> Result<SparseTensor, LearnedError> {
+        let t = tensor_err("ConvBnBlock::forward");
+        let o = ConvImpl::Fused.conv(x, self.conv.as_tensor(), KernelShape::K3, ConvStride::One, cm)?;
+        let f = self.bn.forward(&o.features, train)?;
+        let f = match activation {
+            Activation::Elu => f.elu(1.0),
+            Activation::Relu => f.relu(),
+        }
+        .map_err(t)?;
+        o.with_features(f)
+    }
 }
 
 /// What the regression head predicts on a level, by the network's [`Target`].
@@ -59,13 +96,16 @@ pub enum Regression {
     FaceDistances(Tensor),
     /// Offsets from the location to the picking point, metres, `(n, 3)` (picking points).
     Offsets(Tensor),
+    /// TR3D's box: the offset from the location to the box centre and the box's size
+    /// `[dx, dy, dz, size_x, size_y, size_z]`, metres, `(n, 6)`, sizes > 0.
+    CenterSize(Tensor),
 }
 
 impl Regression {
     /// The tensor, whichever kind.
     pub fn tensor(&self) -> &Tensor {
         match self {
-            Self::FaceDistances(t) | Self::Offsets(t) => t,
+            Self::FaceDistances(t) | Self::Offsets(t) | Self::CenterSize(t) => t,
         }
     }
 }
@@ -79,8 +119,8 @@ pub struct LevelOutput {
     pub coords: Arc<SparseCoords>,
     /// Class logits, `(n, 1)`.
     pub cls_logits: Tensor,
-    /// Centerness logits, `(n, 1)`.
-    pub centerness_logits: Tensor,
+    /// Centerness logits, `(n, 1)`; `None` for TR3D's head, which has none.
+    pub centerness_logits: Option<Tensor>,
     /// The regression: face distances or offsets.
     pub regression: Regression,
     /// Organ-class logits of the auxiliary segmentation, `(n, seg_classes)`: on the finest level only, and
@@ -102,26 +142,39 @@ pub struct NeckHead {
     pub first_level: usize,
     /// Strides of the backbone levels, voxels.
     pub strides: Vec<i32>,
-    /// `up_blocks[i − first_level]` maps level `i + 1` onto level `i`.
-    pub up_blocks: Vec<UpBlock>,
-    /// `out_blocks[i − first_level]`: the output block of level `i`.
-    pub out_blocks: Vec<OutBlock>,
+    /// The neck's blocks.
+    pub neck: NeckBlocks,
     /// Class head, `(head_channels, 1)`, and bias `(1,)`.
     pub cls: (Var, Var),
-    /// Centerness head, `(head_channels, 1)`, and bias `(1,)`.
-    pub centerness: (Var, Var),
+    /// Centerness head, `(head_channels, 1)`, and bias `(1,)`; TR3D has none.
+    pub centerness: Option<(Var, Var)>,
     /// Regression head, `(head_channels, k)`, and bias `(k,)`: k = 6 face distances or 3 offset components.
     pub regression: (Var, Var),
     /// What the head is trained to find.
     pub target: Target,
     /// Auxiliary segmentation head on the finest level, `(head_channels, seg_classes)` and `(seg_classes,)`.
     pub seg: Option<(Var, Var)>,
-    /// Per head level the learned scale of the regression, `(1,)`, initialised to 1.
+    /// Per head level the learned scale of the regression, `(1,)`, initialised to 1 (FCAF3D's neck; TR3D's
+    /// head has none).
     pub scales: Vec<Var>,
     /// Voxels kept per sample when pruning.
     pub prune_count: usize,
     /// Voxel size, metres.
     pub voxel_m: f32,
+}
+
+/// The blocks of the neck, by kind.
+#[derive(Debug)]
+pub enum NeckBlocks {
+    /// FCAF3D's generative neck.
+    Fcaf3d {
+        /// `up_blocks[i − first_level]` maps level `i + 1` onto level `i`.
+        up_blocks: Vec<UpBlock>,
+        /// `out_blocks[i − first_level]`: the output block of level `i`.
+        out_blocks: Vec<ConvBnBlock>,
+    },
+    /// TR3D's neck.
+    Tr3d(Tr3dNeck),
 }
 
 impl NeckHead {
@@ -132,30 +185,34 @@ impl NeckHead {
         let ch = config.backbone_channels();
         let h = config.head_channels;
         let seed = config.seed + 50_000;
-        let mut up_blocks = Vec::new();
-        let mut out_blocks = Vec::new();
-        for i in first..ch.len() {
-            if i + 1 < ch.len() {
-                up_blocks.push(UpBlock {
-                    deconv: kaiming_var(8, ch[i + 1], ch[i], seed + 10 * i as u64)?,
-                    bn1: SparseBatchNorm::new(ch[i])?,
-                    conv: kaiming_var(27, ch[i], ch[i], seed + 10 * i as u64 + 1)?,
-                    bn2: SparseBatchNorm::new(ch[i])?,
-                });
+        let (neck, n_scales) = match config.neck {
+            Neck::Fcaf3d => {
+                let mut up_blocks = Vec::new();
+                let mut out_blocks = Vec::new();
+                for i in first..ch.len() {
+                    if i + 1 < ch.len() {
+                        up_blocks.push(UpBlock {
+                            deconv: kaiming_var(8, ch[i + 1], ch[i], seed + 10 * i as u64)?,
+                            bn1: SparseBatchNorm::new(ch[i])?,
+                            conv: kaiming_var(27, ch[i], ch[i], seed + 10 * i as u64 + 1)?,
+                            bn2: SparseBatchNorm::new(ch[i])?,
+                        });
+                    }
+                    out_blocks.push(ConvBnBlock::new(ch[i], h, seed + 10 * i as u64 + 2)?);
+                }
+                (NeckBlocks::Fcaf3d { up_blocks, out_blocks }, ch.len() - first)
             }
-            out_blocks.push(OutBlock {
-                conv: kaiming_var(27, ch[i], h, seed + 10 * i as u64 + 2)?,
-                bn: SparseBatchNorm::new(h)?,
-            });
-        }
-        let n_levels = ch.len() - first;
+            Neck::Tr3d => (NeckBlocks::Tr3d(Tr3dNeck::new(config, seed)?), 0),
+        };
         Ok(Self {
             first_level: first,
             strides: config.backbone_strides().to_vec(),
-            up_blocks,
-            out_blocks,
+            neck,
             cls: (normal_var(&[h, 1], 0.01, seed + 1001)?, const_var(&[1], CLASS_BIAS_INIT)?),
-            centerness: (normal_var(&[h, 1], 0.01, seed + 1002)?, const_var(&[1], 0.0)?),
+            centerness: match config.neck {
+                Neck::Fcaf3d => Some((normal_var(&[h, 1], 0.01, seed + 1002)?, const_var(&[1], 0.0)?)),
+                Neck::Tr3d => None,
+            },
             regression: {
                 let k = config.target.regression_outputs();
                 (normal_var(&[h, k], 0.01, seed + 1003)?, const_var(&[k], 0.0)?)
@@ -165,7 +222,7 @@ impl NeckHead {
                 0 => None,
                 k => Some((normal_var(&[h, k], 0.01, seed + 1004)?, const_var(&[k], 0.0)?)),
             },
-            scales: (0..n_levels).map(|_| const_var(&[1], 1.0)).collect::<Result<_, _>>()?,
+            scales: (0..n_scales).map(|_| const_var(&[1], 1.0)).collect::<Result<_, _>>()?,
             prune_count: config.prune_count,
             voxel_m: config.voxel_m,
         })
@@ -191,13 +248,24 @@ impl NeckHead {
                 ),
             });
         }
+        let (up_blocks, out_blocks) = match &self.neck {
+            NeckBlocks::Fcaf3d { up_blocks, out_blocks } => (up_blocks, out_blocks),
+            NeckBlocks::Tr3d(neck) => {
+                let features = neck.forward(levels, cm, train)?;
+                return features
+                    .into_iter()
+                    .zip(TR3D_HEAD_STRIDES)
+                    .map(|(f, stride)| self.head(&f.features, f.coords.clone(), stride, None))
+                    .collect();
+            }
+        };
         let top = levels.len() - 1;
         let mut outputs = Vec::with_capacity(top + 1 - self.first_level);
         let mut x = levels[top].clone();
         for i in (self.first_level..=top).rev() {
             let k = i - self.first_level;
             if i < top {
-                let up = &self.up_blocks[k];
+                let up = &up_blocks[k];
                 let u = generative_conv_transpose(&x, up.deconv.as_tensor(), cm)?;
                 // Prune the generated children before the up-block's conv (see `prune_generated`).
                 let u = match outputs.last() {
@@ -209,10 +277,9 @@ impl NeckHead {
                 let u = u.with_features(up.bn2.forward(&u.features, train)?.elu(1.0).map_err(&t)?)?;
                 x = union_add(&levels[i], &u)?;
             }
-            let ob = &self.out_blocks[k];
-            let o = ConvImpl::Fused.conv(&x, ob.conv.as_tensor(), KernelShape::K3, ConvStride::One, cm)?;
-            let f = ob.bn.forward(&o.features, train)?.elu(1.0).map_err(&t)?;
-            let mut out = self.head(&f, o.coords.clone(), self.strides[i], &self.scales[k])?;
+            let o = out_blocks[k].forward(&x, cm, train, Activation::Elu)?;
+            let f = o.features;
+            let mut out = self.head(&f, o.coords.clone(), self.strides[i], Some(&self.scales[k]))?;
             if i == self.first_level {
                 if let Some((w, b)) = &self.seg {
                     out.seg_logits =
@@ -225,24 +292,34 @@ impl NeckHead {
         Ok(outputs)
     }
 
-    /// The shared 1×1 heads on `f (n, head_channels)`.
+    /// The shared 1×1 heads on `f (n, head_channels)`; `scale` is the level's learned regression scale
+    /// (FCAF3D's; TR3D has none).
     fn head(
         &self,
         f: &Tensor,
         coords: Arc<SparseCoords>,
         stride: i32,
-        scale: &Var,
+        scale: Option<&Var>,
     ) -> Result<LevelOutput, LearnedError> {
         let t = tensor_err("NeckHead::head");
         let lin = |(w, b): &(Var, Var)| f.matmul(w.as_tensor()).and_then(|y| y.broadcast_add(b.as_tensor()));
         let cls_logits = lin(&self.cls).map_err(&t)?;
-        let centerness_logits = lin(&self.centerness).map_err(&t)?;
+        let centerness_logits = self.centerness.as_ref().map(lin).transpose().map_err(&t)?;
         let unit = f64::from(stride) * f64::from(self.voxel_m);
-        let scaled = lin(&self.regression).and_then(|r| r.broadcast_mul(scale.as_tensor())).map_err(&t)?;
+        let raw = lin(&self.regression).map_err(&t)?;
+        let scaled = match scale {
+            Some(s) => raw.broadcast_mul(s.as_tensor()).map_err(&t)?,
+            None => raw,
+        };
         let regression = match self.target {
             Target::Box => Regression::FaceDistances(scaled.exp().and_then(|d| d.affine(unit, 0.0)).map_err(&t)?),
             // Offsets are signed: linear in the level's cell size.
             Target::Point { .. } => Regression::Offsets(scaled.affine(unit, 0.0).map_err(&t)?),
+            // TR3D's centre offset and exp-size, in units of the level's cell size (see the module doc).
+            Target::NearestBox { .. } => Regression::CenterSize(
+                (|| Tensor::cat(&[scaled.narrow(1, 0, 3)?, scaled.narrow(1, 3, 3)?.exp()?], 1)?.affine(unit, 0.0))()
+                    .map_err(&t)?,
+            ),
         };
         Ok(LevelOutput { stride, coords, cls_logits, centerness_logits, regression, seg_logits: None })
     }
@@ -301,22 +378,32 @@ impl NeckHead {
     /// The trainable variables with their names, in a fixed order.
     pub fn named_vars(&self) -> Vec<(String, &Var)> {
         let mut v: Vec<(String, &Var)> = Vec::new();
-        for (k, u) in self.up_blocks.iter().enumerate() {
-            let p = format!("neck.up{}", k + self.first_level);
-            v.push((format!("{p}.deconv"), &u.deconv));
-            v.push((format!("{p}.bn1.gamma"), &u.bn1.gamma));
-            v.push((format!("{p}.bn1.beta"), &u.bn1.beta));
-            v.push((format!("{p}.conv"), &u.conv));
-            v.push((format!("{p}.bn2.gamma"), &u.bn2.gamma));
-            v.push((format!("{p}.bn2.beta"), &u.bn2.beta));
+        match &self.neck {
+            NeckBlocks::Fcaf3d { up_blocks, out_blocks } => {
+                for (k, u) in up_blocks.iter().enumerate() {
+                    let p = format!("neck.up{}", k + self.first_level);
+                    v.push((format!("{p}.deconv"), &u.deconv));
+                    v.push((format!("{p}.bn1.gamma"), &u.bn1.gamma));
+                    v.push((format!("{p}.bn1.beta"), &u.bn1.beta));
+                    v.push((format!("{p}.conv"), &u.conv));
+                    v.push((format!("{p}.bn2.gamma"), &u.bn2.gamma));
+                    v.push((format!("{p}.bn2.beta"), &u.bn2.beta));
+                }
+                for (k, o) in out_blocks.iter().enumerate() {
+                    let p = format!("neck.out{}", k + self.first_level);
+                    v.push((format!("{p}.conv"), &o.conv));
+                    v.push((format!("{p}.bn.gamma"), &o.bn.gamma));
+                    v.push((format!("{p}.bn.beta"), &o.bn.beta));
+                }
+            }
+            NeckBlocks::Tr3d(neck) => v.extend(neck.named_vars()),
         }
-        for (k, o) in self.out_blocks.iter().enumerate() {
-            let p = format!("neck.out{}", k + self.first_level);
-            v.push((format!("{p}.conv"), &o.conv));
-            v.push((format!("{p}.bn.gamma"), &o.bn.gamma));
-            v.push((format!("{p}.bn.beta"), &o.bn.beta));
-        }
-        for (name, (w, b)) in [("cls", &self.cls), ("centerness", &self.centerness), ("regression", &self.regression)] {
+        let heads = [
+            ("cls", Some(&self.cls)),
+            ("centerness", self.centerness.as_ref()),
+            ("regression", Some(&self.regression)),
+        ];
+        for (name, (w, b)) in heads.into_iter().filter_map(|(n, h)| h.map(|h| (n, h))) {
             v.push((format!("head.{name}.weight"), w));
             v.push((format!("head.{name}.bias"), b));
         }
@@ -332,19 +419,24 @@ impl NeckHead {
 
     /// The norms with their names, in a fixed order.
     pub fn named_norms(&self) -> Vec<(String, &SparseBatchNorm)> {
+        let (up_blocks, out_blocks) = match &self.neck {
+            NeckBlocks::Fcaf3d { up_blocks, out_blocks } => (up_blocks, out_blocks),
+            NeckBlocks::Tr3d(neck) => return neck.named_norms(),
+        };
         let mut v: Vec<(String, &SparseBatchNorm)> = Vec::new();
-        for (k, u) in self.up_blocks.iter().enumerate() {
+        for (k, u) in up_blocks.iter().enumerate() {
             v.push((format!("neck.up{}.bn1", k + self.first_level), &u.bn1));
             v.push((format!("neck.up{}.bn2", k + self.first_level), &u.bn2));
         }
-        for (k, o) in self.out_blocks.iter().enumerate() {
+        for (k, o) in out_blocks.iter().enumerate() {
             v.push((format!("neck.out{}.bn", k + self.first_level), &o.bn));
         }
         v
     }
 }
 
-/// Class logits `(n,)`, centerness logits `(n,)` and the regression `(n, k)` of a level, on the host.
+/// Class logits `(n,)`, centerness logits `(n,)` (empty without a centerness head) and the regression `(n, k)`
+/// of a level, on the host.
 pub(crate) type HostLevel = (Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
 
 /// Host copies of a level's predictions: class and centerness logits `(n,)` and the regression rows (6 face
@@ -352,7 +444,10 @@ pub(crate) type HostLevel = (Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
 pub(crate) fn level_to_host(l: &LevelOutput) -> Result<HostLevel, LearnedError> {
     let t = tensor_err("LevelOutput::to_host");
     let cls = l.cls_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
-    let ctr = l.centerness_logits.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;
+    let ctr = match &l.centerness_logits {
+        Some(c) => c.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?,
+        None => Vec::new(),
+    };
     let r = l.regression.tensor();
     let k = r.dims().get(1).copied().unwrap_or(1).max(1);
     let d = r.flatten_all().and_then(|x| x.to_vec1::<f32>()).map_err(&t)?;

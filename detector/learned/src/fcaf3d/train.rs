@@ -450,4 +450,41 @@ mod tests {
         let empty = TrainSample::default();
         assert!(train_step(&det.model, &mut opt, &[&empty]).is_err());
     }
+
+    #[test]
+    fn tr3d_training_steps_lower_the_loss_and_its_weights_round_trip() {
+        let widths = Fcaf3dConfig {
+            channels: [8, 16, 16, 16],
+            stem_channels: 8,
+            head_channels: 16,
+            blocks: [1, 1, 1, 1],
+            ..Fcaf3dConfig::cpu()
+        };
+        let model = Fcaf3d::new(Fcaf3dConfig::tr3d(&widths, 0)).expect("model");
+        let s = synthetic_scene(&SceneConfig::default(), 3).expect("scene");
+        let boxes = s.boxes.iter().map(|b| Aabb { size_m: [0.08, 0.08, 0.16], ..*b }).collect();
+        let sample = TrainSample { points: s.points.clone(), colors: s.colors.clone(), boxes, labels: Vec::new() };
+        let mut opt = AdamW::new(model.vars(), 3e-3, 1e-4, 10.0);
+        let first = train_step(&model, &mut opt, &[&sample]).expect("step");
+        assert!(first.n_pos > 0 && first.n_pos <= 6 * first.n_boxes, "{first:?}");
+        assert_eq!(first.losses.centerness, 0.0, "TR3D has no centerness");
+        let mut last = first;
+        for _ in 0..40 {
+            last = train_step(&model, &mut opt, &[&sample]).expect("step");
+        }
+        assert!(last.losses.loss < 0.8 * first.losses.loss, "{} → {}", first.losses.loss, last.losses.loss);
+        let dir = std::env::temp_dir().join(format!("tr3d-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("tr3d.safetensors");
+        super::super::checkpoint::save_weights(&model, &path, false).expect("save");
+        let back = super::super::checkpoint::load_weights(&path).expect("load");
+        assert_eq!(back.config, model.config);
+        let positions: Vec<_> = sample.points.iter().map(|p| glam::Vec3::from_array(*p)).collect();
+        let cloud = ObservedCloud::new(positions, sample.colors.clone()).expect("cloud");
+        let a = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+        let b = Fcaf3dDetector { model: back, inference: InferenceConfig::default(), min_score: 0.0 };
+        let (da, db) = (a.detect(&cloud).expect("detect"), b.detect(&cloud).expect("detect"));
+        assert!(!da.is_empty() && da == db, "the loaded network detects what the saved one did");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

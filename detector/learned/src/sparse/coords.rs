@@ -224,6 +224,29 @@ impl SparseCoords {
         Self::new(out, h)
     }
 
+    /// The finer set of a generative transposed convolution with kernel 3 (TR3D's neck): each cell `c` yields
+    /// the cells `c + {−1, 0, 1}³ · (s/2)` at stride `s/2` (its eight children and the children of its
+    /// neighbours that border on it), each once, in sorted `(batch, x, y, z)` order. Errors when the stride is
+    /// 1 or odd.
+    pub fn upsampled_k3(&self) -> Result<Self, LearnedError> {
+        if self.stride < 2 || self.stride % 2 != 0 {
+            return Err(LearnedError::Sparse {
+                operation: "SparseCoords::upsampled_k3",
+                reason: format!("stride {} cannot be halved", self.stride),
+            });
+        }
+        let h = self.stride / 2;
+        let mut out = Vec::with_capacity(self.coords.len() * 27);
+        for c in &self.coords {
+            for d in super::KernelShape::K3.unit_offsets() {
+                out.push([c[0], c[1] + d[0] * h, c[2] + d[1] * h, c[3] + d[2] * h]);
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        Self::new(out, h)
+    }
+
     /// The rows for which `mask` is true, in order (pruning).
     pub fn masked(&self, mask: &[bool]) -> Result<(Self, Vec<u32>), LearnedError> {
         if mask.len() != self.len() {

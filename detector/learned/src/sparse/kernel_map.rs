@@ -197,6 +197,7 @@ pub struct CoordinateManager {
     maps: Mutex<HashMap<(u64, u64, KernelShape), Arc<KernelMap>>>,
     downsampled: Mutex<HashMap<u64, Arc<SparseCoords>>>,
     upsampled: Mutex<HashMap<u64, Arc<SparseCoords>>>,
+    upsampled_k3: Mutex<HashMap<u64, Arc<SparseCoords>>>,
 }
 
 fn poisoned(operation: &'static str) -> LearnedError {
@@ -244,6 +245,12 @@ impl CoordinateManager {
     /// `coords.upsampled()` (stride `s/2`, eight children per cell), built once per set.
     pub fn upsampled(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, LearnedError> {
         Self::derived(&self.upsampled, coords, SparseCoords::upsampled)
+    }
+
+    /// `coords.upsampled_k3()` (stride `s/2`, the cells a kernel-3 generative transposed convolution
+    /// reaches), built once per set.
+    pub fn upsampled_k3(&self, coords: &Arc<SparseCoords>) -> Result<Arc<SparseCoords>, LearnedError> {
+        Self::derived(&self.upsampled_k3, coords, SparseCoords::upsampled_k3)
     }
 
     fn derived(

@@ -36,7 +36,10 @@ pub use composed::sparse_conv_composed;
 pub use conv::{sparse_conv, FusedSparseConv};
 pub use coords::{Coord, SparseCoords};
 pub use kernel_map::{CoordinateManager, KernelMap, KernelShape, OffsetPairs};
-pub use ops::{conv_transpose, generative_conv_transpose, prune, union_add, ConvImpl, ConvStride, SparseTensor};
+pub use ops::{
+    conv_transpose, generative_conv_transpose, generative_conv_transpose_k3, prune, union_add, ConvImpl, ConvStride,
+    SparseTensor,
+};
 pub use pool::max_pool_k2;
 pub use se_res::{SeResBlock, SeResConfig, SparseBatchNorm, SqueezeExcitation};
 

@@ -132,6 +132,19 @@ pub fn generative_conv_transpose(
     conv_transpose(xs, weight, KernelShape::K2, &fine, cm)
 }
 
+/// Generative transposed convolution, kernel 3, stride 2 (TR3D's neck, MinkowskiEngine's
+/// `MinkowskiGenerativeConvolutionTranspose(kernel_size=3, stride=2)`): each coarse cell `c` (stride `s`)
+/// reaches the cells `c + d · (s/2)`, `d ∈ {−1, 0, 1}³`, through `W_d`, and each reached cell sums what reaches
+/// it; weight `(27, c_in, c_out)`, output on [`SparseCoords::upsampled_k3`] at stride `s/2`.
+pub fn generative_conv_transpose_k3(
+    xs: &SparseTensor,
+    weight: &Tensor,
+    cm: &CoordinateManager,
+) -> Result<SparseTensor, LearnedError> {
+    let fine = cm.upsampled_k3(&xs.coords)?;
+    conv_transpose(xs, weight, KernelShape::K3, &fine, cm)
+}
+
 /// Addition of two sparse tensors at the same stride over the union of their coordinates (`a`'s rows first,
 /// then `b`'s new ones); a voxel present in one only keeps that one's features. Both `(·, c)`.
 pub fn union_add(a: &SparseTensor, b: &SparseTensor) -> Result<SparseTensor, LearnedError> {
@@ -224,6 +237,38 @@ mod tests {
                     let expect: f32 = (0..c_in).map(|j| x[i][j] * wv[k][j][o]).sum();
                     assert!((y[8 * i + k][o] - expect).abs() < 1e-5);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn sparse_generative_transpose_k3_sums_every_cell_that_reaches_a_child() {
+        let cm = CoordinateManager::new();
+        let c = Arc::new(random_coords(200, 2, 1, 8).downsampled().expect("down"));
+        let (n, c_in, c_out) = (c.len(), 3, 2);
+        let xs = SparseTensor::new(random_tensor((n, c_in), 9), c.clone()).expect("xs");
+        let w = random_tensor((27, c_in, c_out), 10);
+        let ys = generative_conv_transpose_k3(&xs, &w, &cm).expect("up");
+        assert_eq!(ys.stride(), 1);
+        let x = xs.features.to_vec2::<f32>().expect("x");
+        let y = ys.features.to_vec2::<f32>().expect("y");
+        let wv = w.to_vec3::<f32>().expect("w");
+        // By brute force: every (parent, offset) adds X[parent] · W_offset at parent + offset.
+        let mut expect: std::collections::BTreeMap<[i32; 4], Vec<f32>> = std::collections::BTreeMap::new();
+        for (i, p) in c.coords().iter().enumerate() {
+            for (k, d) in KernelShape::K3.unit_offsets().iter().enumerate() {
+                let child = [p[0], p[1] + d[0], p[2] + d[1], p[3] + d[2]];
+                let e = expect.entry(child).or_insert_with(|| vec![0.0; c_out]);
+                for (o, v) in e.iter_mut().enumerate() {
+                    *v += (0..c_in).map(|j| x[i][j] * wv[k][j][o]).sum::<f32>();
+                }
+            }
+        }
+        assert_eq!(ys.len(), expect.len());
+        assert!(ys.len() > 8 * n, "the kernel-3 set also reaches neighbours' children");
+        for (r, child) in ys.coords.coords().iter().enumerate() {
+            for o in 0..c_out {
+                assert!((y[r][o] - expect[child][o]).abs() < 1e-4, "{child:?}");
             }
         }
     }
