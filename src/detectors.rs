@@ -166,13 +166,19 @@ mod tests {
 
     #[test]
     fn the_shipped_weights_are_the_files_their_record_names() {
-        let record_path = shipped_weights().with_extension("record.json");
-        let record: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&record_path).expect("record")).expect("record JSON");
-        let sha256 = learned_detector_sha256(&shipped_weights()).expect("hash");
-        assert_eq!(record["detector_weights_sha256"].as_str(), Some(sha256.as_str()), "{}", record_path.display());
-        let d = SceneDetector::from_name(LEARNED_NAME, Duration::from_secs(1), None).expect("the shipped weights load");
-        assert_eq!(d.weights_sha256(), Some(sha256.as_str()));
+        let shipped: Vec<&str> = LEARNED_NAMES.into_iter().filter(|n| shipped_weights_of(n).exists()).collect();
+        assert!(shipped.contains(&LEARNED_NAME) && shipped.contains(&FCAF3D_NAME), "shipped: {shipped:?}");
+        for name in shipped {
+            let weights = shipped_weights_of(name);
+            let record_path = weights.with_extension("record.json");
+            let record: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&record_path).expect("record")).expect("record JSON");
+            assert_eq!(record["model"].as_str(), Some(name), "{}", record_path.display());
+            let sha256 = learned_detector_sha256(&weights).expect("hash");
+            assert_eq!(record["detector_weights_sha256"].as_str(), Some(sha256.as_str()), "{}", record_path.display());
+            let d = SceneDetector::from_name(name, Duration::from_secs(1), None).expect("the shipped weights load");
+            assert_eq!(d.weights_sha256(), Some(sha256.as_str()));
+        }
     }
 
     #[test]

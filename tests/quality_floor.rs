@@ -1,20 +1,31 @@
-//! The shipped fcaf3d-lychee weights keep their quality: the whole chain (scenes, captures, the paper's
-//! pipeline, the network with its shipped threshold, eval's matching) on a few fixed scenes must reach an
-//! overall F1 of at least [`F1_FLOOR`]. A broken or replaced checkpoint, or a change of the simulator or the
-//! pipeline that quietly degrades what the network sees, fails here.
+//! The shipped weights of every learned model keep their quality: the whole chain (scenes, captures, the
+//! paper's pipeline, the network with its shipped threshold, eval's matching) on one fixed set of scenes must
+//! reach an overall F1 of at least the model's floor. A broken or replaced checkpoint, or a change of the
+//! simulator or the pipeline that quietly degrades what a network sees, fails here.
 
 use std::process::Command;
 
-/// The floor on the overall F1 of the fixed scenes: no more than 0.05 below what the shipped weights measure on
-/// them (docs/learned-detector.md), so that a regression of a few targets fails.
-const F1_FLOOR: f64 = 0.83;
+/// Each model's floor on the overall F1 of the fixed scenes: no more than 0.05 below what its shipped weights
+/// measure on them (docs/learned-detector.md), so that a regression of a few targets fails.
+const FLOORS: [(&str, f64); 2] = [("fcaf3d-lychee", 0.83), ("fcaf3d", 0.61)];
 
 /// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the
 /// README's figures come from.
 const SEED: &str = "4242";
 
 #[test]
-fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
+fn fcaf3d_lychee_keeps_its_f1_floor_on_the_fixed_scenes() {
+    keeps_its_floor("fcaf3d-lychee");
+}
+
+#[test]
+fn fcaf3d_keeps_its_f1_floor_on_the_fixed_scenes() {
+    keeps_its_floor("fcaf3d");
+}
+
+/// Evaluates `model` with its shipped weights on the fixed scenes and checks its floor ([`FLOORS`]).
+fn keeps_its_floor(model: &str) {
+    let floor = FLOORS.iter().find(|(m, _)| *m == model).map(|&(_, f)| f).expect("a floor for every model");
     let root = env!("CARGO_MANIFEST_DIR");
     let paper = std::fs::read_to_string(format!("{root}/assets/scenarios/paper.toml")).expect("paper.toml");
     // The paper scenario, four scenes per level, one hand-eye calibration (the cost of a cold cache), aimed by
@@ -34,7 +45,7 @@ fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
     std::fs::write(&file, scenario).expect("write scenario");
     let out = dir.path().join("out");
     let run = Command::new(env!("CARGO_BIN_EXE_lychee-sim"))
-        .args(["eval", "--detector", "fcaf3d-lychee", "--no-progress", "--seed", SEED, "--scenario"])
+        .args(["eval", "--detector", model, "--no-progress", "--seed", SEED, "--scenario"])
         .arg(&file)
         .arg("--out")
         .arg(&out)
@@ -48,13 +59,13 @@ fn shipped_weights_keep_their_f1_floor_on_fixed_scenes() {
     let f1 = overall["f1"].as_f64().expect("overall.f1");
     let targets = overall["targets"].as_u64().expect("overall.targets");
     eprintln!(
-        "fcaf3d-lychee on {} fixed scenes: {targets} targets, TP {} FP {} FN {}, F1 {f1:.3}",
+        "{model} on {} fixed scenes: {targets} targets, TP {} FP {} FN {}, F1 {f1:.3}",
         report["scenes"], overall["tp"], overall["fp"], overall["fn"]
     );
     assert!(targets >= 20, "only {targets} scored targets: too few to hold a floor");
     assert!(
-        f1 >= F1_FLOOR,
-        "overall F1 {f1:.3} fell below the floor {F1_FLOOR} (TP {} FP {} FN {})",
+        f1 >= floor,
+        "{model}: overall F1 {f1:.3} fell below the floor {floor} (TP {} FP {} FN {})",
         overall["tp"],
         overall["fp"],
         overall["fn"]

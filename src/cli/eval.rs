@@ -24,8 +24,9 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Detector (default: the scenario's, `fcaf3d-lychee` in the built-in ones): `fcaf3d-lychee` (learned;
-    /// docs/learned-detector.md), `fcaf3d` (FCAF3D; no shipped weights yet: give --weights), `geometric` (the
-    /// baseline) or `cmd:"PROGRAM ARGS"` (an external program per scene; docs/eval.md, "External detectors").
+    /// docs/learned-detector.md), `fcaf3d` (FCAF3D), `tr3d` (TR3D; no shipped weights yet: give --weights),
+    /// `geometric` (the baseline) or `cmd:"PROGRAM ARGS"` (an external program per scene; docs/eval.md,
+    /// "External detectors").
     #[arg(long)]
     detector: Option<String>,
     /// Weights of a learned detector (`.safetensors`, with its `.json` beside it; default: the shipped ones).
