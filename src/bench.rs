@@ -444,24 +444,22 @@ pub fn bench_sparse_conv(
     })
 }
 
-/// `bench fcaf3d-lychee`: the learned detector (`fcaf3d-lychee`, weights `weights` or the shipped ones) on one
-/// stitched cloud: `input` (a PLY in `base`) or, by default, the first scene of the default eval (captured
-/// and run through the pipeline once, untimed). Times voxelisation, the network in eval mode, inference and
-/// NMS; `n_out` is the number of input points.
-pub fn bench_fcaf3d(
+/// `bench fcaf3d-lychee|fcaf3d|tr3d`: learned model `name` ([`crate::detectors::LEARNED_NAMES`], weights
+/// `weights` or the shipped ones) on one stitched cloud: `input` (a PLY in `base`) or, by default, the first
+/// scene of the default eval (captured and run through the pipeline once, untimed). Times voxelisation, the
+/// network in eval mode, inference and NMS; the line is `NAME_detect` (`-` as `_`), `n_out` the number of
+/// input points.
+pub fn bench_learned(
     ctx: &RunContext,
+    name: &str,
     input: Option<&std::path::Path>,
     weights: Option<&std::path::Path>,
     runs: usize,
     threads: Option<usize>,
 ) -> Result<BenchLine> {
-    let det = match crate::detectors::SceneDetector::from_name(
-        crate::detectors::LEARNED_NAME,
-        ctx.scenario.detector.timeout(),
-        weights,
-    )? {
+    let det = match crate::detectors::SceneDetector::from_name(name, ctx.scenario.detector.timeout(), weights)? {
         crate::detectors::SceneDetector::Learned(d, _) => d,
-        _ => anyhow::bail!("bench fcaf3d-lychee: not the learned detector"),
+        _ => anyhow::bail!("bench {name}: not a learned detector"),
     };
     let cloud = match input {
         Some(path) => detector::io::ply::read_ply(path)?,
@@ -486,7 +484,7 @@ pub fn bench_fcaf3d(
         })
     })?;
     let (median_s, min_s, n_out) = r?;
-    Ok(BenchLine { name: "fcaf3d_lychee_detect".into(), median_s, min_s, runs, n_out, threads })
+    Ok(BenchLine { name: format!("{}_detect", name.replace('-', "_")), median_s, min_s, runs, n_out, threads })
 }
 
 #[cfg(test)]

@@ -85,20 +85,12 @@ pub enum What {
     },
     /// The learned detector `fcaf3d-lychee` on one stitched cloud (default: the default eval's first scene).
     #[command(name = "fcaf3d-lychee")]
-    Fcaf3dLychee {
-        /// A stitched cloud in the base frame (PLY); default: captured from the default scenario.
-        #[arg(long)]
-        input: Option<PathBuf>,
-        /// Weights (default: the shipped ones).
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        /// Timed runs (after one warm-up).
-        #[arg(long, default_value_t = 10)]
-        runs: usize,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-    },
+    Fcaf3dLychee(LearnedBench),
+    /// The learned detector `fcaf3d` (FCAF3D) on one stitched cloud, as `bench fcaf3d-lychee`.
+    Fcaf3d(LearnedBench),
+    /// The learned detector `tr3d` (TR3D) on one stitched cloud, as `bench fcaf3d-lychee` (no shipped weights
+    /// yet: give --weights).
+    Tr3d(LearnedBench),
     /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
     SparseConv {
         /// Voxels of the seeded surface-like test tensor (1 cm voxels).
@@ -148,10 +140,9 @@ pub fn run(args: Args) -> Result<()> {
         What::Sor(CloudBench { input, runs, threads }) => {
             serde_json::to_string(&bench::bench_sor(&input, runs, threads)?)?
         }
-        What::Fcaf3dLychee { input, weights, runs, threads } => {
-            let ctx = RunContext::new(Scenario::load("paper")?)?;
-            serde_json::to_string(&bench::bench_fcaf3d(&ctx, input.as_deref(), weights.as_deref(), runs, threads)?)?
-        }
+        What::Fcaf3dLychee(b) => learned_bench(lychee_sim::detectors::LEARNED_NAME, b)?,
+        What::Fcaf3d(b) => learned_bench(lychee_sim::detectors::FCAF3D_NAME, b)?,
+        What::Tr3d(b) => learned_bench(lychee_sim::detectors::TR3D_NAME, b)?,
         What::SparseConv { voxels, channels, runs, threads } => {
             serde_json::to_string(&bench::bench_sparse_conv(voxels, channels, runs, threads)?)?
         }
@@ -174,4 +165,29 @@ pub fn run(args: Args) -> Result<()> {
 fn color_coverage(name: &str) -> Result<sensor_model::ColorCoverage, String> {
     sensor_model::ColorCoverage::from_name(name)
         .ok_or_else(|| format!("unknown colour coverage `{name}` ({})", sensor_model::ColorCoverage::NAMES))
+}
+
+/// The options of a learned detector's bench.
+#[derive(clap::Args)]
+pub struct LearnedBench {
+    /// A stitched cloud in the base frame (PLY); default: captured from the default scenario.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Weights (default: the shipped ones).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Timed runs (after one warm-up).
+    #[arg(long, default_value_t = 10)]
+    runs: usize,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// The JSON line of learned model `name`'s bench.
+fn learned_bench(name: &str, b: LearnedBench) -> Result<String> {
+    let ctx = RunContext::new(Scenario::load("paper")?)?;
+    let line =
+        lychee_sim::bench::bench_learned(&ctx, name, b.input.as_deref(), b.weights.as_deref(), b.runs, b.threads)?;
+    Ok(serde_json::to_string(&line)?)
 }
