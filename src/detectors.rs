@@ -167,7 +167,7 @@ mod tests {
     #[test]
     fn the_shipped_weights_are_the_files_their_record_names() {
         let shipped: Vec<&str> = LEARNED_NAMES.into_iter().filter(|n| shipped_weights_of(n).exists()).collect();
-        assert!(shipped.contains(&LEARNED_NAME) && shipped.contains(&FCAF3D_NAME), "shipped: {shipped:?}");
+        assert_eq!(shipped, LEARNED_NAMES, "every learned model ships weights");
         for name in shipped {
             let weights = shipped_weights_of(name);
             let record_path = weights.with_extension("record.json");

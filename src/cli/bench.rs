@@ -88,8 +88,7 @@ pub enum What {
     Fcaf3dLychee(LearnedBench),
     /// The learned detector `fcaf3d` (FCAF3D) on one stitched cloud, as `bench fcaf3d-lychee`.
     Fcaf3d(LearnedBench),
-    /// The learned detector `tr3d` (TR3D) on one stitched cloud, as `bench fcaf3d-lychee` (no shipped weights
-    /// yet: give --weights).
+    /// The learned detector `tr3d` (TR3D) on one stitched cloud, as `bench fcaf3d-lychee`.
     Tr3d(LearnedBench),
     /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
     SparseConv {
