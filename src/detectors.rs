@@ -9,15 +9,15 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 
 use detector::{Detection, GeometricDetector, ObservedCloud};
-use learned::fcaf3d::Fcaf3dDetector;
+use learned::network::LearnedDetector;
 
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
 /// The built-in detectors' names (`eval --detector` also takes `cmd:"PROGRAM ARGS"`).
-pub const BUILT_IN_NAMES: [&str; 4] = ["geometric", LEARNED_NAME, FCAF3D_NAME, TR3D_NAME];
+pub const BUILT_IN_NAMES: [&str; 5] = ["geometric", LEARNED_NAME, FCAF3D_NAME, TR3D_NAME, VOTENET_NAME];
 
 /// The detectors this version has, for messages.
-pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee`, `fcaf3d`, `tr3d` or `cmd:\"PROGRAM ARGS\"`";
+pub const DETECTOR_NAMES: &str = "`geometric`, `fcaf3d-lychee`, `fcaf3d`, `tr3d`, `votenet` or `cmd:\"PROGRAM ARGS\"`";
 
 /// The paper's learned detector, Fcaf3d-lychee: the default.
 pub const LEARNED_NAME: &str = "fcaf3d-lychee";
@@ -28,8 +28,11 @@ pub const FCAF3D_NAME: &str = "fcaf3d";
 /// TR3D (`learned::fcaf3d::Fcaf3dConfig::tr3d`), Table 1's third row.
 pub const TR3D_NAME: &str = "tr3d";
 
+/// VoteNet (`learned::votenet`), Table 1's second row.
+pub const VOTENET_NAME: &str = "votenet";
+
 /// The learned models, by the name `--detector`, `train --model` and the weights' files use.
-pub const LEARNED_NAMES: [&str; 3] = [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME];
+pub const LEARNED_NAMES: [&str; 4] = [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME, VOTENET_NAME];
 
 /// The weights `fcaf3d-lychee` uses when none are given: the CPU config trained by `lychee-sim train`
 /// (docs/learned-detector.md), with `.json` (model config) and `.detector.json` (score threshold) beside it.
@@ -48,8 +51,7 @@ pub fn shipped_weights_of(name: &str) -> PathBuf {
 /// beside them (`NAME.json`, `NAME.detector.json`; a file that is absent is skipped).
 #[must_use]
 pub fn learned_detector_files(weights: &Path) -> Vec<PathBuf> {
-    let beside =
-        [learned::fcaf3d::checkpoint::config_path(weights), learned::fcaf3d::train::DetectorSettings::path(weights)];
+    let beside = [learned::checkpoint::config_path(weights), learned::network::DetectorSettings::path(weights)];
     std::iter::once(weights.to_path_buf()).chain(beside.into_iter().filter(|p| p.exists())).collect()
 }
 
@@ -79,7 +81,7 @@ pub enum SceneDetector {
     /// The geometric baseline.
     Geometric(GeometricDetector),
     /// The learned Fcaf3d-lychee network, with [`learned_detector_sha256`] of the files it was loaded from.
-    Learned(Arc<Fcaf3dDetector>, String),
+    Learned(Arc<LearnedDetector>, String),
     /// An external program run per scene.
     External(ExternalDetector),
     /// A function in this process (the Python package's callables).
@@ -125,7 +127,7 @@ impl SceneDetector {
                     path.display()
                 );
             }
-            let d = Fcaf3dDetector::load(&path).with_context(|| format!("detector `{name}`"))?;
+            let d = LearnedDetector::load(&path).with_context(|| format!("detector `{name}`"))?;
             return Ok(Self::Learned(Arc::new(d), learned_detector_sha256(&path)?));
         }
         match name.strip_prefix(COMMAND_PREFIX) {
@@ -167,7 +169,7 @@ mod tests {
     #[test]
     fn the_shipped_weights_are_the_files_their_record_names() {
         let shipped: Vec<&str> = LEARNED_NAMES.into_iter().filter(|n| shipped_weights_of(n).exists()).collect();
-        assert_eq!(shipped, LEARNED_NAMES, "every learned model ships weights");
+        assert_eq!(shipped, [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME], "every learned model but VoteNet ships weights");
         for name in shipped {
             let weights = shipped_weights_of(name);
             let record_path = weights.with_extension("record.json");

@@ -48,7 +48,8 @@ pub struct TrainArgs {
     /// The model: `fcaf3d-lychee` (the paper's), `fcaf3d` (FCAF3D: no SE, layer 4 at 2×, head from stride 8,
     /// the inside-box assigner 27 / 18, box targets and the IoU loss, no segmentation) or `tr3d` (TR3D: no SE,
     /// stages 2–4 at one width, TR3D's neck with head levels at strides 16 and 32, the 6 locations nearest a
-    /// box's centre, the DIoU loss, no centerness, no segmentation).
+    /// box's centre, the DIoU loss, no centerness, no segmentation) or `votenet` (VoteNet: PointNet++, one vote
+    /// per seed, distances scaled from rooms to a cluster; presets `cpu` and `paper` only).
     #[arg(long, value_parser = library_name(&lychee_sim::detectors::LEARNED_NAMES), default_value = "fcaf3d-lychee")]
     model: String,
     /// Width preset: `cpu` (the documented light configuration for CPU training), `paper` (the paper's
@@ -108,7 +109,6 @@ pub struct TrainArgs {
 /// The evaluation context and training options of `args`.
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
-    let widths = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
     let name = args.model.as_str();
     if (args.no_se || args.no_aux_seg) && name != lychee_sim::detectors::LEARNED_NAME {
         anyhow::bail!("--no-se and --no-aux-seg are Fcaf3d-lychee's ablations; `{name}` has neither");
@@ -116,22 +116,29 @@ pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::
     if args.head_level.is_some() && name != lychee_sim::detectors::TR3D_NAME {
         anyhow::bail!("--head-level is TR3D's choice of head level; `{name}` has no such option");
     }
-    let mut model = match name {
-        lychee_sim::detectors::FCAF3D_NAME => learned::fcaf3d::Fcaf3dConfig::fcaf3d(&widths),
-        lychee_sim::detectors::TR3D_NAME => learned::fcaf3d::Fcaf3dConfig::tr3d(&widths, args.head_level.unwrap_or(0)),
-        _ => widths,
+    let train_box_m = args.box_width_m.map(|w| [w, w, 2.0 * w]);
+    let model = if name == lychee_sim::detectors::VOTENET_NAME {
+        let mut model = learned::votenet::VoteNetConfig::preset(&args.preset).context("--preset")?;
+        model.train_box_m = train_box_m;
+        learned::network::NetworkConfig::VoteNet(model)
+    } else {
+        let widths = learned::fcaf3d::Fcaf3dConfig::preset(&args.preset).context("--preset")?;
+        let mut model = match name {
+            lychee_sim::detectors::FCAF3D_NAME => learned::fcaf3d::Fcaf3dConfig::fcaf3d(&widths),
+            lychee_sim::detectors::TR3D_NAME => {
+                learned::fcaf3d::Fcaf3dConfig::tr3d(&widths, args.head_level.unwrap_or(0))
+            }
+            _ => widths,
+        };
+        model.validate().context("--head-level")?;
+        model.se &= !args.no_se;
+        if args.no_aux_seg {
+            model.seg_classes = 0;
+        }
+        model.train_box_m = train_box_m;
+        learned::network::NetworkConfig::Sparse(model)
     };
-    model.validate().context("--head-level")?;
-    if args.no_se {
-        model.se = false;
-    }
-    if args.no_aux_seg {
-        model.seg_classes = 0;
-    }
-    if let Some(w) = args.box_width_m {
-        model.train_box_m = Some([w, w, 2.0 * w]);
-        model.validate().context("--box-width-m")?;
-    }
+    model.validate().context("--box-width-m")?;
     let epochs = args.epochs;
     let mut recipe = learned::fcaf3d::TrainConfig {
         epochs,

@@ -13,7 +13,8 @@ use anyhow::{Context, Result};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use learned::fcaf3d::{Fcaf3dConfig, Fcaf3dDetector};
+use learned::fcaf3d::Fcaf3dConfig;
+use learned::network::{LearnedDetector, NetworkConfig};
 use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};
@@ -212,7 +213,10 @@ fn scene_counts_path(row_out: &Path) -> PathBuf {
 /// this call's) and a row with a `train_state.json` continues its training. With `base.stop_after_epochs` the
 /// call stops, resumably, once it has trained that many epochs over all its rows.
 pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResult>> {
-    let all = rows(&opts.base.model);
+    let NetworkConfig::Sparse(base) = &opts.base.model else {
+        anyhow::bail!("ablate varies Fcaf3d-lychee, a sparse detector; its base model is VoteNet");
+    };
+    let all = rows(base);
     let unknown: Vec<&String> =
         opts.only.iter().filter(|n| n.as_str() != BASELINE_ROW && !all.iter().any(|r| r.name == n.as_str())).collect();
     if !unknown.is_empty() {
@@ -262,7 +266,7 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         let row_opts = TrainOptions {
             // Every row is a variant of Fcaf3d-lychee, its weights named so (`fcaf3d-plain` included).
             model_name: crate::detectors::LEARNED_NAME.to_string(),
-            model: row.model.clone(),
+            model: NetworkConfig::Sparse(row.model.clone()),
             out: row_out.clone(),
             samples_dir: Some(samples_dir.clone()),
             input: row.input,
@@ -287,7 +291,7 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         let best = history.iter().max_by(|a, b| a.val_f1.total_cmp(&b.val_f1).then(b.epoch.cmp(&a.epoch))).cloned();
         let Some(best) = best else { anyhow::bail!("row `{}` trained no epoch", row.name) };
         let weights: PathBuf = row_out.join("fcaf3d-lychee.safetensors");
-        let det = Fcaf3dDetector::load(&weights)?;
+        let det = LearnedDetector::load(&weights)?;
         let test = load_test(row.input)?;
         let ti = Instant::now();
         let matches: Vec<_> = test
@@ -307,7 +311,7 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         results.push(AblationResult {
             name: row.name.to_string(),
             change: row.change.to_string(),
-            parameters: det.model.num_parameters(),
+            parameters: det.network.num_parameters(),
             best_epoch: best.epoch,
             threshold: best.val_threshold,
             val_f1: best.val_f1,
@@ -527,11 +531,14 @@ fn write_results(opts: &AblateOptions, setup: &serde_json::Value, results: &[Abl
     interchange::write_atomic(&out.join("ablation.json"), (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
     let test = results.first().map_or(0, |r| r.scenes[2]);
     let md = format!(
-        "# Ablation (Table 2 analogue)\n\n{} training, {} validation, {test} test scenes; {} epochs; base config widths {:?}. Intervals: {BOOTSTRAP_RESAMPLES} bootstrap resamples of the test scenes (ΔF1: the same resamples for both rows).\n\n{}",
+        "# Ablation (Table 2 analogue)\n\n{} training, {} validation, {test} test scenes; {} epochs; base config widths {}. Intervals: {BOOTSTRAP_RESAMPLES} bootstrap resamples of the test scenes (ΔF1: the same resamples for both rows).\n\n{}",
         results.first().map_or(0, |r| r.scenes[0]),
         results.first().map_or(0, |r| r.scenes[1]),
         opts.base.recipe.epochs,
-        opts.base.model.channels,
+        match &opts.base.model {
+            NetworkConfig::Sparse(c) => format!("{:?}", c.channels),
+            NetworkConfig::VoteNet(c) => format!("{:?}", c.sa_channels),
+        },
         table(results, &differences)
     );
     interchange::write_atomic(&out.join("ablation.md"), md.as_bytes())?;

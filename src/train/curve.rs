@@ -134,7 +134,14 @@ mod tests {
         EpochRecord {
             epoch,
             lr: 1e-3,
-            losses: LossFigures { loss, focal: loss / 2.0, centerness: loss / 4.0, bbox: loss / 4.0, seg: 0.0 },
+            losses: LossFigures {
+                loss,
+                focal: loss / 2.0,
+                centerness: loss / 4.0,
+                bbox: loss / 4.0,
+                seg: 0.0,
+                vote: 0.0,
+            },
             positives_per_box: 10.0,
             val_threshold: 0.3,
             val_f1: f1,

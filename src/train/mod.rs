@@ -36,13 +36,11 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
-use learned::fcaf3d::checkpoint::{
+use learned::checkpoint::{
     load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights,
 };
-use learned::fcaf3d::train::train_step;
-use learned::fcaf3d::{
-    AdamW, DetectorSettings, Fcaf3d, Fcaf3dConfig, Fcaf3dDetector, InferenceConfig, LossFigures, TrainConfig,
-};
+use learned::fcaf3d::{AdamW, LossFigures, TrainConfig};
+use learned::network::{DetectorSettings, LearnedDetector, Network, NetworkConfig};
 use scenes::OcclusionLevel;
 
 use crate::metrics::{match_scene, score, ScoredDetection};
@@ -62,7 +60,7 @@ pub struct TrainOptions {
     /// The model's name ([`crate::detectors::LEARNED_NAMES`]): the best weights are `out/NAME.safetensors`.
     pub model_name: String,
     /// The model configuration (a preset by default).
-    pub model: Fcaf3dConfig,
+    pub model: NetworkConfig,
     /// The recipe.
     pub recipe: TrainConfig,
     /// Training scenes.
@@ -144,7 +142,7 @@ fn fault_point(epoch: usize, step: &str) {
 }
 
 /// `det`'s detections of `sample`'s cloud, as the scorer sees them.
-pub fn scored_detections(det: &Fcaf3dDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
+pub fn scored_detections(det: &LearnedDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
     // A scene the robot could not aim at has no cloud: nothing to detect, its targets are misses.
     if sample.cloud.is_empty() {
         return Ok(Vec::new());
@@ -160,7 +158,7 @@ pub fn scored_detections(det: &Fcaf3dDetector, sample: &Sample) -> Result<Vec<Sc
 /// The validation of `det`'s network: the best threshold of [`SCORE_THRESHOLDS`] by overall F1, that F1, and
 /// the per-level F1 there (`det.min_score` is not used: every threshold is tried).
 pub fn validate(
-    det: &Fcaf3dDetector,
+    det: &LearnedDetector,
     val: &[Sample],
     radius_m: f32,
 ) -> Result<(f32, f64, std::collections::BTreeMap<String, f64>)> {
@@ -265,7 +263,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
         eprintln!("train: resuming after epoch {}", state.epochs_done);
         (model, opt, state)
     } else {
-        let model = Fcaf3d::new(opts.model.clone())?;
+        let model = Network::new(opts.model.clone())?;
         let opt = AdamW::new(model.vars(), opts.recipe.lr, opts.recipe.weight_decay, opts.recipe.max_grad_norm);
         let state = TrainState {
             epochs_done: 0,
@@ -279,9 +277,9 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
     };
     // The network lives in its detector (min_score 0: validation tries every threshold); training updates its
     // variables in place.
-    let inference = InferenceConfig::for_target(&opts.model.target);
-    let det = Fcaf3dDetector { model, inference: inference.clone(), min_score: 0.0 };
-    let model = &det.model;
+    let inference = opts.model.inference();
+    let det = LearnedDetector { network: model, inference: inference.clone(), min_score: 0.0 };
+    let model = &det.network;
     eprintln!("train: model {} parameters", model.num_parameters());
     let epochs_before = state.epochs_done;
     let write_record = |state: &TrainState| -> Result<()> {
@@ -335,7 +333,7 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
             &format!("epoch {}/{}", epoch + 1, opts.recipe.epochs),
         );
         let te = Instant::now();
-        let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 5], 0usize, 0f64, 0usize);
+        let (mut sums, mut n, mut pos_per_box, mut n_pb) = ([0f64; 6], 0usize, 0f64, 0usize);
         for (step, chunk) in order.chunks(batch).enumerate() {
             let augmented: Vec<_> = chunk
                 .iter()
@@ -347,9 +345,9 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
                 .collect();
             let refs: Vec<_> = augmented.iter().collect();
             let st =
-                train_step(model, &mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
+                model.train_step(&mut opt, &refs).with_context(|| format!("epoch {} step {}", epoch + 1, step + 1))?;
             let l = &st.losses;
-            for (s, v) in sums.iter_mut().zip([l.loss, l.focal, l.centerness, l.bbox, l.seg]) {
+            for (s, v) in sums.iter_mut().zip([l.loss, l.focal, l.centerness, l.bbox, l.seg, l.vote]) {
                 *s += f64::from(v);
             }
             n += 1;
@@ -368,7 +366,14 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
         let rec = EpochRecord {
             epoch: epoch + 1,
             lr: opt.lr,
-            losses: LossFigures { loss: mean(0), focal: mean(1), centerness: mean(2), bbox: mean(3), seg: mean(4) },
+            losses: LossFigures {
+                loss: mean(0),
+                focal: mean(1),
+                centerness: mean(2),
+                bbox: mean(3),
+                seg: mean(4),
+                vote: mean(5),
+            },
             positives_per_box: (pos_per_box / n_pb.max(1) as f64) as f32,
             val_threshold: threshold,
             val_f1: f1,
@@ -376,15 +381,21 @@ pub fn train(ctx: &RunContext, opts: &TrainOptions) -> Result<Vec<EpochRecord>> 
             scenes_per_s: train_samples.len() as f64 / steps_s.max(1e-9),
             val_s: tv.elapsed().as_secs_f64(),
         };
+        let l = &rec.losses;
+        let parts = match &opts.model {
+            NetworkConfig::Sparse(_) => format!(
+                "focal {:.3}, centerness {:.3}, regression {:.3}, segmentation {:.3}",
+                l.focal, l.centerness, l.bbox, l.seg
+            ),
+            NetworkConfig::VoteNet(_) => {
+                format!("objectness {:.3}, vote {:.3}, centre and size {:.3}", l.focal, l.vote, l.bbox)
+            }
+        };
         eprintln!(
-            "epoch {}/{}: loss {:.3} (focal {:.3}, centerness {:.3}, regression {:.3}, segmentation {:.3}), {:.1} positives/box, val F1 {:.3} at score ≥ {:.2} ({}), {:.2} scenes/s",
+            "epoch {}/{}: loss {:.3} ({parts}), {:.1} positives/box, val F1 {:.3} at score ≥ {:.2} ({}), {:.2} scenes/s",
             rec.epoch,
             opts.recipe.epochs,
             rec.losses.loss,
-            rec.losses.focal,
-            rec.losses.centerness,
-            rec.losses.bbox,
-            rec.losses.seg,
             rec.positives_per_box,
             rec.val_f1,
             rec.val_threshold,

@@ -1,4 +1,4 @@
-//! Converts Fcaf3d-lychee weights to half precision (half the file size, for shipping in `assets/models/`):
+//! Converts a learned detector's weights to half precision (half the file size, for shipping in `assets/models/`):
 //! `cargo run --release -p learned --example half_weights -- IN.safetensors OUT.safetensors`.
 //! The model config is written beside OUT; copy `IN.detector.json` yourself if it should travel too.
 
@@ -7,8 +7,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let [input, output] = args.as_slice() else {
         return Err("usage: half_weights IN.safetensors OUT.safetensors".into());
     };
-    let model = learned::fcaf3d::checkpoint::load_weights(std::path::Path::new(input))?;
-    learned::fcaf3d::checkpoint::save_weights(&model, std::path::Path::new(output), true)?;
+    let model = learned::checkpoint::load_weights(std::path::Path::new(input))?;
+    learned::checkpoint::save_weights(&model, std::path::Path::new(output), true)?;
     println!("{} parameters → {output} (f16)", model.num_parameters());
     Ok(())
 }

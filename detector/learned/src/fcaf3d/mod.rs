@@ -18,15 +18,13 @@
 //! - [`optim`]: a minimal AdamW with global-norm clipping.
 //! - [`inference`]: scores, top-k, axis-aligned 3D NMS → [`detector::Detection`]s.
 //! - [`boxes`]: axis-aligned boxes and their IoU.
-//! - [`checkpoint`]: safetensors weights with the config beside them, optimiser state for resuming.
-//! - [`train`]: training samples, FCAF3D's augmentations and step schedule, one training step, and
-//!   [`Fcaf3dDetector`], the trained network as a detector.
+//! - [`train`]: training samples, FCAF3D's augmentations and step schedule, one training step (the samples,
+//!   augmentations and schedule serve VoteNet too).
 //! - [`scene`]: seeded synthetic stitched-cloud-like scenes for tests and benchmarks.
 
 pub mod assigner;
 pub mod backbone;
 pub mod boxes;
-pub mod checkpoint;
 pub mod config;
 pub mod inference;
 pub mod loss;
@@ -47,4 +45,4 @@ pub use model::{voxelize, voxelize_kept, Fcaf3d};
 pub use neck_head::{LevelOutput, NeckHead, Regression};
 pub use optim::AdamW;
 pub use tr3d_neck::Tr3dNeck;
-pub use train::{Augmentation, DetectorSettings, Fcaf3dDetector, LossFigures, StepStats, TrainConfig, TrainSample};
+pub use train::{Augmentation, LossFigures, StepStats, TrainConfig, TrainSample};

@@ -1,5 +1,5 @@
 //! Training of the Fcaf3d-lychee network: samples, FCAF3D's augmentations, the step learning-rate schedule and
-//! one optimisation step; plus [`Fcaf3dDetector`], the trained network as a picking-point detector.
+//! one optimisation step (the trained network as a detector is [`crate::network::LearnedDetector`]).
 //!
 //! FCAF3D's recipe (Rukhovich et al. 2022; `docs/reference/fcaf3d.md`): AdamW lr 1e-3, weight decay 1e-4,
 //! gradient clipping at L2 norm 10, 12 epochs with the learning rate ×0.1 after epochs 8 and 11; augmentation by
@@ -11,16 +11,12 @@ use serde::{Deserialize, Serialize};
 
 use super::assigner::{assign_for, seg_labels};
 use super::boxes::Aabb;
-use super::config::InferenceConfig;
-use super::inference::detect;
 use super::loss::fcaf3d_loss;
-use super::model::{voxelize, voxelize_kept, Fcaf3d};
+use super::model::{voxelize_kept, Fcaf3d};
 use super::optim::AdamW;
 use crate::error::LearnedError;
 use crate::sparse::CoordinateManager;
-use detector::Detection;
 use detector::DetectorError;
-use detector::ObservedCloud;
 use detector::PointCloud;
 
 /// One training scene: a stitched, voxelised cloud in the arm base frame and its picking-point boxes.
@@ -223,15 +219,23 @@ impl TrainConfig {
 pub struct LossFigures {
     /// Total loss.
     pub loss: f32,
-    /// Focal (classification) loss.
+    /// Classification loss: focal (the sparse detectors), objectness cross-entropy (VoteNet).
     pub focal: f32,
     /// Centerness BCE.
     pub centerness: f32,
-    /// Regression loss: 1 − IoU (boxes) or offset L1 (picking points).
+    /// Regression loss: 1 − IoU (boxes), offset L1 (picking points), DIoU (TR3D), centre + size (VoteNet).
     pub bbox: f32,
     /// Auxiliary segmentation cross-entropy (0 without the segmentation head or labels).
     #[serde(default)]
     pub seg: f32,
+    /// VoteNet's vote loss (0 for the others, and then left out of the JSON).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub vote: f32,
+}
+
+/// Whether a loss figure is exactly 0 (a part the model does not have).
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
 }
 
 /// What one optimisation step measured.
@@ -291,6 +295,7 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
             centerness: parts.centerness,
             bbox: parts.bbox,
             seg: parts.seg,
+            vote: 0.0,
         },
         n_pos: parts.n_pos,
         n_boxes: boxes.iter().map(Vec::len).sum(),
@@ -298,83 +303,13 @@ pub fn train_step(model: &Fcaf3d, opt: &mut AdamW, batch: &[&TrainSample]) -> Re
     })
 }
 
-/// The trained network as a picking-point detector: voxelise, forward (eval mode), FCAF3D's inference with a
-/// 3-D NMS, then keep detections scoring at least `min_score`.
-#[derive(Debug)]
-pub struct Fcaf3dDetector {
-    /// The network.
-    pub model: Fcaf3d,
-    /// Candidate selection and NMS.
-    pub inference: InferenceConfig,
-    /// Final score threshold (chosen on validation scenes by `lychee-sim train`).
-    pub min_score: f32,
-}
-
-/// What [`Fcaf3dDetector`] needs beside the network, saved as `NAME.detector.json` next to `NAME.safetensors`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DetectorSettings {
-    /// Candidate selection and NMS.
-    pub inference: InferenceConfig,
-    /// Final score threshold.
-    pub min_score: f32,
-}
-
-impl Default for DetectorSettings {
-    fn default() -> Self {
-        Self { inference: InferenceConfig::default(), min_score: 0.5 }
-    }
-}
-
-impl DetectorSettings {
-    /// The settings file beside `weights`.
-    #[must_use]
-    pub fn path(weights: &std::path::Path) -> std::path::PathBuf {
-        weights.with_extension("detector.json")
-    }
-}
-
-impl Fcaf3dDetector {
-    /// Loads `weights`, the model config beside it and its [`DetectorSettings`] (defaults when that file is
-    /// absent).
-    pub fn load(weights: &std::path::Path) -> Result<Self, LearnedError> {
-        let model = super::checkpoint::load_weights(weights)?;
-        let sp = DetectorSettings::path(weights);
-        let settings = match std::fs::read_to_string(&sp) {
-            Ok(text) => serde_json::from_str::<DetectorSettings>(&text)
-                .map_err(|e| LearnedError::Checkpoint { path: sp.display().to_string(), reason: e.to_string() })?,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => DetectorSettings::default(),
-            Err(source) => return Err(LearnedError::Io { path: sp.display().to_string(), error: source }),
-        };
-        if !(0.0..=1.0).contains(&settings.min_score) {
-            return Err(LearnedError::Checkpoint {
-                path: sp.display().to_string(),
-                reason: format!("min_score {} is outside [0, 1]", settings.min_score),
-            });
-        }
-        Ok(Self { model, inference: settings.inference, min_score: settings.min_score })
-    }
-
-    /// Detections in `cloud`'s frame (`base` for stitched clouds), best first. An empty cloud has none.
-    pub fn detect(&self, cloud: &ObservedCloud) -> Result<Vec<Detection>, LearnedError> {
-        cloud.validate()?;
-        if cloud.is_empty() {
-            return Ok(Vec::new());
-        }
-        let pts: Vec<(u32, [f32; 3])> = cloud.positions().iter().map(|p| (0, p.to_array())).collect();
-        let xs = voxelize(&pts, cloud.colors(), self.model.config.voxel_m)?;
-        let levels = self.model.forward(&xs, &CoordinateManager::new(), false)?;
-        let mut dets = detect(&levels, &self.inference, self.model.config.voxel_m, 1)?.pop().unwrap_or_default();
-        dets.retain(|d| d.score >= self.min_score);
-        Ok(dets)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
-    use crate::fcaf3d::Fcaf3dConfig;
+    use crate::fcaf3d::{Fcaf3dConfig, InferenceConfig};
+    use crate::network::{LearnedDetector, Network};
+    use detector::ObservedCloud;
 
     #[test]
     fn fcaf3d_step_schedule_and_validation() {
@@ -443,12 +378,13 @@ mod tests {
         assert!(last.losses.loss < 0.8 * first.losses.loss, "{} → {}", first.losses.loss, last.losses.loss);
         let positions = sample.points.iter().map(|p| glam::Vec3::from_array(*p)).collect();
         let cloud = ObservedCloud::new(positions, sample.colors.clone()).expect("cloud");
-        let det = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
+        let det =
+            LearnedDetector { network: Network::Sparse(model), inference: InferenceConfig::default(), min_score: 0.0 };
         let dets = det.detect(&cloud).expect("detect");
         assert!(!dets.is_empty());
         assert!(det.detect(&ObservedCloud::default()).expect("empty").is_empty());
         let empty = TrainSample::default();
-        assert!(train_step(&det.model, &mut opt, &[&empty]).is_err());
+        assert!(det.network.train_step(&mut opt, &[&empty]).is_err());
     }
 
     #[test]
@@ -476,13 +412,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tr3d-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         let path = dir.join("tr3d.safetensors");
-        super::super::checkpoint::save_weights(&model, &path, false).expect("save");
-        let back = super::super::checkpoint::load_weights(&path).expect("load");
-        assert_eq!(back.config, model.config);
+        let model = Network::Sparse(model);
+        crate::checkpoint::save_weights(&model, &path, false).expect("save");
+        let back = crate::checkpoint::load_weights(&path).expect("load");
+        assert_eq!(back.config(), model.config());
         let positions: Vec<_> = sample.points.iter().map(|p| glam::Vec3::from_array(*p)).collect();
         let cloud = ObservedCloud::new(positions, sample.colors.clone()).expect("cloud");
-        let a = Fcaf3dDetector { model, inference: InferenceConfig::default(), min_score: 0.0 };
-        let b = Fcaf3dDetector { model: back, inference: InferenceConfig::default(), min_score: 0.0 };
+        let a = LearnedDetector { network: model, inference: InferenceConfig::default(), min_score: 0.0 };
+        let b = LearnedDetector { network: back, inference: InferenceConfig::default(), min_score: 0.0 };
         let (da, db) = (a.detect(&cloud).expect("detect"), b.detect(&cloud).expect("detect"));
         assert!(!da.is_empty() && da == db, "the loaded network detects what the saved one did");
         std::fs::remove_dir_all(&dir).ok();

@@ -1,7 +1,7 @@
-//! Weights files: safetensors with every trainable tensor and every norm's running statistics, the model's
-//! [`Fcaf3dConfig`] as JSON beside them (`NAME.safetensors` + `NAME.json`), and the optimiser state for resuming.
+//! Weights files: safetensors with every trainable tensor and every norm's running statistics, the network's
+//! [`NetworkConfig`] as JSON beside them (`NAME.safetensors` + `NAME.json`), and the optimiser state for resuming.
 //!
-//! Tensor names are those of [`Fcaf3d::named_vars`]; a norm `N` adds `N.running_mean` and `N.running_var`.
+//! Tensor names are those of [`Network::named_vars`]; a norm `N` adds `N.running_mean` and `N.running_var`.
 //! Loading checks that every tensor the configuration needs is present with its exact shape, and refuses
 //! extra ones, so a file from another configuration fails with the tensor named instead of silently loading.
 //! Files are written to a temporary name and renamed, so an interrupted save leaves the old file intact.
@@ -11,10 +11,9 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 
-use super::config::Fcaf3dConfig;
-use super::model::Fcaf3d;
-use super::optim::AdamW;
 use crate::error::LearnedError;
+use crate::fcaf3d::AdamW;
+use crate::network::{Network, NetworkConfig};
 use interchange::write_atomic_with as write_atomic;
 
 /// The config file beside a weights file: same stem, `.json`.
@@ -28,7 +27,7 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> LearnedError {
 }
 
 /// The tensors a weights file holds for `model`: variables, then running statistics, by name.
-fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>, LearnedError> {
+fn model_tensors(model: &Network, dtype: DType) -> Result<HashMap<String, Tensor>, LearnedError> {
     let t = crate::tensors::tensor_err("checkpoint::model_tensors");
     let mut map = HashMap::new();
     for (name, var) in model.named_vars() {
@@ -44,9 +43,9 @@ fn model_tensors(model: &Fcaf3d, dtype: DType) -> Result<HashMap<String, Tensor>
 
 /// Saves `model`'s weights to `path` (safetensors, f32, or f16 when `half` — half the size, for shipped
 /// files) and its configuration to [`config_path`]`(path)`.
-pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), LearnedError> {
+pub fn save_weights(model: &Network, path: &Path, half: bool) -> Result<(), LearnedError> {
     let tensors = model_tensors(model, if half { DType::F16 } else { DType::F32 })?;
-    let config = serde_json::to_string_pretty(&model.config)?;
+    let config = serde_json::to_string_pretty(&model.config())?;
     let cfg_path = config_path(path);
     write_atomic(&cfg_path, |tmp| {
         std::fs::write(tmp, config + "\n")
@@ -56,18 +55,17 @@ pub fn save_weights(model: &Fcaf3d, path: &Path, half: bool) -> Result<(), Learn
 }
 
 /// Reads the configuration beside `weights` ([`config_path`]).
-pub fn load_config(weights: &Path) -> Result<Fcaf3dConfig, LearnedError> {
+pub fn load_config(weights: &Path) -> Result<NetworkConfig, LearnedError> {
     let cfg_path = config_path(weights);
     let text = std::fs::read_to_string(&cfg_path)
         .map_err(|source| LearnedError::Io { path: cfg_path.display().to_string(), error: source })?;
-    let config: Fcaf3dConfig =
-        serde_json::from_str(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
+    let config = NetworkConfig::from_json(&text).map_err(|e| ckpt_err(&cfg_path, format!("model config: {e}")))?;
     config.validate().map_err(|e| ckpt_err(&cfg_path, e.to_string()))?;
     Ok(config)
 }
 
 /// Loads a model from `weights` and the configuration beside it.
-pub fn load_weights(weights: &Path) -> Result<Fcaf3d, LearnedError> {
+pub fn load_weights(weights: &Path) -> Result<Network, LearnedError> {
     let config = load_config(weights)?;
     let bytes = std::fs::read(weights)
         .map_err(|source| LearnedError::Io { path: weights.display().to_string(), error: source })?;
@@ -75,8 +73,8 @@ pub fn load_weights(weights: &Path) -> Result<Fcaf3d, LearnedError> {
 }
 
 /// Builds a model of `config` and fills it from safetensors `bytes` (`origin` names them in errors).
-pub fn load_weights_from_bytes(config: Fcaf3dConfig, bytes: &[u8], origin: &Path) -> Result<Fcaf3d, LearnedError> {
-    let model = Fcaf3d::new(config)?;
+pub fn load_weights_from_bytes(config: NetworkConfig, bytes: &[u8], origin: &Path) -> Result<Network, LearnedError> {
+    let model = Network::new(config)?;
     let mut file = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
         .map_err(|e| ckpt_err(origin, format!("not a safetensors file: {e}")))?;
     let mut take = |name: &str, shape: &[usize]| -> Result<Tensor, LearnedError> {
@@ -162,7 +160,7 @@ pub fn load_optimizer_from_bytes(opt: &mut AdamW, bytes: &[u8], path: &Path) -> 
 mod tests {
     use super::*;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
-    use crate::fcaf3d::{assign_for, fcaf3d_loss, voxelize};
+    use crate::fcaf3d::{assign_for, fcaf3d_loss, voxelize, Fcaf3d, Fcaf3dConfig};
     use crate::sparse::CoordinateManager;
 
     fn tiny() -> Fcaf3dConfig {
@@ -189,8 +187,10 @@ mod tests {
         opt.backward_step(&fcaf3d_loss(&levels, &t).expect("loss").total).expect("step");
 
         let path = dir.join("w.safetensors");
+        let model = Network::Sparse(model);
         save_weights(&model, &path, false).expect("save");
         let back = load_weights(&path).expect("load");
+        let (Network::Sparse(model), Network::Sparse(back)) = (&model, &back) else { panic!("not sparse") };
         let a = model.forward(&xs, &CoordinateManager::new(), false).expect("fwd");
         let b = back.forward(&xs, &CoordinateManager::new(), false).expect("fwd");
         let bits = |l: &[crate::fcaf3d::LevelOutput]| -> Vec<u32> {
@@ -203,12 +203,13 @@ mod tests {
 
         // Half precision: the same tensors, smaller, outputs close.
         let half = dir.join("h.safetensors");
+        let model = Network::Sparse(Fcaf3d::new(tiny()).expect("model"));
         save_weights(&model, &half, true).expect("save half");
         assert!(std::fs::metadata(&half).expect("meta").len() < std::fs::metadata(&path).expect("meta").len() * 6 / 10);
         load_weights(&half).expect("load half");
 
         // A file from another configuration names the first mismatching tensor.
-        let other = Fcaf3d::new(Fcaf3dConfig { head_channels: 16, ..tiny() }).expect("model");
+        let other = Network::Sparse(Fcaf3d::new(Fcaf3dConfig { head_channels: 16, ..tiny() }).expect("model"));
         let other_path = dir.join("o.safetensors");
         save_weights(&other, &other_path, false).expect("save");
         std::fs::copy(config_path(&path), config_path(&other_path)).expect("copy config");
