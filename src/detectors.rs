@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 
 use detector::{Detection, GeometricDetector, ObservedCloud};
-use learned::network::LearnedDetector;
+use learned::learned_detector::LearnedDetector;
 
 use crate::external_detector::{ExternalDetector, COMMAND_PREFIX};
 
@@ -51,7 +51,8 @@ pub fn shipped_weights_of(name: &str) -> PathBuf {
 /// beside them (`NAME.json`, `NAME.detector.json`; a file that is absent is skipped).
 #[must_use]
 pub fn learned_detector_files(weights: &Path) -> Vec<PathBuf> {
-    let beside = [learned::checkpoint::config_path(weights), learned::network::DetectorSettings::path(weights)];
+    let beside =
+        [learned::checkpoint::config_path(weights), learned::learned_detector::DetectorSettings::path(weights)];
     std::iter::once(weights.to_path_buf()).chain(beside.into_iter().filter(|p| p.exists())).collect()
 }
 

@@ -14,7 +14,8 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use learned::fcaf3d::Fcaf3dConfig;
-use learned::network::{LearnedDetector, NetworkConfig};
+use learned::learned_detector::LearnedDetector;
+use learned::network::NetworkConfig;
 use scenes::OcclusionLevel;
 
 use super::samples::{load_or_generate, CloudInput, Sample, Split};

@@ -40,7 +40,8 @@ use learned::checkpoint::{
     load_config, load_optimizer_from_bytes, load_weights_from_bytes, save_optimizer, save_weights,
 };
 use learned::fcaf3d::{AdamW, LossFigures, TrainConfig};
-use learned::network::{DetectorSettings, LearnedDetector, Network, NetworkConfig};
+use learned::learned_detector::{DetectorSettings, LearnedDetector};
+use learned::network::{Network, NetworkConfig};
 use scenes::OcclusionLevel;
 
 use crate::metrics::{match_scene, score, ScoredDetection};

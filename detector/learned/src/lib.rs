@@ -10,6 +10,7 @@ mod tensors;
 pub mod checkpoint;
 pub mod error;
 pub mod fcaf3d;
+pub mod learned_detector;
 pub mod network;
 pub mod sparse;
 pub mod votenet;

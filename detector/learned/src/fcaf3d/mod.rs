@@ -9,6 +9,7 @@
 //!
 //! - [`config`]: [`Fcaf3dConfig`] and its width presets (`cpu`, `paper`, `layer4-512`), serialised beside checkpoints.
 //! - [`backbone`]: stem + four stages of [`crate::sparse::SeResBlock`]s (MinkResNet).
+//! - [`blocks`]: the conv → BN → activation block of both necks.
 //! - [`neck_head`]: the generative neck with pruning and the shared anchor-free head.
 //! - [`tr3d_neck`]: TR3D's neck (two head levels, kernel-3 generative up-blocks, no pruning): with
 //!   [`Target::NearestBox`] and no centerness, the network is TR3D ([`Fcaf3dConfig::tr3d`]).
@@ -24,6 +25,7 @@
 
 pub mod assigner;
 pub mod backbone;
+pub mod blocks;
 pub mod boxes;
 pub mod config;
 pub mod inference;

@@ -16,8 +16,8 @@
 
 use candle_core::Var;
 
+use super::blocks::{Activation, ConvBnBlock};
 use super::config::{Fcaf3dConfig, TR3D_HEAD_STRIDES};
-use super::neck_head::{Activation, ConvBnBlock};
 use crate::error::LearnedError;
 use crate::sparse::{generative_conv_transpose_k3, union_add, CoordinateManager, SparseBatchNorm, SparseTensor};
 use crate::tensors::{kaiming_var, tensor_err};

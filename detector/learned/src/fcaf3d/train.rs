@@ -308,7 +308,8 @@ mod tests {
     use super::*;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
     use crate::fcaf3d::{Fcaf3dConfig, InferenceConfig};
-    use crate::network::{LearnedDetector, Network};
+    use crate::learned_detector::LearnedDetector;
+    use crate::network::Network;
     use detector::ObservedCloud;
 
     #[test]

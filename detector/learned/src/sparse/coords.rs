@@ -238,8 +238,12 @@ impl SparseCoords {
         let h = self.stride / 2;
         let mut out = Vec::with_capacity(self.coords.len() * 27);
         for c in &self.coords {
-            for d in super::KernelShape::K3.unit_offsets() {
-                out.push([c[0], c[1] + d[0] * h, c[2] + d[1] * h, c[3] + d[2] * h]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        out.push([c[0], c[1] + dx * h, c[2] + dy * h, c[3] + dz * h]);
+                    }
+                }
             }
         }
         out.sort_unstable();
