@@ -444,7 +444,7 @@ pub fn bench_sparse_conv(
     })
 }
 
-/// `bench fcaf3d-lychee|fcaf3d|tr3d`: learned model `name` ([`crate::detectors::LEARNED_NAMES`], weights
+/// `bench fcaf3d-lychee|fcaf3d|tr3d|votenet`: learned model `name` ([`crate::detectors::LEARNED_NAMES`], weights
 /// `weights` or the shipped ones) on one stitched cloud: `input` (a PLY in `base`) or, by default, the first
 /// scene of the default eval (captured and run through the pipeline once, untimed). Times voxelisation, the
 /// network in eval mode, inference and NMS; the line is `NAME_detect` (`-` as `_`), `n_out` the number of

@@ -90,6 +90,9 @@ pub enum What {
     Fcaf3d(LearnedBench),
     /// The learned detector `tr3d` (TR3D) on one stitched cloud, as `bench fcaf3d-lychee`.
     Tr3d(LearnedBench),
+    /// The learned detector `votenet` (VoteNet) on one stitched cloud, as `bench fcaf3d-lychee` (no shipped
+    /// weights yet: give --weights).
+    Votenet(LearnedBench),
     /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
     SparseConv {
         /// Voxels of the seeded surface-like test tensor (1 cm voxels).
@@ -142,6 +145,7 @@ pub fn run(args: Args) -> Result<()> {
         What::Fcaf3dLychee(b) => learned_bench(lychee_sim::detectors::LEARNED_NAME, b)?,
         What::Fcaf3d(b) => learned_bench(lychee_sim::detectors::FCAF3D_NAME, b)?,
         What::Tr3d(b) => learned_bench(lychee_sim::detectors::TR3D_NAME, b)?,
+        What::Votenet(b) => learned_bench(lychee_sim::detectors::VOTENET_NAME, b)?,
         What::SparseConv { voxels, channels, runs, threads } => {
             serde_json::to_string(&bench::bench_sparse_conv(voxels, channels, runs, threads)?)?
         }
