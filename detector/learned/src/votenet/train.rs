@@ -7,18 +7,19 @@ use crate::fcaf3d::train::{LossFigures, StepStats, TrainSample};
 use crate::fcaf3d::{Aabb, AdamW};
 use detector::DetectorError;
 
-/// One optimisation step of `model` on `batch`: each scene sampled to the input size (seeded by the optimiser's
-/// step count and the scene's place in the batch), forward in training mode with proposals sampled from the
-/// votes, the losses, backward, AdamW.
+/// One optimisation step of `model` on `batch`: each scene sampled to the input size, forward in training mode
+/// with proposals sampled from the votes, the losses, backward, AdamW.
+///
+/// The sampling is part of the augmentation, as `PointSample` is part of mmdetection3d's training pipeline: its
+/// seed is a hash of the (augmented) points, so a scene augmented afresh is sampled afresh, and a scene trained
+/// without augmentation is sampled the same way every epoch.
 pub fn train_step(model: &VoteNet, opt: &mut AdamW, batch: &[&TrainSample]) -> Result<StepStats, LearnedError> {
     if batch.iter().any(|s| s.points.is_empty()) {
         return Err(DetectorError::EmptyCloud { operation: "votenet::train_step", input: "sample" }.into());
     }
-    let step = opt.steps();
     let scenes: Vec<Vec<[f32; 3]>> = batch
         .iter()
-        .enumerate()
-        .map(|(k, s)| sample_points(&s.points, model.config.input_points, (step << 8) ^ k as u64 ^ model.config.seed))
+        .map(|s| sample_points(&s.points, model.config.input_points, points_hash(&s.points) ^ model.config.seed))
         .collect();
     let out = model.forward(&scenes, ProposalSampling::Votes, true)?;
     let boxes: Vec<Vec<Aabb>> = batch.iter().map(|s| s.boxes.clone()).collect();
@@ -44,6 +45,17 @@ pub fn train_step(model: &VoteNet, opt: &mut AdamW, batch: &[&TrainSample]) -> R
         n_boxes: boxes.iter().map(Vec::len).sum(),
         grad_norm,
     })
+}
+
+/// FNV-1a over the points' bits: the same points, the same seed.
+fn points_hash(points: &[[f32; 3]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in points.iter().flatten() {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 #[cfg(test)]
