@@ -18,7 +18,10 @@ pub enum VoteNetFamily {
 
 /// The factor from mmdetection3d's ScanNet distances (rooms of several metres, objects near 1 m, 40,000 input
 /// points) to this simulator's stitched clouds (a cluster's surroundings within about 1 m, picking-point boxes of
-/// centimetres, a few thousand 1 cm voxels): every distance is multiplied by it.
+/// centimetres, a few thousand 1 cm voxels): every distance is multiplied by it, the network's own too. Its
+/// vote and centre offsets are predicted in room units and multiplied by it, and its height feature divided by
+/// it, so that its layers see the magnitudes they see in a room: with offsets in metres, an untrained voting
+/// layer throws the votes several box sizes away.
 pub const ROOM_TO_CLUSTER: f32 = 0.2;
 
 /// VoteNet's configuration. Distances in metres.

@@ -5,7 +5,7 @@ use candle_core::{Device, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::config::VoteNetConfig;
+use super::config::{VoteNetConfig, ROOM_TO_CLUSTER};
 use super::pointnet2::{farthest_point_sample, FeaturePropagation, NamedParts, PointSet, SetAbstraction, SharedMlp};
 use crate::error::LearnedError;
 use crate::sparse::SparseBatchNorm;
@@ -136,7 +136,9 @@ impl VoteNet {
             .and_then(|y| y.broadcast_add(self.vote_out.1.as_tensor()))
             .map_err(&t)?;
         let c = seed_f.dims()[1];
-        let vote_xyz = (&seeds.xyz + out.narrow(1, 0, 3).map_err(&t)?).map_err(&t)?;
+        // Offsets come out in room units, as the authors' layers would predict them, scaled to the cluster.
+        let offsets = out.narrow(1, 0, 3).and_then(|o| o.affine(f64::from(ROOM_TO_CLUSTER), 0.0)).map_err(&t)?;
+        let vote_xyz = (&seeds.xyz + offsets).map_err(&t)?;
         let vote_f = (&seed_f + out.narrow(1, 3, c).map_err(&t)?).map_err(&t)?;
         let norm = vote_f.sqr().and_then(|x| x.sum_keepdim(1)?.sqrt()?.affine(1.0, 1e-12)).map_err(&t)?;
         let vote_f = vote_f.broadcast_div(&norm).map_err(&t)?;
@@ -165,7 +167,9 @@ impl VoteNet {
             .map_err(&t)?;
         Ok(VoteNetOutput {
             objectness: y.narrow(1, 0, 2).map_err(&t)?,
-            centers: (&proposals.xyz + y.narrow(1, 2, 3).map_err(&t)?).map_err(&t)?,
+            centers: (&proposals.xyz
+                + y.narrow(1, 2, 3).and_then(|o| o.affine(f64::from(ROOM_TO_CLUSTER), 0.0)).map_err(&t)?)
+            .map_err(&t)?,
             size_residuals: y.narrow(1, 5, 3).map_err(&t)?,
             seeds,
             vote_xyz,
@@ -215,7 +219,7 @@ impl VoteNet {
 }
 
 /// The batch's input set: positions, and the height above the floor as the one feature (VoteNet's
-/// `shift_height`: z minus the 0.99th percentile of the scene's z).
+/// `shift_height`: z minus the 0.99th percentile of the scene's z), in room units (÷ [`ROOM_TO_CLUSTER`]).
 fn input_set(scenes: &[Vec<[f32; 3]>]) -> Result<PointSet, LearnedError> {
     let t = tensor_err("VoteNet::input");
     let mut host = Vec::new();
@@ -226,7 +230,7 @@ fn input_set(scenes: &[Vec<[f32; 3]>]) -> Result<PointSet, LearnedError> {
         z.sort_by(f32::total_cmp);
         let floor = z[((z.len() - 1) as f32 * 0.0099).round() as usize];
         host.extend_from_slice(s);
-        height.extend(s.iter().map(|p| p[2] - floor));
+        height.extend(s.iter().map(|p| (p[2] - floor) / ROOM_TO_CLUSTER));
         offsets.push(host.len());
     }
     let n = host.len();
