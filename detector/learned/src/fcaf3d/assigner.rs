@@ -13,7 +13,7 @@
 //! stride 2 a box gets positives whenever one of its ≤ 2 cells is occupied, which the generative neck makes
 //! likely: every stride-2 child of an occupied stride-4 cell is a location.
 
-use super::boxes::{centerness, Aabb};
+use super::boxes::{centerness, distance2, Aabb};
 use super::config::{Fcaf3dConfig, Target};
 use super::neck_head::{location_m, LevelOutput};
 use crate::error::LearnedError;
@@ -177,12 +177,12 @@ pub fn assign_nearest(
         };
         sample.push((r as u32, location_m(c, on.stride, voxel_m)));
     }
-    let d2 = |p: [f32; 3], q: [f32; 3]| (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum::<f32>();
     let t = &mut targets[level];
     let mut held = vec![f32::INFINITY; t.box_index.len()];
     for (sample_boxes, rows) in boxes.iter().zip(&rows_of) {
         for (j, gt) in sample_boxes.iter().enumerate() {
-            let mut cands: Vec<(f32, u32, [f32; 3])> = rows.iter().map(|&(r, p)| (d2(p, gt.center_m), r, p)).collect();
+            let mut cands: Vec<(f32, u32, [f32; 3])> =
+                rows.iter().map(|&(r, p)| (distance2(p, gt.center_m), r, p)).collect();
             cands.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             cands.truncate(top_k);
             for (d, r, p) in cands {

@@ -68,6 +68,12 @@ pub fn centerness(d: &[f32; 6]) -> f32 {
     (r(d[0], d[1]) * r(d[2], d[3]) * r(d[4], d[5])).max(0.0).sqrt()
 }
 
+/// Squared distance between two points, m².
+#[must_use]
+pub fn distance2(p: [f32; 3], q: [f32; 3]) -> f32 {
+    (0..3).map(|i| (p[i] - q[i]) * (p[i] - q[i])).sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

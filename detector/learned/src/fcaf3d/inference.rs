@@ -6,7 +6,7 @@
 //! ([`detector::DEFAULT_BOX_SIZE_M`]) around it, its NMS may suppress by distance (`nms_radius_m`), and a kept
 //! point may be fused with the good candidates around it (`fuse_radius_m`).
 
-use super::boxes::Aabb;
+use super::boxes::{distance2, Aabb};
 use super::config::{InferenceConfig, FUSE_MIN_RELATIVE_SCORE};
 use super::neck_head::{level_to_host, location_m, LevelOutput, Regression};
 use crate::error::LearnedError;
@@ -30,11 +30,6 @@ pub fn nms_3d(boxes: &[Aabb], scores: &[f32], iou: f32) -> Vec<usize> {
         }
     }
     kept
-}
-
-/// Squared distance between two points, m².
-fn distance2(p: [f32; 3], q: [f32; 3]) -> f32 {
-    (0..3).map(|i| (p[i] - q[i]) * (p[i] - q[i])).sum()
 }
 
 /// Greedy NMS by distance: indices of `points` kept, by descending `scores` (ties: lower index first),

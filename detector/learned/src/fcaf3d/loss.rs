@@ -126,10 +126,10 @@ pub fn fcaf3d_loss(levels: &[LevelOutput], targets: &[LevelTargets]) -> Result<L
         let total = (&classification + &diou).map_err(&t)?;
         return Ok(LossParts { focal: focal_v, centerness: 0.0, bbox: v(&diou)?, seg: seg_v, total, n_pos });
     }
-    let ctr = cat(&|l| l.centerness_logits.as_ref().unwrap_or(&l.cls_logits))?.flatten_all().map_err(&t)?;
-    if levels.iter().any(|l| l.centerness_logits.is_none()) {
+    let Some(ctrs) = levels.iter().map(|l| l.centerness_logits.as_ref()).collect::<Option<Vec<_>>>() else {
         return Err(LearnedError::Sparse { operation: OP, reason: "a box or point head without centerness".into() });
-    }
+    };
+    let ctr = Tensor::cat(&ctrs, 0).and_then(|c| c.flatten_all()).map_err(&t)?;
     // Centerness BCE on the positives.
     let ctr_targets = Tensor::from_vec(ctr_t.clone(), n_pos, &dev).map_err(&t)?;
     let ctr_loss = ctr.index_select(&idx, 0).and_then(|c| bce_with_logits(&c, &ctr_targets)?.mean_all()).map_err(&t)?;

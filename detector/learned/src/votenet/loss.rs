@@ -9,6 +9,7 @@ use candle_core::{Device, Tensor};
 use super::config::VoteNetConfig;
 use super::model::VoteNetOutput;
 use crate::error::LearnedError;
+use crate::fcaf3d::boxes::distance2;
 use crate::fcaf3d::Aabb;
 use crate::tensors::tensor_err;
 
@@ -96,7 +97,7 @@ pub fn votenet_loss(
             let nearest = scene_boxes
                 .iter()
                 .enumerate()
-                .map(|(j, x)| (j, (0..3).map(|a| (x.center_m[a] - q[a]).powi(2)).sum::<f32>().sqrt()))
+                .map(|(j, x)| (j, distance2(x.center_m, *q).sqrt()))
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             let d = nearest.map_or(f32::INFINITY, |(_, d)| d);
             if d < config.pos_distance_m {

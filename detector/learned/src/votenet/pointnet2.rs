@@ -9,13 +9,9 @@
 use candle_core::{Tensor, Var};
 
 use crate::error::LearnedError;
+use crate::fcaf3d::boxes::distance2;
 use crate::sparse::SparseBatchNorm;
 use crate::tensors::{kaiming_var, tensor_err};
-
-/// Squared distance, m².
-fn d2(p: &[f32; 3], q: &[f32; 3]) -> f32 {
-    (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum()
-}
 
 /// Farthest-point sampling (the CUDA kernel's rule): the first point, then repeatedly the point farthest from
 /// those chosen (ties: the lower index); `m` indices into `points`. With fewer than `m` points every point is
@@ -33,7 +29,7 @@ pub fn farthest_point_sample(points: &[[f32; 3]], m: usize) -> Vec<u32> {
         chosen.push(last as u32);
         let mut best = (f32::NEG_INFINITY, 0usize);
         for (i, p) in points.iter().enumerate() {
-            let d = d2(p, &points[last]).min(dist[i]);
+            let d = distance2(*p, points[last]).min(dist[i]);
             dist[i] = d;
             if d > best.0 {
                 best = (d, i);
@@ -57,7 +53,7 @@ pub fn ball_query(points: &[[f32; 3]], centroids: &[[f32; 3]], radius_m: f32, k:
     for c in centroids {
         let start = out.len();
         for (i, p) in points.iter().enumerate() {
-            if d2(p, c) < r2 {
+            if distance2(*p, *c) < r2 {
                 out.push(i as u32);
                 if out.len() - start == k {
                     break;
@@ -80,7 +76,7 @@ pub fn three_nn(unknown: &[[f32; 3]], known: &[[f32; 3]]) -> (Vec<u32>, Vec<f32>
     for u in unknown {
         let mut best = [(f32::INFINITY, 0u32); 3];
         for (i, p) in known.iter().enumerate() {
-            let d = d2(u, p);
+            let d = distance2(*u, *p);
             if d < best[2].0 {
                 best[2] = (d, i as u32);
                 best.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
