@@ -5,6 +5,7 @@ pub mod ablate;
 pub mod bench;
 pub mod calibrate;
 pub mod choices;
+pub mod compare;
 pub mod detect;
 pub mod eval;
 pub mod generate;
@@ -47,6 +48,10 @@ pub enum Command {
     /// row of Table 1, each trained with the same recipe on the same scenes, scored on held-out test scenes;
     /// prints the table and writes OUT/ablation.json and OUT/ablation.md.
     Ablate(ablate::Args),
+    /// The paper's Table 1 in simulation: trained detectors and the baseline scored on one held-out set, with
+    /// 95 % intervals overall and per level, paired differences, the paper's pairwise orders and Kendall's τ;
+    /// writes OUT/comparison.json and OUT/comparison.md.
+    Compare(compare::Args),
     /// Write a synthetic training set: per scene the three captures (colour, DEPTH16, IR16, calibrations, arm
     /// poses), the labelled stitched cloud and ground truth, plus mmdetection3d, COCO-keypoint and YOLO-pose
     /// layouts and a manifest with checksums. Resumable; shardable (docs/datasets.md).
@@ -60,7 +65,10 @@ pub enum Command {
 impl Command {
     /// The long runs of many scenes, which get the heap tuning of `main`.
     pub fn is_long_run(&self) -> bool {
-        matches!(self, Command::Eval(_) | Command::Generate(_) | Command::Train(_) | Command::Ablate(_))
+        matches!(
+            self,
+            Command::Eval(_) | Command::Generate(_) | Command::Train(_) | Command::Ablate(_) | Command::Compare(_)
+        )
     }
 
     /// Runs the command.
@@ -74,6 +82,7 @@ impl Command {
             Command::Bench(args) => bench::run(args),
             Command::Train(args) => train::run(args),
             Command::Ablate(args) => ablate::run(args),
+            Command::Compare(args) => compare::run(args),
             Command::Generate(args) => generate::run(args),
             Command::Merge(args) => merge::run(args),
             Command::SceneStats(args) => scene_stats::run(args),

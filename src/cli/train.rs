@@ -70,6 +70,11 @@ pub struct TrainArgs {
     /// Turn the auxiliary organ segmentation head off (its labels come from the simulator).
     #[arg(long)]
     no_aux_seg: bool,
+    /// Fcaf3d-lychee with FCAF3D's box supervision instead of picking-point targets: the inside-box assigner
+    /// (27 / 18), centerness of the box, face distances with the IoU loss (the comparison's
+    /// `fcaf3d-lychee-box` row, with --no-aux-seg).
+    #[arg(long)]
+    box_supervision: bool,
     /// Training scenes.
     #[arg(long, default_value_t = 120)]
     scenes: usize,
@@ -110,8 +115,8 @@ pub struct TrainArgs {
 pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::TrainOptions)> {
     let scenario = Scenario::load(&args.scenario)?;
     let name = args.model.as_str();
-    if (args.no_se || args.no_aux_seg) && name != lychee_sim::detectors::LEARNED_NAME {
-        anyhow::bail!("--no-se and --no-aux-seg are Fcaf3d-lychee's ablations; `{name}` has neither");
+    if (args.no_se || args.no_aux_seg || args.box_supervision) && name != lychee_sim::detectors::LEARNED_NAME {
+        anyhow::bail!("--no-se, --no-aux-seg and --box-supervision are Fcaf3d-lychee's ablations; `{name}` has none");
     }
     if args.head_level.is_some() && name != lychee_sim::detectors::TR3D_NAME {
         anyhow::bail!("--head-level is TR3D's choice of head level; `{name}` has no such option");
@@ -134,6 +139,12 @@ pub fn train_options(args: TrainArgs) -> Result<(RunContext, lychee_sim::train::
         model.se &= !args.no_se;
         if args.no_aux_seg {
             model.seg_classes = 0;
+        }
+        if args.box_supervision {
+            let fcaf3d = learned::fcaf3d::Fcaf3dConfig::fcaf3d(&model);
+            model.target = fcaf3d.target;
+            model.assigner_min_locations = fcaf3d.assigner_min_locations;
+            model.assigner_top_k = fcaf3d.assigner_top_k;
         }
         model.train_box_m = train_box_m;
         learned::network::NetworkConfig::Sparse(model)

@@ -348,15 +348,7 @@ pub fn ablate(ctx: &RunContext, opts: &AblateOptions) -> Result<Vec<AblationResu
         let matches = |set: &[Sample]| -> Result<Vec<SceneMatch>> {
             set.iter()
                 .map(|s| {
-                    let cloud = detector::ObservedCloud::from_cloud(&s.cloud)?;
-                    let found: Vec<_> = det
-                        .detect(&cloud, s.record.seed)?
-                        .iter()
-                        .map(|d| crate::metrics::ScoredDetection {
-                            picking_point: glam::Vec3::from_array(d.picking_point_in_base),
-                            score: d.score,
-                        })
-                        .collect();
+                    let found = super::comparison::scene_detections(&det, s)?;
                     Ok(match_scene(&s.scored_targets(), &found, ctx.scenario.match_radius_m))
                 })
                 .collect()

@@ -20,6 +20,7 @@
 //! across thread counts, candle's reductions are not guaranteed to be.)
 
 pub mod ablate;
+pub mod comparison;
 pub mod curve;
 pub mod epoch_record;
 pub mod raster;
