@@ -1,5 +1,6 @@
 //! The result tables of the README and the guides in `docs/` are the `report.json` files (and the ablation's
-//! `ablation.json`, rendered as `ablate` renders it) kept in `docs/results/`: every block between
+//! `ablation.json` and the comparison's `comparison.json`, rendered as `ablate` and `compare` render them) kept
+//! in `docs/results/`: every block between
 //! `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->` must be the table this test renders from
 //! that file, and every file there must be shown somewhere.
 //! `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures` rewrites the blocks from the files (after a new
@@ -54,7 +55,11 @@ fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
         let report: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         out.push_str(&rest[..body_start]);
         out.push('\n');
-        if report.get("rows").is_some() {
+        if report.get("format").and_then(|f| f.as_str()) == Some(lychee_sim::train::comparison::COMPARISON_FORMAT) {
+            let t =
+                lychee_sim::train::comparison::markdown_of_record(&report).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            out.push_str(&t);
+        } else if report.get("rows").is_some() {
             let t = lychee_sim::train::ablate::table_of_record(&report).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             out.push_str(&t);
         } else {

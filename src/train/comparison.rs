@@ -201,6 +201,42 @@ pub struct Comparison {
     pub kendall_tau: Option<f64>,
 }
 
+/// The pairwise orders of the rows labelled with Table 1's models, from their per-scene overall counts, and
+/// Kendall's τ-a over them: a pair the simulation orders as the paper does counts +1, one it reverses −1, a tie
+/// 0, over the number of pairs.
+///
+/// # Errors
+/// Two such rows scored on other scenes.
+pub fn pairwise_orders(rows: &[(&str, Vec<SceneCounts>)]) -> Result<(Vec<PairwiseOrder>, Option<f64>)> {
+    let paper_rows: Vec<(&[SceneCounts], &PaperRow)> = PAPER_TABLE1
+        .iter()
+        .filter_map(|p| rows.iter().find(|(label, _)| *label == p.model).map(|(_, c)| (c.as_slice(), p)))
+        .collect();
+    let mut pairwise = Vec::new();
+    let mut tau_sum = 0.0;
+    for (k, &(a, p)) in paper_rows.iter().enumerate() {
+        for &(b, q) in &paper_rows[k + 1..] {
+            let ((hi, hp), (lo, lp)) = if p.f1_pct >= q.f1_pct { ((a, p), (b, q)) } else { ((b, q), (a, p)) };
+            let (difference, ci95) = paired_f1_difference(hi, lo)
+                .with_context(|| format!("rows {} and {} were scored on other scenes", hp.model, lp.model))?;
+            let simulated = PairedDifference { difference, ci95 };
+            if hp.f1_pct > lp.f1_pct && difference != 0.0 {
+                tau_sum += if difference > 0.0 { 1.0 } else { -1.0 };
+            }
+            pairwise.push(PairwiseOrder {
+                higher_in_paper: hp.model.to_string(),
+                lower_in_paper: lp.model.to_string(),
+                paper_f1_difference_pct: hp.f1_pct - lp.f1_pct,
+                simulated,
+                agrees: difference > 0.0,
+                resolved: simulated.resolved(),
+            });
+        }
+    }
+    let tau = (!pairwise.is_empty()).then(|| tau_sum / pairwise.len() as f64);
+    Ok((pairwise, tau))
+}
+
 /// One scene's counts at `level` (`None`: overall, as [`SceneCounts::of`]).
 fn level_counts(seed: u64, m: &SceneMatch, level: Option<OcclusionLevel>) -> SceneCounts {
     match level {
@@ -332,32 +368,9 @@ pub fn compare(ctx: &RunContext, test_set: &Path, rows: &[RowSpec], out: &Path) 
                 .collect(),
         });
     }
-    let paper_rows: Vec<(usize, &PaperRow)> =
-        PAPER_TABLE1.iter().filter_map(|p| rows.iter().position(|r| r.label == p.model).map(|i| (i, p))).collect();
-    let mut pairwise = Vec::new();
-    let mut tau_sum = 0.0;
-    for (k, &(i, p)) in paper_rows.iter().enumerate() {
-        for &(j, q) in &paper_rows[k + 1..] {
-            let ((hi, hp), (lo, lp)) = if p.f1_pct >= q.f1_pct { ((i, p), (j, q)) } else { ((j, q), (i, p)) };
-            let (difference, ci95) =
-                paired_f1_difference(&counts_at(&matches_of_rows[hi], None), &counts_at(&matches_of_rows[lo], None))
-                    .context("rows scored on other scenes")?;
-            let simulated = PairedDifference { difference, ci95 };
-            // τ-a: a concordant pair counts +1, a discordant one −1, a tie in either order 0.
-            if hp.f1_pct > lp.f1_pct && difference != 0.0 {
-                tau_sum += if difference > 0.0 { 1.0 } else { -1.0 };
-            }
-            pairwise.push(PairwiseOrder {
-                higher_in_paper: hp.model.to_string(),
-                lower_in_paper: lp.model.to_string(),
-                paper_f1_difference_pct: hp.f1_pct - lp.f1_pct,
-                simulated,
-                agrees: difference > 0.0,
-                resolved: simulated.resolved(),
-            });
-        }
-    }
-    let kendall_tau = (!pairwise.is_empty()).then(|| tau_sum / pairwise.len() as f64);
+    let overall: Vec<(&str, Vec<SceneCounts>)> =
+        rows.iter().zip(&matches_of_rows).map(|(r, m)| (r.label.as_str(), counts_at(m, None))).collect();
+    let (pairwise, kendall_tau) = pairwise_orders(&overall)?;
     let comparison = Comparison {
         format: COMPARISON_FORMAT.to_string(),
         test_set: test_set.display().to_string(),
@@ -481,11 +494,12 @@ mod tests {
     #[test]
     fn row_specs_parse_and_bad_ones_are_refused() {
         assert_eq!(
-            RowSpec::parse("tr3d").unwrap(),
+            RowSpec::parse("tr3d").expect("a detector"),
             RowSpec { label: "tr3d".into(), detector: "tr3d".into(), weights: None }
         );
         assert_eq!(
-            RowSpec::parse("fcaf3d-lychee-box=fcaf3d-lychee@out/box/fcaf3d-lychee.safetensors").unwrap(),
+            RowSpec::parse("fcaf3d-lychee-box=fcaf3d-lychee@out/box/fcaf3d-lychee.safetensors")
+                .expect("a labelled row"),
             RowSpec {
                 label: "fcaf3d-lychee-box".into(),
                 detector: "fcaf3d-lychee".into(),
@@ -495,5 +509,35 @@ mod tests {
         for bad in ["", "=tr3d", "a=", "a=tr3d@"] {
             assert!(RowSpec::parse(bad).is_err(), "{bad:?}");
         }
+    }
+
+    /// Scenes with `tp` of 10 targets found and no false positive.
+    fn scenes(tp: usize) -> Vec<SceneCounts> {
+        (0..30).map(|seed| SceneCounts { seed, tp, fp: 0, fn_: 10 - tp }).collect()
+    }
+
+    #[test]
+    fn the_paper_order_gives_tau_one_and_its_reverse_minus_one() {
+        // The paper: fcaf3d-lychee > tr3d > fcaf3d > votenet.
+        let same = [("votenet", scenes(2)), ("fcaf3d", scenes(4)), ("tr3d", scenes(6)), ("fcaf3d-lychee", scenes(8))];
+        let (pairs, tau) = pairwise_orders(&same).expect("same scenes");
+        assert_eq!(pairs.len(), 6);
+        assert_eq!(tau, Some(1.0));
+        assert!(pairs.iter().all(|p| p.agrees && p.resolved), "{pairs:?}");
+        let reversed =
+            [("votenet", scenes(8)), ("fcaf3d", scenes(6)), ("tr3d", scenes(4)), ("fcaf3d-lychee", scenes(2))];
+        assert_eq!(pairwise_orders(&reversed).expect("same scenes").1, Some(-1.0));
+        // One swapped pair of four models: (5 − 1) / 6.
+        let one_swap =
+            [("votenet", scenes(4)), ("fcaf3d", scenes(2)), ("tr3d", scenes(6)), ("fcaf3d-lychee", scenes(8))];
+        let (pairs, tau) = pairwise_orders(&one_swap).expect("same scenes");
+        assert!((tau.expect("pairs") - 4.0 / 6.0).abs() < 1e-12);
+        assert_eq!(pairs.iter().filter(|p| !p.agrees).count(), 1);
+        // A tie is neither order and unresolved; rows without a paper model are left out.
+        let tie = [("fcaf3d", scenes(5)), ("tr3d", scenes(5)), ("geometric", scenes(9))];
+        let (pairs, tau) = pairwise_orders(&tie).expect("same scenes");
+        assert_eq!((pairs.len(), tau), (1, Some(0.0)));
+        assert!(!pairs[0].agrees && !pairs[0].resolved);
+        assert_eq!(pairwise_orders(&[("geometric", scenes(5))]).expect("nothing").1, None);
     }
 }
