@@ -171,15 +171,17 @@ mod tests {
     fn the_shipped_weights_are_the_files_their_record_names() {
         let shipped: Vec<&str> = LEARNED_NAMES.into_iter().filter(|n| shipped_weights_of(n).exists()).collect();
         assert_eq!(shipped, [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME], "every learned model but VoteNet ships weights");
-        for name in shipped {
-            let weights = shipped_weights_of(name);
+        // The comparison's box-supervision row ships beside them, as Fcaf3d-lychee weights of its own name.
+        let box_row = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/fcaf3d-lychee-box-cpu.safetensors");
+        let files = shipped.iter().map(|&n| (n, shipped_weights_of(n))).chain([(LEARNED_NAME, box_row)]);
+        for (name, weights) in files {
             let record_path = weights.with_extension("record.json");
             let record: serde_json::Value =
                 serde_json::from_str(&std::fs::read_to_string(&record_path).expect("record")).expect("record JSON");
             assert_eq!(record["model"].as_str(), Some(name), "{}", record_path.display());
             let sha256 = learned_detector_sha256(&weights).expect("hash");
             assert_eq!(record["detector_weights_sha256"].as_str(), Some(sha256.as_str()), "{}", record_path.display());
-            let d = SceneDetector::from_name(name, Duration::from_secs(1), None).expect("the shipped weights load");
+            let d = SceneDetector::from_name(name, Duration::from_secs(1), Some(&weights)).expect("the weights load");
             assert_eq!(d.weights_sha256(), Some(sha256.as_str()));
         }
     }

@@ -9,7 +9,7 @@ use crate::error::LearnedError;
 use crate::fcaf3d::train::{StepStats, TrainSample};
 use crate::fcaf3d::{voxelize, AdamW, Fcaf3d, Fcaf3dConfig, InferenceConfig};
 use crate::sparse::{CoordinateManager, SparseBatchNorm};
-use crate::votenet::{sample_points, ProposalSampling, VoteNet, VoteNetConfig};
+use crate::votenet::{sample_points, sampling_seed, ProposalSampling, VoteNet, VoteNetConfig};
 use candle_core::Var;
 use detector::{Detection, ObservedCloud};
 
@@ -140,7 +140,7 @@ impl Network {
             }
             Self::VoteNet(m) => {
                 let pts: Vec<[f32; 3]> = cloud.positions().iter().map(|p| p.to_array()).collect();
-                let pts = sample_points(&pts, m.config.input_points, m.config.seed);
+                let pts = sample_points(&pts, m.config.input_points, sampling_seed(&pts, m.config.seed));
                 let out = m.forward(&[pts], ProposalSampling::Seeds, false)?;
                 crate::votenet::inference::detect(&out, inference, m.config.train_box())?
             }

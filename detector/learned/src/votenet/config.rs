@@ -72,9 +72,11 @@ pub struct VoteNetConfig {
 impl VoteNetConfig {
     /// mmdetection3d's VoteNet at its own widths, with its distances scaled to a cluster ([`ROOM_TO_CLUSTER`])
     /// and its point counts to the voxelised stitched clouds: 4,096 input points (a cloud's median is about
-    /// 5,400 voxels, where a ScanNet scan is sampled to 40,000 points), the set-abstraction centroids and the
-    /// proposals at a quarter of ScanNet's (512, 256, 128, 64 and 64 of 2,048, 1,024, 512, 256 and 256), which
-    /// keeps SA1's centroids about 3 cm apart, finer than its 4 cm radius as ScanNet's 14 cm are than 20 cm.
+    /// 5,400 voxels, where a ScanNet scan is sampled to 40,000 points), the set-abstraction centroids at a quarter
+    /// of ScanNet's (512, 256, 128, 64 of 2,048, 1,024, 512, 256), which keeps SA1's centroids about 3 cm apart,
+    /// finer than its 4 cm radius as ScanNet's 14 cm are than 20 cm. The proposals are every seed (256, where
+    /// ScanNet takes 256 of 1,024): a picking-point box holds one or two seeds, and a quarter of them leaves
+    /// most boxes without a proposal (docs/learned-detector.md).
     #[must_use]
     pub fn paper() -> Self {
         let s = ROOM_TO_CLUSTER;
@@ -87,7 +89,7 @@ impl VoteNetConfig {
             sa_channels: [[64, 64, 128], [128, 128, 256], [128, 128, 256], [128, 128, 256]],
             fp_channels: [[256, 256], [256, 256]],
             vote_channels: [256, 256],
-            proposals: 64,
+            proposals: 256,
             aggregation_radius_m: 0.3 * s,
             aggregation_samples: 16,
             aggregation_channels: [128, 128, 128],

@@ -21,4 +21,4 @@ pub mod train;
 
 pub use config::VoteNetConfig;
 pub use loss::{votenet_loss, VoteNetLoss};
-pub use model::{sample_points, ProposalSampling, VoteNet, VoteNetOutput};
+pub use model::{sample_points, sampling_seed, ProposalSampling, VoteNet, VoteNetOutput};

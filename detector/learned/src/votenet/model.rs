@@ -240,6 +240,20 @@ fn input_set(scenes: &[Vec<[f32; 3]>]) -> Result<PointSet, LearnedError> {
     Ok(PointSet { xyz, host, features: Some(features), offsets })
 }
 
+/// The seed of the draw [`sample_points`] makes from `points`: an FNV-1a hash of the points' bits mixed with
+/// `seed`, so the same cloud is drawn the same way in training and at inference, and a cloud augmented afresh is
+/// drawn afresh.
+#[must_use]
+pub fn sampling_seed(points: &[[f32; 3]], seed: u64) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in points.iter().flatten() {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h ^ seed
+}
+
 /// `n` points of `points` drawn from `seed` (mmdetection3d's `PointSample`): without replacement when there are
 /// at least `n`, otherwise every point once and the rest drawn with replacement.
 #[must_use]

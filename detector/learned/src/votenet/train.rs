@@ -1,7 +1,7 @@
 //! One VoteNet training step on augmented samples.
 
 use super::loss::votenet_loss;
-use super::model::{sample_points, ProposalSampling, VoteNet};
+use super::model::{sample_points, sampling_seed, ProposalSampling, VoteNet};
 use crate::error::LearnedError;
 use crate::fcaf3d::train::{LossFigures, StepStats, TrainSample};
 use crate::fcaf3d::{Aabb, AdamW};
@@ -19,7 +19,7 @@ pub fn train_step(model: &VoteNet, opt: &mut AdamW, batch: &[&TrainSample]) -> R
     }
     let scenes: Vec<Vec<[f32; 3]>> = batch
         .iter()
-        .map(|s| sample_points(&s.points, model.config.input_points, points_hash(&s.points) ^ model.config.seed))
+        .map(|s| sample_points(&s.points, model.config.input_points, sampling_seed(&s.points, model.config.seed)))
         .collect();
     let out = model.forward(&scenes, ProposalSampling::Votes, true)?;
     let boxes: Vec<Vec<Aabb>> = batch.iter().map(|s| s.boxes.clone()).collect();
@@ -45,17 +45,6 @@ pub fn train_step(model: &VoteNet, opt: &mut AdamW, batch: &[&TrainSample]) -> R
         n_boxes: boxes.iter().map(Vec::len).sum(),
         grad_norm,
     })
-}
-
-/// FNV-1a over the points' bits: the same points, the same seed.
-fn points_hash(points: &[[f32; 3]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in points.iter().flatten() {
-        for b in v.to_bits().to_le_bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    h
 }
 
 #[cfg(test)]
