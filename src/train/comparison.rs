@@ -16,10 +16,11 @@ use serde::{Deserialize, Serialize};
 
 use scenes::OcclusionLevel;
 
-use super::ablate::{f1_ci95, paired_f1_difference, SceneCounts, BOOTSTRAP_RESAMPLES};
-use super::samples::{load_set, CloudInput, Sample};
+use super::bootstrap::{f1_ci95, paired_f1_difference, SceneCounts, BOOTSTRAP_RESAMPLES};
+use super::samples::{load_set, CloudInput};
+use super::scene_detections;
 use crate::detectors::{SceneDetector, FCAF3D_NAME, LEARNED_NAME, TR3D_NAME, VOTENET_NAME};
-use crate::metrics::{match_scene, score, SceneMatch, ScoredDetection};
+use crate::metrics::{match_scene, score, SceneMatch};
 use crate::runner::RunContext;
 
 /// `format` of a `comparison.json`.
@@ -248,22 +249,6 @@ fn level_counts(seed: u64, m: &SceneMatch, level: Option<OcclusionLevel>) -> Sce
             fn_: m.fn_.get(&l).copied().unwrap_or(0),
         },
     }
-}
-
-/// The detections of `det` on one sample (none without a cloud: a scene the robot could not aim at).
-///
-/// # Errors
-/// When the detector fails.
-pub fn scene_detections(det: &SceneDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
-    if sample.cloud.is_empty() {
-        return Ok(Vec::new());
-    }
-    let cloud = detector::ObservedCloud::from_cloud(&sample.cloud)?;
-    Ok(det
-        .detect(&cloud, sample.record.seed)?
-        .iter()
-        .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
-        .collect())
 }
 
 /// Scores `rows` on the complete scenes of the generated set `test_set`; writes `out/comparison.json`,

@@ -20,6 +20,7 @@
 //! across thread counts, candle's reductions are not guaranteed to be.)
 
 pub mod ablate;
+pub mod bootstrap;
 pub mod comparison;
 pub mod curve;
 pub mod epoch_record;
@@ -152,6 +153,22 @@ pub fn scored_detections(det: &LearnedDetector, sample: &Sample) -> Result<Vec<S
     Ok(det
         .detect(&detector::ObservedCloud::from_cloud(&sample.cloud)?)
         .with_context(|| format!("scene seed {}", sample.record.seed))?
+        .iter()
+        .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
+        .collect())
+}
+
+/// The detections of `det` on one sample (none without a cloud: a scene the robot could not aim at).
+///
+/// # Errors
+/// When the detector fails.
+pub fn scene_detections(det: &crate::detectors::SceneDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
+    if sample.cloud.is_empty() {
+        return Ok(Vec::new());
+    }
+    let cloud = detector::ObservedCloud::from_cloud(&sample.cloud)?;
+    Ok(det
+        .detect(&cloud, sample.record.seed)?
         .iter()
         .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
         .collect())
