@@ -1,6 +1,6 @@
 //! The result tables of the README and the guides in `docs/` are the `report.json` files (and the ablation's
-//! `ablation.json` and the comparison's `comparison.json`, rendered as `ablate` and `compare` render them) kept
-//! in `docs/results/`: every block between
+//! `ablation.json` and the comparison's `comparison.json`, rendered as `ablate` and `compare` render them, and
+//! the training-box pilots' `box-pilots.json` from `scripts/pilot_summary.py`) kept in `docs/results/`: every block between
 //! `<!-- results: docs/results/NAME.json -->` and `<!-- /results -->` must be the table this test renders from
 //! that file, and every file there must be shown somewhere.
 //! `LYCHEE_SIM_BLESS=1 cargo test --test readme_figures` rewrites the blocks from the files (after a new
@@ -39,6 +39,33 @@ fn table(report: &serde_json::Value) -> String {
     s
 }
 
+/// The table of the training-box pilots' record (`scripts/pilot_summary.py`): one row per pilot run.
+fn pilot_table(record: &serde_json::Value) -> String {
+    let mut s = String::from(
+        "| model | variant | training box (cm) | epochs | best epoch | positives per box | validation F1 |\n",
+    );
+    s.push_str("|---|---|---|---:|---:|---:|---:|\n");
+    for run in record["runs"].as_array().expect("a pilot record's `runs`") {
+        let f = |k: &str| run[k].as_f64().unwrap_or(f64::NAN);
+        let b = |i: usize| 100.0 * run["box_m"][i].as_f64().unwrap_or(f64::NAN);
+        let tag = run["tag"].as_str().unwrap_or("");
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.0} × {:.0} × {:.0} | {} | {} | {:.1} | {:.3} |",
+            run["model"].as_str().unwrap_or("?"),
+            if tag.is_empty() { "–" } else { tag },
+            b(0),
+            b(1),
+            b(2),
+            run["epochs"],
+            run["best_epoch"],
+            f("positives_per_box"),
+            f("val_f1"),
+        );
+    }
+    s
+}
+
 /// The page with every results block rendered from its file, and the files it shows.
 fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
     let mut out = String::new();
@@ -55,7 +82,10 @@ fn rendered(root: &Path, readme: &str) -> (String, Vec<String>) {
         let report: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         out.push_str(&rest[..body_start]);
         out.push('\n');
-        if report.get("format").and_then(|f| f.as_str()) == Some(lychee_sim::train::comparison::COMPARISON_FORMAT) {
+        let format = report.get("format").and_then(|f| f.as_str());
+        if format == Some("lychee-sim box pilot 1") {
+            out.push_str(&pilot_table(&report));
+        } else if format == Some(lychee_sim::train::comparison::COMPARISON_FORMAT) {
             let t =
                 lychee_sim::train::comparison::markdown_of_record(&report).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             out.push_str(&t);
