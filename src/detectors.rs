@@ -170,7 +170,7 @@ mod tests {
     #[test]
     fn the_shipped_weights_are_the_files_their_record_names() {
         let shipped: Vec<&str> = LEARNED_NAMES.into_iter().filter(|n| shipped_weights_of(n).exists()).collect();
-        assert_eq!(shipped, [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME], "every learned model but VoteNet ships weights");
+        assert_eq!(shipped, LEARNED_NAMES, "every learned model ships weights");
         // The comparison's box-supervision row ships beside them, as Fcaf3d-lychee weights of its own name.
         let box_row = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/fcaf3d-lychee-box-cpu.safetensors");
         let files = shipped.iter().map(|&n| (n, shipped_weights_of(n))).chain([(LEARNED_NAME, box_row)]);

@@ -7,7 +7,7 @@ use std::process::Command;
 
 /// Each model's floor on the overall F1 of the fixed scenes: no more than 0.05 below what its shipped weights
 /// measure on them (docs/learned-detector.md), so that a regression of a few targets fails.
-const FLOORS: [(&str, f64); 3] = [("fcaf3d-lychee", 0.83), ("fcaf3d", 0.61), ("tr3d", 0.2)];
+const FLOORS: [(&str, f64); 4] = [("fcaf3d-lychee", 0.83), ("fcaf3d", 0.61), ("tr3d", 0.2), ("votenet", 0.16)];
 
 /// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the
 /// README's figures come from.
@@ -26,6 +26,11 @@ fn fcaf3d_keeps_its_f1_floor_on_the_fixed_scenes() {
 #[test]
 fn tr3d_keeps_its_f1_floor_on_the_fixed_scenes() {
     keeps_its_floor("tr3d");
+}
+
+#[test]
+fn votenet_keeps_its_f1_floor_on_the_fixed_scenes() {
+    keeps_its_floor("votenet");
 }
 
 /// Evaluates `model` with its shipped weights on the fixed scenes and checks its floor ([`FLOORS`]).

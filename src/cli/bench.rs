@@ -90,8 +90,7 @@ pub enum What {
     Fcaf3d(LearnedBench),
     /// The learned detector `tr3d` (TR3D) on one stitched cloud, as `bench fcaf3d-lychee`.
     Tr3d(LearnedBench),
-    /// The learned detector `votenet` (VoteNet) on one stitched cloud, as `bench fcaf3d-lychee` (no shipped
-    /// weights yet: give --weights).
+    /// The learned detector `votenet` (VoteNet) on one stitched cloud, as `bench fcaf3d-lychee`.
     Votenet(LearnedBench),
     /// One 3×3×3 submanifold sparse convolution, forward + backward: the fused op against composed candle ops.
     SparseConv {

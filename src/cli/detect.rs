@@ -18,8 +18,9 @@ pub struct Args {
     /// handeye_report.json.
     #[arg(long)]
     hand_eye: Option<PathBuf>,
-    /// Detector: `fcaf3d-lychee` (the paper's), `fcaf3d` (FCAF3D) or `tr3d` (TR3D), each with its shipped
-    /// weights, `votenet` (VoteNet; no shipped weights yet: give --weights) or `geometric` (the baseline).
+    /// Detector: `fcaf3d-lychee` (the paper's), `fcaf3d` (FCAF3D), `tr3d` (TR3D) or `votenet` (VoteNet, which
+    /// fails its overfit check: docs/learned-detector.md), each with its shipped weights, or `geometric` (the
+    /// baseline).
     #[arg(long, value_parser = library_name(&lychee_sim::detectors::BUILT_IN_NAMES), default_value = "fcaf3d-lychee")]
     detector: String,
     /// Weights of a learned detector (default: the shipped ones).

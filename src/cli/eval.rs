@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Detector (default: the scenario's, `fcaf3d-lychee` in the built-in ones): `fcaf3d-lychee` (learned;
-    /// docs/learned-detector.md), `fcaf3d` (FCAF3D), `tr3d` (TR3D), `votenet` (VoteNet; no shipped weights yet: give --weights),
+    /// docs/learned-detector.md), `fcaf3d` (FCAF3D), `tr3d` (TR3D), `votenet` (VoteNet, which fails its overfit check),
     /// `geometric` (the baseline) or `cmd:"PROGRAM ARGS"` (an external program per scene; docs/eval.md,
     /// "External detectors").
     #[arg(long)]

@@ -59,7 +59,7 @@ impl RowSpec {
 pub const BOX_SUPERVISION_ROW: &str = "fcaf3d-lychee-box";
 
 /// The rows `compare` scores when none are named: the four models of Table 1 with their shipped weights and
-/// the geometric baseline (the box-supervision row has no shipped weights: name it with `--row`).
+/// the geometric baseline (the box-supervision row is not a detector name: give its weights with `--row`).
 #[must_use]
 pub fn default_rows() -> Vec<RowSpec> {
     [LEARNED_NAME, FCAF3D_NAME, TR3D_NAME, VOTENET_NAME, "geometric"]
