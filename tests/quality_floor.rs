@@ -7,7 +7,7 @@ use std::process::Command;
 
 /// Each model's floor on the overall F1 of the fixed scenes: no more than 0.05 below what its shipped weights
 /// measure on them (docs/learned-detector.md), so that a regression of a few targets fails.
-const FLOORS: [(&str, f64); 4] = [("fcaf3d-lychee", 0.83), ("fcaf3d", 0.61), ("tr3d", 0.2), ("votenet", 0.16)];
+const FLOORS: [(&str, f64); 4] = [("fcaf3d-lychee", 0.83), ("fcaf3d", 0.61), ("tr3d", 0.2), ("votenet", 0.18)];
 
 /// Run seed of the fixed scenes: not the default eval's 2023, so the floor is not measured on the scenes the
 /// README's figures come from.

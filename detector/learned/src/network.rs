@@ -141,8 +141,9 @@ impl Network {
             Self::VoteNet(m) => {
                 let pts: Vec<[f32; 3]> = cloud.positions().iter().map(|p| p.to_array()).collect();
                 let pts = sample_points(&pts, m.config.input_points, sampling_seed(&pts, m.config.seed));
-                let out = m.forward(&[pts], ProposalSampling::Seeds, false)?;
-                crate::votenet::inference::detect(&out, inference, m.config.train_box())?
+                let inputs = [pts];
+                let out = m.forward(&inputs, ProposalSampling::Seeds, false)?;
+                crate::votenet::inference::detect(&out, &inputs, inference, m.config.train_box())?
             }
         };
         Ok(dets.into_iter().next().unwrap_or_default())

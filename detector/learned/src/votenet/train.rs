@@ -84,9 +84,10 @@ mod tests {
             last = train_step(&model, &mut opt, &[&sample]).expect("step");
         }
         assert!(last.losses.loss < 0.8 * first.losses.loss, "{} → {}", first.losses.loss, last.losses.loss);
-        let pts = sample_points(&sample.points, model.config.input_points, 0);
-        let out = model.forward(&[pts], ProposalSampling::Seeds, false).expect("forward");
-        let dets = inference::detect(&out, &inference::inference_config(), model.config.train_box()).expect("detect");
+        let inputs = [sample_points(&sample.points, model.config.input_points, 0)];
+        let out = model.forward(&inputs, ProposalSampling::Seeds, false).expect("forward");
+        let dets =
+            inference::detect(&out, &inputs, &inference::inference_config(), model.config.train_box()).expect("detect");
         assert_eq!(dets.len(), 1);
         assert!(dets[0].windows(2).all(|w| w[0].score >= w[1].score));
         assert!(train_step(&model, &mut opt, &[&TrainSample::default()]).is_err());
