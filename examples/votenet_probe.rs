@@ -6,8 +6,10 @@
 //! positive and the negative proposals.
 //!
 //! ```text
-//! cargo run --release --example votenet_probe -- SET SCENES STEPS EVERY BOX_W LR [BATCH]
+//! cargo run --release --example votenet_probe -- SET SCENES STEPS EVERY BOX_W LR [BATCH] [room]
 //! ```
+//!
+//! `room`: the vote and centre losses in room units (`VoteNetConfig::room_unit_losses`).
 
 use anyhow::{Context, Result};
 use learned::fcaf3d::AdamW;
@@ -90,7 +92,7 @@ fn probe(model: &VoteNet, scenes: &[&Sample], train_mode: bool, radius_m: f32) -
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [set, scenes, steps, every, box_w, lr, rest @ ..] = args.as_slice() else {
-        anyhow::bail!("usage: votenet_probe SET SCENES STEPS EVERY BOX_W LR [BATCH]");
+        anyhow::bail!("usage: votenet_probe SET SCENES STEPS EVERY BOX_W LR [BATCH] [room]");
     };
     let (scenes, steps, every): (usize, usize, usize) = (scenes.parse()?, steps.parse()?, every.parse()?);
     let (box_w, lr): (f32, f64) = (box_w.parse()?, lr.parse()?);
@@ -98,7 +100,13 @@ fn main() -> Result<()> {
     let ctx = RunContext::new(Scenario::load("assets/scenarios/paper-mix.toml")?)?;
     let set = load_set(&ctx, std::path::Path::new(set), CloudInput::Voxelised, &|| {})?;
     let chosen: Vec<&Sample> = set.iter().filter(|s| !s.cloud.is_empty()).take(scenes).collect();
-    let config = VoteNetConfig { train_box_m: Some([box_w, box_w, 2.0 * box_w]), ..VoteNetConfig::cpu() };
+    let room_unit_losses = match rest.get(1).map(String::as_str) {
+        None => false,
+        Some("room") => true,
+        Some(other) => anyhow::bail!("the eighth argument is `room` or nothing, not `{other}`"),
+    };
+    let config =
+        VoteNetConfig { train_box_m: Some([box_w, box_w, 2.0 * box_w]), room_unit_losses, ..VoteNetConfig::cpu() };
     let samples: Vec<_> = chosen.iter().map(|s| s.train_sample(config.train_box())).collect();
     let model = VoteNet::new(config)?;
     let mut opt = AdamW::new(model.vars(), lr, 1e-4, 10.0);

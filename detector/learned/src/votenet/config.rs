@@ -67,6 +67,10 @@ pub struct VoteNetConfig {
     /// also the one size template (mmdetection3d's `mean_sizes`) the size residual is relative to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub train_box_m: Option<[f32; 3]>,
+    /// Measure the vote and centre losses in room units (distances ÷ [`ROOM_TO_CLUSTER`]), so that they weigh
+    /// against the objectness as at the authors' scale; `false` (the presets', and the shipped weights'): metres.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub room_unit_losses: bool,
 }
 
 impl VoteNetConfig {
@@ -98,6 +102,7 @@ impl VoteNetConfig {
             neg_distance_m: 0.6 * s,
             seed: 0,
             train_box_m: None,
+            room_unit_losses: false,
         }
     }
 

@@ -2,11 +2,12 @@
 //! class and one size: the vote loss (L1 from each seed inside a box to the nearest of up to three of the boxes
 //! holding it, ×10), objectness (cross-entropy with class weights 0.2 / 0.8 over the proposals not ignored, ×5),
 //! the centre loss (Chamfer, squared distances, both directions ×10) and the size-residual loss (smooth L1 on the
-//! positives, ×10/3). There are no heading, size-class or semantic terms: nothing to classify.
+//! positives, ×10/3). There are no heading, size-class or semantic terms: nothing to classify. Distances are in
+//! metres, or in room units with [`VoteNetConfig::room_unit_losses`].
 
 use candle_core::{Device, Tensor};
 
-use super::config::VoteNetConfig;
+use super::config::{VoteNetConfig, ROOM_TO_CLUSTER};
 use super::model::VoteNetOutput;
 use crate::error::LearnedError;
 use crate::fcaf3d::boxes::distance2;
@@ -60,6 +61,7 @@ pub fn votenet_loss(
         });
     }
     let v = |x: &Tensor| x.to_scalar::<f32>().map_err(&t);
+    let unit_m = if config.room_unit_losses { f64::from(ROOM_TO_CLUSTER) } else { 1.0 };
     // Vote loss.
     let (mut rows, mut targets) = (Vec::new(), Vec::new());
     for (b, scene_boxes) in boxes.iter().enumerate() {
@@ -85,7 +87,7 @@ pub fn votenet_loss(
             .index_select(&idx, 0)
             .and_then(|x| x.reshape((n, 1, 3)))
             .and_then(|x| x.broadcast_sub(&tg)?.abs()?.sum(2)?.min(1)?.sum_all())
-            .and_then(|x| x.affine(VOTE_WEIGHT / n as f64, 0.0))
+            .and_then(|x| x.affine(VOTE_WEIGHT / n as f64 / unit_m, 0.0))
             .map_err(&t)?
     };
     // Proposal targets: the nearest box centre of the proposal's aggregated position.
@@ -140,7 +142,7 @@ pub fn votenet_loss(
             let d2 = c.broadcast_sub(&gt)?.sqr()?.sum(2)?; // (proposals, boxes)
             let src = d2.min(1)?.mul(&Tensor::from_vec(pos, hi - lo, &dev)?)?.sum_all()?;
             let dst = d2.min(0)?.sum_all()?.affine(1.0 / (n_gt as f64 + 1e-6), 0.0)?;
-            (src + dst)?.affine(CENTER_WEIGHT, 0.0)
+            (src + dst)?.affine(CENTER_WEIGHT / (unit_m * unit_m), 0.0)
         })()
         .map_err(&t)?;
         center = (center + part).map_err(&t)?;

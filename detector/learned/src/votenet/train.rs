@@ -94,6 +94,22 @@ mod tests {
     }
 
     #[test]
+    fn votenet_room_unit_losses_weigh_votes_5_and_centres_25_times_more() {
+        let model = VoteNet::new(tiny()).expect("model");
+        let s = synthetic_scene(&SceneConfig::default(), 3).expect("scene");
+        let boxes: Vec<Aabb> = s.boxes.iter().map(|b| Aabb { size_m: [0.08, 0.08, 0.16], ..*b }).collect();
+        let pts = sample_points(&s.points, model.config.input_points, 2);
+        let out = model.forward(&[pts], ProposalSampling::Votes, true).expect("forward");
+        let metres = crate::votenet::votenet_loss(&out, std::slice::from_ref(&boxes), &model.config).expect("loss");
+        let room = VoteNetConfig { room_unit_losses: true, ..model.config.clone() };
+        let rooms = crate::votenet::votenet_loss(&out, &[boxes], &room).expect("loss");
+        assert!(metres.vote > 0.0 && metres.center > 0.0, "{metres:?}");
+        assert!((rooms.vote / metres.vote - 5.0).abs() < 1e-3, "{} / {}", rooms.vote, metres.vote);
+        assert!((rooms.center / metres.center - 25.0).abs() < 1e-2, "{} / {}", rooms.center, metres.center);
+        assert_eq!((rooms.objectness, rooms.size), (metres.objectness, metres.size));
+    }
+
+    #[test]
     fn votenet_gradients_reach_every_parameter() {
         let model = VoteNet::new(tiny()).expect("model");
         let s = synthetic_scene(&SceneConfig::default(), 5).expect("scene");
