@@ -13,12 +13,13 @@
 
 use anyhow::{Context, Result};
 use learned::fcaf3d::AdamW;
+use learned::fcaf3d::TrainSample;
 use learned::votenet::{inference, sample_points, sampling_seed, ProposalSampling, VoteNet, VoteNetConfig};
-use lychee_sim::metrics::{match_scene, score, ScoredDetection};
+use lychee_sim::metrics::ScoredDetection;
 use lychee_sim::runner::RunContext;
 use lychee_sim::scenario::Scenario;
+use lychee_sim::train::best_threshold;
 use lychee_sim::train::samples::{load_set, CloudInput, Sample};
-use lychee_sim::train::SCORE_THRESHOLDS;
 
 /// What one mode does on the probed scenes.
 struct ModeFigures {
@@ -30,12 +31,18 @@ struct ModeFigures {
     p_negative: f32,
 }
 
-fn probe(model: &VoteNet, scenes: &[&Sample], train_mode: bool, radius_m: f32) -> Result<ModeFigures> {
+/// `scenes[k]` with its training sample `samples[k]`.
+fn probe(
+    model: &VoteNet,
+    scenes: &[&Sample],
+    samples: &[TrainSample],
+    train_mode: bool,
+    radius_m: f32,
+) -> Result<ModeFigures> {
     let cfg = &model.config;
-    let (mut all, mut reached, mut targets) = (Vec::new(), 0, 0);
+    let (mut all_targets, mut all_dets, mut reached, mut targets) = (Vec::new(), Vec::new(), 0, 0);
     let (mut p_pos, mut n_pos, mut p_neg, mut n_neg) = (0f32, 0usize, 0f32, 0usize);
-    for s in scenes {
-        let ts = s.train_sample(cfg.train_box());
+    for (s, ts) in scenes.iter().zip(samples) {
         let inputs = [sample_points(&ts.points, cfg.input_points, sampling_seed(&ts.points, cfg.seed))];
         let out = model.forward(&inputs, ProposalSampling::Seeds, train_mode)?;
         let obj = out.objectness.to_vec2::<f32>()?;
@@ -63,25 +70,13 @@ fn probe(model: &VoteNet, scenes: &[&Sample], train_mode: bool, radius_m: f32) -
             targets += 1;
             reached += usize::from(dets.iter().any(|d| d.picking_point.distance(t.picking_point) <= radius_m));
         }
-        all.push((scored, dets));
+        all_targets.push(scored);
+        all_dets.push(dets);
     }
-    let mut best = (0.0, SCORE_THRESHOLDS[0]);
-    for &t in &SCORE_THRESHOLDS {
-        let matches: Vec<_> = all
-            .iter()
-            .map(|(tg, d)| {
-                let kept: Vec<ScoredDetection> = d.iter().copied().filter(|x| x.score >= t).collect();
-                match_scene(tg, &kept, radius_m)
-            })
-            .collect();
-        let f1 = score(&matches).overall.f1;
-        if f1 > best.0 {
-            best = (f1, t);
-        }
-    }
+    let (threshold, f1, _) = best_threshold(&all_targets, &all_dets, radius_m);
     Ok(ModeFigures {
-        best_f1: best.0,
-        best_threshold: best.1,
+        best_f1: f1,
+        best_threshold: threshold,
         reached,
         targets,
         p_positive: p_pos / n_pos.max(1) as f32,
@@ -128,7 +123,7 @@ fn main() -> Result<()> {
             st.n_pos as f32 / st.n_boxes.max(1) as f32
         );
         for train_mode in [true, false] {
-            let m = probe(&model, &chosen, train_mode, ctx.scenario.match_radius_m)?;
+            let m = probe(&model, &chosen, &samples, train_mode, ctx.scenario.match_radius_m)?;
             println!(
                 "  {}: F1 {:.3} at score ≥ {:.2}; {} of {} targets with a detection within the radius; object probability: positives {:.2}, negatives {:.2}",
                 if train_mode { "training-mode norms" } else { "evaluation-mode norms" },

@@ -46,7 +46,7 @@ use learned::learned_detector::{DetectorSettings, LearnedDetector};
 use learned::network::{Network, NetworkConfig};
 use scenes::OcclusionLevel;
 
-use crate::metrics::{match_scene, score, ScoredDetection};
+use crate::metrics::{match_scene, score, ScoredDetection, ScoredTarget};
 use crate::runner::RunContext;
 use samples::{load_or_generate, CloudInput, Sample, Split};
 
@@ -146,16 +146,9 @@ fn fault_point(epoch: usize, step: &str) {
 
 /// `det`'s detections of `sample`'s cloud, as the scorer sees them.
 pub fn scored_detections(det: &LearnedDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
-    // A scene the robot could not aim at has no cloud: nothing to detect, its targets are misses.
-    if sample.cloud.is_empty() {
-        return Ok(Vec::new());
-    }
-    Ok(det
-        .detect(&detector::ObservedCloud::from_cloud(&sample.cloud)?)
-        .with_context(|| format!("scene seed {}", sample.record.seed))?
-        .iter()
-        .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
-        .collect())
+    detections_as_scored(sample, |cloud| {
+        det.detect(cloud).with_context(|| format!("scene seed {}", sample.record.seed))
+    })
 }
 
 /// The detections of `det` on one sample (none without a cloud: a scene the robot could not aim at).
@@ -163,12 +156,19 @@ pub fn scored_detections(det: &LearnedDetector, sample: &Sample) -> Result<Vec<S
 /// # Errors
 /// When the detector fails.
 pub fn scene_detections(det: &crate::detectors::SceneDetector, sample: &Sample) -> Result<Vec<ScoredDetection>> {
+    detections_as_scored(sample, |cloud| det.detect(cloud, sample.record.seed))
+}
+
+/// What `detect` finds in `sample`'s cloud, as the scorer sees it. A scene the robot could not aim at has no
+/// cloud: nothing to detect, its targets are misses.
+fn detections_as_scored(
+    sample: &Sample,
+    detect: impl FnOnce(&detector::ObservedCloud) -> Result<Vec<detector::Detection>>,
+) -> Result<Vec<ScoredDetection>> {
     if sample.cloud.is_empty() {
         return Ok(Vec::new());
     }
-    let cloud = detector::ObservedCloud::from_cloud(&sample.cloud)?;
-    Ok(det
-        .detect(&cloud, sample.record.seed)?
+    Ok(detect(&detector::ObservedCloud::from_cloud(&sample.cloud)?)?
         .iter()
         .map(|d| ScoredDetection { picking_point: glam::Vec3::from_array(d.picking_point_in_base), score: d.score })
         .collect())
@@ -183,11 +183,22 @@ pub fn validate(
 ) -> Result<(f32, f64, std::collections::BTreeMap<String, f64>)> {
     let all: Vec<Vec<ScoredDetection>> = val.iter().map(|s| scored_detections(det, s)).collect::<Result<_>>()?;
     let targets: Vec<_> = val.iter().map(Sample::scored_targets).collect();
+    Ok(best_threshold(&targets, &all, radius_m))
+}
+
+/// The threshold of [`SCORE_THRESHOLDS`] with the best overall F1 of `detections[k]` against `targets[k]`
+/// (eval's matching within `radius_m`), that F1 (0 when none matches), and the per-level F1 there.
+#[must_use]
+pub fn best_threshold(
+    targets: &[Vec<ScoredTarget>],
+    detections: &[Vec<ScoredDetection>],
+    radius_m: f32,
+) -> (f32, f64, std::collections::BTreeMap<String, f64>) {
     let mut best = (SCORE_THRESHOLDS[0], -1.0, Default::default());
     for &t in &SCORE_THRESHOLDS {
         let matches: Vec<_> = targets
             .iter()
-            .zip(&all)
+            .zip(detections)
             .map(|(tg, d)| {
                 let kept: Vec<ScoredDetection> = d.iter().copied().filter(|x| x.score >= t).collect();
                 match_scene(tg, &kept, radius_m)
@@ -198,7 +209,7 @@ pub fn validate(
             best = (t, s.overall.f1, s.levels.iter().map(|(k, v)| (k.clone(), v.f1)).collect());
         }
     }
-    Ok((best.0, best.1.max(0.0), best.2))
+    (best.0, best.1.max(0.0), best.2)
 }
 
 /// Runs the training; returns the history.

@@ -30,16 +30,16 @@ pub fn detect(
     config: &InferenceConfig,
     template: [f32; 3],
 ) -> Result<Vec<Vec<Detection>>, LearnedError> {
-    let t = tensor_err("votenet::detect");
-    let obj = out.objectness.to_vec2::<f32>().map_err(&t)?;
-    let centers = out.centers.to_vec2::<f32>().map_err(&t)?;
-    let res = out.size_residuals.to_vec2::<f32>().map_err(&t)?;
     if inputs.len() != out.proposals.batch_size() {
         return Err(LearnedError::Sparse {
             operation: "votenet::detect",
             reason: format!("{} input scenes for {} scenes of proposals", inputs.len(), out.proposals.batch_size()),
         });
     }
+    let t = tensor_err("votenet::detect");
+    let obj = out.objectness.to_vec2::<f32>().map_err(&t)?;
+    let centers = out.centers.to_vec2::<f32>().map_err(&t)?;
+    let res = out.size_residuals.to_vec2::<f32>().map_err(&t)?;
     let mut all = Vec::with_capacity(out.proposals.batch_size());
     for (b, input) in inputs.iter().enumerate() {
         let (mut boxes, mut scores) = (Vec::new(), Vec::new());

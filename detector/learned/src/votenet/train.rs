@@ -51,7 +51,7 @@ pub fn train_step(model: &VoteNet, opt: &mut AdamW, batch: &[&TrainSample]) -> R
 mod tests {
     use super::*;
     use crate::fcaf3d::scene::{synthetic_scene, SceneConfig};
-    use crate::votenet::{inference, VoteNetConfig};
+    use crate::votenet::{inference, VoteNetConfig, VoteNetOutput};
 
     /// A small VoteNet: few points and narrow layers.
     pub(crate) fn tiny() -> VoteNetConfig {
@@ -93,13 +93,20 @@ mod tests {
         assert!(train_step(&model, &mut opt, &[&TrainSample::default()]).is_err());
     }
 
+    /// A tiny VoteNet run in training mode on the synthetic scene `scene_seed` (points drawn from
+    /// `sample_seed`), with 8 × 8 × 16 cm boxes on its picking points.
+    fn trained_forward(scene_seed: u64, sample_seed: u64) -> (VoteNet, VoteNetOutput, Vec<Aabb>) {
+        let model = VoteNet::new(tiny()).expect("model");
+        let s = synthetic_scene(&SceneConfig::default(), scene_seed).expect("scene");
+        let boxes: Vec<Aabb> = s.boxes.iter().map(|b| Aabb { size_m: [0.08, 0.08, 0.16], ..*b }).collect();
+        let pts = sample_points(&s.points, model.config.input_points, sample_seed);
+        let out = model.forward(&[pts], ProposalSampling::Votes, true).expect("forward");
+        (model, out, boxes)
+    }
+
     #[test]
     fn votenet_room_unit_losses_weigh_votes_5_and_centres_25_times_more() {
-        let model = VoteNet::new(tiny()).expect("model");
-        let s = synthetic_scene(&SceneConfig::default(), 3).expect("scene");
-        let boxes: Vec<Aabb> = s.boxes.iter().map(|b| Aabb { size_m: [0.08, 0.08, 0.16], ..*b }).collect();
-        let pts = sample_points(&s.points, model.config.input_points, 2);
-        let out = model.forward(&[pts], ProposalSampling::Votes, true).expect("forward");
+        let (model, out, boxes) = trained_forward(3, 2);
         let metres = crate::votenet::votenet_loss(&out, std::slice::from_ref(&boxes), &model.config).expect("loss");
         let room = VoteNetConfig { room_unit_losses: true, ..model.config.clone() };
         let rooms = crate::votenet::votenet_loss(&out, &[boxes], &room).expect("loss");
@@ -111,11 +118,7 @@ mod tests {
 
     #[test]
     fn votenet_gradients_reach_every_parameter() {
-        let model = VoteNet::new(tiny()).expect("model");
-        let s = synthetic_scene(&SceneConfig::default(), 5).expect("scene");
-        let boxes: Vec<Aabb> = s.boxes.iter().map(|b| Aabb { size_m: [0.08, 0.08, 0.16], ..*b }).collect();
-        let pts = sample_points(&s.points, model.config.input_points, 1);
-        let out = model.forward(&[pts], ProposalSampling::Votes, true).expect("forward");
+        let (model, out, boxes) = trained_forward(5, 1);
         let l = crate::votenet::votenet_loss(&out, &[boxes], &model.config).expect("loss");
         let grads = l.total.backward().expect("backward");
         for (name, var) in model.named_vars() {
